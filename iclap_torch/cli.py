@@ -1,0 +1,43 @@
+"""The ``iclap`` console command.
+
+Each subpackage that offers commands has a ``cli`` module with a
+``register(subparsers)`` function adding its subcommands; every subcommand
+sets ``func(args) -> int`` as its handler.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import importlib.util
+import sys
+
+# Modules whose ``register(subparsers)`` adds subcommands, in help order.
+_COMMAND_MODULES = (
+    "iclap_torch.sim.cli",  # simulate, show
+    "iclap_torch.features.cli",  # features-figure
+    "iclap_torch.sensors.cli",  # emulate-wts, record, recover, recognize
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="iclap", description="iCLAP tactile object recognition tools.")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _COMMAND_MODULES:
+        if importlib.util.find_spec(name) is None:
+            continue
+        importlib.import_module(name).register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

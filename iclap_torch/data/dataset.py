@@ -1,0 +1,326 @@
+"""In-memory data model: sensor spec, objects, explorations, datasets.
+
+Conventions (shared by real recordings and the simulator):
+
+* A *reading* (one row) is one contact of the pad with the object: a tactile
+  image ``frames[i]`` of shape (rows, cols) in raw sensor counts, the 3D
+  position ``positions[i]`` of the pad centre in the world frame in mm, the
+  optional pad orientation ``orientations[i]`` as a unit quaternion (w, x, y, z)
+  mapping pad-frame vectors to the world frame, and a timestamp in s.
+* Pad frame: origin at the pad centre, x along the column index (``cols``
+  taxels, pitch ``pitch_mm[0]``), y along the row index (``rows`` taxels,
+  pitch ``pitch_mm[1]``), z the outward pad normal (towards the object).
+  Taxel (r, c) sits at ``((c - (cols-1)/2) * dx, (r - (rows-1)/2) * dy, 0)``.
+* ``baseline`` is the idle-load frame recorded before the exploration starts
+  (no contact); descriptors subtract it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["SensorSpec", "ObjectInfo", "Exploration", "TactileDataset", "WTS_0614_34A"]
+
+
+@dataclass(frozen=True)
+class SensorSpec:
+    """Geometry and range of a tactile array.
+
+    Attributes:
+        name: model name, e.g. ``"WTS 0614-34A"``.
+        rows: number of taxel rows (14 for the WTS 0614-34A).
+        cols: number of taxel columns (6).
+        pitch_mm: (dx, dy) taxel pitch in mm along columns and rows.
+        full_scale: largest value the sensor reports, in counts (4095: 12 bit).
+    """
+
+    name: str = "WTS 0614-34A"
+    rows: int = 14
+    cols: int = 6
+    pitch_mm: tuple[float, float] = (3.4, 3.4)
+    full_scale: int = 4095
+
+    def __post_init__(self) -> None:
+        if int(self.rows) < 1 or int(self.cols) < 1:
+            raise ValueError(f"sensor: rows and cols must be >= 1, got rows={self.rows}, cols={self.cols}")
+        pitch = tuple(float(p) for p in self.pitch_mm)
+        if len(pitch) != 2 or not all(np.isfinite(p) and p > 0 for p in pitch):
+            raise ValueError(f"sensor: pitch_mm must be two positive numbers [dx, dy], got {self.pitch_mm!r}")
+        if int(self.full_scale) < 1:
+            raise ValueError(f"sensor: full_scale must be >= 1 count, got {self.full_scale}")
+        object.__setattr__(self, "rows", int(self.rows))
+        object.__setattr__(self, "cols", int(self.cols))
+        object.__setattr__(self, "pitch_mm", pitch)
+        object.__setattr__(self, "full_scale", int(self.full_scale))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """(rows, cols) of one frame."""
+        return (self.rows, self.cols)
+
+    def taxel_centers(self) -> np.ndarray:
+        """Taxel centres in the pad frame, (rows, cols, 2) in mm as (x, y)."""
+        dx, dy = self.pitch_mm
+        x = (np.arange(self.cols) - (self.cols - 1) / 2.0) * dx
+        y = (np.arange(self.rows) - (self.rows - 1) / 2.0) * dy
+        xx, yy = np.meshgrid(x, y)
+        return np.stack([xx, yy], axis=-1)
+
+    def to_json(self) -> dict:
+        return {
+            "name": self.name,
+            "rows": self.rows,
+            "cols": self.cols,
+            "pitch_mm": list(self.pitch_mm),
+            "full_scale": self.full_scale,
+        }
+
+
+WTS_0614_34A = SensorSpec()
+
+
+@dataclass(frozen=True)
+class ObjectInfo:
+    """One object of a dataset: integer ``id`` and human-readable ``name``."""
+
+    id: int
+    name: str
+
+
+def _as_array(value, dtype, name: str, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:
+    arr = np.asarray(value)
+    if shape_tail is not None:
+        if arr.ndim != 1 + len(shape_tail) or tuple(arr.shape[1:]) != shape_tail:
+            raise ValueError(f"{name}: expected shape (T, {', '.join(map(str, shape_tail))}), got {tuple(arr.shape)}")
+    return np.ascontiguousarray(arr, dtype=dtype)
+
+
+@dataclass(eq=False)
+class Exploration:
+    """One exploration of one object: T contact readings.
+
+    Attributes:
+        object_id: id of the explored object (see ``TactileDataset.objects``).
+        index: exploration number of this object (0, 1, ...).
+        frames: (T, rows, cols) uint16 tactile images in counts.
+        positions: (T, 3) float64 pad-centre positions in the world frame, mm.
+        timestamps: (T,) float64 time of each reading, s.
+        orientations: (T, 4) float64 unit quaternions (w, x, y, z), pad frame to
+            world, or None when unknown.
+        baseline: (rows, cols) uint16 idle-load frame in counts, or None.
+    """
+
+    object_id: int
+    index: int
+    frames: np.ndarray
+    positions: np.ndarray
+    timestamps: np.ndarray | None = None
+    orientations: np.ndarray | None = None
+    baseline: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        frames = np.asarray(self.frames)
+        if frames.ndim != 3:
+            raise ValueError(f"frames: expected shape (T, rows, cols), got {tuple(frames.shape)}")
+        if frames.size and (np.issubdtype(frames.dtype, np.floating) and not np.all(np.isfinite(frames))):
+            raise ValueError("frames: contains NaN or infinite values")
+        if frames.size and frames.min() < 0:
+            raise ValueError(f"frames: counts must be >= 0, found {frames.min()}")
+        if frames.size and frames.max() > np.iinfo(np.uint16).max:
+            raise ValueError(f"frames: counts must fit in uint16, found {frames.max()}")
+        self.frames = np.ascontiguousarray(frames, dtype=np.uint16)
+        T = self.frames.shape[0]
+        self.positions = _as_array(self.positions, np.float64, "positions", (3,))
+        if self.positions.shape[0] != T:
+            raise ValueError(f"positions: expected {T} rows (one per frame), got {self.positions.shape[0]}")
+        if not np.all(np.isfinite(self.positions)):
+            raise ValueError("positions: contains NaN or infinite values")
+        if self.timestamps is None:
+            self.timestamps = np.arange(T, dtype=np.float64)
+        self.timestamps = np.ascontiguousarray(np.asarray(self.timestamps, dtype=np.float64))
+        if self.timestamps.shape != (T,):
+            raise ValueError(f"timestamps: expected shape ({T},), got {self.timestamps.shape}")
+        if not np.all(np.isfinite(self.timestamps)):
+            raise ValueError("timestamps: contains NaN or infinite values")
+        if self.orientations is not None:
+            q = _as_array(self.orientations, np.float64, "orientations", (4,))
+            if q.shape[0] != T:
+                raise ValueError(f"orientations: expected {T} rows (one per frame), got {q.shape[0]}")
+            if not np.all(np.isfinite(q)):
+                raise ValueError("orientations: contains NaN or infinite values")
+            norms = np.linalg.norm(q, axis=1)
+            if T and np.max(np.abs(norms - 1.0)) > 1e-3:
+                raise ValueError("orientations: quaternions must have unit norm (w, x, y, z)")
+            self.orientations = q
+        if self.baseline is not None:
+            b = np.asarray(self.baseline)
+            if b.shape != self.frames.shape[1:]:
+                raise ValueError(f"baseline: expected shape {self.frames.shape[1:]}, got {b.shape}")
+            if b.size and (b.min() < 0 or b.max() > np.iinfo(np.uint16).max):
+                raise ValueError("baseline: counts must be in 0..65535")
+            self.baseline = np.ascontiguousarray(b, dtype=np.uint16)
+        self.object_id = int(self.object_id)
+        self.index = int(self.index)
+
+    def __len__(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def num_readings(self) -> int:
+        """Number of readings T."""
+        return len(self)
+
+    def subset(self, indices: Sequence[int] | np.ndarray) -> "Exploration":
+        """A new exploration with the readings ``indices`` (any order, (m,) ints or bool mask)."""
+        idx = np.asarray(indices)
+        if idx.dtype == bool:
+            if idx.shape != (len(self),):
+                raise ValueError(f"indices: boolean mask must have shape ({len(self)},), got {idx.shape}")
+            idx = np.flatnonzero(idx)
+        idx = idx.astype(np.int64).reshape(-1)
+        if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
+            raise IndexError(f"indices: out of range for an exploration of {len(self)} readings")
+        return Exploration(
+            object_id=self.object_id,
+            index=self.index,
+            frames=self.frames[idx],
+            positions=self.positions[idx],
+            timestamps=self.timestamps[idx],
+            orientations=None if self.orientations is None else self.orientations[idx],
+            baseline=self.baseline,
+        )
+
+    def baseline_corrected(self) -> np.ndarray:
+        """Frames minus the baseline, clipped at 0: (T, rows, cols) float32 counts."""
+        f = self.frames.astype(np.float32)
+        if self.baseline is not None:
+            f = np.clip(f - self.baseline.astype(np.float32), 0.0, None)
+        return f
+
+    def __repr__(self) -> str:
+        return (
+            f"Exploration(object_id={self.object_id}, index={self.index}, readings={len(self)}, "
+            f"orientations={'yes' if self.orientations is not None else 'no'}, "
+            f"baseline={'yes' if self.baseline is not None else 'no'})"
+        )
+
+
+@dataclass(eq=False)
+class TactileDataset:
+    """A set of explorations of several objects with one sensor.
+
+    Attributes:
+        sensor: the sensor spec every frame follows.
+        objects: list of ``ObjectInfo`` (unique ids).
+        explorations: list of ``Exploration`` (unique (object_id, index) pairs).
+        meta: free-form JSON-serialisable metadata (e.g. simulator settings).
+    """
+
+    sensor: SensorSpec
+    objects: list[ObjectInfo]
+    explorations: list[Exploration] = field(default_factory=list)
+    meta: dict = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        self.objects = [o if isinstance(o, ObjectInfo) else ObjectInfo(int(o["id"]), str(o["name"])) for o in self.objects]
+        ids = [o.id for o in self.objects]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"objects: duplicate object ids {sorted(i for i in set(ids) if ids.count(i) > 1)}")
+        self.validate()
+
+    def validate(self) -> None:
+        """Check explorations against the sensor and the object list (ValueError on problems)."""
+        ids = {o.id for o in self.objects}
+        seen: set[tuple[int, int]] = set()
+        for e in self.explorations:
+            if e.object_id not in ids:
+                raise ValueError(f"explorations: object_id {e.object_id} is not in the object list")
+            key = (e.object_id, e.index)
+            if key in seen:
+                raise ValueError(f"explorations: duplicate (object_id, index) = {key}")
+            seen.add(key)
+            if e.frames.shape[1:] != self.sensor.shape:
+                raise ValueError(
+                    f"explorations: frames of object {e.object_id} exploration {e.index} have shape "
+                    f"{e.frames.shape[1:]}, sensor says (rows, cols) = {self.sensor.shape}"
+                )
+
+    def add(self, exploration: Exploration) -> None:
+        """Append an exploration (validated)."""
+        self.explorations.append(exploration)
+        try:
+            self.validate()
+        except ValueError:
+            self.explorations.pop()
+            raise
+
+    @property
+    def object_ids(self) -> list[int]:
+        return [o.id for o in self.objects]
+
+    def object_name(self, object_id: int) -> str:
+        for o in self.objects:
+            if o.id == object_id:
+                return o.name
+        raise KeyError(f"object_id {object_id} is not in the dataset")
+
+    def object_id(self, name: str) -> int:
+        for o in self.objects:
+            if o.name == name:
+                return o.id
+        raise KeyError(f"no object named {name!r}; known: {[o.name for o in self.objects]}")
+
+    def by_object(self) -> dict[int, list[Exploration]]:
+        """{object_id: explorations sorted by index}, for every object (possibly empty lists)."""
+        out: dict[int, list[Exploration]] = {o.id: [] for o in self.objects}
+        for e in self.explorations:
+            out[e.object_id].append(e)
+        for v in out.values():
+            v.sort(key=lambda e: e.index)
+        return out
+
+    def exploration_indices(self) -> list[int]:
+        """Sorted distinct exploration indices present in the dataset."""
+        return sorted({e.index for e in self.explorations})
+
+    @property
+    def num_readings(self) -> int:
+        return sum(len(e) for e in self.explorations)
+
+    def filter(self, object_ids: Iterable[int] | None = None, indices: Iterable[int] | None = None) -> "TactileDataset":
+        """A dataset with only the given objects and/or exploration indices."""
+        oids = None if object_ids is None else set(int(i) for i in object_ids)
+        idxs = None if indices is None else set(int(i) for i in indices)
+        objs = [o for o in self.objects if oids is None or o.id in oids]
+        exps = [
+            e
+            for e in self.explorations
+            if (oids is None or e.object_id in oids) and (idxs is None or e.index in idxs)
+        ]
+        return TactileDataset(self.sensor, objs, exps, dict(self.meta))
+
+    def summary(self) -> str:
+        """A human-readable table: one line per object with readings per exploration."""
+        lines = [
+            f"TactileDataset: {len(self.objects)} objects, {len(self.explorations)} explorations, "
+            f"{self.num_readings} readings; sensor {self.sensor.name} "
+            f"{self.sensor.rows}x{self.sensor.cols} taxels, pitch {self.sensor.pitch_mm[0]:g}x"
+            f"{self.sensor.pitch_mm[1]:g} mm, full scale {self.sensor.full_scale}",
+        ]
+        width = max([len(o.name) for o in self.objects] + [6])
+        lines.append(f"{'id':>3}  {'object':<{width}}  {'readings':>8}  per exploration")
+        groups = self.by_object()
+        for o in self.objects:
+            exps = groups[o.id]
+            n = sum(len(e) for e in exps)
+            lines.append(f"{o.id:>3}  {o.name:<{width}}  {n:>8}  {[len(e) for e in exps]}")
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return (
+            f"TactileDataset(objects={len(self.objects)}, explorations={len(self.explorations)}, "
+            f"readings={self.num_readings}, sensor={self.sensor.name!r})"
+        )
