@@ -1,0 +1,186 @@
+"""Shared machinery of the recognizers: input checks, descriptors, persistence.
+
+Every recognizer is a scikit-learn estimator: ``__init__`` only stores its
+arguments, ``fit(explorations)`` validates and learns (state ends in ``_``),
+and the prediction methods take a list of test sets, each an
+:class:`~iclap_torch.data.Exploration` holding the m >= 1 readings of one
+partial exploration (e.g. ``exploration.subset(indices)``). All test sets go
+through one batched call.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+import torch
+from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.exceptions import NotFittedError
+
+from ..data import Exploration
+
+__all__ = ["RecognizerBase", "load_recognizer", "check_explorations", "resolve_dtype"]
+
+_FORMAT = "iclap-recognizer"
+_VERSION = 1
+_REGISTRY: dict[str, type] = {}
+
+
+def resolve_dtype(dtype) -> torch.dtype:
+    """``"float32"``/``"float64"``/torch dtype -> torch dtype (ValueError otherwise)."""
+    if isinstance(dtype, torch.dtype):
+        if dtype not in (torch.float32, torch.float64):
+            raise ValueError(f"dtype: expected float32 or float64, got {dtype}")
+        return dtype
+    table = {"float32": torch.float32, "float": torch.float32, "float64": torch.float64, "double": torch.float64}
+    if dtype not in table:
+        raise ValueError(f"dtype: expected 'float32' or 'float64', got {dtype!r}")
+    return table[dtype]
+
+
+def check_explorations(explorations, name: str, *, need_labels: bool = False) -> list[Exploration]:
+    """Validate a list of explorations (each with >= 1 reading)."""
+    if isinstance(explorations, Exploration):
+        raise ValueError(f"{name}: expected a list of Exploration, got a single Exploration (wrap it in a list)")
+    try:
+        exps = list(explorations)
+    except TypeError:
+        raise ValueError(f"{name}: expected a list of Exploration, got {type(explorations).__name__}") from None
+    if not exps:
+        raise ValueError(f"{name}: empty list of explorations")
+    for i, e in enumerate(exps):
+        if not isinstance(e, Exploration):
+            raise ValueError(f"{name}[{i}]: expected an Exploration, got {type(e).__name__}")
+        if len(e) == 0:
+            raise ValueError(f"{name}[{i}]: exploration of object {e.object_id} has no readings (need >= 1)")
+    shapes = {e.frames.shape[1:] for e in exps}
+    if len(shapes) > 1:
+        raise ValueError(f"{name}: frames of different (rows, cols) {sorted(shapes)}")
+    return exps
+
+
+def _register(cls):
+    _REGISTRY[cls.__name__] = cls
+    return cls
+
+
+class RecognizerBase(ClassifierMixin, BaseEstimator):
+    """Common prediction API on top of ``decision_function``.
+
+    Subclasses implement ``fit`` and ``decision_function`` (B, n_classes),
+    higher is better, plus ``_state()``/``_set_state()`` for persistence.
+    """
+
+    #: temperature of ``predict_proba`` (softmax of decision values / temperature)
+    _fitted_attr = "classes_"
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        _register(cls)
+
+    def _check_fitted(self):
+        if not hasattr(self, self._fitted_attr):
+            raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(explorations) first")
+
+    def _torch(self):
+        return torch.device(getattr(self, "device", "cpu")), resolve_dtype(getattr(self, "dtype", "float32"))
+
+    # -- prediction --------------------------------------------------------------
+    def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def predict(self, test_sets: Sequence[Exploration]) -> np.ndarray:
+        """Predicted object ids, (B,) int64: the class with the best decision value."""
+        scores = self.decision_function(test_sets)
+        return self.classes_[np.argmax(scores, axis=1)]
+
+    def predict_proba(self, test_sets: Sequence[Exploration]) -> np.ndarray:
+        """Class probabilities, (B, n_classes): softmax(decision_function / temperature).
+
+        ``temperature`` is the estimator parameter of the same name (in units of
+        the decision values; see each recognizer's documentation).
+        """
+        scores = torch.as_tensor(self.decision_function(test_sets), dtype=torch.float64)
+        return torch.softmax(scores / float(self.temperature), dim=1).numpy()
+
+    def score(self, test_sets, y=None, sample_weight=None) -> float:
+        """Recognition rate on ``test_sets`` (their own object ids unless ``y`` is given)."""
+        if y is None:
+            y = np.array([e.object_id for e in test_sets])
+        return float(np.mean(self.predict(test_sets) == np.asarray(y)))
+
+    # -- persistence ---------------------------------------------------------------
+    def _state(self) -> dict[str, np.ndarray]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _set_state(self, arrays: dict[str, np.ndarray], meta: dict) -> None:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _json_params(self) -> dict:
+        params = self.get_params(deep=False)
+        for key, value in params.items():
+            try:
+                json.dumps(value)
+            except TypeError:
+                raise ValueError(
+                    f"save: parameter {key}={value!r} is not JSON-serialisable; "
+                    "use a registered descriptor name and descriptor_params instead of an object"
+                ) from None
+        return params
+
+    def save(self, path) -> Path:
+        """Save the fitted recognizer to one ``.npz`` file (arrays + JSON; no pickled code).
+
+        Args:
+            path: file path; ``.npz`` is appended if missing.
+        """
+        self._check_fitted()
+        path = Path(path)
+        if path.suffix != ".npz":
+            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        meta = {
+            "format": _FORMAT,
+            "version": _VERSION,
+            "class": type(self).__name__,
+            "params": self._json_params(),
+            "classes": [int(c) for c in self.classes_],
+            "class_names": list(getattr(self, "class_names_", [])),
+        }
+        arrays = {k: np.asarray(v) for k, v in self._state().items()}
+        if "__meta__" in arrays:
+            raise ValueError("internal: state may not use the key __meta__")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        np.savez_compressed(path, __meta__=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
+        return path
+
+    @classmethod
+    def load(cls, path) -> "RecognizerBase":
+        """Load a recognizer saved with :meth:`save` (any recognizer class)."""
+        return load_recognizer(path, expected=cls)
+
+
+def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
+    """Load a fitted recognizer saved with ``save(path)``; the class is read from the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"path: no recognizer file at {path}")
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    if "__meta__" not in arrays:
+        raise ValueError(f"path: {path} is not an iclap recognizer file (no metadata)")
+    meta = json.loads(arrays.pop("__meta__").tobytes().decode())
+    if meta.get("format") != _FORMAT or meta.get("version") != _VERSION:
+        raise ValueError(f"path: {path} has unknown format {meta.get('format')!r} version {meta.get('version')!r}")
+    cls = _REGISTRY.get(meta["class"])
+    if cls is None:
+        raise ValueError(f"path: {path} holds an unknown recognizer class {meta['class']!r}")
+    if expected is not None and expected is not RecognizerBase and not issubclass(cls, expected):
+        raise ValueError(f"path: {path} holds a {meta['class']}, not a {expected.__name__}")
+    rec = cls(**meta["params"])
+    rec.classes_ = np.asarray(meta["classes"], dtype=np.int64)
+    if meta.get("class_names"):
+        rec.class_names_ = list(meta["class_names"])
+    rec._set_state(arrays, meta)
+    return rec

@@ -1,0 +1,121 @@
+"""Tactile-only Bag-of-Words baseline (Schneider et al. 2009; paper Sec. V.A)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from .base import RecognizerBase, check_explorations
+from ._tactile import TactileWordsMixin
+
+__all__ = ["BoWRecognizer", "word_histograms", "histogram_distance"]
+
+_DISTANCES = ("l2", "chi2", "intersection")
+
+
+def word_histograms(words: torch.Tensor, groups: torch.Tensor, num_groups: int, k: int) -> torch.Tensor:
+    """Normalised word histograms per group.
+
+    Args:
+        words: (N,) int64 word labels in 0..k-1.
+        groups: (N,) int64 group (test set or object) index of each word, 0..num_groups-1.
+        num_groups: G.
+        k: dictionary size.
+
+    Returns:
+        (G, k) float64 histograms, each summing to 1 (an empty group stays all zero).
+    """
+    h = torch.zeros(num_groups * k, dtype=torch.float64)
+    h.index_add_(0, groups * k + words, torch.ones_like(words, dtype=torch.float64))
+    h = h.reshape(num_groups, k)
+    total = h.sum(1, keepdim=True)
+    return h / torch.where(total > 0, total, torch.ones_like(total))
+
+
+def histogram_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -> torch.Tensor:
+    """Pairwise dissimilarity of histograms, (B, k) x (M, k) -> (B, M); lower is closer.
+
+    ``"l2"``: Euclidean distance; ``"chi2"``: sum (a - b)^2 / (a + b) (0/0 = 0);
+    ``"intersection"``: 1 - sum min(a, b) (0 for identical normalised histograms).
+    """
+    if distance == "l2":
+        return torch.cdist(a, b)
+    diff = a[:, None, :] - b[None, :, :]
+    if distance == "chi2":
+        s = a[:, None, :] + b[None, :, :]
+        return torch.where(s > 0, diff**2 / torch.where(s > 0, s, torch.ones_like(s)), torch.zeros_like(s)).sum(-1)
+    if distance == "intersection":
+        return 1.0 - torch.minimum(a[:, None, :], b[None, :, :]).sum(-1)
+    raise ValueError(f"distance: expected one of {_DISTANCES}, got {distance!r}")
+
+
+class BoWRecognizer(TactileWordsMixin, RecognizerBase):
+    """Bag-of-Words on tactile words: test histogram vs each object's training histogram.
+
+    Args:
+        descriptor, descriptor_params, k, n_init, standardize, seed, full_scale:
+            as for :class:`~iclap_torch.recognizers.ICLAPRecognizer`.
+        distance: ``"l2"`` (default), ``"chi2"`` or ``"intersection"`` between
+            normalised histograms.
+        temperature: softmax temperature of ``predict_proba`` (distance units).
+    """
+
+    def __init__(
+        self,
+        descriptor="zernike",
+        descriptor_params: dict | None = None,
+        k: int = 50,
+        distance: str = "l2",
+        temperature: float = 0.05,
+        n_init: int = 4,
+        standardize: bool = True,
+        seed: int = 0,
+        full_scale: int = 4095,
+    ):
+        self.descriptor = descriptor
+        self.descriptor_params = descriptor_params
+        self.k = k
+        self.distance = distance
+        self.temperature = temperature
+        self.n_init = n_init
+        self.standardize = standardize
+        self.seed = seed
+        self.full_scale = full_scale
+
+    def fit(self, explorations, y=None):
+        """Fit the codebook on the training readings and one histogram per object."""
+        exps = check_explorations(explorations, "explorations")
+        if self.distance not in _DISTANCES:
+            raise ValueError(f"distance: expected one of {_DISTANCES}, got {self.distance!r}")
+        if not float(self.temperature) > 0:
+            raise ValueError(f"temperature: must be > 0, got {self.temperature}")
+        words = self._fit_words(exps)
+        ids = np.array([e.object_id for e in exps])
+        self.classes_ = np.unique(ids)
+        cls_index = np.searchsorted(self.classes_, ids)
+        groups = torch.as_tensor(np.repeat(cls_index, [len(e) for e in exps]), dtype=torch.int64)
+        self.histograms_ = word_histograms(words, groups, len(self.classes_), int(self.k))
+        return self
+
+    def test_histograms(self, test_sets) -> torch.Tensor:
+        """(B, k) normalised word histograms of the test sets."""
+        self._check_fitted()
+        tests = check_explorations(test_sets, "test_sets")
+        words = self._words(tests)
+        groups = torch.as_tensor(np.repeat(np.arange(len(tests)), [len(e) for e in tests]), dtype=torch.int64)
+        return word_histograms(words, groups, len(tests), int(self.k))
+
+    def distances(self, test_sets) -> np.ndarray:
+        """Histogram distances (B, n_classes); lower is better."""
+        return histogram_distance(self.test_histograms(test_sets), self.histograms_, self.distance).numpy()
+
+    def decision_function(self, test_sets) -> np.ndarray:
+        """Minus the histogram distances, (B, n_classes): higher is better."""
+        return -self.distances(test_sets)
+
+    def _state(self):
+        return {"histograms": self.histograms_.numpy(), **self._codebook_state()}
+
+    def _set_state(self, arrays, meta):
+        self.histograms_ = torch.as_tensor(arrays["histograms"], dtype=torch.float64)
+        self._restore_words(arrays)

@@ -1,0 +1,313 @@
+"""Registration-based recognizers: iCLAP (4D, tactile + kinesthetic) and ICP (3D).
+
+Both represent an object by a reference point cloud built from all its
+training readings and recognise a partial test cloud by registering it with
+:func:`iclap_torch.registration.batched_icp` against every reference model at
+once; the model with the smallest error wins (paper Sec. III).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+from torch.nn.utils.rnn import pad_sequence
+
+from ..registration import batched_icp
+from .base import RecognizerBase, check_explorations
+from ._tactile import TactileWordsMixin
+
+__all__ = ["ICLAPRecognizer", "ICPRecognizer", "yaw_init", "normalize_errors"]
+
+_INITS = ("identity", "multi")
+
+
+def normalize_errors(errors: torch.Tensor) -> torch.Tensor:
+    """Normalise each row of (B, M) registration errors to unit sum of squares (paper Sec. III.C).
+
+    A row of zeros (a perfect fit to every model) stays zero.
+    """
+    norm = torch.linalg.vector_norm(errors, dim=1, keepdim=True)
+    return errors / torch.where(norm > 0, norm, torch.ones_like(norm))
+
+
+def yaw_init(centroids: torch.Tensor, num: int, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Initial transforms: ``num`` rotations about the vertical (z) through each test centroid.
+
+    Args:
+        centroids: (B, 3) xyz centroids of the test clouds, mm.
+        num: number of yaw hypotheses, evenly spaced over 360 degrees (the first is 0).
+        dim: point dimension D >= 3 (coordinates past the third are left untouched).
+
+    Returns:
+        rotation (B, num, D, D) and translation (B, num, D) with p -> R p + t
+        rotating each cloud in place about its own vertical axis.
+    """
+    if centroids.ndim != 2 or centroids.shape[1] != 3:
+        raise ValueError(f"centroids: expected shape (B, 3), got {tuple(centroids.shape)}")
+    if num < 1:
+        raise ValueError(f"num: expected >= 1 hypotheses, got {num}")
+    B = centroids.shape[0]
+    ang = torch.arange(num, dtype=centroids.dtype, device=centroids.device) * (2 * math.pi / num)
+    c, s = torch.cos(ang), torch.sin(ang)
+    R = torch.eye(dim, dtype=centroids.dtype, device=centroids.device).repeat(num, 1, 1)
+    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
+    R = R.unsqueeze(0).expand(B, num, dim, dim)
+    cent = torch.zeros(B, 1, dim, dtype=centroids.dtype, device=centroids.device)
+    cent[:, 0, :3] = centroids
+    t = cent - torch.einsum("bkij,bkj->bki", R, cent.expand(B, num, dim))
+    return R, t
+
+
+class _RegistrationRecognizer(RecognizerBase):
+    """Shared fit/registration logic; subclasses define how readings become points."""
+
+    _point_dim = 3
+
+    # -- points -------------------------------------------------------------------
+    def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
+        raise NotImplementedError
+
+    def _check_params(self):
+        if self.init not in _INITS:
+            raise ValueError(f"init: expected one of {_INITS}, got {self.init!r}")
+        if self.init == "multi" and int(self.n_hypotheses) < 1:
+            raise ValueError(f"n_hypotheses: expected >= 1, got {self.n_hypotheses}")
+        if not float(self.temperature) > 0:
+            raise ValueError(f"temperature: must be > 0, got {self.temperature}")
+
+    def fit(self, explorations, y=None):
+        """Build one reference cloud per object from its training explorations.
+
+        Args:
+            explorations: list of training Exploration (any number per object).
+            y: ignored (object ids come from the explorations).
+        """
+        exps = check_explorations(explorations, "explorations")
+        self._check_params()
+        device, dtype = self._torch()
+        points = self._points(exps, fitting=True)
+        ids = np.array([e.object_id for e in exps])
+        self.classes_ = np.unique(ids)
+        clouds = [torch.cat([p for p, i in zip(points, ids) if i == c]) for c in self.classes_]
+        self.reference_lengths_ = torch.tensor([len(c) for c in clouds], dtype=torch.int64)
+        self.reference_clouds_ = pad_sequence(clouds, batch_first=True).to(device=device, dtype=dtype)
+        return self
+
+    def register(self, test_sets):
+        """Register every test set against every reference model.
+
+        Args:
+            test_sets: list of B Exploration, each with m >= 1 readings.
+
+        Returns:
+            ICPResult with error (B, M) mean squared distance (mm^2 and label units),
+            rotation (B, M, D, D), translation (B, M, D), converged, iterations; for
+            ``init="multi"`` the best hypothesis per (test, model) is kept.
+        """
+        self._check_fitted()
+        tests = check_explorations(test_sets, "test_sets")
+        device, dtype = self._torch()
+        pts = self._points(tests, fitting=False)
+        lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
+        source = pad_sequence(pts, batch_first=True).to(device=device, dtype=dtype)
+        kwargs = dict(
+            transform=self.transform,
+            max_iterations=self.max_iterations,
+            tolerance=self.tolerance,
+            relative_tolerance=self.relative_tolerance,
+        )
+        target, tlen = self.reference_clouds_, self.reference_lengths_.to(device)
+        if self.init == "identity":
+            return batched_icp(source, target, lengths, tlen, **kwargs)
+        B, N, D = source.shape
+        M, K = target.shape[0], int(self.n_hypotheses)
+        mask = (torch.arange(N, device=device)[None, :] < lengths[:, None]).to(dtype)
+        centroids = (source[..., :3] * mask[..., None]).sum(1) / lengths[:, None].to(dtype)
+        R, t = yaw_init(centroids, K, D)  # (B, K, D, D), (B, K, D)
+        R = R.reshape(B * K, 1, D, D).expand(B * K, M, D, D)
+        t = t.reshape(B * K, 1, D).expand(B * K, M, D)
+        src = source.repeat_interleave(K, dim=0)
+        res = batched_icp(src, target, lengths.repeat_interleave(K), tlen, init=(R, t), **kwargs)
+        err = res.error.reshape(B, K, M)
+        best = err.argmin(dim=1)  # (B, M)
+
+        def pick(x):
+            x = x.reshape(B, K, M, *x.shape[2:])
+            idx = best.reshape(B, 1, M, *([1] * (x.ndim - 3))).expand(B, 1, M, *x.shape[3:])
+            return x.gather(1, idx).squeeze(1)
+
+        return type(res)(*(pick(x) for x in res))
+
+    def errors(self, test_sets) -> np.ndarray:
+        """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""
+        return normalize_errors(self.register(test_sets).error.detach().to(torch.float64)).cpu().numpy()
+
+    def decision_function(self, test_sets) -> np.ndarray:
+        """Minus the normalised errors, (B, n_classes): higher is better (scikit-learn convention)."""
+        return -self.errors(test_sets)
+
+    def predict_proba(self, test_sets) -> np.ndarray:
+        """Softmin of the normalised errors with ``temperature``, (B, n_classes).
+
+        The errors of one test set have unit Euclidean norm, so ``temperature``
+        is in those units: 0.05 means a model whose normalised error is 0.05
+        larger is e times less likely.
+        """
+        return super().predict_proba(test_sets)
+
+    # -- persistence ------------------------------------------------------------------
+    def _state(self):
+        return {
+            "reference_clouds": self.reference_clouds_.detach().cpu().numpy(),
+            "reference_lengths": self.reference_lengths_.cpu().numpy(),
+        }
+
+    def _set_state(self, arrays, meta):
+        device, dtype = self._torch()
+        self.reference_clouds_ = torch.as_tensor(arrays["reference_clouds"]).to(device=device, dtype=dtype)
+        self.reference_lengths_ = torch.as_tensor(arrays["reference_lengths"], dtype=torch.int64)
+
+
+class ICPRecognizer(_RegistrationRecognizer):
+    """Kinesthetic-only baseline (Meier et al. 2011): 3D ICP on contact positions.
+
+    Args:
+        transform: ``"se3"`` (rigid, det +1; default), ``"paper"`` (the paper's
+            orthogonal R = V U^T without reflection fix) or ``"translation"``.
+        init: ``"identity"`` (explorations share the world frame) or ``"multi"``
+            (``n_hypotheses`` yaw rotations about the vertical through the test
+            centroid; the best per model is kept).
+        n_hypotheses: number of yaw hypotheses for ``init="multi"``.
+        max_iterations, tolerance, relative_tolerance: ICP stopping rules
+            (see :func:`~iclap_torch.registration.batched_icp`).
+        temperature: softmin temperature of ``predict_proba`` (normalised error units).
+        device, dtype: where and in which precision the registration runs.
+    """
+
+    def __init__(
+        self,
+        transform: str = "se3",
+        init: str = "identity",
+        n_hypotheses: int = 8,
+        max_iterations: int = 50,
+        tolerance: float = 1e-9,
+        relative_tolerance: float = 1e-6,
+        temperature: float = 0.05,
+        device: str = "cpu",
+        dtype: str = "float32",
+    ):
+        self.transform = transform
+        self.init = init
+        self.n_hypotheses = n_hypotheses
+        self.max_iterations = max_iterations
+        self.tolerance = tolerance
+        self.relative_tolerance = relative_tolerance
+        self.temperature = temperature
+        self.device = device
+        self.dtype = dtype
+
+    def _points(self, explorations, fitting):
+        _, dtype = self._torch()
+        return [torch.as_tensor(e.positions, dtype=dtype) for e in explorations]
+
+
+class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
+    """Iterative Closest Labeled Point (Luo et al. 2016): 4D ICP on (x, y, z, w).
+
+    Each reading becomes the point (x, y, z, w) with its pad position in mm and
+    ``w = label_scale * (label + 1)``, the word label of its descriptor in a
+    k-means dictionary fitted on the training readings only (the paper's
+    labels run 1..k).
+
+    Args:
+        descriptor: descriptor name (``"tactile_sift"``, ``"zernike"``, ``"hu"``,
+            ``"raw"``, or a registered one) or a Descriptor instance.
+        descriptor_params: keyword arguments of the descriptor (with a name).
+        k: dictionary size.
+        label_scale: mm per label step on the fourth axis (weights touch
+            appearance against position).
+        soft_labels: None for the paper's hard labels, or a temperature: the
+            label becomes the expectation of (label + 1) under
+            ``Codebook.soft_assign(features, soft_labels)``.
+        n_init, standardize, seed: codebook settings (k-means restarts,
+            per-dimension standardisation, random seed).
+        full_scale: sensor full scale in counts (descriptor normalisation).
+        transform, init, n_hypotheses, max_iterations, tolerance,
+        relative_tolerance, temperature, device, dtype: as for :class:`ICPRecognizer`.
+    """
+
+    _point_dim = 4
+
+    def __init__(
+        self,
+        descriptor="zernike",
+        descriptor_params: dict | None = None,
+        k: int = 50,
+        label_scale: float = 1.0,
+        soft_labels: float | None = None,
+        transform: str = "se3",
+        init: str = "identity",
+        n_hypotheses: int = 8,
+        max_iterations: int = 50,
+        tolerance: float = 1e-9,
+        relative_tolerance: float = 1e-6,
+        temperature: float = 0.05,
+        n_init: int = 4,
+        standardize: bool = True,
+        seed: int = 0,
+        full_scale: int = 4095,
+        device: str = "cpu",
+        dtype: str = "float32",
+    ):
+        self.descriptor = descriptor
+        self.descriptor_params = descriptor_params
+        self.k = k
+        self.label_scale = label_scale
+        self.soft_labels = soft_labels
+        self.transform = transform
+        self.init = init
+        self.n_hypotheses = n_hypotheses
+        self.max_iterations = max_iterations
+        self.tolerance = tolerance
+        self.relative_tolerance = relative_tolerance
+        self.temperature = temperature
+        self.n_init = n_init
+        self.standardize = standardize
+        self.seed = seed
+        self.full_scale = full_scale
+        self.device = device
+        self.dtype = dtype
+
+    def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
+        """(sum T_i,) fourth coordinate of every reading (label units times label_scale)."""
+        if fitting:
+            words = self._fit_words(explorations)
+        if self.soft_labels is not None:
+            if not float(self.soft_labels) > 0:
+                raise ValueError(f"soft_labels: temperature must be > 0, got {self.soft_labels}")
+            feats = self._features(explorations)
+            p = self.codebook_.soft_assign(feats, temperature=float(self.soft_labels))
+            w = p @ torch.arange(1, p.shape[1] + 1, dtype=p.dtype)
+        else:
+            w = (words if fitting else self._words(explorations)).to(torch.float64) + 1.0
+        return float(self.label_scale) * w.to(torch.float64)
+
+    def _points(self, explorations, fitting):
+        _, dtype = self._torch()
+        w = self._label_values(explorations, fitting)
+        out, start = [], 0
+        for e in explorations:
+            n = len(e)
+            p = torch.as_tensor(e.positions, dtype=torch.float64)
+            out.append(torch.cat([p, w[start:start + n, None]], dim=1).to(dtype))
+            start += n
+        return out
+
+    def _state(self):
+        return {**super()._state(), **self._codebook_state()}
+
+    def _set_state(self, arrays, meta):
+        super()._set_state(arrays, meta)
+        self._restore_words(arrays)
