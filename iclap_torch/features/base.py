@@ -1,0 +1,288 @@
+"""Shared preprocessing, the ``Descriptor`` base class and the registry.
+
+A descriptor maps tactile frames in raw counts, (N, rows, cols), to a float
+tensor (N, D). Every descriptor runs the same explicit preprocessing
+(:func:`preprocess`): subtract the idle baseline, clip at 0, divide by the
+full scale, optionally upsample (bicubic by default) and clip the bicubic
+undershoot at 0. Subclasses only implement :meth:`Descriptor.compute` on the
+preprocessed images (N, H, W), batched over N.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+__all__ = [
+    "Descriptor",
+    "preprocess",
+    "describe",
+    "get_descriptor",
+    "register_descriptor",
+    "DESCRIPTORS",
+    "upsampled_shape",
+]
+
+_MODES = ("bicubic", "bilinear", "nearest", "area")
+
+# Frames handled per batched call inside ``describe`` (memory bound only).
+_DESCRIBE_CHUNK = 65536
+
+
+def _as_tensor(value, name: str) -> torch.Tensor:
+    if isinstance(value, torch.Tensor):
+        t = value
+    else:
+        try:
+            arr = np.asarray(value)
+        except Exception as exc:  # pragma: no cover - exotic inputs
+            raise ValueError(f"{name}: cannot be converted to an array ({exc})") from exc
+        if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
+            raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
+        if arr.dtype == np.uint16 or arr.dtype == np.uint32 or arr.dtype == np.uint64:
+            arr = arr.astype(np.float64)
+        t = torch.from_numpy(np.ascontiguousarray(arr))
+    if t.is_complex():
+        raise ValueError(f"{name}: complex values are not tactile counts")
+    return t
+
+
+def _check_counts(t: torch.Tensor, name: str) -> None:
+    if t.numel() == 0:
+        return
+    if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+        raise ValueError(f"{name}: contains NaN or infinite values")
+    mn = t.min()
+    if bool(mn < 0):
+        raise ValueError(f"{name}: counts must be >= 0, found {float(mn)}")
+
+
+def upsampled_shape(rows: int, cols: int, upsample: float = 1) -> tuple[int, int]:
+    """(H, W) of a (rows, cols) frame after upsampling by ``upsample``.
+
+    H = round(rows * upsample), W = round(cols * upsample) (at least 1).
+    """
+    f = float(upsample)
+    if not math.isfinite(f) or f <= 0:
+        raise ValueError(f"upsample: expected a positive factor, got {upsample!r}")
+    return max(1, int(round(rows * f))), max(1, int(round(cols * f)))
+
+
+def preprocess(
+    frames,
+    baseline=None,
+    full_scale: float = 4095,
+    upsample: float = 1,
+    mode: str = "bicubic",
+    dtype: torch.dtype = torch.float32,
+) -> torch.Tensor:
+    """Baseline-subtract, clip, scale and optionally upsample tactile frames.
+
+    Args:
+        frames: (N, rows, cols) tactile images in counts (numpy or torch,
+            any real dtype), >= 0 and finite.
+        baseline: None, (rows, cols) or (N, rows, cols) idle-load counts,
+            subtracted from every frame (resp. frame-wise).
+        full_scale: counts that map to 1.0 (4095 for the 12-bit WTS), > 0.
+        upsample: integer or float factor > 0; the output is
+            (N, round(rows * upsample), round(cols * upsample)). 1 = none.
+        mode: ``torch.nn.functional.interpolate`` mode: "bicubic" (default),
+            "bilinear", "nearest" or "area" (align_corners=False).
+        dtype: floating dtype of the result (float32 default).
+
+    Returns:
+        (N, H, W) tensor: max(frames - baseline, 0) / full_scale, upsampled,
+        with bicubic undershoot clipped at 0 (values are in [0, 1] for frames
+        <= full_scale, up to a small bicubic overshoot above 1).
+    """
+    f = _as_tensor(frames, "frames")
+    if f.ndim != 3:
+        raise ValueError(f"frames: expected shape (N, rows, cols), got {tuple(f.shape)}")
+    _check_counts(f, "frames")
+    if not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
+        raise ValueError(f"dtype: expected a floating torch dtype, got {dtype!r}")
+    try:
+        fs = float(full_scale)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"full_scale: expected a positive number of counts, got {full_scale!r}") from exc
+    if not math.isfinite(fs) or fs <= 0:
+        raise ValueError(f"full_scale: expected a positive number of counts, got {full_scale!r}")
+    if mode not in _MODES:
+        raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
+    n, rows, cols = f.shape
+    H, W = upsampled_shape(rows, cols, upsample)
+    x = f.to(dtype)
+    if baseline is not None:
+        b = _as_tensor(baseline, "baseline")
+        if b.ndim == 2:
+            if tuple(b.shape) != (rows, cols):
+                raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+        elif b.ndim == 3:
+            if tuple(b.shape) != (n, rows, cols):
+                raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+        else:
+            raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+        _check_counts(b, "baseline")
+        x = x - b.to(device=x.device, dtype=dtype)
+    x = torch.clamp(x, min=0.0) / fs
+    if (H, W) != (rows, cols) and n > 0:
+        kw = {} if mode in ("nearest", "area") else {"align_corners": False}
+        x = torch.nn.functional.interpolate(x[:, None], size=(H, W), mode=mode, **kw)[:, 0]
+        x = torch.clamp(x, min=0.0)
+    elif (H, W) != (rows, cols):
+        x = x.new_zeros((0, H, W))
+    return x
+
+
+class Descriptor(nn.Module):
+    """Base class: frames in counts (N, rows, cols) -> descriptors (N, D).
+
+    Subclasses set ``name`` and implement :meth:`compute` (preprocessed images
+    (N, H, W) in ``compute_dtype`` -> (N, D)) and :meth:`output_dim`. A learned
+    descriptor can hold an ``nn.Module`` encoder as an attribute and call it in
+    ``compute``; gradients flow through :func:`preprocess`.
+
+    Args:
+        upsample: upsampling factor of the shared preprocessing.
+        mode: interpolation mode of the upsampling.
+        dtype: dtype of the returned descriptors (float32 default).
+    """
+
+    #: registry name, e.g. "zernike"
+    name: str = "descriptor"
+    #: dtype the images are preprocessed into before ``compute``
+    compute_dtype: torch.dtype = torch.float32
+    #: (rows, cols) used by the ``dim`` property (the WTS 0614-34A pad)
+    default_shape: tuple[int, int] = (14, 6)
+
+    def __init__(self, upsample: float = 1, mode: str = "bicubic", dtype: torch.dtype = torch.float32) -> None:
+        super().__init__()
+        upsampled_shape(1, 1, upsample)  # validates the factor
+        if mode not in _MODES:
+            raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
+        if not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
+            raise ValueError(f"dtype: expected a floating torch dtype, got {dtype!r}")
+        self.upsample = upsample
+        self.mode = mode
+        self.dtype = dtype
+
+    # -- to implement -------------------------------------------------------
+    def compute(self, images: torch.Tensor) -> torch.Tensor:
+        """Descriptors of preprocessed images: (N, H, W) -> (N, D)."""
+        raise NotImplementedError
+
+    def output_dim(self, rows: int, cols: int) -> int:
+        """D for frames of shape (rows, cols) (before upsampling)."""
+        raise NotImplementedError
+
+    # -- shared -------------------------------------------------------------
+    @property
+    def dim(self) -> int:
+        """D for the default 14 x 6 pad (see :meth:`output_dim`)."""
+        return int(self.output_dim(*self.default_shape))
+
+    def preprocess(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+        """This descriptor's preprocessing: (N, rows, cols) counts -> (N, H, W)."""
+        return preprocess(frames, baseline, full_scale, upsample=self.upsample, mode=self.mode, dtype=self.compute_dtype)
+
+    def forward(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+        """Descriptors of tactile frames.
+
+        Args:
+            frames: (N, rows, cols) counts (numpy or torch).
+            baseline: None, (rows, cols) or (N, rows, cols) idle counts.
+            full_scale: counts mapped to 1.0.
+
+        Returns:
+            (N, D) tensor in ``self.dtype``.
+        """
+        images = self.preprocess(frames, baseline, full_scale)
+        n = images.shape[0]
+        if n == 0:
+            rows, cols = _as_tensor(frames, "frames").shape[1:]
+            return torch.zeros((0, self.output_dim(rows, cols)), dtype=self.dtype)
+        out = self.compute(images)
+        return out.to(self.dtype)
+
+    def extra_repr(self) -> str:
+        return f"upsample={self.upsample}, mode={self.mode!r}"
+
+
+DESCRIPTORS: dict[str, type] = {}
+
+
+def register_descriptor(name: str, cls: type) -> type:
+    """Register a Descriptor subclass under ``name`` (for :func:`get_descriptor`).
+
+    Re-registering a name replaces the entry. Returns ``cls``.
+    """
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"name: expected a non-empty string, got {name!r}")
+    if not (isinstance(cls, type) and issubclass(cls, Descriptor)):
+        raise ValueError(f"cls: expected a Descriptor subclass, got {cls!r}")
+    DESCRIPTORS[name] = cls
+    return cls
+
+
+def get_descriptor(name, **params) -> Descriptor:
+    """Build a descriptor by registry name, e.g. ``get_descriptor("zernike", degree=8)``.
+
+    Args:
+        name: "tactile_sift", "zernike", "hu", "raw" (or a registered name),
+            or an already-built :class:`Descriptor` (returned as is; then
+            ``params`` must be empty).
+        **params: constructor arguments of the descriptor class.
+
+    Returns:
+        the descriptor (an ``nn.Module``).
+    """
+    if isinstance(name, Descriptor):
+        if params:
+            raise ValueError(f"params: cannot apply {sorted(params)} to an already-built descriptor")
+        return name
+    if not isinstance(name, str) or name not in DESCRIPTORS:
+        raise ValueError(f"name: unknown descriptor {name!r}; known: {sorted(DESCRIPTORS)}")
+    return DESCRIPTORS[name](**params)
+
+
+def describe(descriptor, explorations: Sequence, full_scale: float = 4095) -> torch.Tensor:
+    """Descriptors of all readings of several explorations, in order.
+
+    Args:
+        descriptor: a :class:`Descriptor` or a registry name.
+        explorations: list of ``iclap_torch.data.Exploration`` (frames
+            (T_i, rows, cols) counts, each with its own baseline or None).
+        full_scale: counts mapped to 1.0.
+
+    Returns:
+        (sum_i T_i, D) tensor: exploration 0's readings first. One batched
+        descriptor call per chunk of up to 65536 frames.
+    """
+    desc = get_descriptor(descriptor)
+    exps = list(explorations)
+    if not exps:
+        raise ValueError("explorations: expected at least one Exploration")
+    shapes = {tuple(e.frames.shape[1:]) for e in exps}
+    if len(shapes) != 1:
+        raise ValueError(f"explorations: frames have different (rows, cols) shapes {sorted(shapes)}")
+    (rows, cols), = shapes
+    frames = np.concatenate([e.frames for e in exps], axis=0)
+    base = np.concatenate(
+        [
+            np.broadcast_to(
+                e.baseline if e.baseline is not None else np.zeros((rows, cols), np.uint16), (len(e), rows, cols)
+            )
+            for e in exps
+        ],
+        axis=0,
+    )
+    n = frames.shape[0]
+    if n <= _DESCRIBE_CHUNK:
+        return desc(frames, base, full_scale)
+    return torch.cat(
+        [desc(frames[i : i + _DESCRIBE_CHUNK], base[i : i + _DESCRIBE_CHUNK], full_scale) for i in range(0, n, _DESCRIBE_CHUNK)]
+    )

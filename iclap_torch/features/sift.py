@@ -1,0 +1,330 @@
+"""Tactile-SIFT (after Luo et al., IEEE Sensors J. 2015), batched in torch.
+
+What is computed, for each preprocessed (upsampled) image I (H, W):
+
+1. Gradients by central differences with replicated borders,
+   gx = (I[y, x+1] - I[y, x-1]) / 2, gy = (I[y+1, x] - I[y-1, x]) / 2;
+   magnitude m = |(gx, gy)|, orientation theta = atan2(gy, gx) in [0, 2 pi)
+   (x = column, y = row).
+2. Optional ``rotate_to_dominant``: the dominant orientation of the whole
+   image (a ``dominant_bins``-bin, magnitude-weighted, linearly soft-binned
+   orientation histogram, circularly smoothed 6 times with [1, 1, 1] / 3,
+   peak refined by a parabola, as in SIFT keypoint orientation assignment)
+   is subtracted from every theta. Only orientations are rotated; the
+   sub-patch layout stays aligned with the pad.
+3. Sub-patches: a (n_rows, n_cols) grid of overlapping patches (default
+   3 x 1 along the long axis of the pad). Along an axis of length L pixels
+   with n patches and fractional ``overlap`` o, each patch has size
+   S = L / (n - (n - 1) o) and the patch centres are spaced S (1 - o) apart,
+   so the patches together span L. The grid is centred on the intensity
+   centroid of the image (the "keypoint"), which makes the descriptor
+   invariant to translations of the contact within the pad.
+4. Each pixel contributes m * g_p(y, x) to patch p, with g_p a Gaussian
+   window of standard deviation ``window_sigma`` * S along each axis about the
+   patch centre (SIFT's "sigma = half the window width" for the default
+   0.5), truncated to the patch. Its orientation is linearly interpolated
+   between the two nearest of ``bins`` orientation bins (bin j centred at
+   2 pi j / bins). This soft orientation binning is SIFT's; SIFT's bilinear
+   spatial interpolation between neighbouring cells is replaced by the
+   overlapping Gaussian-weighted patches, which play the same role (a
+   pixel near a cell border counts in both cells).
+5. The P * bins histograms are concatenated (patch-major: patch 0 bins
+   0..bins-1, then patch 1, ...), L2-normalised, clipped at ``clip`` (0.2)
+   and L2-normalised again, as in SIFT. An all-zero image gives zeros.
+
+Defaults: 8 bins over 3 sub-patches (Luo et al.'s best trade-off; D = 24),
+overlap 0.5, upsampling x4 by bicubic interpolation (14 x 6 taxels ->
+56 x 24 px: gradients of the raw 14 x 6 image are too coarse for smooth
+orientation histograms).
+
+:func:`tactile_sift_reference` is a naive per-image version (OpenCV
+gradients, numpy histograms) used by the tests and the benchmark.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from .base import Descriptor, register_descriptor
+
+__all__ = ["TactileSIFT", "tactile_sift", "tactile_sift_reference", "resolve_layout"]
+
+_SMOOTH_PASSES = 6
+_EPS = 1e-12
+
+
+def resolve_layout(layout, n_patches: int, rows: int, cols: int) -> tuple[int, int]:
+    """(n_rows, n_cols) of the sub-patch grid: ``layout`` or n_patches along the long axis."""
+    if layout is not None:
+        return int(layout[0]), int(layout[1])
+    return (n_patches, 1) if rows >= cols else (1, n_patches)
+
+
+def _axis_windows(center: torch.Tensor, n: int, length: int, overlap: float, sigma: float) -> torch.Tensor:
+    """(N, n, length) truncated Gaussian window weights along one axis."""
+    size = length / (n - (n - 1) * overlap)
+    stride = size * (1.0 - overlap)
+    pos = torch.arange(length, dtype=center.dtype, device=center.device)
+    offs = (torch.arange(n, dtype=center.dtype, device=center.device) - (n - 1) / 2.0) * stride
+    d = pos[None, None, :] - (center[:, None, None] + offs[None, :, None])
+    g = torch.exp(-0.5 * (d / (sigma * size)) ** 2)
+    return torch.where(d.abs() <= size / 2.0, g, torch.zeros_like(g))
+
+
+def _dominant(theta: torch.Tensor, mag: torch.Tensor, nbins: int) -> torch.Tensor:
+    """(N,) dominant orientation in radians from (N, HW) orientations / magnitudes."""
+    N = theta.shape[0]
+    t = theta / (2 * math.pi) * nbins
+    b0 = torch.floor(t)
+    f = t - b0
+    b0 = b0.long() % nbins
+    b1 = (b0 + 1) % nbins
+    h = torch.zeros(N, nbins, dtype=theta.dtype, device=theta.device)
+    h.scatter_add_(1, b0, mag * (1 - f))
+    h.scatter_add_(1, b1, mag * f)
+    for _ in range(_SMOOTH_PASSES):
+        h = (torch.roll(h, 1, dims=1) + h + torch.roll(h, -1, dims=1)) / 3.0
+    k = torch.argmax(h, dim=1)
+    ar = torch.arange(N, device=theta.device)
+    hl, hc, hr = h[ar, (k - 1) % nbins], h[ar, k], h[ar, (k + 1) % nbins]
+    den = hl - 2 * hc + hr
+    delta = torch.where(den.abs() > _EPS, 0.5 * (hl - hr) / torch.where(den.abs() > _EPS, den, torch.ones_like(den)), torch.zeros_like(den))
+    return (k.to(theta.dtype) + delta) * (2 * math.pi / nbins)
+
+
+def tactile_sift(
+    images: torch.Tensor,
+    bins: int = 8,
+    layout: tuple[int, int] = (3, 1),
+    overlap: float = 0.5,
+    window_sigma: float = 0.5,
+    rotate_to_dominant: bool = False,
+    clip: float = 0.2,
+    dominant_bins: int = 36,
+) -> torch.Tensor:
+    """Tactile-SIFT descriptors of preprocessed images (see the module docstring).
+
+    Args:
+        images: (N, H, W) float intensities.
+        bins: orientation bins per patch.
+        layout: (n_rows, n_cols) sub-patch grid.
+        overlap: fraction in [0, 1) by which neighbouring patches overlap.
+        window_sigma: Gaussian window std as a fraction of the patch size.
+        rotate_to_dominant: measure orientations relative to the image's
+            dominant gradient orientation.
+        clip: SIFT clipping threshold after the first normalisation.
+        dominant_bins: bins of the dominant-orientation histogram.
+
+    Returns:
+        (N, n_rows * n_cols * bins) descriptors, unit L2 norm (zeros for an
+        all-zero image), in the dtype of ``images``.
+    """
+    N, H, W = images.shape
+    nr, nc = layout
+    dt = images.dtype
+    p = F.pad(images[:, None], (1, 1, 1, 1), mode="replicate")[:, 0]
+    gx = 0.5 * (p[:, 1:-1, 2:] - p[:, 1:-1, :-2])
+    gy = 0.5 * (p[:, 2:, 1:-1] - p[:, :-2, 1:-1])
+    mag = torch.sqrt(gx * gx + gy * gy).reshape(N, H * W)
+    theta = torch.remainder(torch.atan2(gy, gx), 2 * math.pi).reshape(N, H * W)
+    if rotate_to_dominant:
+        theta = torch.remainder(theta - _dominant(theta, mag, dominant_bins)[:, None], 2 * math.pi)
+    # centroid (the keypoint)
+    m00 = images.sum(dim=(1, 2))
+    safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
+    ys = torch.arange(H, dtype=dt, device=images.device)
+    xs = torch.arange(W, dtype=dt, device=images.device)
+    cy = torch.where(m00 > 0, (images.sum(dim=2) @ ys) / safe, torch.full_like(m00, (H - 1) / 2.0))
+    cx = torch.where(m00 > 0, (images.sum(dim=1) @ xs) / safe, torch.full_like(m00, (W - 1) / 2.0))
+    wy = _axis_windows(cy, nr, H, overlap, window_sigma)  # (N, nr, H)
+    wx = _axis_windows(cx, nc, W, overlap, window_sigma)  # (N, nc, W)
+    win = (wy[:, :, None, :, None] * wx[:, None, :, None, :]).reshape(N, nr * nc, H * W)
+    # soft orientation binning as a sparse (N, HW, bins) matrix
+    t = theta / (2 * math.pi) * bins
+    b0f = torch.floor(t)
+    f = t - b0f
+    b0 = b0f.long() % bins
+    b1 = (b0 + 1) % bins
+    A = torch.zeros(N, H * W, bins, dtype=dt, device=images.device)
+    A.scatter_add_(2, b0[:, :, None], (mag * (1 - f))[:, :, None])
+    A.scatter_add_(2, b1[:, :, None], (mag * f)[:, :, None])
+    hist = torch.bmm(win, A).reshape(N, nr * nc * bins)
+    norm = hist.norm(dim=1, keepdim=True)
+    v = hist / torch.clamp(norm, min=_EPS)
+    v = torch.clamp(v, max=clip)
+    norm2 = v.norm(dim=1, keepdim=True)
+    return v / torch.clamp(norm2, min=_EPS)
+
+
+def tactile_sift_reference(
+    image: np.ndarray,
+    bins: int = 8,
+    layout: tuple[int, int] = (3, 1),
+    overlap: float = 0.5,
+    window_sigma: float = 0.5,
+    rotate_to_dominant: bool = False,
+    clip: float = 0.2,
+    dominant_bins: int = 36,
+) -> np.ndarray:
+    """Naive single-image Tactile-SIFT: OpenCV gradients, numpy loops/histograms.
+
+    Args:
+        image: (H, W) float preprocessed image.
+        (others): as :func:`tactile_sift`.
+
+    Returns:
+        (n_rows * n_cols * bins,) float64 descriptor.
+    """
+    import cv2
+
+    img = np.asarray(image, dtype=np.float64)
+    H, W = img.shape
+    k = np.array([[-0.5, 0.0, 0.5]])
+    gx = cv2.filter2D(img, cv2.CV_64F, k, borderType=cv2.BORDER_REPLICATE)
+    gy = cv2.filter2D(img, cv2.CV_64F, k.T, borderType=cv2.BORDER_REPLICATE)
+    mag = np.hypot(gx, gy).ravel()
+    theta = np.mod(np.arctan2(gy, gx), 2 * np.pi).ravel()
+    if rotate_to_dominant:
+        t = theta / (2 * np.pi) * dominant_bins
+        b0 = np.floor(t)
+        f = t - b0
+        b0 = b0.astype(int) % dominant_bins
+        h = np.bincount(b0, mag * (1 - f), dominant_bins) + np.bincount((b0 + 1) % dominant_bins, mag * f, dominant_bins)
+        for _ in range(_SMOOTH_PASSES):
+            h = (np.roll(h, 1) + h + np.roll(h, -1)) / 3.0
+        kk = int(np.argmax(h))
+        hl, hc, hr = h[(kk - 1) % dominant_bins], h[kk], h[(kk + 1) % dominant_bins]
+        den = hl - 2 * hc + hr
+        delta = 0.5 * (hl - hr) / den if abs(den) > _EPS else 0.0
+        theta = np.mod(theta - (kk + delta) * 2 * np.pi / dominant_bins, 2 * np.pi)
+    m00 = img.sum()
+    cy = (img.sum(axis=1) @ np.arange(H)) / m00 if m00 > 0 else (H - 1) / 2.0
+    cx = (img.sum(axis=0) @ np.arange(W)) / m00 if m00 > 0 else (W - 1) / 2.0
+    nr, nc = layout
+    t = theta / (2 * np.pi) * bins
+    b0 = np.floor(t)
+    f = t - b0
+    b0 = b0.astype(int) % bins
+    b1 = (b0 + 1) % bins
+    yy, xx = np.mgrid[:H, :W]
+    yy, xx = yy.ravel(), xx.ravel()
+    sy, sx = H / (nr - (nr - 1) * overlap), W / (nc - (nc - 1) * overlap)
+    out = []
+    for i in range(nr):
+        for j in range(nc):
+            py = cy + (i - (nr - 1) / 2.0) * sy * (1 - overlap)
+            px = cx + (j - (nc - 1) / 2.0) * sx * (1 - overlap)
+            dy, dx = yy - py, xx - px
+            g = np.exp(-0.5 * (dy / (window_sigma * sy)) ** 2 - 0.5 * (dx / (window_sigma * sx)) ** 2)
+            g[(np.abs(dy) > sy / 2) | (np.abs(dx) > sx / 2)] = 0.0
+            wm = g * mag
+            out.append(np.bincount(b0, wm * (1 - f), bins) + np.bincount(b1, wm * f, bins))
+    v = np.concatenate(out)
+    n = np.linalg.norm(v)
+    if n <= _EPS:
+        return np.zeros_like(v)
+    v = np.minimum(v / n, clip)
+    return v / max(np.linalg.norm(v), _EPS)
+
+
+class TactileSIFT(Descriptor):
+    """Tactile-SIFT descriptor (D = n_patches * bins = 24 by default).
+
+    See the module docstring of ``iclap_torch.features.sift`` for exactly
+    what is computed.
+
+    Args:
+        bins: orientation bins per sub-patch (default 8).
+        n_patches: number of sub-patches along the long axis of the pad when
+            ``layout`` is None (default 3).
+        layout: explicit (n_rows, n_cols) sub-patch grid, or None.
+        overlap: fractional overlap of neighbouring patches, in [0, 1) (0.5).
+        window_sigma: Gaussian window std / patch size (0.5).
+        rotate_to_dominant: orientations relative to the dominant gradient
+            orientation of the whole image (default False).
+        clip: SIFT clipping threshold (0.2).
+        dominant_bins: bins of the dominant-orientation histogram (36).
+        upsample: preprocessing upsampling factor (default 4, 14 x 6 -> 56 x 24).
+        mode, dtype: see :class:`Descriptor`.
+        chunk: images per internal batched step (memory bound; default 2048).
+    """
+
+    name = "tactile_sift"
+    compute_dtype = torch.float32
+
+    def __init__(
+        self,
+        bins: int = 8,
+        n_patches: int = 3,
+        layout: tuple[int, int] | None = None,
+        overlap: float = 0.5,
+        window_sigma: float = 0.5,
+        rotate_to_dominant: bool = False,
+        clip: float = 0.2,
+        dominant_bins: int = 36,
+        upsample: float = 4,
+        mode: str = "bicubic",
+        dtype=torch.float32,
+        chunk: int = 2048,
+    ) -> None:
+        super().__init__(upsample=upsample, mode=mode, dtype=dtype)
+        for nm, v, lo in (("bins", bins, 1), ("n_patches", n_patches, 1), ("dominant_bins", dominant_bins, 3), ("chunk", chunk, 1)):
+            if isinstance(v, bool) or not isinstance(v, int) or v < lo:
+                raise ValueError(f"{nm}: expected an integer >= {lo}, got {v!r}")
+        if layout is not None:
+            if len(tuple(layout)) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in layout):
+                raise ValueError(f"layout: expected (n_rows, n_cols) positive integers or None, got {layout!r}")
+            layout = (int(layout[0]), int(layout[1]))
+        if not (0.0 <= float(overlap) < 1.0):
+            raise ValueError(f"overlap: expected a fraction in [0, 1), got {overlap!r}")
+        if not (float(window_sigma) > 0 and math.isfinite(float(window_sigma))):
+            raise ValueError(f"window_sigma: expected a positive number, got {window_sigma!r}")
+        if not (float(clip) > 0):
+            raise ValueError(f"clip: expected a positive threshold, got {clip!r}")
+        if not isinstance(rotate_to_dominant, bool):
+            raise ValueError(f"rotate_to_dominant: expected True or False, got {rotate_to_dominant!r}")
+        self.bins = bins
+        self.n_patches = n_patches
+        self.layout = layout
+        self.overlap = float(overlap)
+        self.window_sigma = float(window_sigma)
+        self.rotate_to_dominant = rotate_to_dominant
+        self.clip = float(clip)
+        self.dominant_bins = dominant_bins
+        self.chunk = chunk
+
+    def params(self, H: int, W: int) -> dict:
+        """Keyword arguments of :func:`tactile_sift` for an H x W image."""
+        return dict(
+            bins=self.bins,
+            layout=resolve_layout(self.layout, self.n_patches, H, W),
+            overlap=self.overlap,
+            window_sigma=self.window_sigma,
+            rotate_to_dominant=self.rotate_to_dominant,
+            clip=self.clip,
+            dominant_bins=self.dominant_bins,
+        )
+
+    def compute(self, images: torch.Tensor) -> torch.Tensor:
+        H, W = images.shape[-2:]
+        kw = self.params(H, W)
+        if images.shape[0] <= self.chunk:
+            return tactile_sift(images, **kw)
+        return torch.cat([tactile_sift(images[i : i + self.chunk], **kw) for i in range(0, images.shape[0], self.chunk)])
+
+    def output_dim(self, rows: int, cols: int) -> int:
+        nr, nc = resolve_layout(self.layout, self.n_patches, rows, cols)
+        return nr * nc * self.bins
+
+    def extra_repr(self) -> str:
+        return (
+            f"bins={self.bins}, n_patches={self.n_patches}, layout={self.layout}, overlap={self.overlap}, "
+            f"rotate_to_dominant={self.rotate_to_dominant}, " + super().extra_repr()
+        )
+
+
+register_descriptor("tactile_sift", TactileSIFT)

@@ -1,0 +1,161 @@
+"""Zernike moment magnitudes |Z_nl|, batched; equal to mahotas' definition.
+
+For an image I (N, H, W) with intensity centroid (cy, cx) and a disc of
+radius r pixels around it, pixel (y, x) has rho = |(x - cx, y - cy)| / r and
+angle theta = atan2(y - cy, x - cx) (x = column, y = row). With weights
+w = I / sum(I over the pixels with rho <= 1 and I > 0),
+
+    Z_nl = (n + 1) / pi * sum_{rho <= 1} w * R_nl(rho) * exp(-i l theta),
+    R_nl(rho) = sum_{m=0}^{(n-l)/2} (-1)^m (n-m)! / (m! ((n+l)/2-m)! ((n-l)/2-m)!) rho^(n-2m),
+
+for 0 <= l <= n <= degree, n - l even, in the order of
+``mahotas.features.zernike_moments`` (n ascending, then l ascending). The
+magnitudes are invariant to rotations about the centroid (exactly for 90
+degree rotations and flips, approximately for others, up to resampling) and,
+because the disc follows the centroid, to translations; they are invariant
+to the intensity scale through the normalisation of w.
+
+Implementation: R_nl(rho) e^{i l theta} is a polynomial of degree n in the
+normalised offsets (X, Y) = (x - cx, y - cy) / r, so every Z_nl is a fixed
+linear combination of the masked, normalised central moments
+sum w X^a Y^b (a + b <= degree), which are separable sums over rows and
+columns: no per-pixel trigonometry and no (N, H*W, K) intermediates.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+
+import numpy as np
+import torch
+
+from .base import Descriptor, register_descriptor
+
+__all__ = ["ZernikeMoments", "zernike_moments", "zernike_indices"]
+
+
+def zernike_indices(degree: int) -> list[tuple[int, int]]:
+    """(n, l) pairs with 0 <= l <= n <= degree and n - l even, in output order."""
+    return [(n, l) for n in range(degree + 1) for l in range(n + 1) if (n - l) % 2 == 0]
+
+
+def zernike_moments(images: torch.Tensor, radius: float, degree: int = 8, centroid: torch.Tensor | None = None) -> torch.Tensor:
+    """|Z_nl| of a batch of images (see the module docstring).
+
+    Args:
+        images: (N, H, W) float intensities >= 0.
+        radius: disc radius in pixels, > 0.
+        degree: largest n, >= 0.
+        centroid: (N, 2) disc centres as (row, col) pixels; default the
+            intensity centroid of each image.
+
+    Returns:
+        (N, len(zernike_indices(degree))) magnitudes, in the dtype of
+        ``images``; all zeros for an image with no intensity inside its disc.
+    """
+    N, H, W = images.shape
+    dt = images.dtype
+    dev = images.device
+    y = torch.arange(H, dtype=dt, device=dev)
+    x = torch.arange(W, dtype=dt, device=dev)
+    if centroid is None:
+        m00 = images.sum(dim=(1, 2))
+        safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
+        cy = (images.sum(dim=2) @ y) / safe
+        cx = (images.sum(dim=1) @ x) / safe
+    else:
+        cy, cx = centroid[:, 0].to(dt), centroid[:, 1].to(dt)
+    Yn = (y[None, :] - cy[:, None]) / radius  # (N, H)
+    Xn = (x[None, :] - cx[:, None]) / radius  # (N, W)
+    inside = (torch.sqrt(Yn[:, :, None] ** 2 + Xn[:, None, :] ** 2) <= 1.0) & (images > 0)  # as mahotas
+    w = torch.where(inside, images, torch.zeros_like(images))
+    total = w.sum(dim=(1, 2))
+    w = w / torch.where(total > 0, total, torch.ones_like(total))[:, None, None]
+    # mu[n, a, b] = sum w X^a Y^b (separable power tables, a + b <= degree)
+    px = torch.stack([Xn**a for a in range(degree + 1)], dim=1)  # (N, A, W)
+    py = torch.stack([Yn**b for b in range(degree + 1)], dim=1)  # (N, B, H)
+    mu = torch.einsum("nbh,nhw,naw->nab", py, w, px)
+    re_c, im_c = _polynomial_table(degree)
+    re = torch.einsum("kab,nab->nk", torch.as_tensor(re_c, dtype=dt, device=dev), mu)
+    im = torch.einsum("kab,nab->nk", torch.as_tensor(im_c, dtype=dt, device=dev), mu)
+    scale = torch.as_tensor([(n + 1) / math.pi for n, _ in zernike_indices(degree)], dtype=dt, device=dev)
+    return scale * torch.sqrt(re * re + im * im)
+
+
+@functools.lru_cache(maxsize=16)
+def _polynomial_table(degree: int) -> tuple[np.ndarray, np.ndarray]:
+    """Real and imaginary coefficients T[k, a, b] of R_nl(rho) e^{i l theta} in X^a Y^b.
+
+    R_nl(rho) e^{i l theta} = sum_m c_m z^l |z|^(n - l - 2m) with z = X + iY,
+    and |z|^2 = X^2 + Y^2, so each (n, l) is a polynomial of degree n in (X, Y).
+    """
+    K = len(zernike_indices(degree))
+    T = np.zeros((K, degree + 1, degree + 1), np.complex128)
+    for k, (n, l) in enumerate(zernike_indices(degree)):
+        zl = np.zeros((degree + 1, degree + 1), np.complex128)  # (X + iY)^l
+        for a in range(l + 1):
+            zl[a, l - a] = math.comb(l, a) * (1j) ** (l - a)
+        for m in range((n - l) // 2 + 1):
+            coef = (-1) ** m * math.factorial(n - m) / (
+                math.factorial(m) * math.factorial((n + l) // 2 - m) * math.factorial((n - l) // 2 - m)
+            )
+            j = (n - l) // 2 - m  # power of (X^2 + Y^2)
+            for t in range(j + 1):
+                c = coef * math.comb(j, t)
+                for a in range(l + 1):
+                    if zl[a, l - a] != 0:
+                        T[k, a + 2 * t, l - a + 2 * (j - t)] += c * zl[a, l - a]
+    return T.real.copy(), T.imag.copy()
+
+
+class ZernikeMoments(Descriptor):
+    """Zernike moment magnitudes |Z_nl|, n <= degree (D = 25 for degree 8).
+
+    Centred on the intensity centroid of the preprocessed image, over a disc
+    of ``radius`` pixels of the upsampled image. Equal to
+    ``mahotas.features.zernike_moments(img, radius, degree, cm=centroid)``.
+
+    Args:
+        degree: largest order n (default 8).
+        radius: disc radius in upsampled pixels; None (default) = half the
+            longer side of the upsampled pad, max(H, W) / 2 (14 px for the
+            14 x 6 pad at upsample 2), so a contact at the pad centre fits.
+        upsample: preprocessing upsampling factor (default 2: 28 x 12 px,
+            smoother polar sampling than the raw 14 x 6 taxels).
+        mode, dtype: see :class:`Descriptor`.
+    """
+
+    name = "zernike"
+    compute_dtype = torch.float64
+
+    def __init__(self, degree: int = 8, radius: float | None = None, upsample: float = 2, mode: str = "bicubic", dtype=torch.float32) -> None:
+        super().__init__(upsample=upsample, mode=mode, dtype=dtype)
+        if isinstance(degree, bool) or not isinstance(degree, int) or degree < 0:
+            raise ValueError(f"degree: expected an integer >= 0, got {degree!r}")
+        if radius is not None:
+            try:
+                r = float(radius)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"radius: expected a positive number of pixels or None, got {radius!r}") from exc
+            if not math.isfinite(r) or r <= 0:
+                raise ValueError(f"radius: expected a positive number of pixels or None, got {radius!r}")
+        self.degree = degree
+        self.radius = radius
+
+    def radius_for(self, H: int, W: int) -> float:
+        """Disc radius in pixels for an upsampled image of H x W pixels."""
+        return float(self.radius) if self.radius is not None else max(H, W) / 2.0
+
+    def compute(self, images: torch.Tensor) -> torch.Tensor:
+        H, W = images.shape[-2:]
+        return zernike_moments(images.to(torch.float64), self.radius_for(H, W), self.degree)
+
+    def output_dim(self, rows: int, cols: int) -> int:
+        return len(zernike_indices(self.degree))
+
+    def extra_repr(self) -> str:
+        return f"degree={self.degree}, radius={self.radius}, " + super().extra_repr()
+
+
+register_descriptor("zernike", ZernikeMoments)
