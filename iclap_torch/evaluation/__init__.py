@@ -1,1 +1,54 @@
-"""evaluation"""
+"""The paper's evaluation: leave-one-out protocol, results, Table I, figures, TensorBoard.
+
+* :func:`leave_one_out` runs the protocol and returns an :class:`EvaluationResult`.
+* Method names follow :mod:`~iclap_torch.evaluation.naming`: ``"bow/<descriptor>"``,
+  ``"icp"``, ``"iclap/<descriptor>"``.
+* :mod:`~iclap_torch.evaluation.plots` draws Figs. 6-8 and confusion matrices;
+  :mod:`~iclap_torch.evaluation.tensorboard` writes TensorBoard runs.
+"""
+
+from .naming import DESCRIPTOR_TITLES, descriptor_title, method_name, parse_method_name, tag_safe
+from .plots import method_label, plot_confusion, plot_rates, save_figure
+from .protocol import SAMPLINGS, draw_rng, draw_test_sets, leave_one_out
+from .result import (
+    EvaluationResult,
+    format_rates_markdown,
+    format_table1_markdown,
+    write_rates_csv,
+    write_table1_csv,
+)
+from .tensorboard import flatten_hparams, hparam_metrics, metric_keys, write_tensorboard
+
+#: The paper's Table I: {descriptor: (BoW %, iCLAP %, improvement points)}.
+PAPER_TABLE1 = {
+    "tactile_sift": (78.32, 80.28, 14.76),
+    "zernike": (73.40, 85.36, 18.00),
+    "hu": (46.40, None, None),
+    "raw": (26.60, None, None),
+}
+
+__all__ = [
+    "leave_one_out",
+    "draw_test_sets",
+    "draw_rng",
+    "SAMPLINGS",
+    "EvaluationResult",
+    "format_table1_markdown",
+    "format_rates_markdown",
+    "write_table1_csv",
+    "write_rates_csv",
+    "plot_rates",
+    "plot_confusion",
+    "save_figure",
+    "method_label",
+    "write_tensorboard",
+    "flatten_hparams",
+    "hparam_metrics",
+    "metric_keys",
+    "method_name",
+    "parse_method_name",
+    "descriptor_title",
+    "tag_safe",
+    "DESCRIPTOR_TITLES",
+    "PAPER_TABLE1",
+]

@@ -1,0 +1,163 @@
+"""Figures of an evaluation: rates against touches (Figs. 6-8) and confusion matrices.
+
+The functions draw on a given matplotlib ``Axes`` or create a stand-alone
+``Figure`` (Agg canvas, no pyplot state, safe in worker processes), and
+return the Figure.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .naming import DESCRIPTOR_TITLES, FAMILY_TITLES, parse_method_name
+from .result import EvaluationResult
+
+__all__ = ["plot_rates", "plot_confusion", "save_figure", "method_label", "new_figure"]
+
+_FAMILY_STYLE = {"icp": ("tab:green", "s"), "bow": ("tab:blue", "o"), "iclap": ("tab:red", "^")}
+_DESC_COLOR = {"tactile_sift": "tab:blue", "zernike": "tab:orange", "hu": "tab:green", "raw": "tab:purple"}
+
+
+def new_figure(figsize=(6.4, 4.2)):
+    """A matplotlib Figure with an Agg canvas and one Axes: (fig, ax)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig, fig.add_subplot(1, 1, 1)
+
+
+def method_label(method: str) -> str:
+    """Legend label: ``"iclap/zernike" -> "iCLAP (Zernike moment)"``, ``"icp" -> "ICP"``."""
+    family, desc = parse_method_name(method)
+    label = FAMILY_TITLES.get(family, family)
+    if desc is not None:
+        label += f" ({DESCRIPTOR_TITLES.get(desc, desc)})"
+    rest = method.split("/")[2:]
+    if rest:
+        label += " " + "/".join(rest)
+    return label
+
+
+def _style(method: str, methods: list[str]):
+    family, desc = parse_method_name(method)
+    families = {parse_method_name(m)[0] for m in methods}
+    if len(families) == 1 and desc is not None:  # e.g. Fig. 6: BoW with four descriptors
+        return _DESC_COLOR.get(desc), "o"
+    return _FAMILY_STYLE.get(family, (None, "o"))
+
+
+def plot_rates(result, methods: list[str] | None = None, *, ax=None, spread: str | None = "std",
+               title: str | None = None, percent: bool = True, labels: dict[str, str] | None = None):
+    """Recognition rate against the number of touches, one line per method.
+
+    Args:
+        result: an :class:`EvaluationResult`, or {method: {m: rate}} rates (no spread).
+        methods: methods to draw (default: all, in run order).
+        ax: matplotlib Axes to draw on (default: a new Figure).
+        spread: band over the folds: ``"std"`` (mean ± std of the fold rates),
+            ``"range"`` (lowest to highest fold), or None.
+        title: axes title.
+        percent: y axis in percent (else fractions in [0, 1]).
+        labels: optional {method: legend label}.
+
+    Returns:
+        The matplotlib Figure.
+    """
+    if spread not in (None, "std", "range"):
+        raise ValueError(f"spread: expected 'std', 'range' or None, got {spread!r}")
+    if isinstance(result, EvaluationResult):
+        rates = result.rates()
+        fold_rates = result.fold_rates()
+    elif isinstance(result, dict):
+        rates, fold_rates, spread = result, None, None
+    else:
+        raise ValueError(f"result: expected an EvaluationResult or a rates dict, got {type(result).__name__}")
+    methods = list(rates) if methods is None else list(methods)
+    for m in methods:
+        if m not in rates:
+            raise ValueError(f"methods: {m!r} is not in the result; known: {list(rates)}")
+    if ax is None:
+        fig, ax = new_figure()
+    else:
+        fig = ax.figure
+    scale = 100.0 if percent else 1.0
+    for method in methods:
+        ms = sorted(rates[method])
+        y = np.array([rates[method][m] for m in ms]) * scale
+        color, marker = _style(method, methods)
+        label = (labels or {}).get(method, method_label(method))
+        ax.plot(ms, y, marker=marker, ms=4, color=color, label=label)
+        if spread is not None and fold_rates is not None:
+            fr = [fold_rates[method][m] for m in ms]
+            if spread == "std":
+                lo = np.array([v.mean() - v.std() for v in fr]) * scale
+                hi = np.array([v.mean() + v.std() for v in fr]) * scale
+            else:
+                lo = np.array([v.min() for v in fr]) * scale
+                hi = np.array([v.max() for v in fr]) * scale
+            ax.fill_between(ms, lo, hi, color=ax.lines[-1].get_color(), alpha=0.15, linewidth=0)
+    ax.set_xlabel("number of touches m")
+    ax.set_ylabel("recognition rate (%)" if percent else "recognition rate")
+    ax.set_ylim(0, 100 if percent else 1)
+    all_ms = sorted({m for k in methods for m in rates[k]})
+    if all_ms:
+        ax.set_xlim(min(all_ms) - 0.5, max(all_ms) + 0.5)
+        if len(all_ms) <= 20:
+            ax.set_xticks(all_ms)
+    ax.grid(True, alpha=0.3)
+    ax.legend(loc="lower right", fontsize="small")
+    if title:
+        ax.set_title(title)
+    return fig
+
+
+def plot_confusion(result: EvaluationResult, method: str, m: int | None = None, *, ax=None,
+                   normalize: bool = True, names: bool = True):
+    """Confusion matrix of ``method`` at m touches (default: the largest m) as an image.
+
+    Args:
+        result: the evaluation.
+        method: method name.
+        m: touch count (default ``result.touches[-1]``).
+        ax: Axes to draw on (default: a new Figure).
+        normalize: show row fractions (each true object sums to 1) instead of counts.
+        names: label the axes with object names (else ids).
+
+    Returns:
+        The matplotlib Figure.
+    """
+    m = result.touches[-1] if m is None else int(m)
+    cm = result.confusion(method, m).astype(np.float64)
+    if normalize:
+        cm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
+    n = len(result.classes)
+    if ax is None:
+        size = max(4.0, 0.32 * n + 2.5)
+        fig, ax = new_figure((size + 1.0, size))
+    else:
+        fig = ax.figure
+    im = ax.imshow(cm, cmap="Blues", vmin=0, vmax=1 if normalize else None)
+    ticks = [f"{c}" for c in result.classes]
+    if names:
+        ticks = [f"{c} {nm}" for c, nm in zip(result.classes, result.class_names)]
+    ax.set_xticks(range(n), [str(c) for c in result.classes], fontsize=7)
+    ax.set_yticks(range(n), ticks, fontsize=7)
+    ax.set_xlabel("predicted object")
+    ax.set_ylabel("true object")
+    rate = result.rates()[method].get(m)
+    ax.set_title(f"{method_label(method)}, m={m}" + ("" if rate is None else f": {100 * rate:.1f}%"), fontsize=9)
+    fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
+    return fig
+
+
+def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:
+    """Save a Figure as PNG (parent folders created); returns the Path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path

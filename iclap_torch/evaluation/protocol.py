@@ -1,0 +1,273 @@
+"""The paper's leave-one-out protocol (Sec. V): hold out one exploration of every object.
+
+Fold f tests exploration index f of every object and trains on all the other
+explorations. Every recognizer is ``sklearn.base.clone``-d and fitted per fold
+on the training explorations only (codebook included), so no test reading can
+leak into training. From each held-out exploration and each touch count m,
+``repeats`` test sets of m readings are drawn; all test sets of a fold go
+through one ``decision_function`` call per method.
+
+Draws depend only on (seed, fold, object id, m): every method sees exactly the
+same test sets, and adding a method or a touch count does not change the
+others' draws.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Iterable, Mapping
+
+import numpy as np
+from sklearn.base import clone
+
+from ..data import Exploration, TactileDataset
+from .result import EvaluationResult
+
+__all__ = ["leave_one_out", "draw_test_sets", "draw_rng", "SAMPLINGS"]
+
+SAMPLINGS = ("random", "consecutive")
+_TOO_SHORT = ("skip", "clip")
+
+
+def draw_rng(seed: int, fold: int, object_id: int, m: int) -> np.random.Generator:
+    """The random stream of the draws of one (fold, object, m) cell."""
+    return np.random.default_rng(
+        np.random.SeedSequence([int(seed), int(fold) & 0xFFFFFFFF, int(object_id) & 0xFFFFFFFF, int(m)])
+    )
+
+
+def draw_test_sets(num_readings: int, m: int, repeats: int, rng: np.random.Generator,
+                   sampling: str = "random") -> list[np.ndarray]:
+    """Reading indices of ``repeats`` test sets of ``m`` readings out of ``num_readings``.
+
+    Args:
+        num_readings: T, readings in the exploration (>= m).
+        m: touches per test set (>= 1).
+        repeats: number of test sets.
+        rng: numpy Generator (see :func:`draw_rng`).
+        sampling: ``"random"``: m distinct readings, uniformly without
+            replacement (returned sorted); ``"consecutive"``: a window of m
+            consecutive readings at a uniformly random start, like a live
+            exploration.
+
+    Returns:
+        ``repeats`` int64 arrays of shape (m,).
+    """
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
+    num_readings, m, repeats = int(num_readings), int(m), int(repeats)
+    if m < 1:
+        raise ValueError(f"m: need at least 1 touch, got {m}")
+    if m > num_readings:
+        raise ValueError(f"m: cannot draw {m} readings from an exploration of {num_readings}")
+    if repeats < 1:
+        raise ValueError(f"repeats: expected >= 1, got {repeats}")
+    out = []
+    for _ in range(repeats):
+        if sampling == "random":
+            idx = np.sort(rng.choice(num_readings, size=m, replace=False))
+        else:
+            start = int(rng.integers(0, num_readings - m + 1))
+            idx = np.arange(start, start + m)
+        out.append(idx.astype(np.int64))
+    return out
+
+
+def _check_touches(touches) -> list[int]:
+    try:
+        ts = [int(t) for t in touches]
+    except TypeError:
+        ts = [int(touches)]
+    except ValueError as exc:
+        raise ValueError(f"touches: expected positive integers, got {touches!r}") from exc
+    if not ts or min(ts) < 1:
+        raise ValueError(f"touches: expected a non-empty list of integers >= 1, got {touches!r}")
+    return sorted(set(ts))
+
+
+def leave_one_out(
+    dataset: TactileDataset,
+    recognizers: Mapping[str, object],
+    touches: Iterable[int] = range(1, 21),
+    repeats: int = 10,
+    seed: int = 0,
+    sampling: str = "random",
+    *,
+    too_short: str = "skip",
+    folds: Iterable[int] | None = None,
+    keep_scores: bool = False,
+    hide_labels: bool = True,
+    progress: bool = True,
+) -> EvaluationResult:
+    """Leave-one-exploration-out evaluation of several recognizers.
+
+    Args:
+        dataset: the explorations; every object should have >= 2 explorations.
+        recognizers: {method name: unfitted scikit-learn style estimator} with
+            ``fit(list[Exploration])``, ``decision_function(list[Exploration])
+            -> (B, n_classes)`` (higher is better) and ``classes_`` (or at
+            least ``predict``). Each is cloned per fold; the given objects are
+            not modified. Name methods ``"bow/<descriptor>"``, ``"icp"``,
+            ``"iclap/<descriptor>"`` for Table I.
+        touches: touch counts m to evaluate (e.g. ``range(1, 21)``).
+        repeats: test sets drawn per held-out exploration and m.
+        seed: seed of the draws (reproducible; identical for every method).
+        sampling: ``"random"`` (m readings without replacement) or
+            ``"consecutive"`` (a random window of m consecutive readings).
+        too_short: when a held-out exploration has fewer than m readings:
+            ``"skip"`` (default) makes no draw for that (exploration, m) and
+            records it in ``result.skipped``; rates at m then use the remaining
+            explorations. ``"clip"`` draws all its readings instead (the draw is
+            still counted under m; ``result.size`` holds the real size).
+        folds: held-out exploration indices to run (default: all in the dataset).
+        keep_scores: also keep the (N, n_classes) decision values per method.
+        hide_labels: give the recognizers test sets whose ``object_id`` and
+            ``index`` are -1, so that no method can read the answer from its input.
+        progress: show a tqdm progress bar (folds x methods).
+
+    Returns:
+        An :class:`EvaluationResult` with one row per draw.
+    """
+    if not isinstance(dataset, TactileDataset):
+        raise ValueError(f"dataset: expected a TactileDataset, got {type(dataset).__name__}")
+    if not isinstance(recognizers, Mapping) or not recognizers:
+        raise ValueError("recognizers: expected a non-empty {name: estimator} mapping")
+    for name, est in recognizers.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"recognizers: method names must be non-empty strings, got {name!r}")
+        if not hasattr(est, "fit") or not (hasattr(est, "decision_function") or hasattr(est, "predict")):
+            raise ValueError(f"recognizers[{name!r}]: expected an estimator with fit and decision_function/predict")
+    touches = _check_touches(touches)
+    repeats = int(repeats)
+    if repeats < 1:
+        raise ValueError(f"repeats: expected >= 1, got {repeats}")
+    if int(seed) < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
+    if too_short not in _TOO_SHORT:
+        raise ValueError(f"too_short: expected one of {_TOO_SHORT}, got {too_short!r}")
+    all_folds = dataset.exploration_indices()
+    if len(all_folds) < 2:
+        raise ValueError(f"dataset: leave-one-out needs >= 2 exploration indices, found {all_folds}")
+    if folds is None:
+        folds = all_folds
+    else:
+        folds = sorted({int(f) for f in folds})
+        missing = [f for f in folds if f not in all_folds]
+        if missing or not folds:
+            raise ValueError(f"folds: exploration indices {missing or folds} not in the dataset {all_folds}")
+
+    classes = np.array(dataset.object_ids, dtype=np.int64)
+    class_index = {int(c): i for i, c in enumerate(classes)}
+    methods = list(recognizers)
+    cols: dict[str, list] = {k: [] for k in ("fold", "object_id", "m", "repeat", "size")}
+    preds: dict[str, list[np.ndarray]] = {k: [] for k in methods}
+    scores: dict[str, list[np.ndarray]] = {k: [] for k in methods}
+    timings = {k: {"fit_s": [], "predict_s": []} for k in methods}
+    skipped: list[dict] = []
+
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(folds) * len(methods), desc="leave-one-out", unit="fit")
+    try:
+        for f in folds:
+            train = [e for e in dataset.explorations if e.index != f and len(e) > 0]
+            test = sorted((e for e in dataset.explorations if e.index == f), key=lambda e: e.object_id)
+            if not train:
+                raise ValueError(f"dataset: fold {f} leaves no training explorations")
+            test_sets: list[Exploration] = []
+            for e in test:
+                for m in touches:
+                    T = len(e)
+                    if T < m:
+                        if too_short == "skip" or T == 0:
+                            skipped.append({"fold": int(f), "object_id": int(e.object_id), "m": int(m), "readings": T})
+                            continue
+                        draws = [np.arange(T, dtype=np.int64)] * repeats
+                    else:
+                        draws = draw_test_sets(T, m, repeats, draw_rng(seed, f, e.object_id, m), sampling)
+                    for r, idx in enumerate(draws):
+                        sub = e.subset(idx)
+                        if hide_labels:
+                            sub.object_id, sub.index = -1, -1
+                        test_sets.append(sub)
+                        cols["fold"].append(f)
+                        cols["object_id"].append(e.object_id)
+                        cols["m"].append(m)
+                        cols["repeat"].append(r)
+                        cols["size"].append(len(idx))
+            for name in methods:
+                if bar is not None:
+                    bar.set_postfix_str(f"fold {f}: {name}")
+                est = clone(recognizers[name])
+                t0 = time.perf_counter()
+                est.fit(train)
+                timings[name]["fit_s"].append(time.perf_counter() - t0)
+                t0 = time.perf_counter()
+                if not test_sets:
+                    p, s = np.zeros(0, dtype=np.int64), np.zeros((0, len(classes)))
+                elif hasattr(est, "decision_function"):
+                    dec = np.asarray(est.decision_function(test_sets), dtype=np.float64)
+                    est_classes = np.asarray(est.classes_, dtype=np.int64)
+                    if dec.shape != (len(test_sets), len(est_classes)):
+                        raise ValueError(
+                            f"recognizers[{name!r}]: decision_function returned shape {dec.shape}, "
+                            f"expected ({len(test_sets)}, {len(est_classes)})"
+                        )
+                    p = est_classes[np.argmax(dec, axis=1)]
+                    s = np.full((len(test_sets), len(classes)), -np.inf)
+                    for j, c in enumerate(est_classes):
+                        if int(c) not in class_index:
+                            raise ValueError(f"recognizers[{name!r}]: class {int(c)} is not an object of the dataset")
+                        s[:, class_index[int(c)]] = dec[:, j]
+                else:
+                    p = np.asarray(est.predict(test_sets), dtype=np.int64)
+                    s = None
+                timings[name]["predict_s"].append(time.perf_counter() - t0)
+                preds[name].append(np.asarray(p, dtype=np.int64).reshape(-1))
+                if keep_scores:
+                    if s is None:
+                        raise ValueError(f"recognizers[{name!r}]: keep_scores needs decision_function")
+                    scores[name].append(s)
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+
+    def cat(parts, shape_tail=()):
+        return np.concatenate(parts) if parts else np.zeros((0,) + shape_tail)
+
+    return EvaluationResult(
+        methods=methods,
+        classes=classes,
+        class_names=[o.name for o in dataset.objects],
+        touches=touches,
+        folds=list(folds),
+        fold=np.asarray(cols["fold"], dtype=np.int64),
+        object_id=np.asarray(cols["object_id"], dtype=np.int64),
+        m=np.asarray(cols["m"], dtype=np.int64),
+        repeat=np.asarray(cols["repeat"], dtype=np.int64),
+        size=np.asarray(cols["size"], dtype=np.int64),
+        predictions={k: cat(v).astype(np.int64) for k, v in preds.items()},
+        scores={k: cat(v, (len(classes),)) for k, v in scores.items()} if keep_scores else {},
+        timings=timings,
+        settings={"repeats": repeats, "seed": int(seed), "sampling": sampling, "too_short": too_short,
+                  "protocol": "leave-one-exploration-out"},
+        skipped=skipped,
+        meta={"dataset": {"objects": len(dataset.objects), "explorations": len(dataset.explorations),
+                          "readings": dataset.num_readings, "meta": _jsonable(dataset.meta)}},
+    )
+
+
+def _jsonable(x):
+    import json
+
+    try:
+        json.dumps(x)
+        return x
+    except TypeError:
+        return repr(x)
