@@ -1,0 +1,469 @@
+"""Simulated manual explorations with the WTS 0614-34A on a Phantom Omni stylus.
+
+One exploration (``simulate_exploration``), like the paper's data collection:
+
+1. the object is put on the table with a small random rigid pose change about
+   the vertical (``pose_jitter_mm``, ``pose_jitter_deg``);
+2. an idle-load frame (no contact) is recorded: the exploration's ``baseline``;
+3. touch points are drawn uniformly over the *reachable* surface (faces seen
+   from above and the sides; not the underside resting on the table, not where
+   the pad would hit the table) and ordered into a path by a nearest-neighbour
+   walk, as an operator sweeps the object;
+4. at each point the pad is pressed with its normal along the surface normal
+   (a few degrees of tilt error), a per-touch indentation (the contact force,
+   log-normal) and an in-plane rotation that drifts along the path (on the
+   sides the pad's long axis is held roughly horizontal);
+5. the frame is the peak reading of the touch; the position is the pad centre
+   measured by the arm (Gaussian noise, 0.055 mm encoder resolution), the
+   orientation the pad frame (w, x, y, z), timestamps on the 5 frames/s
+   clock with a few idle frames between touches.
+
+A touch that gives no contact reading (no taxel ``contact_threshold`` counts
+above the baseline) or that would press the pad into the table is re-drawn,
+so every stored reading is a contact in the sense of
+:func:`iclap_torch.data.segment_contacts`.
+
+The number of readings of an exploration is proportional to the reachable
+surface area (``touches_per_cm2``), within ``[min_readings, max_readings]``.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import asdict, dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..data.dataset import Exploration, ObjectInfo, SensorSpec, TactileDataset, WTS_0614_34A
+from .objects import SimObject, paper20_objects
+from .sdf import SDF, Transformed, rotation_from_axis_angle, rotation_z, sdf_normals
+from .sensor_model import SensorModel, matrix_to_quaternion, press_pad
+
+__all__ = [
+    "ExplorationConfig",
+    "simulate_exploration",
+    "simulate_dataset",
+    "sample_surface",
+    "reachable_area",
+    "object_rng",
+]
+
+FRAME_PERIOD_S = 0.2  # 5 frames/s, as in the paper
+ARM_RESOLUTION_MM = 0.055  # Phantom Omni nominal position resolution
+
+
+@dataclass(frozen=True)
+class ExplorationConfig:
+    """Parameters of the simulated manual exploration (mm, degrees, s).
+
+    Attributes:
+        touches_per_cm2: readings per cm^2 of reachable surface.
+        min_readings, max_readings: bounds on readings per exploration.
+        count_jitter: relative spread of the readings count between explorations.
+        depth_median_mm: median foam indentation of a touch (contact force).
+        depth_log_std: log-normal spread of the indentation.
+        depth_range_mm: (lo, hi) clip of the indentation.
+        tilt_std_deg: error of the pad normal w.r.t. the surface normal.
+        rotation_step_deg: std of the in-plane rotation change between touches.
+        side_rotation_std_deg: spread of the in-plane rotation on side faces.
+        position_noise_mm: std of the arm position noise per axis.
+        orientation_noise_deg: std of the reported orientation error.
+        side_normal_z: faces with normal z below this count as sides.
+        min_normal_z: faces with normal z below this (undersides) are not touched.
+    """
+
+    touches_per_cm2: float = 1.05
+    min_readings: int = 40
+    max_readings: int = 200
+    count_jitter: float = 0.08
+    depth_median_mm: float = 1.1
+    depth_log_std: float = 0.35
+    depth_range_mm: tuple[float, float] = (0.35, 2.8)
+    tilt_std_deg: float = 3.0
+    rotation_step_deg: float = 20.0
+    side_rotation_std_deg: float = 10.0
+    position_noise_mm: float = 0.3
+    orientation_noise_deg: float = 0.5
+    side_normal_z: float = 0.5
+    min_normal_z: float = -0.3
+
+
+def object_rng(seed: int, object_id: int, exploration: int) -> np.random.Generator:
+    """The Generator of one exploration: seeded from (seed, object_id, exploration)."""
+    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(object_id), int(exploration), 0x1C1A9])
+
+
+def _random_unit(rng, n):
+    v = rng.standard_normal((n, 3))
+    return v / np.linalg.norm(v, axis=1, keepdims=True)
+
+
+def sample_surface(
+    sdf: SDF,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    n: int,
+    rng: np.random.Generator,
+    shell_mm: float = 1.0,
+    min_normal_z: float = -0.3,
+    min_z: float = 0.3,
+    max_batches: int = 200,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points uniformly distributed over the reachable surface of a solid.
+
+    Uniform points of the bounding box that fall in the shell |sdf| < shell_mm
+    are projected onto the zero level set (uniform in area up to curvature);
+    points with a downward normal (normal z < ``min_normal_z``) or on the
+    table line (z < ``min_z``) are dropped.
+
+    Args:
+        sdf: the solid, (M, 3) mm -> (M,) mm.
+        lo, hi: (3,) bounding box of the solid, mm.
+        n: number of points.
+        rng: numpy Generator.
+
+    Returns:
+        points (n, 3) mm and outward unit normals (n, 3).
+    """
+    if n < 0:
+        raise ValueError(f"n: must be >= 0, got {n}")
+    lo = np.asarray(lo, dtype=np.float64) - 2.0 * shell_mm
+    hi = np.asarray(hi, dtype=np.float64) + 2.0 * shell_mm
+    lo[2] = max(lo[2], 0.0)
+    pts, nrm = [], []
+    have = 0
+    batch = 20000
+    for _ in range(max_batches):
+        if have >= n:
+            break
+        x = lo + (hi - lo) * rng.random((batch, 3))
+        d = sdf(x)
+        x = x[np.abs(d) < shell_mm]
+        if len(x) == 0:
+            continue
+        for _ in range(3):
+            g = sdf_normals(sdf, x)
+            x = x - sdf(x)[:, None] * g
+        g = sdf_normals(sdf, x)
+        ok = (np.abs(sdf(x)) < 0.02) & (g[:, 2] >= min_normal_z) & (x[:, 2] >= min_z)
+        ok &= np.abs(np.linalg.norm(g, axis=1) - 1.0) < 1e-6  # a well-defined normal (not a crease of zero gradient)
+        pts.append(x[ok])
+        nrm.append(g[ok])
+        have += int(ok.sum())
+    if have < n:
+        raise RuntimeError(f"sample_surface: found only {have} of {n} surface points; check the SDF and bounds")
+    P = np.concatenate(pts)[:n]
+    N = np.concatenate(nrm)[:n]
+    return P, N
+
+
+def reachable_area(obj: SimObject, samples: int = 60000, min_normal_z: float = -0.3, seed: int = 12345) -> float:
+    """Monte-Carlo estimate of the reachable surface area of ``obj`` in cm^2 (fixed seed)."""
+    rng = np.random.default_rng([seed, zlib.crc32(obj.name.encode())])
+    h = 0.5
+    lo = obj.lo - 1.0
+    hi = obj.hi + 1.0
+    lo[2] = 0.0
+    x = lo + (hi - lo) * rng.random((samples, 3))
+    d = obj.sdf(x)
+    shell = np.abs(d) < h
+    if not np.any(shell):
+        return 0.0
+    g = sdf_normals(obj.sdf, x[shell])
+    reach = (g[:, 2] >= min_normal_z) & (x[shell][:, 2] >= 0.3)
+    vol = float(np.prod(hi - lo))
+    return float(reach.sum()) / samples * vol / (2 * h) / 100.0
+
+
+def _placed(obj: SimObject, rng: np.random.Generator, jitter_mm: float, jitter_deg: float):
+    """The object moved by a random rigid pose about the vertical; returns (sdf, lo, hi, R, t)."""
+    theta = np.deg2rad(jitter_deg) * rng.uniform(-1.0, 1.0) if jitter_deg > 0 else 0.0
+    if jitter_mm > 0:
+        r = jitter_mm * np.sqrt(rng.random())
+        phi = rng.uniform(0, 2 * np.pi)
+        t = np.array([r * np.cos(phi), r * np.sin(phi), 0.0])
+    else:
+        t = np.zeros(3)
+    R = rotation_z(theta)
+    if theta == 0.0 and not np.any(t):
+        return obj.sdf, obj.lo.copy(), obj.hi.copy(), R, t
+    corners = np.array([[x, y, z] for x in (obj.lo[0], obj.hi[0]) for y in (obj.lo[1], obj.hi[1]) for z in (obj.lo[2], obj.hi[2])])
+    wc = corners @ R.T + t
+    return Transformed(obj.sdf, R, t), wc.min(0), wc.max(0), R, t
+
+
+def _rodrigues(axes: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """(N, 3) unit axes, (N,) radians -> (N, 3, 3) rotations."""
+    k = axes
+    K = np.zeros((len(k), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    s, c = np.sin(angles)[:, None, None], np.cos(angles)[:, None, None]
+    return np.eye(3)[None] + s * K + (1 - c) * K @ K
+
+
+def _tilt(normals: np.ndarray, angles: np.ndarray, rand_dirs: np.ndarray) -> np.ndarray:
+    """Tilt unit normals (N, 3) by angles (N,) radians about axes orthogonal to them."""
+    axes = np.cross(normals, rand_dirs)
+    nrm = np.linalg.norm(axes, axis=1, keepdims=True)
+    axes = np.where(nrm > 1e-9, axes / np.maximum(nrm, 1e-12), np.array([1.0, 0.0, 0.0]))
+    angles = np.where(nrm[:, 0] > 1e-9, angles, 0.0)
+    return np.einsum("nij,nj->ni", _rodrigues(axes, angles), normals)
+
+
+def _nearest_neighbour_order(points: np.ndarray, start: int) -> np.ndarray:
+    n = len(points)
+    order = np.empty(n, dtype=np.int64)
+    used = np.zeros(n, dtype=bool)
+    cur = start
+    D = np.linalg.norm(points[:, None, :] - points[None, :, :], axis=2)
+    for i in range(n):
+        order[i] = cur
+        used[cur] = True
+        if i == n - 1:
+            break
+        d = np.where(used, np.inf, D[cur])
+        cur = int(np.argmin(d))
+    return order
+
+
+def simulate_exploration(
+    obj: SimObject,
+    object_id: int,
+    index: int,
+    seed: int = 0,
+    *,
+    num_readings: int | None = None,
+    pose_jitter_mm: float = 3.0,
+    pose_jitter_deg: float = 5.0,
+    config: ExplorationConfig = ExplorationConfig(),
+    sensor_model: SensorModel = SensorModel(),
+    sensor: SensorSpec = WTS_0614_34A,
+    idle: np.ndarray | None = None,
+    area_cm2: float | None = None,
+) -> Exploration:
+    """Simulate one exploration of ``obj`` (see the module docstring).
+
+    Args:
+        obj: the object model.
+        object_id: id stored in the exploration (also seeds the Generator).
+        index: exploration number (also seeds the Generator).
+        seed: global seed.
+        num_readings: readings to record; default from the reachable area.
+        pose_jitter_mm: radius of the random placement offset on the table, mm (0: none).
+        pose_jitter_deg: largest random rotation about the vertical, degrees (0: none).
+        config: exploration parameters.
+        sensor_model: transduction parameters.
+        sensor: pad geometry.
+        idle: (rows, cols) per-taxel idle load in counts (the pad's offsets);
+            default drawn from ``seed``.
+        area_cm2: reachable area (default estimated with ``reachable_area``).
+
+    Returns:
+        Exploration with frames (T, rows, cols) uint16, positions (T, 3) mm,
+        orientations (T, 4), timestamps (T,) s and the idle-load baseline.
+    """
+    if pose_jitter_mm < 0:
+        raise ValueError(f"pose_jitter_mm: must be >= 0, got {pose_jitter_mm}")
+    if pose_jitter_deg < 0:
+        raise ValueError(f"pose_jitter_deg: must be >= 0, got {pose_jitter_deg}")
+    rng = object_rng(seed, object_id, index)
+    if idle is None:
+        idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+    idle = np.clip(idle + sensor_model.idle_drift_std * rng.standard_normal(idle.shape), 0.0, None)
+    if num_readings is None:
+        if area_cm2 is None:
+            area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
+        n = area_cm2 * config.touches_per_cm2 * (1.0 + config.count_jitter * rng.uniform(-1.0, 1.0))
+        num_readings = int(np.clip(round(n), config.min_readings, config.max_readings))
+    num_readings = int(num_readings)
+    if num_readings < 1:
+        raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
+
+    sdf, lo, hi, Rpose, tpose = _placed(obj, rng, pose_jitter_mm, pose_jitter_deg)
+    baseline = sensor_model.idle_frame(idle, rng, sensor)
+
+    pts_all, R_all, c_all, comp_all = [], [], [], []
+    have = 0
+    last_point = None
+    angle = rng.uniform(0, 2 * np.pi)
+    for attempt in range(20):
+        need = num_readings - have
+        if need <= 0:
+            break
+        m = int(np.ceil(need * 1.4)) + 4
+        P, Nrm = sample_surface(sdf, lo, hi, m, rng, min_normal_z=config.min_normal_z)
+        start = int(rng.integers(m)) if last_point is None else int(np.argmin(np.linalg.norm(P - last_point, axis=1)))
+        order = _nearest_neighbour_order(P, start)
+        P, Nrm = P[order], Nrm[order]
+        # pad normal = surface normal with a small tilt error
+        tilt = np.deg2rad(config.tilt_std_deg) * rng.standard_normal(m)
+        Npad = _tilt(Nrm, tilt, _random_unit(rng, m))
+        # in-plane rotation: drifting on top faces, long axis ~horizontal on sides
+        steps = np.deg2rad(config.rotation_step_deg) * rng.standard_normal(m)
+        top_angles = angle + np.cumsum(steps)
+        angle = float(top_angles[-1])
+        side = Nrm[:, 2] < config.side_normal_z
+        # an operator does not try side touches where the pad cannot fit above the table
+        half_w = 0.5 * sensor.cols * sensor.pitch_mm[0]
+        fits = P[:, 2] - half_w * np.sqrt(np.clip(1.0 - Npad[:, 2] ** 2, 0.0, 1.0)) > -0.5
+        P, Nrm, Npad, side, top_angles = P[fits], Nrm[fits], Npad[fits], side[fits], top_angles[fits]
+        m = len(P)
+        if m == 0:
+            continue
+        side_angles = np.deg2rad(config.side_rotation_std_deg) * rng.standard_normal(m) + np.pi * rng.integers(0, 2, m)
+        angles = np.where(side, side_angles, top_angles)
+        depths = np.clip(
+            config.depth_median_mm * np.exp(config.depth_log_std * rng.standard_normal(m)), *config.depth_range_mm
+        )
+        res = press_pad(sdf, P, Npad, angles, depths, sensor, subsamples=sensor_model.subsamples, bounds=(lo - 0.5, hi + 0.5))
+        # contact test on the noise-free signal; the stored frame then gets noise
+        peak = sensor_model.gain_counts_per_mm * res.compression.max(axis=(1, 2))
+        ok = (~res.table_hit) & (peak > 2.0 * sensor_model.contact_threshold)
+        idx = np.flatnonzero(ok)
+        if len(idx) > need:  # keep a random subset, in path order
+            idx = np.sort(rng.choice(idx, need, replace=False))
+        pts_all.append(P[idx])
+        R_all.append(res.rotations[idx])
+        c_all.append(res.centers[idx])
+        comp_all.append(res.compression[idx])
+        have += len(idx)
+        if len(idx):
+            last_point = P[idx[-1]]
+    if have < num_readings:
+        raise RuntimeError(f"simulate_exploration: {obj.name}: only {have} of {num_readings} touches gave a contact")
+
+    centers = np.concatenate(c_all)
+    R = np.concatenate(R_all)
+    comp = np.concatenate(comp_all)
+    frames = sensor_model.to_counts(comp, idle, rng, sensor)
+    # guarantee the contact definition on the final (noisy) frames; redraw noise where needed
+    above = (frames.astype(np.float64) - baseline.astype(np.float64)) > sensor_model.contact_threshold
+    bad = ~above.any(axis=(1, 2))
+    for _ in range(10):
+        if not bad.any():
+            break
+        frames[bad] = sensor_model.to_counts(comp[bad], idle, rng, sensor)
+        above = (frames.astype(np.float64) - baseline.astype(np.float64)) > sensor_model.contact_threshold
+        bad = ~above.any(axis=(1, 2))
+    if bad.any():  # pragma: no cover - the 2x threshold margin makes this practically impossible
+        raise RuntimeError(f"simulate_exploration: {obj.name}: {int(bad.sum())} frames without contact")
+
+    # arm measurements
+    pos = centers + config.position_noise_mm * rng.standard_normal(centers.shape)
+    pos = np.round(pos / ARM_RESOLUTION_MM) * ARM_RESOLUTION_MM
+    if config.orientation_noise_deg > 0:
+        ax = _random_unit(rng, len(R))
+        ang = np.deg2rad(config.orientation_noise_deg) * rng.standard_normal(len(R))
+        R = _rodrigues(ax, ang) @ R
+    quats = matrix_to_quaternion(R)
+    # timestamps: a touch every few frames, more for longer moves along the path
+    step = np.r_[0.0, np.linalg.norm(np.diff(centers, axis=0), axis=1)]
+    gaps = 2 + np.ceil(step / 15.0) + rng.poisson(1.0, len(step))
+    timestamps = np.cumsum(gaps) * FRAME_PERIOD_S
+    return Exploration(
+        object_id=object_id,
+        index=index,
+        frames=frames,
+        positions=pos,
+        timestamps=timestamps,
+        orientations=quats,
+        baseline=baseline,
+    )
+
+
+def _resolve_objects(objects, num_objects, seed) -> list[SimObject]:
+    if isinstance(objects, str):
+        if objects == "paper20":
+            objs = paper20_objects()
+            if num_objects is not None:
+                objs = objs[: int(num_objects)]
+            return objs
+        if objects == "random1000":
+            from .meshes import random1000_objects
+
+            return random1000_objects(num_objects=1000 if num_objects is None else int(num_objects), seed=seed)
+        raise ValueError(f"objects: expected 'paper20', 'random1000' or a list of SimObject, got {objects!r}")
+    objs = list(objects)
+    if not objs or not all(isinstance(o, SimObject) for o in objs):
+        raise ValueError("objects: a list of SimObject must be non-empty and contain only SimObject")
+    return objs
+
+
+def simulate_dataset(
+    objects: str | Sequence[SimObject] = "paper20",
+    explorations: int = 5,
+    seed: int = 0,
+    *,
+    pose_jitter_mm: float = 3.0,
+    pose_jitter_deg: float = 5.0,
+    num_objects: int | None = None,
+    object_ids: Sequence[int] | None = None,
+    config: ExplorationConfig = ExplorationConfig(),
+    sensor_model: SensorModel = SensorModel(),
+    sensor: SensorSpec = WTS_0614_34A,
+) -> TactileDataset:
+    """Simulate a tactile dataset of the WTS + Phantom Omni rig.
+
+    Args:
+        objects: ``"paper20"`` (the paper's 20 objects, ids 1..20 in Fig. 4
+            order), ``"random1000"`` (pybullet's procedural meshes, needs the
+            ``meshes`` extra) or a list of ``SimObject``.
+        explorations: explorations per object (indices 0..explorations-1).
+        seed: global seed; each exploration's Generator is seeded from
+            (seed, object_id, exploration).
+        pose_jitter_mm: placement offset radius per exploration, mm (0 disables).
+        pose_jitter_deg: largest rotation about the vertical per exploration, deg (0 disables).
+        num_objects: use only the first N objects (paper20) / N meshes (random1000).
+        object_ids: restrict to these ids (after ``num_objects``).
+        config, sensor_model, sensor: simulator parameters.
+
+    Returns:
+        TactileDataset; ``meta`` records the simulator settings.
+    """
+    if int(explorations) < 1:
+        raise ValueError(f"explorations: must be >= 1, got {explorations}")
+    if num_objects is not None and int(num_objects) < 1:
+        raise ValueError(f"num_objects: must be >= 1, got {num_objects}")
+    objs = _resolve_objects(objects, num_objects, seed)
+    ids = list(range(1, len(objs) + 1))
+    if object_ids is not None:
+        keep = set(int(i) for i in object_ids)
+        bad = keep - set(ids)
+        if bad:
+            raise ValueError(f"object_ids: unknown ids {sorted(bad)}; valid 1..{len(objs)}")
+        pairs = [(i, o) for i, o in zip(ids, objs) if i in keep]
+    else:
+        pairs = list(zip(ids, objs))
+    idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+    exps = []
+    for oid, obj in pairs:
+        area = reachable_area(obj, min_normal_z=config.min_normal_z)
+        for e in range(int(explorations)):
+            exps.append(
+                simulate_exploration(
+                    obj,
+                    oid,
+                    e,
+                    seed,
+                    pose_jitter_mm=pose_jitter_mm,
+                    pose_jitter_deg=pose_jitter_deg,
+                    config=config,
+                    sensor_model=sensor_model,
+                    sensor=sensor,
+                    idle=idle,
+                    area_cm2=area,
+                )
+            )
+    meta = {
+        "simulator": "iclap_torch.sim",
+        "objects": objects if isinstance(objects, str) else "custom",
+        "seed": int(seed),
+        "explorations": int(explorations),
+        "pose_jitter_mm": float(pose_jitter_mm),
+        "pose_jitter_deg": float(pose_jitter_deg),
+        "config": {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(config).items()},
+        "sensor_model": asdict(sensor_model),
+    }
+    return TactileDataset(sensor, [ObjectInfo(i, o.name) for i, o in pairs], exps, meta)
