@@ -1,0 +1,110 @@
+"""Live recognition: classify the object touch by touch while it is explored."""
+
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .recorder import Readings, acquire
+
+__all__ = ["LiveResult", "recognize_live", "top_k"]
+
+
+@dataclass
+class LiveResult:
+    """Outcome of :func:`recognize_live`.
+
+    Attributes:
+        object_id: the most probable object id after the last touch (None if no touch).
+        probability: its probability.
+        touches: contacts used.
+        history: per touch, the top-k list of (object_id, probability).
+        end: why it stopped ("recognized", "contacts", "duration", ...).
+    """
+
+    object_id: int | None
+    probability: float
+    touches: int
+    history: list = field(default_factory=list)
+    end: str = ""
+
+
+def top_k(proba: np.ndarray, classes: np.ndarray, k: int = 3) -> list[tuple[int, float]]:
+    """The ``k`` most probable classes: [(object_id, probability)] from (n_classes,) probabilities."""
+    p = np.asarray(proba, np.float64).reshape(-1)
+    c = np.asarray(classes).reshape(-1)
+    if p.shape != c.shape:
+        raise ValueError(f"proba: expected {c.shape[0]} probabilities (one per class), got {p.shape[0]}")
+    order = np.argsort(-p, kind="stable")[:k]
+    return [(int(c[i]), float(p[i])) for i in order]
+
+
+def recognize_live(
+    sensor,
+    poses,
+    recognizer,
+    *,
+    threshold: float = 0.9,
+    max_touches: int | None = None,
+    names: dict | None = None,
+    out=sys.stdout,
+    k: int = 3,
+    **acquire_kwargs,
+) -> LiveResult:
+    """Explore an object with the sensor and print the top-k guesses after every contact.
+
+    After each new contact the readings so far form one test exploration;
+    ``recognizer.predict_proba([exploration])`` (a fitted recognizer, e.g.
+    from ``iclap_torch.recognizers.load_recognizer``) gives (1, n_classes)
+    probabilities over ``recognizer.classes_``. Stops when the top probability
+    reaches ``threshold`` or after ``max_touches`` contacts.
+
+    Args:
+        sensor: an open WTSSensor.
+        poses: a pose source.
+        recognizer: fitted, with ``predict_proba`` and ``classes_``.
+        threshold: stop once the top probability is >= this (in (0, 1]).
+        max_touches: stop after this many contacts (None: until duration / Ctrl-C).
+        names: {object_id: name} for printing (default: ``recognizer.object_names_`` if present).
+        out: text stream for the per-touch lines (None: silent).
+        k: how many candidates to print.
+        **acquire_kwargs: rate_hz, duration_s, baseline_frames, threshold of
+            contact segmentation as ``contact_threshold``, min_taxels, mode, progress.
+    """
+    if not (0.0 < float(threshold) <= 1.0):
+        raise ValueError(f"threshold: must be in (0, 1], got {threshold!r}")
+    if not hasattr(recognizer, "predict_proba") or not hasattr(recognizer, "classes_"):
+        raise ValueError("recognizer: expected a fitted recognizer with predict_proba and classes_")
+    if names is None:
+        names = dict(getattr(recognizer, "object_names_", None) or {})
+    classes = np.asarray(recognizer.classes_)
+    state = LiveResult(None, 0.0, 0)
+    if "contact_threshold" in acquire_kwargs:
+        acquire_kwargs["threshold"] = acquire_kwargs.pop("contact_threshold")
+
+    def on_contact(readings: Readings, n: int) -> bool:
+        if len(readings.frames) == 0:
+            return False
+        e = readings.to_exploration(0, 0)
+        proba = np.asarray(recognizer.predict_proba([e]), np.float64)
+        top = top_k(proba[0], classes, k)
+        state.history.append(top)
+        state.touches = n
+        state.object_id, state.probability = top[0]
+        if out is not None:
+            text = "  ".join(f"{i + 1}. {names.get(oid, oid)} {p:.3f}" for i, (oid, p) in enumerate(top))
+            out.write(f"touch {n} ({len(e)} readings): {text}\n")
+            out.flush()
+        return state.probability >= threshold
+
+    rec = acquire(sensor, poses, on_contact=on_contact, max_contacts=max_touches, **acquire_kwargs)
+    state.end = rec.end
+    if out is not None and state.object_id is not None:
+        out.write(
+            f"result: {names.get(state.object_id, state.object_id)} (id {state.object_id}) p={state.probability:.3f} "
+            f"after {state.touches} touches ({rec.end})\n"
+        )
+        out.flush()
+    return state
