@@ -10,7 +10,7 @@ a list of test sets (partial explorations) in ``predict``.
 
 from .base import RecognizerBase, load_recognizer
 from .bow import BoWRecognizer, histogram_distance, word_histograms
-from .registration import ICLAPRecognizer, ICPRecognizer, normalize_errors, yaw_init
+from .registration import ICLAPRecognizer, ICPRecognizer, normalize_errors
 
 __all__ = [
     "RecognizerBase",
@@ -19,7 +19,6 @@ __all__ = [
     "BoWRecognizer",
     "load_recognizer",
     "normalize_errors",
-    "yaw_init",
     "word_histograms",
     "histogram_distance",
 ]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import torch
 
@@ -44,12 +46,11 @@ class TactileWordsMixin:
         """(sum T_i,) int64 word labels 0..k-1 of all readings."""
         return self.codebook_.predict(self._features(explorations))
 
-    # persistence helpers
+    # persistence helpers (the codebook state is plain JSON, stored as bytes)
     def _codebook_state(self) -> dict[str, np.ndarray]:
-        state = self.codebook_.state_dict()
-        return {f"codebook.{k}": np.asarray(v.detach().cpu() if torch.is_tensor(v) else v) for k, v in state.items()}
+        text = json.dumps(self.codebook_.state_dict())
+        return {"codebook_json": np.frombuffer(text.encode(), dtype=np.uint8)}
 
     def _restore_words(self, arrays: dict[str, np.ndarray]) -> None:
         self.descriptor_ = self._make_descriptor()
-        state = {k[len("codebook."):]: torch.as_tensor(v) for k, v in arrays.items() if k.startswith("codebook.")}
-        self.codebook_ = Codebook.from_state_dict(state)
+        self.codebook_ = Codebook.from_state_dict(json.loads(arrays["codebook_json"].tobytes().decode()))

@@ -8,17 +8,15 @@ once; the model with the smallest error wins (paper Sec. III).
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
-from ..registration import batched_icp
+from ..registration import batched_icp, select_best_hypothesis, yaw_hypotheses
 from .base import RecognizerBase, check_explorations
 from ._tactile import TactileWordsMixin
 
-__all__ = ["ICLAPRecognizer", "ICPRecognizer", "yaw_init", "normalize_errors"]
+__all__ = ["ICLAPRecognizer", "ICPRecognizer", "normalize_errors"]
 
 _INITS = ("identity", "multi")
 
@@ -30,34 +28,6 @@ def normalize_errors(errors: torch.Tensor) -> torch.Tensor:
     """
     norm = torch.linalg.vector_norm(errors, dim=1, keepdim=True)
     return errors / torch.where(norm > 0, norm, torch.ones_like(norm))
-
-
-def yaw_init(centroids: torch.Tensor, num: int, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Initial transforms: ``num`` rotations about the vertical (z) through each test centroid.
-
-    Args:
-        centroids: (B, 3) xyz centroids of the test clouds, mm.
-        num: number of yaw hypotheses, evenly spaced over 360 degrees (the first is 0).
-        dim: point dimension D >= 3 (coordinates past the third are left untouched).
-
-    Returns:
-        rotation (B, num, D, D) and translation (B, num, D) with p -> R p + t
-        rotating each cloud in place about its own vertical axis.
-    """
-    if centroids.ndim != 2 or centroids.shape[1] != 3:
-        raise ValueError(f"centroids: expected shape (B, 3), got {tuple(centroids.shape)}")
-    if num < 1:
-        raise ValueError(f"num: expected >= 1 hypotheses, got {num}")
-    B = centroids.shape[0]
-    ang = torch.arange(num, dtype=centroids.dtype, device=centroids.device) * (2 * math.pi / num)
-    c, s = torch.cos(ang), torch.sin(ang)
-    R = torch.eye(dim, dtype=centroids.dtype, device=centroids.device).repeat(num, 1, 1)
-    R[:, 0, 0], R[:, 0, 1], R[:, 1, 0], R[:, 1, 1] = c, -s, s, c
-    R = R.unsqueeze(0).expand(B, num, dim, dim)
-    cent = torch.zeros(B, 1, dim, dtype=centroids.dtype, device=centroids.device)
-    cent[:, 0, :3] = centroids
-    t = cent - torch.einsum("bkij,bkj->bki", R, cent.expand(B, num, dim))
-    return R, t
 
 
 class _RegistrationRecognizer(RecognizerBase):
@@ -122,23 +92,19 @@ class _RegistrationRecognizer(RecognizerBase):
         if self.init == "identity":
             return batched_icp(source, target, lengths, tlen, **kwargs)
         B, N, D = source.shape
-        M, K = target.shape[0], int(self.n_hypotheses)
+        K = int(self.n_hypotheses)
         mask = (torch.arange(N, device=device)[None, :] < lengths[:, None]).to(dtype)
         centroids = (source[..., :3] * mask[..., None]).sum(1) / lengths[:, None].to(dtype)
-        R, t = yaw_init(centroids, K, D)  # (B, K, D, D), (B, K, D)
-        R = R.reshape(B * K, 1, D, D).expand(B * K, M, D, D)
-        t = t.reshape(B * K, 1, D).expand(B * K, M, D)
-        src = source.repeat_interleave(K, dim=0)
-        res = batched_icp(src, target, lengths.repeat_interleave(K), tlen, init=(R, t), **kwargs)
-        err = res.error.reshape(B, K, M)
-        best = err.argmin(dim=1)  # (B, M)
-
-        def pick(x):
-            x = x.reshape(B, K, M, *x.shape[2:])
-            idx = best.reshape(B, 1, M, *([1] * (x.ndim - 3))).expand(B, 1, M, *x.shape[3:])
-            return x.gather(1, idx).squeeze(1)
-
-        return type(res)(*(pick(x) for x in res))
+        R, t = yaw_hypotheses(centroids, K, D)  # (B, K, D, D), (B, K, D)
+        res = batched_icp(
+            source.repeat_interleave(K, dim=0),
+            target,
+            lengths.repeat_interleave(K),
+            tlen,
+            init=(R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D)),
+            **kwargs,
+        )
+        return select_best_hypothesis(res, K)[0]
 
     def errors(self, test_sets) -> np.ndarray:
         """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""

@@ -1,0 +1,242 @@
+"""Recognizers: scikit-learn conventions, known answers, batching, persistence, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from sklearn.base import clone
+from sklearn.exceptions import NotFittedError
+
+from iclap_torch.data import Exploration
+from iclap_torch.recognizers import (
+    BoWRecognizer,
+    ICLAPRecognizer,
+    ICPRecognizer,
+    histogram_distance,
+    load_recognizer,
+    normalize_errors,
+    word_histograms,
+)
+from iclap_torch.registration import batched_icp
+
+# ------------------------------------------------------------------ a tiny synthetic world
+
+
+def _pattern(kind: str, rng, n: int) -> np.ndarray:
+    """(n, 14, 6) counts: a distinct contact pattern per kind, with noise and varying force."""
+    f = np.zeros((n, 14, 6))
+    force = rng.uniform(800, 2500, size=(n, 1, 1))
+    if kind == "bar_rows":
+        f[:, 6:8, :] = 1.0
+    elif kind == "bar_cols":
+        f[:, :, 2:4] = 1.0
+    elif kind == "blob":
+        f[:, 4:10, 1:5] = 1.0
+    elif kind == "dot":
+        f[:, 6:8, 2:4] = 1.0
+    f = f * force + rng.uniform(0, 40, size=f.shape) + 20
+    return np.clip(f, 0, 4095).astype(np.uint16)
+
+
+_SHAPES = {
+    # object id: (point generator, tactile pattern). Curves of different curvature, so that
+    # no object is a rigidly moved part of another (point-to-point ICP would fit it exactly).
+    1: (lambda r, n: np.c_[40 * np.cos(a := r.uniform(0, 2 * np.pi, n)), 40 * np.sin(a), np.zeros(n)], "bar_rows"),
+    2: (lambda r, n: np.c_[r.uniform(0, 150, n), np.full(n, 5.0), np.full(n, 3.0)], "bar_cols"),
+    3: (lambda r, n: np.c_[15 * np.cos(a := r.uniform(0, 2 * np.pi, n)), 15 * np.sin(a), np.full(n, 20.0)], "blob"),
+}
+
+
+def _exploration(oid: int, index: int, n: int = 40, pattern: str | None = None, points=None, seed: int = 0):
+    rng = np.random.default_rng(1000 * oid + 10 * index + seed)
+    gen, pat = _SHAPES.get(oid, _SHAPES[1])
+    pos = gen(rng, n) if points is None else points
+    return Exploration(
+        object_id=oid,
+        index=index,
+        frames=_pattern(pattern or pat, rng, len(pos)),
+        positions=pos,
+        baseline=np.full((14, 6), 20, np.uint16),
+    )
+
+
+@pytest.fixture(scope="module")
+def world():
+    train = [_exploration(o, i) for o in _SHAPES for i in range(3)]
+    test = [_exploration(o, 9, n=12) for o in _SHAPES]
+    return train, test
+
+
+HU = {"log_scale": True}  # heavy-tailed raw Hu values cluster poorly
+
+ALL = [
+    lambda: ICPRecognizer(),
+    lambda: ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2),
+    lambda: BoWRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2),
+]
+
+
+# ------------------------------------------------------------------ scikit-learn conventions
+
+
+@pytest.mark.parametrize("make", ALL)
+def test_sklearn_conventions(make, world):
+    rec = make()
+    params = rec.get_params()
+    c = clone(rec)
+    assert c.get_params() == params and c is not rec
+    rec.set_params(temperature=0.1)
+    assert rec.temperature == 0.1
+    with pytest.raises(NotFittedError):
+        rec.predict(world[1])
+    assert rec.fit(world[0]) is rec
+    np.testing.assert_array_equal(rec.classes_, [1, 2, 3])
+    assert not hasattr(clone(rec), "classes_")
+
+
+@pytest.mark.parametrize("make", ALL)
+def test_recognises_held_out_readings(make, world):
+    train, test = world
+    rec = make().fit(train)
+    np.testing.assert_array_equal(rec.predict(test), [1, 2, 3])
+    assert rec.score(test) == 1.0
+    proba = rec.predict_proba(test)
+    assert proba.shape == (3, 3)
+    np.testing.assert_allclose(proba.sum(1), 1.0)
+    np.testing.assert_array_equal(rec.classes_[proba.argmax(1)], rec.predict(test))
+
+
+@pytest.mark.parametrize("make", ALL)
+def test_batch_equals_one_by_one(make, world):
+    train, test = world
+    rec = make().fit(train)
+    sets = [t.subset(np.arange(m)) for t in test for m in (1, 3, 12)]
+    batched = rec.decision_function(sets)
+    alone = np.concatenate([rec.decision_function([s]) for s in sets])
+    np.testing.assert_allclose(batched, alone, rtol=1e-5, atol=1e-7)
+
+
+@pytest.mark.parametrize("make", ALL)
+def test_save_load_round_trip(make, world, tmp_path):
+    train, test = world
+    rec = make().fit(train)
+    path = rec.save(tmp_path / "model")
+    assert path.suffix == ".npz"
+    back = load_recognizer(path)
+    assert type(back) is type(rec) and back.get_params() == rec.get_params()
+    np.testing.assert_allclose(back.decision_function(test), rec.decision_function(test), rtol=1e-6, atol=1e-9)
+    assert type(rec).load(path).get_params() == rec.get_params()
+    with pytest.raises(ValueError, match="not a"):
+        (ICPRecognizer if not isinstance(rec, ICPRecognizer) else BoWRecognizer).load(path)
+
+
+# ------------------------------------------------------------------ known answers
+
+
+def test_iclap_errors_are_normalised_icp_errors_of_labeled_clouds(world):
+    train, test = world
+    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, label_scale=2.5, dtype="float64").fit(train)
+    # rebuild the 4D clouds by hand: w = label_scale * (label + 1)
+    def cloud(exps):
+        pts = []
+        for e in exps:
+            words = rec.codebook_.predict(rec._features([e])).numpy()
+            pts.append(np.c_[e.positions, 2.5 * (words + 1.0)])
+        return np.concatenate(pts)
+
+    refs = [cloud([e for e in train if e.object_id == c]) for c in rec.classes_]
+    P = max(len(r) for r in refs)
+    target = torch.zeros(len(refs), P, 4, dtype=torch.float64)
+    for i, r in enumerate(refs):
+        target[i, : len(r)] = torch.as_tensor(r)
+    tlen = torch.tensor([len(r) for r in refs])
+    source = torch.as_tensor(np.stack([cloud([t]) for t in test]))
+    expected = normalize_errors(batched_icp(source, target, None, tlen, transform="se3").error)
+    np.testing.assert_allclose(rec.errors(test), expected.numpy(), rtol=1e-6, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(rec.errors(test), axis=1), 1.0)
+    np.testing.assert_allclose(rec.decision_function(test), -rec.errors(test))
+
+
+def test_labels_separate_objects_that_positions_cannot():
+    rng = np.random.default_rng(3)
+    pts = np.c_[rng.uniform(0, 100, 60), rng.uniform(0, 30, 60), np.zeros(60)]
+    # two objects, identical geometry, different touch appearance
+    train = [_exploration(1, i, points=pts, pattern="bar_rows", seed=i) for i in range(2)]
+    train += [_exploration(2, i, points=pts, pattern="dot", seed=i) for i in range(2)]
+    test = [_exploration(1, 5, points=pts[:10], pattern="bar_rows"), _exploration(2, 5, points=pts[:10], pattern="dot")]
+    icp = ICPRecognizer().fit(train)
+    d = icp.decision_function(test)
+    np.testing.assert_allclose(d[:, 0], d[:, 1], rtol=1e-5)  # geometry alone cannot tell them apart
+    iclap = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, n_init=2, label_scale=20.0).fit(train)
+    np.testing.assert_array_equal(iclap.predict(test), [1, 2])
+
+
+def test_multi_init_recovers_a_yaw_turned_object():
+    rng = np.random.default_rng(5)
+    L = np.r_[np.c_[rng.uniform(0, 100, 80), np.zeros(80), np.zeros(80)], np.c_[np.zeros(40), rng.uniform(0, 50, 40), np.zeros(40)]]
+    other = np.c_[rng.uniform(0, 60, 120), rng.uniform(0, 60, 120), np.zeros(120)]
+    train = [_exploration(1, 0, points=L), _exploration(2, 0, points=other)]
+    c = L.mean(0)
+    turn = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])  # +90 degrees about z
+    test = [_exploration(1, 1, points=(L - c) @ turn.T + c)]
+    multi = ICPRecognizer(init="multi", n_hypotheses=4, dtype="float64").fit(train)
+    res = multi.register(test)
+    assert res.error[0, 0] < 1e-8  # the -90 degree hypothesis aligns it exactly
+    assert multi.predict(test)[0] == 1
+    ident = ICPRecognizer(init="identity", dtype="float64").fit(train)
+    assert ident.register(test).error[0, 0] > 1.0
+
+
+def test_bow_histograms_and_distances_against_numpy():
+    words = torch.tensor([0, 1, 1, 2, 2, 2, 0])
+    groups = torch.tensor([0, 0, 0, 1, 1, 1, 1])
+    h = word_histograms(words, groups, 3, 3)
+    np.testing.assert_allclose(h.numpy(), [[1 / 3, 2 / 3, 0], [1 / 4, 0, 3 / 4], [0, 0, 0]])
+    a, b = h[:2], h[:2]
+    np.testing.assert_allclose(histogram_distance(a, b, "l2").numpy(), [[0, np.sqrt(1 / 144 + 4 / 9 + 9 / 16)], [np.sqrt(1 / 144 + 4 / 9 + 9 / 16), 0]], atol=1e-12)
+    chi = (1 / 3 - 1 / 4) ** 2 / (1 / 3 + 1 / 4) + (2 / 3) + (3 / 4)
+    assert histogram_distance(a, b, "chi2")[0, 1].item() == pytest.approx(chi)
+    assert histogram_distance(a, b, "intersection")[0, 1].item() == pytest.approx(1 - 1 / 4)
+    assert histogram_distance(a, b, "intersection")[0, 0].item() == pytest.approx(0.0)
+
+
+@pytest.mark.parametrize("distance", ["l2", "chi2", "intersection"])
+def test_bow_distances_all_work(distance, world):
+    train, test = world
+    rec = BoWRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, distance=distance).fit(train)
+    np.testing.assert_array_equal(rec.predict(test), [1, 2, 3])
+
+
+def test_soft_labels_are_expected_label(world):
+    train, test = world
+    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, soft_labels=1e-4, dtype="float64").fit(train)
+    hard = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, dtype="float64").fit(train)
+    # at a tiny temperature the expectation equals the hard label
+    np.testing.assert_allclose(rec.errors(test), hard.errors(test), rtol=1e-5, atol=1e-9)
+
+
+# ------------------------------------------------------------------ bad input
+
+
+def test_bad_input(world):
+    train, test = world
+    with pytest.raises(ValueError, match="explorations: empty"):
+        ICPRecognizer().fit([])
+    with pytest.raises(ValueError, match="single Exploration"):
+        ICPRecognizer().fit(train[0])
+    with pytest.raises(ValueError, match=r"explorations\[1\]"):
+        ICPRecognizer().fit([train[0], "nope"])
+    with pytest.raises(ValueError, match="init"):
+        ICPRecognizer(init="random").fit(train)
+    with pytest.raises(ValueError, match="distance"):
+        BoWRecognizer(descriptor="hu", k=3, distance="cosine").fit(train)
+    with pytest.raises(ValueError, match="dtype"):
+        ICPRecognizer(dtype="int8").fit(train)
+    rec = ICPRecognizer().fit(train)
+    with pytest.raises(ValueError, match=r"test_sets\[0\].*no readings"):
+        rec.predict([test[0].subset([])])
+    with pytest.raises(ValueError, match="descriptor_params"):
+        from iclap_torch.features import get_descriptor
+
+        ICLAPRecognizer(descriptor=get_descriptor("hu"), descriptor_params={"log_scale": True}, k=3).fit(train)
