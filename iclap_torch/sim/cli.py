@@ -1,0 +1,87 @@
+"""``iclap simulate`` and ``iclap show`` subcommands."""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+from pathlib import Path
+
+__all__ = ["register"]
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from ..data.io import save_dataset
+    from .simulator import simulate_dataset
+
+    out = Path(args.out)
+    if out.exists() and any(out.iterdir()):
+        if not args.overwrite:
+            print(f"iclap simulate: --out {out} exists and is not empty (use --overwrite)", file=sys.stderr)
+            return 2
+        if not (out / "dataset.json").exists():
+            print(f"iclap simulate: --out {out} is not a dataset directory; refusing to overwrite it", file=sys.stderr)
+            return 2
+        shutil.rmtree(out)
+    ds = simulate_dataset(
+        args.objects,
+        explorations=args.explorations,
+        seed=args.seed,
+        pose_jitter_mm=args.pose_jitter_mm,
+        pose_jitter_deg=args.pose_jitter_deg,
+        num_objects=args.num_objects,
+    )
+    save_dataset(ds, out)
+    print(ds.summary())
+    print(f"saved to {out}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    from ..data.io import load_dataset
+    from ..plotting import plot_exploration, plot_tactile_samples
+
+    ds = load_dataset(args.dir)
+    if args.samples:
+        out = Path(args.out or Path(args.dir) / "tactile_samples.png")
+        objs = args.sample_objects.split(",") if args.sample_objects else None
+        plot_tactile_samples(ds, objs, per_object=args.per_object, seed=args.seed, path=out)
+    else:
+        if args.object is None:
+            print("iclap show: give --object NAME (or --samples)", file=sys.stderr)
+            return 2
+        try:
+            safe = args.object.strip().lower().replace(" ", "_")
+            out = Path(args.out or Path(args.dir) / f"exploration_{safe}_{args.exploration}.png")
+            plot_exploration(ds, args.object, args.exploration, max_readings=args.max_readings, path=out)
+        except ValueError as exc:
+            print(f"iclap show: {exc}", file=sys.stderr)
+            return 2
+    print(f"wrote {out}")
+    return 0
+
+
+def register(subparsers) -> None:
+    """Add ``simulate`` and ``show`` to the ``iclap`` command."""
+    p = subparsers.add_parser("simulate", help="simulate a tactile dataset (WTS 0614-34A + Phantom Omni)")
+    p.add_argument("--objects", default="paper20", choices=["paper20", "random1000"], help="object family")
+    p.add_argument("--out", required=True, help="output dataset directory")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--explorations", type=int, default=5, help="explorations per object")
+    p.add_argument("--num-objects", type=int, default=None, help="use only the first N objects (e.g. of random1000)")
+    p.add_argument("--pose-jitter-mm", type=float, default=3.0, help="placement offset radius per exploration (0: none)")
+    p.add_argument("--pose-jitter-deg", type=float, default=5.0, help="largest rotation about the vertical (0: none)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing dataset directory")
+    p.set_defaults(func=_simulate)
+
+    s = subparsers.add_parser("show", help="draw an exploration (paper Fig. 1) or sample tactile images (Fig. 5)")
+    s.add_argument("dir", help="dataset directory")
+    s.add_argument("--object", default=None, help="object name (e.g. 'scissors 1' or scissors_1) or id")
+    s.add_argument("--exploration", type=int, default=0)
+    s.add_argument("--samples", action="store_true", help="draw a grid of sample tactile images instead")
+    s.add_argument("--sample-objects", default=None, help="comma-separated object names for --samples")
+    s.add_argument("--per-object", type=int, default=5, help="images per object for --samples")
+    s.add_argument("--max-readings", type=int, default=150, help="readings drawn in the exploration picture")
+    s.add_argument("--seed", type=int, default=0)
+    s.add_argument("--out", default=None, help="PNG path (default inside DIR)")
+    s.set_defaults(func=_show)

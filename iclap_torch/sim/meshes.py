@@ -1,0 +1,197 @@
+"""Mesh objects: pybullet's 1000 procedurally generated ``random_urdfs`` meshes.
+
+``pybullet`` (the optional ``meshes`` extra) is only a source of mesh files
+here and is imported lazily by :func:`random1000_dir`; nothing else in
+iclap_torch imports it.
+
+A mesh becomes a simulated object as follows: vertices are loaded from
+``random_urdfs/NNN/NNN.obj`` (object 168 has NaN vertices and is skipped),
+aligned with their principal axes (longest along x, shortest vertical: the
+stable way to lay an object on a table), rescaled so the longest side is a
+tool size in [``min_size_mm``, ``max_size_mm``] (drawn per mesh with a fixed
+Generator, so the family is the same for every simulation seed), put on the
+table (min z = 0) with the footprint centred. The SDF is voxelised on a
+regular grid (``spacing_mm``): inside/outside by ray parity along z, signed
+Euclidean distance transforms (scipy) on both sides, a light Gaussian
+smoothing against the voxel staircase, trilinear interpolation.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+from scipy.ndimage import distance_transform_edt, gaussian_filter
+
+from .objects import SimObject
+from .sdf import GridSDF
+
+__all__ = ["random1000_dir", "load_obj", "mesh_to_sdf_grid", "mesh_object", "random1000_objects", "SKIPPED_MESHES"]
+
+SKIPPED_MESHES = (168,)  # NaN vertices in pybullet_data
+
+
+def random1000_dir() -> Path:
+    """``pybullet_data/random_urdfs`` (needs the ``meshes`` extra: ``pip install pybullet``)."""
+    try:
+        import pybullet_data  # noqa: WPS433 - optional, lazy
+    except ImportError as exc:  # pragma: no cover - depends on the environment
+        raise ImportError(
+            "objects='random1000' needs pybullet's data files: pip install 'iclap-torch[meshes]' (or pybullet)"
+        ) from exc
+    return Path(pybullet_data.getDataPath()) / "random_urdfs"
+
+
+def load_obj(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (V, 3) float64 and triangles (F, 3) int64 (0-based) of a Wavefront OBJ.
+
+    Polygons are fan-triangulated; texture/normal indices (``f a/b/c``) are ignored.
+    """
+    verts, faces = [], []
+    with open(path, "r", encoding="utf-8", errors="replace") as fh:
+        for line in fh:
+            if line.startswith("v "):
+                verts.append([float(t) for t in line.split()[1:4]])
+            elif line.startswith("f "):
+                idx = [int(t.split("/")[0]) for t in line.split()[1:]]
+                idx = [i - 1 if i > 0 else len(verts) + i for i in idx]
+                for k in range(1, len(idx) - 1):
+                    faces.append([idx[0], idx[k], idx[k + 1]])
+    V = np.asarray(verts, dtype=np.float64).reshape(-1, 3)
+    F = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    if F.size and (F.min() < 0 or F.max() >= len(V)):
+        raise ValueError(f"path: {path}: face index out of range")
+    return V, F
+
+
+def _inside_by_parity(V: np.ndarray, F: np.ndarray, gx: np.ndarray, gy: np.ndarray, gz: np.ndarray) -> np.ndarray:
+    """Boolean (nx, ny, nz): grid nodes inside the closed mesh (odd crossings of a +z ray from below)."""
+    nx, ny, nz = len(gx), len(gy), len(gz)
+    h = gx[1] - gx[0]
+    counts = np.zeros((nx, ny, nz + 1), dtype=np.int32)
+    tri = V[F]  # (F, 3, 3)
+    for a, b, c in tri:
+        xmin, xmax = min(a[0], b[0], c[0]), max(a[0], b[0], c[0])
+        ymin, ymax = min(a[1], b[1], c[1]), max(a[1], b[1], c[1])
+        i0, i1 = np.searchsorted(gx, xmin), np.searchsorted(gx, xmax, side="right")
+        j0, j1 = np.searchsorted(gy, ymin), np.searchsorted(gy, ymax, side="right")
+        if i0 >= i1 or j0 >= j1:
+            continue
+        X, Y = np.meshgrid(gx[i0:i1], gy[j0:j1], indexing="ij")
+        d = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
+        if abs(d) < 1e-14:
+            continue  # vertical triangle: parallel to the ray
+        l1 = ((b[1] - c[1]) * (X - c[0]) + (c[0] - b[0]) * (Y - c[1])) / d
+        l2 = ((c[1] - a[1]) * (X - c[0]) + (a[0] - c[0]) * (Y - c[1])) / d
+        l3 = 1.0 - l1 - l2
+        hit = (l1 >= 0) & (l2 >= 0) & (l3 > 0)
+        if not np.any(hit):
+            continue
+        z = l1 * a[2] + l2 * b[2] + l3 * c[2]
+        ii, jj = np.nonzero(hit)
+        k = np.clip(np.ceil((z[ii, jj] - gz[0]) / h).astype(np.int64), 0, nz)
+        np.add.at(counts, (ii + i0, jj + j0, k), 1)
+    return (np.cumsum(counts, axis=2)[:, :, :nz] % 2) == 1
+
+
+def mesh_to_sdf_grid(V: np.ndarray, F: np.ndarray, spacing_mm: float = 1.0, pad_mm: float = 4.0, smooth: float = 0.7) -> GridSDF:
+    """Voxelised signed distance of a closed triangle mesh (vertices in mm).
+
+    Args:
+        V: (V, 3) vertices, mm.  F: (F, 3) triangle vertex indices.
+        spacing_mm: grid step.  pad_mm: margin around the mesh.
+        smooth: Gaussian smoothing of the distance field, in voxels (0: none).
+
+    Returns:
+        GridSDF (negative inside).
+    """
+    if spacing_mm <= 0:
+        raise ValueError(f"spacing_mm: must be > 0, got {spacing_mm}")
+    lo = V.min(0) - pad_mm
+    hi = V.max(0) + pad_mm
+    # an irrational offset keeps rays away from vertices and edges
+    off = 0.1234567 * spacing_mm
+    gx = np.arange(lo[0] + off, hi[0], spacing_mm)
+    gy = np.arange(lo[1] + off * 0.77, hi[1], spacing_mm)
+    gz = np.arange(lo[2] + off * 0.55, hi[2], spacing_mm)
+    inside = _inside_by_parity(V, F, gx, gy, gz)
+    d_out = distance_transform_edt(~inside) * spacing_mm
+    d_in = distance_transform_edt(inside) * spacing_mm
+    sdf = np.where(inside, -(d_in - 0.5 * spacing_mm), d_out - 0.5 * spacing_mm)
+    if smooth > 0:
+        sdf = gaussian_filter(sdf, smooth, mode="nearest")
+    return GridSDF(sdf, (gx[0], gy[0], gz[0]), spacing_mm)
+
+
+def mesh_object(
+    name: str,
+    V: np.ndarray,
+    F: np.ndarray,
+    longest_mm: float,
+    spacing_mm: float = 1.0,
+) -> SimObject:
+    """A mesh laid on the table (principal axes, longest along x) scaled to ``longest_mm``."""
+    if not np.all(np.isfinite(V)):
+        raise ValueError(f"V: mesh {name!r} has NaN or infinite vertices")
+    c = V.mean(0)
+    X = V - c
+    _, _, Wt = np.linalg.svd(X, full_matrices=False)
+    R = Wt  # rows: principal directions, largest variance first
+    if np.linalg.det(R) < 0:
+        R[2] *= -1
+    X = X @ R.T
+    ext = X.max(0) - X.min(0)
+    X = X * (longest_mm / ext.max())
+    lo, hi = X.min(0), X.max(0)
+    X = X - np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, lo[2]])
+    grid = mesh_to_sdf_grid(X, F, spacing_mm)
+    return SimObject(name, grid, X.min(0), X.max(0))
+
+
+def random1000_objects(
+    num_objects: int = 1000,
+    seed: int = 0,
+    *,
+    min_size_mm: float = 60.0,
+    max_size_mm: float = 150.0,
+    spacing_mm: float = 1.0,
+    data_dir: str | os.PathLike | None = None,
+) -> list[SimObject]:
+    """The first ``num_objects`` usable meshes of pybullet's random_urdfs as objects.
+
+    Args:
+        num_objects: how many (1..999; mesh 168 is skipped).
+        seed: unused for geometry (the family is fixed); kept for signature symmetry.
+        min_size_mm, max_size_mm: range of the longest side.
+        spacing_mm: SDF grid step.
+        data_dir: folder with ``NNN/NNN.obj`` (default from pybullet_data).
+
+    Returns:
+        list of SimObject named ``random_NNN`` (NNN the mesh number).
+    """
+    if int(num_objects) < 1:
+        raise ValueError(f"num_objects: must be >= 1, got {num_objects}")
+    if not 0 < min_size_mm <= max_size_mm:
+        raise ValueError(f"min_size_mm, max_size_mm: need 0 < min <= max, got {min_size_mm}, {max_size_mm}")
+    root = Path(data_dir) if data_dir is not None else random1000_dir()
+    out: list[SimObject] = []
+    k = 0
+    while len(out) < int(num_objects) and k < 1000:
+        if k in SKIPPED_MESHES:
+            k += 1
+            continue
+        path = root / f"{k:03d}" / f"{k:03d}.obj"
+        if not path.exists():
+            raise FileNotFoundError(f"data_dir: missing mesh {path}")
+        V, F = load_obj(path)
+        if not np.all(np.isfinite(V)):
+            k += 1
+            continue
+        V = V * 15.0  # URDF scale 0.015 m -> mm, before rescaling
+        size = np.random.default_rng([k, 0x5EED]).uniform(min_size_mm, max_size_mm)
+        out.append(mesh_object(f"random_{k:03d}", V, F, size, spacing_mm))
+        k += 1
+    if len(out) < int(num_objects):
+        raise ValueError(f"num_objects: only {len(out)} usable meshes available")
+    return out
