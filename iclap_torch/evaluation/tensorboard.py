@@ -69,6 +69,16 @@ def hparam_metrics(result: EvaluationResult) -> dict[str, float]:
     return out
 
 
+def _pad_square(images):
+    """Zero-pad (N, C, H, W) images to square (the projector's sprites must be square)."""
+    import torch.nn.functional as F
+
+    h, w = images.shape[-2:]
+    s = max(h, w)
+    left, top = (s - w) // 2, (s - h) // 2
+    return F.pad(images, (left, s - w - left, top, s - h - top))
+
+
 def write_tensorboard(
     result: EvaluationResult,
     log_dir: str | os.PathLike,
@@ -87,8 +97,9 @@ def write_tensorboard(
         confusion: add ``confusion/<method>`` images at the largest m.
         embedding: optional ``(features, labels)`` or ``(features, labels,
             images)``: features (N, D) float, labels N strings (object names),
-            images (N, 1, H, W) floats in [0, 1] shown as sprites.
-        embedding_tag: projector tag of the embedding.
+            images (N, 1, H, W) floats in [0, 1] shown as sprites (padded square); or a dict
+            {projector tag: such a tuple} for several embeddings.
+        embedding_tag: projector tag of a single (tuple) embedding.
 
     Returns:
         ``log_dir`` as a Path.
@@ -120,18 +131,25 @@ def write_tensorboard(
                 fig = plot_confusion(result, method)
                 writer.add_figure(f"confusion/{method}", fig, global_step=result.touches[-1], close=False)
         if embedding is not None:
-            if len(embedding) not in (2, 3):
-                raise ValueError("embedding: expected (features, labels) or (features, labels, images)")
             import torch
 
-            feats = torch.as_tensor(np.asarray(embedding[0], dtype=np.float32))
-            labels = [str(x) for x in embedding[1]]
-            if feats.ndim != 2 or feats.shape[0] != len(labels):
-                raise ValueError(f"embedding: features must be (N, D) with N labels, got {tuple(feats.shape)} and {len(labels)}")
-            images = None
-            if len(embedding) == 3 and embedding[2] is not None:
-                images = torch.as_tensor(np.asarray(embedding[2], dtype=np.float32))
-            writer.add_embedding(feats, metadata=labels, label_img=images, tag=embedding_tag)
+            items = embedding.items() if isinstance(embedding, Mapping) else [(embedding_tag, embedding)]
+            for tag, emb in items:
+                if not isinstance(emb, (tuple, list)) or len(emb) not in (2, 3):
+                    raise ValueError("embedding: expected (features, labels) or (features, labels, images)")
+                feats = torch.as_tensor(np.asarray(emb[0], dtype=np.float32))
+                labels = [str(x) for x in emb[1]]
+                if feats.ndim != 2 or feats.shape[0] != len(labels):
+                    raise ValueError(
+                        f"embedding: features must be (N, D) with N labels, got {tuple(feats.shape)} and {len(labels)}"
+                    )
+                images = None
+                if len(emb) == 3 and emb[2] is not None:
+                    images = torch.as_tensor(np.asarray(emb[2], dtype=np.float32))
+                    if images.ndim != 4 or images.shape[0] != feats.shape[0]:
+                        raise ValueError(f"embedding: images must be (N, C, H, W), got {tuple(images.shape)}")
+                    images = _pad_square(images)
+                writer.add_embedding(feats, metadata=labels, label_img=images, tag=tag)
         writer.flush()
     finally:
         writer.close()

@@ -1,0 +1,3 @@
+# Normalised Hu moments [22]; params go to HuMoments.
+name: hu
+params: {}

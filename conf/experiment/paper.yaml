@@ -1,0 +1,29 @@
+# @package _global_
+# The paper's whole study in one run on simulated paper20:
+# BoW with Tactile-SIFT, Zernike, Hu and raw moments, ICP, and iCLAP with all four
+# descriptors; writes Fig. 6, Fig. 7, Fig. 8 and Table I (markdown + CSV) and copies
+# them to results/paper/.
+#   python experiments/recognize.py experiment=paper
+defaults:
+  - /descriptor@descriptors.tactile_sift: tactile_sift
+  - /descriptor@descriptors.zernike: zernike
+  - /descriptor@descriptors.hu: hu
+  - /descriptor@descriptors.raw: raw
+  - override /methods: paper
+
+publish_dir: ${hydra:runtime.cwd}/results/paper
+
+figures:
+  rates: null
+  fig6:
+    methods: [bow/tactile_sift, bow/zernike, bow/hu, bow/raw]
+    title: "Fig. 6: BoW (tactile only) with four descriptors"
+  fig7:
+    methods: [icp, bow/tactile_sift, iclap/tactile_sift]
+    title: "Fig. 7: ICP vs BoW vs iCLAP, Tactile-SIFT"
+  fig8:
+    methods: [icp, bow/zernike, iclap/zernike]
+    title: "Fig. 8: ICP vs BoW vs iCLAP, Zernike moments"
+  all_methods:
+    methods: null
+    title: "All methods"

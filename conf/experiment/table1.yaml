@@ -1,0 +1,13 @@
+# @package _global_
+# Table I only: all nine methods (BoW and iCLAP with four descriptors, ICP), no rate figures.
+defaults:
+  - /descriptor@descriptors.tactile_sift: tactile_sift
+  - /descriptor@descriptors.zernike: zernike
+  - /descriptor@descriptors.hu: hu
+  - /descriptor@descriptors.raw: raw
+  - override /methods: paper
+
+figures:
+  rates: null
+confusion:
+  enabled: false

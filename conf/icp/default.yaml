@@ -1,0 +1,8 @@
+# Registration settings shared by ICPRecognizer and ICLAPRecognizer.
+transform: se3          # se3 (proper rotation + translation on x, y, z) | paper (Eqs. 3-10) | translation
+init: identity          # identity (explorations share the world frame) | multi (yaw hypotheses)
+n_hypotheses: 8         # yaw hypotheses of init=multi
+max_iterations: 50
+tolerance: 1.0e-9
+relative_tolerance: 1.0e-6
+label_scale: 1.0        # iCLAP: the 4th coordinate is label_scale * (word + 1)

@@ -1,0 +1,190 @@
+"""Collect a Hydra sweep of experiments/recognize.py into one table and one figure.
+
+    python experiments/summarize.py multirun/2026-12-14/17-05-00
+    python experiments/summarize.py SWEEP_DIR --out report/ --m 10
+
+Reads every ``results.json`` under SWEEP_DIR with its job's
+``.hydra/overrides.yaml`` and writes (into ``--out``, default SWEEP_DIR):
+
+* ``summary.md``: a Table I-style markdown table, one row per job and
+  descriptor (best BoW, best iCLAP, best ICP, largest improvement of iCLAP over
+  the better single-modality method), plus the rate of every method at m;
+* ``summary.csv``: long form, one row per job, method and m (rates in [0, 1]);
+* ``table1.csv``: the Table I rows of every job;
+* ``comparison.png``: rate against touches, one panel per method family,
+  one line per job labelled by the overrides that differ between jobs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from iclap_torch.evaluation import EvaluationResult, descriptor_title, method_label, parse_method_name
+from iclap_torch.evaluation.naming import FAMILY_TITLES
+from iclap_torch.evaluation.plots import new_figure
+
+
+def find_jobs(sweep_dir: Path) -> list[dict]:
+    """[{job, path, overrides: {key: value str}, result}] for every results.json, sorted by job number/name."""
+    jobs = []
+    for path in sorted(sweep_dir.rglob("results.json")):
+        job_dir = path.parent
+        ov_file = job_dir / ".hydra" / "overrides.yaml"
+        result = EvaluationResult.from_json(path)
+        if ov_file.exists():
+            overrides = yaml.safe_load(ov_file.read_text()) or []
+        else:
+            overrides = result.meta.get("overrides", [])
+        ov = {}
+        for item in overrides:
+            key, _, value = str(item).partition("=")
+            ov[key.lstrip("+~")] = value
+        jobs.append({"job": str(job_dir.relative_to(sweep_dir)) or ".", "path": job_dir, "overrides": ov,
+                     "result": result})
+
+    def order(j):
+        head = j["job"].split("_", 1)[0]
+        return (int(head) if head.isdigit() else 1 << 30, j["job"])
+
+    return sorted(jobs, key=order)
+
+
+def varying_keys(jobs: list[dict]) -> list[str]:
+    """Override keys whose values differ between jobs (or that only some jobs set)."""
+    keys = sorted({k for j in jobs for k in j["overrides"]})
+    return [k for k in keys if len({j["overrides"].get(k) for j in jobs}) > 1] or keys
+
+
+def _pct(x):
+    return "—" if x is None else f"{100 * x:.2f}"
+
+
+def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int | None = None) -> dict[str, Path]:
+    """Write summary.md, summary.csv, table1.csv and comparison.png; returns their paths.
+
+    Args:
+        sweep_dir: the sweep folder (``hydra.sweep.dir``), searched recursively.
+        out_dir: output folder (default ``sweep_dir``).
+        m: touch count of the "rate at m" columns (default: each job's largest m).
+    """
+    sweep_dir = Path(sweep_dir)
+    if not sweep_dir.is_dir():
+        raise ValueError(f"sweep_dir: {sweep_dir} is not a folder")
+    jobs = find_jobs(sweep_dir)
+    if not jobs:
+        raise ValueError(f"sweep_dir: no results.json under {sweep_dir}")
+    out_dir = Path(out_dir) if out_dir is not None else sweep_dir
+    out_dir.mkdir(parents=True, exist_ok=True)
+    all_keys = sorted({k for j in jobs for k in j["overrides"]})
+    vary = varying_keys(jobs)
+
+    # long-form rates
+    summary_csv = out_dir / "summary.csv"
+    with open(summary_csv, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["job", *all_keys, "method", "m", "rate", "fold_std", "folds"])
+        for j in jobs:
+            fr = j["result"].fold_rates()
+            for method, d in fr.items():
+                for t, v in d.items():
+                    w.writerow([j["job"], *[j["overrides"].get(k, "") for k in all_keys], method, t,
+                                float(v.mean()), float(v.std()), len(v)])
+
+    # Table I rows per job
+    table_rows = []
+    for j in jobs:
+        for r in j["result"].table1():
+            table_rows.append({"job": j["job"], **{k: j["overrides"].get(k, "") for k in all_keys}, **r})
+    table1_csv = out_dir / "table1.csv"
+    with open(table1_csv, "w", newline="") as fh:
+        fields = list(table_rows[0]) if table_rows else ["job", *all_keys]
+        w = csv.DictWriter(fh, fieldnames=fields)
+        w.writeheader()
+        for r in table_rows:
+            w.writerow({k: ("" if r.get(k) is None else r.get(k)) for k in fields})
+
+    # markdown
+    lines = [f"# Sweep summary: {sweep_dir}", "",
+             f"{len(jobs)} jobs; rates in percent (leave-one-out, mean over folds); best = best over m.", ""]
+    head = ["job", *vary, "descriptor", "BoW best", "iCLAP best", "ICP best", "improvement (points, m)"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in table_rows:
+        imp = "—" if r["improvement"] is None else f"{100 * r['improvement']:+.2f} (m={r['improvement_m']})"
+        cells = [r["job"], *[str(r.get(k, "")) for k in vary], descriptor_title(r["descriptor"]),
+                 _pct(r["bow"]), _pct(r["iclap"]), _pct(r["icp"]), imp]
+        lines.append("| " + " | ".join(cells) + " |")
+    lines += ["", "Rate of every method at m" + ("" if m is None else f" = {m}") + " (largest m of the job if not given):", ""]
+    head = ["job", *vary, "method", "m", "rate", "fold std"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for j in jobs:
+        rates, std = j["result"].rates(), j["result"].rate_std()
+        for method in j["result"].methods:
+            t = m if m is not None else max(rates[method]) if rates[method] else None
+            if t is None or t not in rates[method]:
+                continue
+            lines.append("| " + " | ".join([j["job"], *[j["overrides"].get(k, "") for k in vary], method, str(t),
+                                            _pct(rates[method][t]), _pct(std[method][t])]) + " |")
+    summary_md = out_dir / "summary.md"
+    summary_md.write_text("\n".join(lines) + "\n")
+
+    # figure: one panel per family
+    families = []
+    for j in jobs:
+        for method in j["result"].methods:
+            f = parse_method_name(method)[0]
+            if f not in families:
+                families.append(f)
+    fig, ax0 = new_figure((4.2 * len(families), 4.0))
+    fig.delaxes(ax0)
+    axes = [fig.add_subplot(1, len(families), i + 1) for i in range(len(families))]
+    cmap = __import__("matplotlib").colormaps["tab20"]
+    for ax, fam in zip(axes, families):
+        k = 0
+        for j in jobs:
+            rates = j["result"].rates()
+            for method in j["result"].methods:
+                if parse_method_name(method)[0] != fam or not rates[method]:
+                    continue
+                ms = sorted(rates[method])
+                label = ",".join(f"{key.split('.')[-1]}={j['overrides'].get(key, '')}" for key in vary) or j["job"]
+                if len([mm for mm in j["result"].methods if parse_method_name(mm)[0] == fam]) > 1:
+                    label += f" {method_label(method)}"
+                ax.plot(ms, 100 * np.array([rates[method][t] for t in ms]), marker="o", ms=3,
+                        color=cmap(k % 20), label=label)
+                k += 1
+        ax.set_title(FAMILY_TITLES.get(fam, fam))
+        ax.set_xlabel("number of touches m")
+        ax.set_ylabel("recognition rate (%)")
+        ax.set_ylim(0, 100)
+        ax.grid(True, alpha=0.3)
+        ax.legend(fontsize="x-small", loc="lower right")
+    comparison = out_dir / "comparison.png"
+    fig.savefig(comparison, dpi=110)
+    return {"summary.md": summary_md, "summary.csv": summary_csv, "table1.csv": table1_csv, "comparison.png": comparison}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("sweep_dir", help="sweep folder (hydra.sweep.dir), searched recursively for results.json")
+    parser.add_argument("--out", default=None, help="output folder (default: SWEEP_DIR)")
+    parser.add_argument("--m", type=int, default=None, help="touch count of the 'rate at m' table (default: largest)")
+    args = parser.parse_args(argv)
+    try:
+        files = summarize(args.sweep_dir, args.out, args.m)
+    except ValueError as exc:
+        print(f"summarize: {exc}", file=sys.stderr)
+        return 1
+    for name, path in files.items():
+        print(f"wrote {path}")
+    print(files["summary.md"].read_text())
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
