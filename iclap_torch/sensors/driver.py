@@ -179,6 +179,7 @@ class WTSSensor:
         self._info: MatrixInfo | None = None
         self._interval_ms: float | None = None
         self._min_gap: float | None = None
+        self._gap_sum, self._gap_n = 0.0, 0
         self._last_ts: int | None = None
         self._last_rx = time.monotonic()
         self._disconnected: str | None = None
@@ -256,10 +257,13 @@ class WTSSensor:
         self._last_ts = ts
         if last is None or ts <= last:
             return
-        gap = ts - last
+        gap = float(ts - last)
         if self._min_gap is None or gap < self._min_gap:
-            self._min_gap = float(gap)
-        expected = self._interval_ms or self._min_gap
+            self._min_gap = gap
+        if gap <= 1.5 * self._min_gap:  # a normal gap: running mean of the frame period
+            self._gap_sum += gap
+            self._gap_n += 1
+        expected = self._interval_ms or (self._gap_sum / self._gap_n if self._gap_n else self._min_gap)
         if expected and gap > 1.5 * expected:
             self._stats_extra.dropped += int(round(gap / expected)) - 1
 
@@ -368,6 +372,7 @@ class WTSSensor:
         self.periodic = True
         self._interval_ms = float(interval_ms) if interval_ms else None
         self._min_gap = None
+        self._gap_sum, self._gap_n = 0.0, 0
         self._last_ts = None
 
     def stop_periodic(self) -> None:

@@ -239,7 +239,13 @@ class PacketParser:
                 continue
             total = OVERHEAD + size
             if len(buf) < total:
-                break
+                # A false preamble (garbage, a corrupted size) could hold back real
+                # packets behind it: a complete CRC-valid packet later in the buffer wins.
+                j = self._valid_packet_after(1)
+                if j is None:
+                    break
+                self._skip(j)
+                continue
             if crc16(memoryview(buf)[:total]) != 0:
                 self.stats.crc_errors += 1
                 self._skip(1)  # rescan from the next byte: a real packet may start inside
@@ -248,6 +254,19 @@ class PacketParser:
             self.stats.packets += 1
             del buf[:total]
         return out
+
+    def _valid_packet_after(self, start: int) -> int | None:
+        buf = self._buf
+        j = buf.find(PREAMBLE, start)
+        while j >= 0:
+            if len(buf) - j < HEADER_SIZE:
+                return None
+            size = buf[j + 4] | (buf[j + 5] << 8)
+            total = OVERHEAD + size
+            if size <= self.max_payload and len(buf) - j >= total and crc16(memoryview(buf)[j : j + total]) == 0:
+                return j
+            j = buf.find(PREAMBLE, j + 1)
+        return None
 
     def expire(self) -> list[Packet]:
         """The line went idle: the held-back fragment will never complete.
