@@ -1,0 +1,237 @@
+"""Closed-form rigid / orthogonal alignment of matched point sets (Procrustes).
+
+Three transform families are supported (see :data:`TRANSFORMS`); a
+transformed point is ``R @ p + t``:
+
+* ``"paper"``: the full D x D orthogonal solution of iCLAP (Luo et al. 2016,
+  Eqs. 3-10): with ``H = sum_i p'_i q'_i^T = U S V^T``, ``R = V U^T`` and
+  ``t = q_bar - R p_bar``. The label axis takes part; no reflection fix, so
+  ``det(R)`` may be -1, exactly as published.
+* ``"se3"``: a proper rotation (det +1; Kabsch/Umeyama with the sign fix) and
+  a translation acting on the first three coordinates (x, y, z in mm) only;
+  the remaining (label) coordinates are left untouched (``R`` is the identity
+  and ``t`` zero there).
+* ``"translation"``: ``R = I``, translation on x, y, z only.
+
+Gradients through the SVD use a custom backward (:class:`_PolarFactor`) that
+stays finite when singular values repeat or vanish (degenerate clouds).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+
+__all__ = ["TRANSFORMS", "procrustes", "apply_transform", "to_homogeneous", "orthogonal_polar_factor"]
+
+TRANSFORMS = ("paper", "se3", "translation")
+
+
+def check_transform(transform: str, dim: int | None = None) -> str:
+    """Validate a transform name (and that ``dim`` suits it); returns it."""
+    if not isinstance(transform, str) or transform not in TRANSFORMS:
+        raise ValueError(f"transform: expected one of {TRANSFORMS}, got {transform!r}")
+    if dim is not None:
+        if dim < 1:
+            raise ValueError(f"transform: point dimension D must be >= 1, got D={dim}")
+        if transform in ("se3", "translation") and dim < 3:
+            raise ValueError(
+                f"transform: {transform!r} acts on x, y, z and needs D >= 3 coordinates, got D={dim}; "
+                "use transform='paper' for D < 3"
+            )
+    return transform
+
+
+def _det(m: torch.Tensor) -> torch.Tensor:
+    """Determinant of (..., n, n) matrices; closed form for n = 3 (torch.linalg.det is slow on tiny CPU batches)."""
+    if m.shape[-1] == 3:
+        return (m[..., 0, :] * torch.linalg.cross(m[..., 1, :], m[..., 2, :], dim=-1)).sum(-1)
+    return torch.linalg.det(m)
+
+
+def null_tolerance(dtype: torch.dtype) -> float:
+    """Relative size below which a singular value counts as zero: sqrt(machine eps)."""
+    return math.sqrt(torch.finfo(dtype).eps)
+
+
+def _canonical_null_space(u: torch.Tensor, s: torch.Tensor, vh: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Make the optimal R unique when ``M = U S V^T`` is rank deficient.
+
+    The k trailing singular values with ``s_i <= null_tolerance * s_1`` are
+    treated as zero; every ``R = U_r V_r^T + U_0 Q V_0^T`` (Q orthogonal)
+    then maximises ``tr(R^T M)``. We pick the one closest to the identity
+    (largest trace): ``Q = X Y^T`` from the SVD ``U_0^T V_0 = X S' Y^T``,
+    i.e. rotate the null-space bases to ``U_0 X`` and ``V_0 Y`` (still an SVD
+    of M). Directions the data do not constrain are thus not rotated
+    (H = 0 gives R = I). The determinant fix of SO(n) is applied afterwards
+    on the last (null) column, which costs nothing in the objective.
+    """
+    n = s.shape[-1]
+    tol = null_tolerance(s.dtype) * s[..., :1]
+    k_null = (s <= tol).sum(-1)
+    if not bool((k_null > 0).any()):
+        return u, vh
+    shape = u.shape
+    u, v = u.reshape(-1, n, n).clone(), vh.mT.reshape(-1, n, n).clone()
+    k_null = k_null.reshape(-1)
+    for k in range(1, n + 1):
+        sel = (k_null == k).nonzero().squeeze(1)
+        if not sel.numel():
+            continue
+        u0, v0 = u[sel, :, n - k :], v[sel, :, n - k :]
+        x, _, yh = torch.linalg.svd(u0.mT @ v0)
+        u[sel, :, n - k :] = u0 @ x
+        v[sel, :, n - k :] = v0 @ yh.mT
+    return u.reshape(shape), v.mT.reshape(shape)
+
+
+class _PolarFactor(torch.autograd.Function):
+    """``R = argmax_R tr(R^T M)`` over O(n) (``special=False``) or SO(n).
+
+    With ``M = U S V^T``: ``R = U diag(1, ..., 1, d) V^T``, ``d = det(U V^T)``
+    for SO(n), ``d = 1`` for O(n).
+
+    Backward (derived from the stationarity of ``R^T M`` being symmetric):
+    with ``sigma = diag(1, .., d) S``, ``B = D U^T G V`` and
+    ``C_ij = K_ij (B - B^T)_ij / 2``, ``K_ij = 1 / (sigma_i + sigma_j)``, the
+    gradient is ``dL/dM = 2 U D C V^T``. ``K`` is regularised as
+    ``x / (x^2 + eps^2)`` with ``eps = sqrt(machine eps) * s_max`` so that
+    repeated / vanishing singular values (where ``R`` is not unique) give
+    finite gradients; on generic inputs the regularisation is far below
+    rounding error.
+    """
+
+    @staticmethod
+    def forward(ctx, m: torch.Tensor, special: bool) -> torch.Tensor:  # type: ignore[override]
+        with torch.no_grad():
+            u, s, vh = torch.linalg.svd(m)
+            u, vh = _canonical_null_space(u, s, vh)
+            sign = torch.ones_like(s)
+            if special:
+                d = _det(u) * _det(vh)
+                sign[..., -1] = torch.where(d < 0, -1.0, 1.0).to(s.dtype)
+            r = (u * sign.unsqueeze(-2)) @ vh
+        ctx.save_for_backward(u, s, vh, sign)
+        return r
+
+    @staticmethod
+    def backward(ctx, grad_r: torch.Tensor):  # type: ignore[override]
+        u, s, vh, sign = ctx.saved_tensors
+        v = vh.mT
+        sigma = s * sign
+        x = sigma.unsqueeze(-1) + sigma.unsqueeze(-2)
+        info = torch.finfo(s.dtype)
+        eps = (math.sqrt(info.eps) * s[..., :1]).clamp_min(math.sqrt(info.tiny)).unsqueeze(-1)
+        k = x / (x * x + eps * eps)
+        b = sign.unsqueeze(-1) * (u.mT @ grad_r @ v)
+        c = k * (b - b.mT) * 0.5
+        grad_m = 2.0 * (u * sign.unsqueeze(-2)) @ c @ vh
+        return grad_m, None
+
+
+def orthogonal_polar_factor(m: torch.Tensor, special: bool = False) -> torch.Tensor:
+    """Orthogonal matrix ``R`` maximising ``tr(R^T M)``.
+
+    Args:
+        m: (..., n, n) matrices.
+        special: if True restrict to rotations (det +1, Kabsch sign fix).
+
+    Returns:
+        (..., n, n) orthogonal matrices; differentiable with a backward that
+        stays finite for repeated or zero singular values.
+    """
+    if m.ndim < 2 or m.shape[-1] != m.shape[-2]:
+        raise ValueError(f"m: expected (..., n, n) square matrices, got shape {tuple(m.shape)}")
+    return _PolarFactor.apply(m, bool(special))
+
+
+def _embed(r3: torch.Tensor, t3: torch.Tensor, dim: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Embed a 3D (R, t) into D dimensions with identity / zero on the label block."""
+    if dim == 3:
+        return r3, t3
+    batch = r3.shape[:-2]
+    extra = dim - 3
+    z_top = r3.new_zeros(batch + (3, extra))
+    bottom = torch.cat(
+        [r3.new_zeros(batch + (extra, 3)), torch.eye(extra, dtype=r3.dtype, device=r3.device).expand(batch + (extra, extra))],
+        dim=-1,
+    )
+    r = torch.cat([torch.cat([r3, z_top], dim=-1), bottom], dim=-2)
+    t = torch.cat([t3, t3.new_zeros(batch + (extra,))], dim=-1)
+    return r, t
+
+
+def procrustes(
+    source: torch.Tensor,
+    target: torch.Tensor,
+    weights: torch.Tensor | None = None,
+    *,
+    transform: str = "se3",
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Closed-form alignment of matched points: minimise ``sum_i w_i ||R p_i + t - q_i||^2``.
+
+    Args:
+        source: (..., N, D) points ``p_i`` (mm, labels in the extra columns).
+        target: (..., N, D) matched points ``q_i`` (row i matches row i).
+        weights: optional (..., N) non-negative weights (use a 0/1 mask for
+            padded sets); their sum per set must be positive.
+        transform: ``"paper"``, ``"se3"`` or ``"translation"`` (module doc).
+
+    Returns:
+        ``(R, t)`` with shapes (..., D, D) and (..., D). Differentiable with
+        respect to ``source``, ``target`` (and ``weights``).
+    """
+    if source.ndim < 2 or target.shape != source.shape:
+        raise ValueError(
+            f"target: expected the same (..., N, D) shape as source {tuple(source.shape)}, got {tuple(target.shape)}"
+        )
+    dim = source.shape[-1]
+    check_transform(transform, dim)
+    if weights is None:
+        weights = torch.ones(source.shape[:-1], dtype=source.dtype, device=source.device)
+    elif weights.shape != source.shape[:-1]:
+        raise ValueError(f"weights: expected shape {tuple(source.shape[:-1])}, got {tuple(weights.shape)}")
+    weights = weights.to(source.dtype)
+    wsum = weights.sum(-1, keepdim=True).clamp_min(torch.finfo(source.dtype).tiny)
+    w = weights.unsqueeze(-1)
+    cols = dim if transform == "paper" else 3
+    p = source[..., :cols]
+    q = target[..., :cols]
+    p_bar = (w * p).sum(-2) / wsum
+    q_bar = (w * q).sum(-2) / wsum
+    if transform == "translation":
+        r = torch.eye(3, dtype=source.dtype, device=source.device).expand(source.shape[:-2] + (3, 3))
+        return _embed(r, q_bar - p_bar, dim)
+    pc = p - p_bar.unsqueeze(-2)
+    qc = (q - q_bar.unsqueeze(-2)) * w
+    m = qc.mT @ pc  # sum_i w_i q'_i p'_i^T = H^T
+    r = _PolarFactor.apply(m, transform == "se3")
+    t = q_bar - (r @ p_bar.unsqueeze(-1)).squeeze(-1)
+    if transform == "paper":
+        return r, t
+    return _embed(r, t, dim)
+
+
+def apply_transform(points: torch.Tensor, rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
+    """``R p + t`` for every point.
+
+    Args:
+        points: (..., N, D).
+        rotation: (..., D, D), broadcastable with the batch dims of ``points``.
+        translation: (..., D).
+
+    Returns:
+        (..., N, D) transformed points.
+    """
+    return points @ rotation.mT + translation.unsqueeze(-2)
+
+
+def to_homogeneous(rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:
+    """Stack ``(R (..., D, D), t (..., D))`` into (..., D+1, D+1) homogeneous matrices."""
+    dim = rotation.shape[-1]
+    batch = torch.broadcast_shapes(rotation.shape[:-2], translation.shape[:-1])
+    top = torch.cat([rotation.expand(batch + (dim, dim)), translation.expand(batch + (dim,)).unsqueeze(-1)], dim=-1)
+    bottom = torch.zeros(batch + (1, dim + 1), dtype=rotation.dtype, device=rotation.device)
+    bottom[..., 0, dim] = 1.0
+    return torch.cat([top, bottom], dim=-2)

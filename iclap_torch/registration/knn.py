@@ -1,0 +1,90 @@
+"""Exact nearest-neighbour search by chunked matrix products.
+
+Squared distances are evaluated as ``||q||^2 - 2 x.q`` (+ ``||x||^2``, which
+does not change the arg-min) with one ``addmm`` per chunk of query rows, on
+coordinates centred at the target cloud's centroid to limit cancellation.
+The squared distance to the chosen point is then recomputed exactly as
+``||x - q||^2``. Ties (equal expanded distances) go to the lowest target
+index, as ``torch.argmin`` does. The only large temporary is one
+(rows, P) block whose size is bounded by ``memory_budget_mb``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+
+__all__ = ["nearest_neighbors", "PreparedTarget", "prepare_target", "nearest_indices"]
+
+DEFAULT_MEMORY_BUDGET_MB = 512.0
+
+
+@dataclass
+class PreparedTarget:
+    """A target cloud ready for repeated queries.
+
+    Attributes:
+        center: (D,) centroid the coordinates are taken relative to.
+        neg2_qt: (D, P) ``-2 (q - center)^T``.
+        sq_norm: (1, P) ``||q - center||^2``.
+    """
+
+    center: torch.Tensor
+    neg2_qt: torch.Tensor
+    sq_norm: torch.Tensor
+
+    @property
+    def size(self) -> int:
+        return self.neg2_qt.shape[1]
+
+
+def prepare_target(points: torch.Tensor) -> PreparedTarget:
+    """Precompute the terms of the distance expansion for a (P, D) cloud."""
+    center = points.mean(0)
+    qc = points - center
+    return PreparedTarget(center, (-2.0 * qc).T.contiguous(), (qc * qc).sum(1).unsqueeze(0))
+
+
+def rows_per_chunk(num_points: int, itemsize: int, memory_budget_mb: float) -> int:
+    """Query rows whose (rows, P) distance block fits in ``memory_budget_mb``."""
+    budget = memory_budget_mb * 2**20
+    return max(1, int(budget // max(1, num_points * itemsize)))
+
+
+def nearest_indices(queries: torch.Tensor, target: PreparedTarget, memory_budget_mb: float) -> torch.Tensor:
+    """Index (Q,) int64 of the nearest target point for each (Q, D) query row."""
+    rows = rows_per_chunk(target.size, queries.element_size(), memory_budget_mb)
+    xc = queries - target.center
+    if xc.shape[0] <= rows:
+        return torch.addmm(target.sq_norm, xc, target.neg2_qt).argmin(1)
+    out = torch.empty(xc.shape[0], dtype=torch.int64, device=queries.device)
+    for start in range(0, xc.shape[0], rows):
+        block = torch.addmm(target.sq_norm, xc[start : start + rows], target.neg2_qt)
+        out[start : start + rows] = block.argmin(1)
+    return out
+
+
+def nearest_neighbors(
+    query: torch.Tensor, target: torch.Tensor, *, memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Exact nearest target point of every query point.
+
+    Args:
+        query: (Q, D) points.
+        target: (P, D) points, P >= 1.
+        memory_budget_mb: bound on the (rows, P) distance block, in MB.
+
+    Returns:
+        ``(squared_distance (Q,), index (Q,) int64)``; the squared distance is
+        recomputed exactly as ``||x - q||^2`` for the chosen point.
+    """
+    if query.ndim != 2:
+        raise ValueError(f"query: expected (Q, D), got shape {tuple(query.shape)}")
+    if target.ndim != 2 or target.shape[0] < 1 or target.shape[1] != query.shape[1]:
+        raise ValueError(f"target: expected (P >= 1, D={query.shape[1]}), got shape {tuple(target.shape)}")
+    if not memory_budget_mb > 0:
+        raise ValueError(f"memory_budget_mb: expected > 0, got {memory_budget_mb!r}")
+    idx = nearest_indices(query, prepare_target(target), memory_budget_mb)
+    diff = query - target[idx]
+    return (diff * diff).sum(1), idx

@@ -1,0 +1,448 @@
+"""Tests of iclap_torch.registration: batched ICP against the per-pair numpy/scipy reference."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from iclap_torch.registration import (
+    TRANSFORMS,
+    ICPResult,
+    apply_transform,
+    batched_icp,
+    nearest_neighbors,
+    orthogonal_polar_factor,
+    procrustes,
+    reference_alignment,
+    reference_icp,
+    select_best_hypothesis,
+    to_homogeneous,
+    yaw_hypotheses,
+)
+
+F64 = torch.float64
+
+
+def random_rotation(gen: torch.Generator, dim: int = 3, angle_scale: float = 0.3) -> torch.Tensor:
+    """A rotation exp(A) of a random skew matrix A (moderate angles)."""
+    a = torch.randn(dim, dim, generator=gen, dtype=F64) * angle_scale
+    return torch.linalg.matrix_exp(a - a.T)
+
+
+def clouds(seed: int, dim: int, batch: int = 4, models: int = 3, n: int = 12, p: int = 80, dtype=F64):
+    """Random padded source/target batches with random lengths; the sources overlap the targets."""
+    gen = torch.Generator().manual_seed(seed)
+    target = torch.randn(models, p, dim, generator=gen, dtype=F64) * 2.0
+    source = torch.randn(batch, n, dim, generator=gen, dtype=F64) * 1.5 + 0.2
+    slen = torch.randint(dim + 2, n + 1, (batch,), generator=gen)
+    slen[0] = n
+    tlen = torch.randint(p // 2, p + 1, (models,), generator=gen)
+    tlen[0] = p
+    return source.to(dtype), target.to(dtype), slen, tlen
+
+
+def reference_grid(source, target, slen, tlen, **kwargs):
+    out = {}
+    for b in range(source.shape[0]):
+        for m in range(target.shape[0]):
+            out[b, m] = reference_icp(
+                source[b, : slen[b]].double().numpy(), target[m, : tlen[m]].double().numpy(), **kwargs
+            )
+    return out
+
+
+# ----------------------------------------------------------------------------- agreement with the reference
+
+
+@pytest.mark.parametrize("dim", [3, 4])
+@pytest.mark.parametrize("transform", TRANSFORMS)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_matches_reference_float64(dim, transform, seed):
+    source, target, slen, tlen = clouds(seed, dim)
+    res = batched_icp(source, target, slen, tlen, transform=transform)
+    assert isinstance(res, ICPResult)
+    assert res.error.shape == (4, 3) and res.rotation.shape == (4, 3, dim, dim)
+    assert res.translation.shape == (4, 3, dim) and res.converged.dtype == torch.bool
+    assert res.iterations.dtype == torch.int64
+    ref = reference_grid(source, target, slen, tlen, transform=transform)
+    for (b, m), r in ref.items():
+        assert res.iterations[b, m].item() == r.iterations, (b, m)
+        assert res.converged[b, m].item() == r.converged
+        assert res.error[b, m].item() == pytest.approx(r.error, rel=1e-5, abs=1e-12)
+        np.testing.assert_allclose(res.rotation[b, m].numpy(), r.rotation, atol=1e-6)
+        np.testing.assert_allclose(res.translation[b, m].numpy(), r.translation, atol=1e-6)
+    # the iterations actually did something on these inputs
+    assert (res.iterations > 1).any()
+
+
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_float32_close_to_reference(transform):
+    source, target, slen, tlen = clouds(3, 4, dtype=torch.float32)
+    res = batched_icp(source, target, slen, tlen, transform=transform, relative_tolerance=1e-4)
+    assert res.error.dtype == torch.float32
+    ref = reference_grid(source, target, slen, tlen, transform=transform, relative_tolerance=1e-4)
+    got = res.error.numpy()
+    want = np.array([[ref[b, m].error for m in range(3)] for b in range(4)])
+    np.testing.assert_allclose(got, want, rtol=1e-3)
+
+
+def test_init_matches_reference_and_both_forms_agree():
+    source, target, slen, tlen = clouds(5, 4)
+    gen = torch.Generator().manual_seed(7)
+    rot = torch.eye(4, dtype=F64).repeat(3, 1, 1)
+    rot[:, :3, :3] = torch.stack([random_rotation(gen) for _ in range(3)])
+    trans = torch.randn(3, 4, generator=gen, dtype=F64) * 0.3
+    trans[:, 3] = 0
+    for transform in TRANSFORMS:
+        res_pair = batched_icp(source, target, slen, tlen, transform=transform, init=(rot, trans))  # (M, ...) init
+        res_h = batched_icp(source, target, slen, tlen, transform=transform, init=to_homogeneous(rot, trans))
+        torch.testing.assert_close(res_pair.error, res_h.error)
+        for b in range(4):
+            for m in range(3):
+                r = reference_icp(
+                    source[b, : slen[b]].numpy(),
+                    target[m, : tlen[m]].numpy(),
+                    transform=transform,
+                    init=(rot[m].numpy(), trans[m].numpy()),
+                )
+                assert res_pair.iterations[b, m].item() == r.iterations
+                assert res_pair.error[b, m].item() == pytest.approx(r.error, rel=1e-5, abs=1e-12)
+
+
+def test_zero_iterations_evaluates_init():
+    source, target, slen, tlen = clouds(2, 3)
+    res = batched_icp(source, target, slen, tlen, max_iterations=0)
+    assert (res.iterations == 0).all() and not res.converged.any()
+    torch.testing.assert_close(res.rotation, torch.eye(3, dtype=F64).expand(4, 3, 3, 3))
+    for b in range(4):
+        for m in range(3):
+            d = torch.cdist(source[b, : slen[b]], target[m, : tlen[m]]).min(1).values
+            assert res.error[b, m].item() == pytest.approx((d**2).mean().item(), rel=1e-10)
+
+
+def test_correspondences_match_brute_force():
+    source, target, slen, tlen = clouds(4, 4)
+    res = batched_icp(source, target, slen, tlen, return_correspondences=True)
+    assert res.correspondences.shape == (4, 3, 12)
+    for b in range(4):
+        for m in range(3):
+            x = apply_transform(source[b, : slen[b]], res.rotation[b, m], res.translation[b, m])
+            want = torch.cdist(x, target[m, : tlen[m]]).argmin(1)
+            assert torch.equal(res.correspondences[b, m, : slen[b]], want)
+            assert (res.correspondences[b, m, slen[b] :] == -1).all()
+            d2 = ((x - target[m, want]) ** 2).sum(1).mean()
+            assert res.error[b, m].item() == pytest.approx(d2.item(), rel=1e-10)
+
+
+# ----------------------------------------------------------------------------- recovery of known motions
+
+
+def test_recovers_rigid_motion_3d():
+    gen = torch.Generator().manual_seed(11)
+    target = torch.rand(1, 400, 3, generator=gen, dtype=F64) * torch.tensor([60.0, 40.0, 30.0], dtype=F64)
+    rot = random_rotation(gen, angle_scale=0.05)
+    trans = torch.tensor([1.5, -1.0, 0.8], dtype=F64)
+    # source = target points moved by the inverse motion: the answer is (rot, trans)
+    source = ((target[0, :60] - trans) @ rot).unsqueeze(0)
+    res = batched_icp(source, target, transform="se3", max_iterations=100, tolerance=1e-12)
+    assert res.error.item() < 1e-12
+    torch.testing.assert_close(res.rotation[0, 0], rot, atol=1e-6, rtol=0)
+    torch.testing.assert_close(res.translation[0, 0], trans, atol=1e-5, rtol=0)
+    assert res.converged.item()
+    assert torch.linalg.det(res.rotation[0, 0]).item() == pytest.approx(1.0)
+
+
+def test_se3_on_4d_leaves_label_untouched():
+    gen = torch.Generator().manual_seed(12)
+    xyz = torch.rand(300, 3, generator=gen, dtype=F64) * 50
+    labels = torch.randint(1, 11, (300, 1), generator=gen).to(F64)
+    target = torch.cat([xyz, labels], 1).unsqueeze(0)
+    rot = random_rotation(gen, angle_scale=0.04)
+    trans = torch.tensor([1.0, 0.5, -0.7], dtype=F64)
+    src_xyz = (xyz[:50] - trans) @ rot
+    source = torch.cat([src_xyz, labels[:50]], 1).unsqueeze(0)
+    res = batched_icp(source, target, transform="se3", max_iterations=100, tolerance=1e-12)
+    assert res.error.item() < 1e-12
+    r = res.rotation[0, 0]
+    torch.testing.assert_close(r[:3, :3], rot, atol=1e-6, rtol=0)
+    assert r[3, 3].item() == 1.0 and (r[3, :3] == 0).all() and (r[:3, 3] == 0).all()
+    assert res.translation[0, 0, 3].item() == 0.0
+    # translation-only ICP leaves the label column alone too
+    res_t = batched_icp(source, target, transform="translation")
+    assert torch.equal(res_t.rotation[0, 0], torch.eye(4, dtype=F64)) and res_t.translation[0, 0, 3].item() == 0.0
+
+
+def test_paper_transform_recovers_4d_orthogonal_motion():
+    gen = torch.Generator().manual_seed(13)
+    target = (torch.rand(1, 400, 4, generator=gen, dtype=F64) * 20).contiguous()
+    rot = random_rotation(gen, dim=4, angle_scale=0.03)  # mixes the label axis, as the paper allows
+    trans = torch.tensor([0.5, -0.4, 0.3, 0.2], dtype=F64)
+    source = ((target[0, :80] - trans) @ rot).unsqueeze(0)
+    res = batched_icp(source, target, transform="paper", max_iterations=100, tolerance=1e-12)
+    assert res.error.item() < 1e-12
+    torch.testing.assert_close(res.rotation[0, 0], rot, atol=1e-6, rtol=0)
+    torch.testing.assert_close(res.translation[0, 0], trans, atol=1e-5, rtol=0)
+
+
+def test_paper_transform_allows_reflection():
+    """No reflection fix: a mirrored 3D match is solved exactly by 'paper' but not by 'se3'."""
+    gen = torch.Generator().manual_seed(14)
+    p = torch.randn(1, 30, 3, generator=gen, dtype=F64)
+    q = p * torch.tensor([1.0, 1.0, -1.0], dtype=F64)
+    r, t = procrustes(p, q, transform="paper")
+    assert torch.linalg.det(r).item() == pytest.approx(-1.0)
+    torch.testing.assert_close(apply_transform(p, r, t), q)
+    r3, _ = procrustes(p, q, transform="se3")
+    assert torch.linalg.det(r3).item() == pytest.approx(1.0)
+
+
+def test_alignment_matches_reference_alignment():
+    gen = torch.Generator().manual_seed(15)
+    for transform in TRANSFORMS:
+        for n in (1, 2, 3, 10):  # includes rank-deficient cases (canonical null space)
+            p = torch.randn(n, 4, generator=gen, dtype=F64)
+            q = torch.randn(n, 4, generator=gen, dtype=F64)
+            r, t = procrustes(p, q, transform=transform)
+            r_ref, t_ref = reference_alignment(p.numpy(), q.numpy(), transform)
+            np.testing.assert_allclose(r.numpy(), r_ref, atol=1e-9)
+            np.testing.assert_allclose(t.numpy(), t_ref, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- batch independence, padding, memory
+
+
+def test_batch_equals_each_pair_alone():
+    source, target, slen, tlen = clouds(21, 4, batch=5, models=4)
+    for transform in TRANSFORMS:
+        res = batched_icp(source, target, slen, tlen, transform=transform)
+        for b in range(5):
+            for m in range(4):
+                one = batched_icp(
+                    source[b : b + 1, : slen[b]], target[m : m + 1, : tlen[m]], transform=transform
+                )
+                assert one.iterations.item() == res.iterations[b, m].item()
+                assert one.error.item() == pytest.approx(res.error[b, m].item(), rel=1e-6, abs=1e-12)
+                torch.testing.assert_close(one.rotation[0, 0], res.rotation[b, m], atol=1e-6, rtol=0)
+
+
+def test_padding_values_do_not_matter():
+    source, target, slen, tlen = clouds(22, 4)
+    res = batched_icp(source, target, slen, tlen, transform="paper")
+    s2, t2 = source.clone(), target.clone()
+    for b in range(s2.shape[0]):
+        s2[b, slen[b] :] = float("nan")
+    for m in range(t2.shape[0]):
+        t2[m, tlen[m] :] = -1e6  # would be the nearest point for everything if it were used
+    res2 = batched_icp(s2, t2, slen, tlen, transform="paper")
+    for field in ("error", "rotation", "translation", "iterations", "converged"):
+        torch.testing.assert_close(getattr(res2, field), getattr(res, field), atol=0, rtol=0)
+
+
+def test_tiny_memory_budget_gives_same_result():
+    source, target, slen, tlen = clouds(23, 4, batch=6, models=3, p=120)
+    res = batched_icp(source, target, slen, tlen, transform="se3")
+    tiny = batched_icp(source, target, slen, tlen, transform="se3", memory_budget_mb=0.002)  # ~2 KB
+    assert torch.equal(tiny.iterations, res.iterations)
+    torch.testing.assert_close(tiny.error, res.error, atol=1e-12, rtol=1e-9)
+    torch.testing.assert_close(tiny.rotation, res.rotation, atol=1e-9, rtol=0)
+
+
+def test_nearest_neighbors_chunked_matches_cdist():
+    gen = torch.Generator().manual_seed(24)
+    q = torch.randn(300, 4, generator=gen) * 30 + 100  # far from the origin: centring matters in float32
+    t = torch.randn(500, 4, generator=gen) * 30 + 100
+    want_d, want_i = torch.cdist(q.double(), t.double()).min(1)
+    for budget in (512.0, 0.01):
+        d, i = nearest_neighbors(q, t, memory_budget_mb=budget)
+        assert (i == want_i).float().mean().item() > 0.99
+        chosen = ((q.double() - t.double()[i]) ** 2).sum(1)
+        torch.testing.assert_close(chosen, want_d**2, rtol=1e-5, atol=1e-3)
+        torch.testing.assert_close(d.double(), chosen, rtol=1e-5, atol=1e-4)
+
+
+# ----------------------------------------------------------------------------- hypotheses
+
+
+def test_yaw_hypotheses_and_best_selection():
+    gen = torch.Generator().manual_seed(25)
+    target = torch.rand(1, 400, 3, generator=gen, dtype=F64) * torch.tensor([80.0, 20.0, 10.0], dtype=F64)
+    part = target[0, :60]
+    c = part.mean(0)
+    half_turn = torch.tensor([[-1.0, 0, 0], [0, -1.0, 0], [0, 0, 1.0]], dtype=F64)
+    source = ((part - c) @ half_turn.T + c).unsqueeze(0)  # the part turned 180 deg about z through its centroid
+    k = 4
+    rot, trans = yaw_hypotheses(source.mean(1), k)
+    assert rot.shape == (1, k, 3, 3) and trans.shape == (1, k, 3)
+    moved = apply_transform(source[0], rot[0], trans[0])  # (K, N, 3)
+    torch.testing.assert_close(moved.mean(1), c.expand(k, 3))  # rotation about the centroid
+    torch.testing.assert_close(moved[2], part)  # hypothesis 2 = 180 degrees undoes the turn
+    res = batched_icp(
+        source.repeat_interleave(k, 0), target, init=(rot.reshape(k, 1, 3, 3), trans.reshape(k, 1, 3))
+    )
+    best, index = select_best_hypothesis(res, k)
+    assert best.error.shape == (1, 1) and index.item() == int(res.error[:, 0].argmin())
+    assert best.error.item() == pytest.approx(res.error.min().item())
+    assert best.error.item() < 1e-12
+    assert res.error.max().item() > 1.0  # the identity start alone does not find it
+
+
+# ----------------------------------------------------------------------------- gradients
+
+
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_gradcheck_batched_icp(transform):
+    gen = torch.Generator().manual_seed(31)
+    target = torch.randn(2, 14, 4, generator=gen, dtype=F64)
+    source = (target[:, :6] + 0.05 * torch.randn(2, 6, 4, generator=gen, dtype=F64)).clone()
+    source.requires_grad_(True)
+    target.requires_grad_(True)
+
+    def fn(s, t):
+        return batched_icp(s, t, torch.tensor([6, 5]), torch.tensor([14, 11]), transform=transform,
+                           max_iterations=8, tolerance=0.0, relative_tolerance=0.0).error
+
+    assert torch.autograd.gradcheck(fn, (source, target), atol=1e-6, rtol=1e-4)
+
+
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_gradcheck_procrustes(transform):
+    gen = torch.Generator().manual_seed(32)
+    p = torch.randn(3, 7, 4, generator=gen, dtype=F64, requires_grad=True)
+    q = torch.randn(3, 7, 4, generator=gen, dtype=F64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda a, b: procrustes(a, b, transform=transform), (p, q))
+
+
+@pytest.mark.parametrize("special", [False, True])
+def test_gradcheck_polar_factor(special):
+    m = torch.randn(4, 3, 3, dtype=F64, generator=torch.Generator().manual_seed(33), requires_grad=True)
+    assert torch.autograd.gradcheck(lambda x: orthogonal_polar_factor(x, special), (m,))
+
+
+def test_gradient_of_error_matches_finite_difference_direction():
+    """d error / d source by autograd vs a central difference of the whole ICP."""
+    gen = torch.Generator().manual_seed(34)
+    target = torch.randn(1, 40, 4, generator=gen, dtype=F64)
+    source = (target[:, :8] + 0.1 * torch.randn(1, 8, 4, generator=gen, dtype=F64)).requires_grad_(True)
+    err = batched_icp(source, target, transform="se3").error.sum()
+    (grad,) = torch.autograd.grad(err, source)
+    direction = torch.randn(source.shape, generator=gen, dtype=F64)
+    h = 1e-6
+    with torch.no_grad():
+        up = batched_icp(source + h * direction, target, transform="se3").error.sum()
+        down = batched_icp(source - h * direction, target, transform="se3").error.sum()
+    assert (grad * direction).sum().item() == pytest.approx(((up - down) / (2 * h)).item(), rel=1e-4)
+
+
+DEGENERATE = {
+    "single_point": torch.tensor([[[1.0, 2.0, 3.0, 4.0]]], dtype=F64),
+    "identical_points": torch.tensor([[[1.0, 2.0, 3.0, 4.0]] * 5], dtype=F64),
+    "collinear": torch.tensor([[[t, 2 * t, -t, 1.0] for t in (0.0, 1.0, 2.0, 3.5)]], dtype=F64),
+}
+
+
+@pytest.mark.parametrize("case", sorted(DEGENERATE))
+@pytest.mark.parametrize("transform", TRANSFORMS)
+def test_degenerate_inputs_give_finite_results_and_gradients(case, transform):
+    gen = torch.Generator().manual_seed(35)
+    source = DEGENERATE[case].clone().requires_grad_(True)
+    targets = {
+        "generic": torch.randn(1, 30, 4, generator=gen, dtype=F64) * 3,
+        "identical": torch.ones(1, 6, 4, dtype=F64),
+        "collinear": torch.tensor([[[t, -t, 0.5 * t, 2.0] for t in range(6)]], dtype=F64),
+    }
+    for name, tgt in targets.items():
+        target = tgt.clone().requires_grad_(True)
+        res = batched_icp(source, target, transform=transform)
+        for field in ("error", "rotation", "translation"):
+            assert torch.isfinite(getattr(res, field)).all(), (name, field)
+        gs, gt = torch.autograd.grad(res.error.sum() + res.rotation.sum() + res.translation.sum(), (source, target))
+        assert torch.isfinite(gs).all() and torch.isfinite(gt).all(), name
+        # R stays orthogonal; the reference agrees on the error
+        r = res.rotation[0, 0].detach()
+        torch.testing.assert_close(r @ r.T, torch.eye(4, dtype=F64), atol=1e-9, rtol=0)
+        ref = reference_icp(source[0].detach().numpy(), target[0].detach().numpy(), transform=transform)
+        assert res.error.item() == pytest.approx(ref.error, rel=1e-6, abs=1e-9), name
+    if case in ("single_point", "identical_points") and transform != "paper":
+        # a single (repeated) point is moved exactly onto the x, y, z of a target point; only the label differs
+        x = apply_transform(source[0].detach(), res.rotation[0, 0].detach(), res.translation[0, 0].detach())
+        xyz_gap = torch.cdist(x[:, :3], target[0, :, :3].detach()).min(1).values
+        assert xyz_gap.max().item() < 1e-9
+
+
+def test_single_point_rotation_is_identity():
+    for transform in TRANSFORMS:
+        res = batched_icp(DEGENERATE["single_point"], torch.randn(1, 9, 4, dtype=F64), transform=transform)
+        torch.testing.assert_close(res.rotation[0, 0], torch.eye(4, dtype=F64))
+
+
+def test_no_grad_mode_returns_plain_tensors():
+    source, target, slen, tlen = clouds(40, 3)
+    source.requires_grad_(True)
+    with torch.no_grad():
+        res = batched_icp(source, target, slen, tlen)
+    assert not res.error.requires_grad
+    res_g = batched_icp(source, target, slen, tlen)
+    assert res_g.error.requires_grad
+    torch.testing.assert_close(res_g.error.detach(), res.error, atol=1e-12, rtol=1e-10)
+
+
+# ----------------------------------------------------------------------------- bad inputs
+
+
+def _bad_cases():
+    s = torch.randn(2, 5, 4)
+    t = torch.randn(3, 7, 4)
+    nan_s = s.clone()
+    nan_s[0, 1, 2] = float("nan")
+    inf_t = t.clone()
+    inf_t[1, 0, 0] = float("inf")
+    return [
+        (dict(source=torch.randn(2, 0, 4), target=t), "source"),
+        (dict(source=s, target=torch.randn(3, 0, 4)), "target"),
+        (dict(source=s, target=t, source_lengths=torch.tensor([5, 0])), "source_lengths"),
+        (dict(source=s, target=t, source_lengths=torch.tensor([6, 5])), "source_lengths"),
+        (dict(source=s, target=t, target_lengths=torch.tensor([7, 8, 1])), "target_lengths"),
+        (dict(source=s, target=t, target_lengths=torch.tensor([7, 7])), "target_lengths"),
+        (dict(source=s, target=t, source_lengths=torch.tensor([1.0, 2.0])), "source_lengths"),
+        (dict(source=nan_s, target=t), "source"),
+        (dict(source=s, target=inf_t), "target"),
+        (dict(source=s, target=torch.randn(3, 7, 3)), "target"),
+        (dict(source=torch.randn(5, 4), target=t), "source"),
+        (dict(source=s, target=t.double()), "target"),
+        (dict(source=s.int(), target=t), "source"),
+        (dict(source=s, target=t, transform="affine"), "transform"),
+        (dict(source=s[..., :2], target=t[..., :2], transform="se3"), "transform"),
+        (dict(source=s, target=t, max_iterations=-1), "max_iterations"),
+        (dict(source=s, target=t, max_iterations=2.5), "max_iterations"),
+        (dict(source=s, target=t, tolerance=-1.0), "tolerance"),
+        (dict(source=s, target=t, tolerance=float("nan")), "tolerance"),
+        (dict(source=s, target=t, relative_tolerance=-0.1), "relative_tolerance"),
+        (dict(source=s, target=t, memory_budget_mb=0), "memory_budget_mb"),
+        (dict(source=s, target=t, init=torch.eye(4)), "init"),
+        (dict(source=s, target=t, init=(torch.eye(4), torch.zeros(2, 3, 3))), "init"),
+        (dict(source=s, target=t, init=torch.full((5, 5), float("nan"))), "init"),
+    ]
+
+
+@pytest.mark.parametrize("kwargs,name", _bad_cases())
+def test_bad_inputs_raise_value_error_naming_argument(kwargs, name):
+    with pytest.raises(ValueError, match=rf"^{name}:"):
+        batched_icp(**kwargs)
+
+
+def test_reference_bad_inputs():
+    with pytest.raises(ValueError, match="^source:"):
+        reference_icp(np.zeros((0, 3)), np.zeros((4, 3)))
+    with pytest.raises(ValueError, match="^target:"):
+        reference_icp(np.zeros((2, 3)), np.zeros((4, 4)))
+    with pytest.raises(ValueError, match="^transform:"):
+        reference_icp(np.zeros((2, 3)), np.zeros((4, 3)), transform="nope")
+
+
+def test_empty_batches_give_empty_results():
+    res = batched_icp(torch.randn(0, 5, 3), torch.randn(2, 6, 3))
+    assert res.error.shape == (0, 2) and res.rotation.shape == (0, 2, 3, 3)
+    assert math.prod(res.iterations.shape) == 0
