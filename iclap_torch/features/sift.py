@@ -129,8 +129,11 @@ def tactile_sift(
     p = F.pad(images[:, None], (1, 1, 1, 1), mode="replicate")[:, 0]
     gx = 0.5 * (p[:, 1:-1, 2:] - p[:, 1:-1, :-2])
     gy = 0.5 * (p[:, 2:, 1:-1] - p[:, :-2, 1:-1])
-    mag = torch.sqrt(gx * gx + gy * gy).reshape(N, H * W)
-    theta = torch.remainder(torch.atan2(gy, gx), 2 * math.pi).reshape(N, H * W)
+    g2 = gx * gx + gy * gy
+    nz = g2 > 0  # safe sqrt / atan2 so that flat regions get zero (not NaN) gradients
+    mag = torch.where(nz, torch.sqrt(torch.where(nz, g2, torch.ones_like(g2))), torch.zeros_like(g2)).reshape(N, H * W)
+    theta = torch.atan2(torch.where(nz, gy, torch.zeros_like(gy)), torch.where(nz, gx, torch.ones_like(gx)))
+    theta = torch.remainder(theta, 2 * math.pi).reshape(N, H * W)
     if rotate_to_dominant:
         theta = torch.remainder(theta - _dominant(theta, mag, dominant_bins)[:, None], 2 * math.pi)
     # centroid (the keypoint)

@@ -80,7 +80,9 @@ def zernike_moments(images: torch.Tensor, radius: float, degree: int = 8, centro
     re = torch.einsum("kab,nab->nk", torch.as_tensor(re_c, dtype=dt, device=dev), mu)
     im = torch.einsum("kab,nab->nk", torch.as_tensor(im_c, dtype=dt, device=dev), mu)
     scale = torch.as_tensor([(n + 1) / math.pi for n, _ in zernike_indices(degree)], dtype=dt, device=dev)
-    return scale * torch.sqrt(re * re + im * im)
+    r2 = re * re + im * im
+    # safe sqrt: |Z| = 0 (e.g. Z_11 about the centroid) keeps a zero gradient
+    return scale * torch.where(r2 > 0, torch.sqrt(torch.where(r2 > 0, r2, torch.ones_like(r2))), torch.zeros_like(r2))
 
 
 @functools.lru_cache(maxsize=16)
