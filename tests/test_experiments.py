@@ -1,0 +1,242 @@
+"""Tests of the Hydra experiment scripts: config composition, the dataset cache, a real
+multirun (2 x 2 sweep, joblib launcher) read back with TensorBoard's event reader, and
+experiments/summarize.py on that sweep."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from hydra import compose, initialize_config_dir
+from hydra.utils import instantiate
+from sklearn.base import clone
+
+from iclap_torch.data import Exploration, ObjectInfo, TactileDataset, WTS_0614_34A, load_dataset, save_dataset
+from iclap_torch.evaluation import EvaluationResult
+
+ROOT = Path(__file__).resolve().parents[1]
+CONF = ROOT / "conf"
+sys.path.insert(0, str(ROOT / "experiments"))
+import recognize  # noqa: E402
+import summarize  # noqa: E402
+
+
+def compose_cfg(overrides=()):
+    with initialize_config_dir(config_dir=str(CONF), version_base="1.3"):
+        return compose(config_name="config", overrides=list(overrides))
+
+
+def small_dataset(num_objects=3, explorations=3, readings=10, seed=0):
+    """Objects 10 mm apart with blob-like frames whose size depends on the object."""
+    rng = np.random.default_rng(seed)
+    objs = [ObjectInfo(i + 1, f"obj{i + 1}") for i in range(num_objects)]
+    rr, cc = np.mgrid[0:14, 0:6]
+    exps = []
+    for o in objs:
+        for k in range(explorations):
+            T = readings + int(rng.integers(0, 3))
+            pos = rng.normal(0, 3.0, (T, 3)) + np.array([10.0 * o.id, 0, 0])
+            r0, c0 = rng.uniform(3, 10, T), rng.uniform(1.5, 4.5, T)
+            blob = np.exp(-((rr[None] - r0[:, None, None]) ** 2 + (cc[None] - c0[:, None, None]) ** 2) / (0.8 * o.id))
+            frames = np.clip(3000 * blob + rng.normal(0, 30, blob.shape) + 100, 0, 4095)
+            exps.append(Exploration(o.id, k, frames, pos, baseline=np.full((14, 6), 100)))
+    return TactileDataset(WTS_0614_34A, objs, exps)
+
+
+# -- composition ---------------------------------------------------------------------------
+@pytest.mark.parametrize("experiment", ["paper", "table1", "fig6", "fig7", "fig8"])
+def test_experiments_compose_and_instantiate(experiment):
+    cfg = compose_cfg([f"experiment={experiment}"])
+    recs = recognize.build_recognizers(cfg.methods)
+    for est in recs.values():
+        clone(est)  # scikit-learn estimators with plain (deep-copyable) params
+    names = list(recs)
+    if experiment in ("paper", "table1"):
+        assert names == ["bow/tactile_sift", "bow/zernike", "bow/hu", "bow/raw", "icp",
+                         "iclap/tactile_sift", "iclap/zernike", "iclap/hu", "iclap/raw"]
+        assert recs["iclap/zernike"].get_params()["descriptor_params"] == {"degree": 8}
+    elif experiment == "fig6":
+        assert names == ["bow/tactile_sift", "bow/zernike", "bow/hu", "bow/raw"]
+    else:
+        d = "tactile_sift" if experiment == "fig7" else "zernike"
+        assert names == [f"bow/{d}", "icp", f"iclap/{d}"]
+        assert list(cfg.figures[experiment].methods) == ["icp", f"bow/{d}", f"iclap/{d}"]
+    if experiment == "paper":
+        assert {k for k, v in cfg.figures.items() if v is not None} == {"fig6", "fig7", "fig8", "all_methods"}
+        from omegaconf import OmegaConf
+
+        assert OmegaConf.to_container(cfg, resolve=False)["publish_dir"] == "${hydra:runtime.cwd}/results/paper"
+
+
+def test_groups_override_the_estimators():
+    cfg = compose_cfg(["descriptor=tactile_sift", "codebook.k=10", "icp=paper", "icp.label_scale=2.5",
+                       "bow.distance=chi2", "device=cpu", "~methods.icp"])
+    recs = recognize.build_recognizers(cfg.methods)
+    assert list(recs) == ["bow/tactile_sift", "iclap/tactile_sift"]
+    bow, iclap = recs["bow/tactile_sift"].get_params(), recs["iclap/tactile_sift"].get_params()
+    assert bow["k"] == 10 and bow["distance"] == "chi2" and bow["descriptor"] == "tactile_sift"
+    assert iclap["k"] == 10 and iclap["transform"] == "paper" and iclap["label_scale"] == 2.5
+    cfg = compose_cfg(["icp=multi", "methods=icp"])
+    assert recognize.build_recognizers(cfg.methods)["icp"].get_params()["init"] == "multi"
+    with pytest.raises(ValueError, match="methods"):
+        recognize.build_recognizers(compose_cfg(["~methods.bow", "~methods.icp", "~methods.iclap"]).methods)
+
+
+def test_launcher_configs_are_valid_yaml_extending_the_plugins():
+    expect = {"local_parallel.yaml": "joblib", "slurm.yaml": "submitit_slurm", "ray.yaml": "ray"}
+    for name, base in expect.items():
+        text = (CONF / "hydra" / "launcher" / name).read_text()
+        assert text.startswith("# @package hydra.launcher")
+        assert yaml.safe_load(text)["defaults"] == [base]
+    cfg = compose_cfg(["hydra/launcher=local_parallel"])  # the joblib plugin is installed
+    assert cfg is not None
+
+
+def test_dataset_cache_simulates_once(tmp_path, monkeypatch):
+    import iclap_torch.sim as sim
+
+    settings = recognize.simulation_settings(
+        {"objects": "paper20", "explorations": 2, "seed": 3, "num_objects": 2,
+         "exploration": {"min_readings": 6, "max_readings": 8}}
+    )
+    ds = recognize.simulated_dataset(settings, tmp_path)
+    path = recognize.cache_path(settings, tmp_path)
+    assert (path / "dataset.json").exists() and path.name.startswith("paper20_n2_e2_s3_")
+    assert len(ds.objects) == 2 and ds.exploration_indices() == [0, 1]
+    assert all(6 <= len(e) <= 8 for e in ds.explorations)
+
+    def boom(*a, **k):
+        raise AssertionError("simulated again instead of loading the cache")
+
+    monkeypatch.setattr(sim, "simulate_dataset", boom)
+    again = recognize.simulated_dataset(settings, tmp_path)
+    for a, b in zip(ds.explorations, again.explorations):
+        assert np.array_equal(a.frames, b.frames) and np.array_equal(a.positions, b.positions)
+    other = dict(settings, seed=4)
+    assert recognize.cache_path(other, tmp_path) != path
+
+
+def test_recorded_dataset_and_bad_kind(tmp_path):
+    save_dataset(small_dataset(), tmp_path / "ds")
+    cfg = compose_cfg(["dataset=recorded", f"dataset.path={tmp_path / 'ds'}", "dataset.object_ids=[1,3]"])
+    ds = recognize.build_dataset(cfg.dataset, cfg.data_dir)
+    assert ds.object_ids == [1, 3]
+    with pytest.raises(ValueError, match="dataset.kind"):
+        recognize.build_dataset({"kind": "imagined"}, tmp_path)
+
+
+# -- a real multirun ----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def sweep(tmp_path_factory):
+    tmp = tmp_path_factory.mktemp("sweep")
+    save_dataset(small_dataset(), tmp / "ds")
+    sweep_dir = tmp / "multirun"
+    cmd = [
+        sys.executable, str(ROOT / "experiments" / "recognize.py"), "-m",
+        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
+        "dataset=recorded", f"dataset.path={tmp / 'ds'}",
+        "descriptor=hu,raw", "codebook.k=3,5",
+        "eval.touches=[1,3]", "eval.repeats=2", "icp.max_iterations=10", "codebook.n_init=1",
+        "tensorboard.embedding_samples=24", "num_threads=1", "progress=false",
+        f"hydra.sweep.dir={sweep_dir}",
+    ]
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    return sweep_dir
+
+
+def job_dirs(sweep_dir):
+    return sorted(p for p in sweep_dir.iterdir() if (p / "results.json").exists())
+
+
+def test_multirun_job_folders_and_outputs(sweep):
+    jobs = job_dirs(sweep)
+    names = [p.name for p in jobs]
+    assert len(jobs) == 4
+    for d, k in [("hu", 3), ("hu", 5), ("raw", 3), ("raw", 5)]:
+        assert any(f"codebook.k={k}" in n and f"descriptor={d}" in n for n in names), names
+    assert not any("dataset.path" in n for n in names)  # excluded from the folder names
+    for job in jobs:
+        overrides = yaml.safe_load((job / ".hydra" / "overrides.yaml").read_text())
+        desc = next(o.split("=")[1] for o in overrides if o.startswith("descriptor="))
+        res = EvaluationResult.from_json(job / "results.json")
+        assert res.methods == [f"bow/{desc}", "icp", f"iclap/{desc}"]
+        assert res.touches == [1, 3] and res.settings["repeats"] == 2
+        assert res.num_draws == 3 * 3 * 2 * 2  # folds x objects x touches x repeats
+        for f in ("rates.png", "rates.md", "rates.csv", "table1.md", "table1.csv",
+                  f"confusion/bow_{desc}_m3.png", "confusion/icp_m3.png", f"confusion/iclap_{desc}_m3.png"):
+            assert (job / f).stat().st_size > 0, f
+        assert "Paper BoW" in (job / "table1.md").read_text()
+
+
+def test_multirun_tensorboard_events(sweep):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    for job in job_dirs(sweep):
+        res = EvaluationResult.from_json(job / "results.json")
+        desc = res.methods[0].split("/")[1]
+        k = res.meta["config"]["codebook"]["k"]
+        ea = EventAccumulator(str(job), size_guidance={"scalars": 0, "images": 0, "tensors": 0})
+        ea.Reload()
+        tags = ea.Tags()
+        rates = res.rates()
+        for method in res.methods:
+            events = ea.Scalars(f"recognition_rate/{method}")
+            assert [e.step for e in events] == [1, 3]
+            np.testing.assert_allclose([e.value for e in events], [rates[method][1], rates[method][3]], rtol=1e-6)
+            assert f"confusion/{method}" in tags["images"]
+        for key in ("bow", "icp", "iclap"):
+            assert f"hparam/{key}_rate@3" in tags["scalars"] and f"hparam/{key}_best_rate" in tags["scalars"]
+        assert ea.Scalars("hparam/iclap_rate@3")[0].value == pytest.approx(rates[f"iclap/{desc}"][3], rel=1e-6)
+        content = ea.PluginTagToContent("hparams")
+        ssi = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/session_start_info"]).session_start_info
+        hp = ssi.hparams
+        assert hp["descriptor.name"].string_value == desc
+        assert hp["codebook.k"].number_value == k
+        assert hp["icp.label_scale"].number_value == 1.0 and hp["icp.transform"].string_value == "se3"
+        assert hp["dataset.kind"].string_value == "recorded"
+        exp = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
+        assert {m.name.tag for m in exp.metric_infos} >= {"hparam/iclap_rate@3", "hparam/bow_rate@3"}
+        # projector embedding of the descriptors with object labels
+        cfg_text = (job / "projector_config.pbtxt").read_text()
+        assert f"descriptor_{desc}" in cfg_text
+        emb_dir = next(job.glob(f"*/descriptor_{desc}"))
+        labels = (emb_dir / "metadata.tsv").read_text().strip().splitlines()
+        vectors = (emb_dir / "tensors.tsv").read_text().strip().splitlines()
+        assert len(labels) == len(vectors) == 24
+        assert {l.split(" ", 1)[1] for l in labels} <= {"obj1", "obj2", "obj3"}
+
+
+def test_summarize_the_sweep(sweep, tmp_path):
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(sweep), "--out", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert proc.returncode == 0, proc.stderr
+    for f in ("summary.md", "summary.csv", "table1.csv", "comparison.png"):
+        assert (tmp_path / f).stat().st_size > 0
+    rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
+    assert len(rows) == 4 * 3 * 2  # jobs x methods x touches
+    for job in job_dirs(sweep):
+        rates = EvaluationResult.from_json(job / "results.json").rates()
+        mine = [r for r in rows if r["job"] == job.name]
+        assert len(mine) == 6
+        for r in mine:
+            assert float(r["rate"]) == pytest.approx(rates[r["method"]][int(r["m"])])
+            assert r["descriptor"] in ("hu", "raw") and r["codebook.k"] in ("3", "5")
+    t1 = list(csv.DictReader(open(tmp_path / "table1.csv")))
+    assert len(t1) == 4 and {r["descriptor"] for r in t1} == {"hu", "raw"}
+    md = (tmp_path / "summary.md").read_text()
+    assert "| job | codebook.k | descriptor |" in md and md.count("Hu's moment") == 2
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(empty)],
+                          capture_output=True, text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    assert proc.returncode == 1 and "no results.json" in proc.stderr
