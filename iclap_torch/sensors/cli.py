@@ -62,7 +62,8 @@ def register(subparsers) -> None:
     p.add_argument("--sensor", required=True, metavar="PORT")
     p.add_argument("--poses", required=True, metavar="SPEC")
     p.add_argument("--threshold", type=float, default=0.9, help="stop when the top probability reaches this (default 0.9)")
-    p.add_argument("--max-touches", type=int, default=None, metavar="N")
+    p.add_argument("--max-touches", type=int, default=None, metavar="N", help="stop after N contacts")
+    p.add_argument("--min-touches", type=int, default=1, metavar="N", help="do not stop early before N contacts (default 1)")
     p.add_argument("--dataset", default=None, metavar="DIR", help="dataset whose object names to print")
     _add_segmentation(p, "--contact-threshold")
     p.set_defaults(func=_cmd_recognize)
@@ -148,11 +149,11 @@ def _open(args):
     return sensor, poses
 
 
-def _acq_kwargs(args) -> dict:
+def _acq_kwargs(args, threshold_key: str = "threshold") -> dict:
     return dict(
         rate_hz=args.rate,
         duration_s=args.duration,
-        threshold=args.contact_threshold,
+        **{threshold_key: args.contact_threshold},
         min_taxels=args.min_taxels,
         mode=args.mode,
         baseline_frames=args.baseline_frames,
@@ -233,7 +234,7 @@ def _cmd_recognize(args) -> int:
         return _err(str(exc))
     try:
         res = recognize_live(
-            sensor, poses, model, threshold=args.threshold, max_touches=args.max_touches, names=names, **_acq_kwargs(args)
+            sensor, poses, model, threshold=args.threshold, max_touches=args.max_touches, min_touches=args.min_touches, names=names, **_acq_kwargs(args, threshold_key="contact_threshold")
         )
     except (ValueError, WTSError) as exc:
         return _err(str(exc))
@@ -241,3 +242,18 @@ def _cmd_recognize(args) -> int:
         sensor.close()
         poses.close()
     return 0 if res.object_id is not None else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m iclap_torch.sensors.cli COMMAND ...``: the rig commands alone (no torch import)."""
+    parser = argparse.ArgumentParser(prog="iclap", description="WTS rig commands (same as the iclap subcommands).")
+    register(parser.add_subparsers(dest="command", metavar="COMMAND"))
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -254,7 +254,7 @@ class TouchScript:
         cols = [t[:, None], p] + ([q] if q is not None else [])
         data = np.concatenate(cols, axis=1)
         tmp = f"{path}.tmp"
-        np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.6f")
+        np.savetxt(tmp, data, delimiter=",", header=header, comments="", fmt="%.17g")
         os.replace(tmp, path)
 
 

@@ -48,8 +48,9 @@ def recognize_live(
     *,
     threshold: float = 0.9,
     max_touches: int | None = None,
+    min_touches: int = 1,
     names: dict | None = None,
-    out=sys.stdout,
+    out="stdout",
     k: int = 3,
     **acquire_kwargs,
 ) -> LiveResult:
@@ -67,14 +68,20 @@ def recognize_live(
         recognizer: fitted, with ``predict_proba`` and ``classes_``.
         threshold: stop once the top probability is >= this (in (0, 1]).
         max_touches: stop after this many contacts (None: until duration / Ctrl-C).
+        min_touches: never stop early before this many contacts (single-touch
+            probabilities of the registration recognizers can be overconfident).
         names: {object_id: name} for printing (default: ``recognizer.object_names_`` if present).
-        out: text stream for the per-touch lines (None: silent).
+        out: text stream for the per-touch lines (default ``sys.stdout`` at call time; None: silent).
         k: how many candidates to print.
         **acquire_kwargs: rate_hz, duration_s, baseline_frames, threshold of
             contact segmentation as ``contact_threshold``, min_taxels, mode, progress.
     """
+    if isinstance(out, str) and out == "stdout":
+        out = sys.stdout
     if not (0.0 < float(threshold) <= 1.0):
         raise ValueError(f"threshold: must be in (0, 1], got {threshold!r}")
+    if int(min_touches) < 1:
+        raise ValueError(f"min_touches: must be >= 1, got {min_touches}")
     if not hasattr(recognizer, "predict_proba") or not hasattr(recognizer, "classes_"):
         raise ValueError("recognizer: expected a fitted recognizer with predict_proba and classes_")
     if names is None:
@@ -97,7 +104,7 @@ def recognize_live(
             text = "  ".join(f"{i + 1}. {names.get(oid, oid)} {p:.3f}" for i, (oid, p) in enumerate(top))
             out.write(f"touch {n} ({len(e)} readings): {text}\n")
             out.flush()
-        return state.probability >= threshold
+        return n >= min_touches and state.probability >= threshold
 
     rec = acquire(sensor, poses, on_contact=on_contact, max_contacts=max_touches, **acquire_kwargs)
     state.end = rec.end

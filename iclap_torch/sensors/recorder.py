@@ -403,7 +403,7 @@ def acquire(
     journal: str | os.PathLike | None = None,
     journal_header: dict | None = None,
     on_contact: Callable[[Readings, int], bool] | None = None,
-    progress=sys.stderr,
+    progress="stderr",
     frame_timeout_s: float | None = None,
 ) -> Recording:
     """Acquire one exploration from a sensor (see the module docstring).
@@ -420,7 +420,7 @@ def acquire(
         journal_header: extra header fields (e.g. object name, output dataset).
         on_contact: ``on_contact(readings_so_far, contact_number) -> stop?``
             called after every finished contact.
-        progress: stream for the progress line (None: silent).
+        progress: stream for the progress line (default ``sys.stderr`` at call time; None: silent).
         frame_timeout_s: no frame for this long ends the acquisition ("timeout").
 
     Returns:
@@ -437,6 +437,8 @@ def acquire(
         raise ValueError(f"baseline_frames: must be >= 1, got {baseline_frames}")
     if mode not in ("peak", "all"):
         raise ValueError(f"mode: expected 'peak' or 'all', got {mode!r}")
+    if isinstance(progress, str) and progress == "stderr":
+        progress = sys.stderr
     clock = getattr(poses, "clock", "host")
     if clock not in ("host", "device") or not hasattr(poses, "poses_at"):
         raise ValueError("poses: expected a pose source with poses_at(timestamps) and clock 'host' or 'device'")
