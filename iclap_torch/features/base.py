@@ -43,7 +43,9 @@ def _as_tensor(value, name: str) -> torch.Tensor:
             raise ValueError(f"{name}: cannot be converted to an array ({exc})") from exc
         if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
             raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
-        if arr.dtype == np.uint16 or arr.dtype == np.uint32 or arr.dtype == np.uint64:
+        if arr.dtype in (np.uint16, np.uint32):
+            arr = arr.astype(np.int64 if arr.dtype == np.uint32 else np.int32)
+        elif arr.dtype == np.uint64:
             arr = arr.astype(np.float64)
         t = torch.from_numpy(np.ascontiguousarray(arr))
     if t.is_complex():
@@ -54,9 +56,11 @@ def _as_tensor(value, name: str) -> torch.Tensor:
 def _check_counts(t: torch.Tensor, name: str) -> None:
     if t.numel() == 0:
         return
-    if t.is_floating_point() and not bool(torch.isfinite(t).all()):
+    if t.is_floating_point() and not bool(torch.isfinite(t.detach()).all()):
         raise ValueError(f"{name}: contains NaN or infinite values")
-    mn = t.min()
+    if t.dtype in (torch.uint8, torch.bool):
+        return
+    mn = t.detach().min()
     if bool(mn < 0):
         raise ValueError(f"{name}: counts must be >= 0, found {float(mn)}")
 

@@ -130,12 +130,15 @@ def tactile_sift(
     gx = 0.5 * (p[:, 1:-1, 2:] - p[:, 1:-1, :-2])
     gy = 0.5 * (p[:, 2:, 1:-1] - p[:, :-2, 1:-1])
     g2 = gx * gx + gy * gy
-    nz = g2 > 0  # safe sqrt / atan2 so that flat regions get zero (not NaN) gradients
-    mag = torch.where(nz, torch.sqrt(torch.where(nz, g2, torch.ones_like(g2))), torch.zeros_like(g2)).reshape(N, H * W)
-    theta = torch.atan2(torch.where(nz, gy, torch.zeros_like(gy)), torch.where(nz, gx, torch.ones_like(gx)))
-    theta = torch.remainder(theta, 2 * math.pi).reshape(N, H * W)
+    flat = g2 == 0
+    # m = g2 / sqrt(g2) is exact for g2 > 0 and 0 with a zero (not NaN) gradient at g2 = 0;
+    # atan2 gets x = 1 on flat pixels for the same reason (their weight m is 0 anyway)
+    mag = g2 * torch.rsqrt(torch.clamp(g2, min=1e-30))
+    theta = torch.atan2(gy, gx + flat.to(dt))
+    theta = theta + (2 * math.pi) * (theta < 0).to(dt)  # [0, 2 pi]
     if rotate_to_dominant:
-        theta = torch.remainder(theta - _dominant(theta, mag, dominant_bins)[:, None], 2 * math.pi)
+        dom = _dominant(theta.reshape(N, H * W), mag.reshape(N, H * W), dominant_bins)
+        theta = torch.remainder(theta - dom[:, None, None], 2 * math.pi)
     # centroid (the keypoint)
     m00 = images.sum(dim=(1, 2))
     safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
@@ -145,17 +148,24 @@ def tactile_sift(
     cx = torch.where(m00 > 0, (images.sum(dim=1) @ xs) / safe, torch.full_like(m00, (W - 1) / 2.0))
     wy = _axis_windows(cy, nr, H, overlap, window_sigma)  # (N, nr, H)
     wx = _axis_windows(cx, nc, W, overlap, window_sigma)  # (N, nc, W)
-    win = (wy[:, :, None, :, None] * wx[:, None, :, None, :]).reshape(N, nr * nc, H * W)
-    # soft orientation binning as a sparse (N, HW, bins) matrix
-    t = theta / (2 * math.pi) * bins
-    b0f = torch.floor(t)
-    f = t - b0f
-    b0 = b0f.long() % bins
-    b1 = (b0 + 1) % bins
-    A = torch.zeros(N, H * W, bins, dtype=dt, device=images.device)
-    A.scatter_add_(2, b0[:, :, None], (mag * (1 - f))[:, :, None])
-    A.scatter_add_(2, b1[:, :, None], (mag * f)[:, :, None])
-    hist = torch.bmm(win, A).reshape(N, nr * nc * bins)
+    # soft orientation binning: bin b0 gets (1 - f), bin b0 + 1 gets f
+    t = theta * (bins / (2 * math.pi))
+    b0 = t.long()  # floor, t >= 0
+    f = t - b0.to(dt)
+    b0.masked_fill_(b0 >= bins, 0)  # theta = 2 pi
+    b1 = b0 + 1
+    b1.masked_fill_(b1 >= bins, 0)
+    m1 = mag * f
+    m0 = mag - m1
+    # per-row histograms of each column window, then the row windows
+    hists = []
+    for j in range(nc):
+        wj = wx[:, j, None, :]  # (N, 1, W)
+        R = torch.zeros(N, H, bins, dtype=dt, device=images.device)
+        R.scatter_add_(2, b0, m0 * wj)
+        R.scatter_add_(2, b1, m1 * wj)
+        hists.append(torch.einsum("niy,nyb->nib", wy, R))  # (N, nr, bins)
+    hist = torch.stack(hists, dim=2).reshape(N, nr * nc * bins)  # patch (i, j) row-major
     norm = hist.norm(dim=1, keepdim=True)
     v = hist / torch.clamp(norm, min=_EPS)
     v = torch.clamp(v, max=clip)

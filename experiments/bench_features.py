@@ -1,0 +1,147 @@
+"""Benchmark: batched torch descriptors vs looping OpenCV / mahotas / naive code.
+
+For each descriptor, over all frames of a dataset (paper20 by default, ~8500
+readings; ``--synthetic N`` for random blob frames instead):
+
+* batched: ``get_descriptor(name)(frames, baselines)``, preprocessing included;
+* loop: per image, numpy preprocessing (baseline, clip, scale, cv2.resize
+  bicubic when the descriptor upsamples) + ``cv2.moments`` (raw),
+  ``cv2.HuMoments`` (hu), ``mahotas.features.zernike_moments`` (zernike) or
+  ``tactile_sift_reference`` (cv2 gradients + numpy histograms; tactile_sift).
+
+Prints times and ratios, the agreement of both, and the codebook fit time.
+
+    python experiments/bench_features.py [--dataset DIR] [--synthetic N] [--threads 2] [--json PATH]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+import warnings
+
+import numpy as np
+import torch
+
+
+def load_frames(args):
+    if args.synthetic:
+        rng = np.random.default_rng(0)
+        yy, xx = np.mgrid[:14, :6].astype(np.float64)
+        n = args.synthetic
+        cy, cx = rng.uniform(2, 11, n), rng.uniform(1, 4, n)
+        a, b, t = rng.uniform(0.6, 2.5, n), rng.uniform(0.6, 2.5, n), rng.uniform(0, np.pi, n)
+        u = (xx - cx[:, None, None]) * np.cos(t)[:, None, None] + (yy - cy[:, None, None]) * np.sin(t)[:, None, None]
+        v = -(xx - cx[:, None, None]) * np.sin(t)[:, None, None] + (yy - cy[:, None, None]) * np.cos(t)[:, None, None]
+        f = rng.uniform(800, 3500, n)[:, None, None] * np.exp(-0.5 * ((u / a[:, None, None]) ** 2 + (v / b[:, None, None]) ** 2))
+        frames = (f + 12).astype(np.uint16)
+        return frames, np.full_like(frames, 12), "synthetic blobs"
+    if args.dataset:
+        from iclap_torch.data import load_dataset
+
+        ds = load_dataset(args.dataset)
+        src = args.dataset
+    else:
+        from iclap_torch.sim import simulate_dataset
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)
+            ds = simulate_dataset(objects="paper20", explorations=5, seed=0)
+        src = "simulated paper20"
+    frames = np.concatenate([e.frames for e in ds.explorations])
+    base = np.concatenate([np.broadcast_to(e.baseline, e.frames.shape) for e in ds.explorations])
+    return frames, base, src
+
+
+def _pre(frame, base, up):
+    import cv2
+
+    img = np.clip(frame.astype(np.float32) - base.astype(np.float32), 0, None) / 4095.0
+    if up != 1:
+        r, c = img.shape
+        img = np.clip(cv2.resize(img, (int(round(c * up)), int(round(r * up))), interpolation=cv2.INTER_CUBIC), 0, None)
+    return img
+
+
+def loop_descriptor(name, desc, frames, base):
+    import cv2
+    import mahotas
+
+    from iclap_torch.features.sift import tactile_sift_reference
+
+    out = []
+    if name == "raw":
+        for f, b in zip(frames, base):
+            m = cv2.moments(_pre(f, b, desc.upsample))
+            out.append([m["m00"], m["m10"], m["m01"], m["m20"], m["m11"], m["m02"]])
+    elif name == "hu":
+        for f, b in zip(frames, base):
+            out.append(cv2.HuMoments(cv2.moments(_pre(f, b, desc.upsample))).ravel())
+    elif name == "zernike":
+        for f, b in zip(frames, base):
+            img = _pre(f, b, desc.upsample)
+            m = cv2.moments(img)
+            if m["m00"] <= 0:
+                out.append(np.zeros(desc.dim))
+                continue
+            out.append(mahotas.features.zernike_moments(img, desc.radius_for(*img.shape), desc.degree, cm=(m["m01"] / m["m00"], m["m10"] / m["m00"])))
+    elif name == "tactile_sift":
+        for f, b in zip(frames, base):
+            img = _pre(f, b, desc.upsample)
+            out.append(tactile_sift_reference(img, **desc.params(*img.shape)))
+    return np.asarray(out, dtype=np.float64)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--dataset")
+    p.add_argument("--synthetic", type=int, default=0, help="use N synthetic blob frames")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3, help="batched timing: best of this many")
+    p.add_argument("--k", type=int, default=50)
+    p.add_argument("--json")
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    import cv2
+
+    cv2.setNumThreads(a.threads)
+    from iclap_torch.codebook import Codebook
+    from iclap_torch.features import get_descriptor
+
+    frames, base, src = load_frames(a)
+    print(f"{len(frames)} frames ({src}), torch threads {torch.get_num_threads()}")
+    res = {"frames": int(len(frames)), "source": src, "threads": a.threads, "descriptors": {}}
+    print(f"{'descriptor':>13} {'D':>3} {'batched s':>10} {'loop s':>8} {'speed-up':>9}  loop reference")
+    for name in ("raw", "hu", "zernike", "tactile_sift"):
+        desc = get_descriptor(name)
+        desc(frames[:64], base[:64])  # warm-up
+        times = []
+        for _ in range(a.repeats):
+            t = time.perf_counter()
+            X = desc(frames, base)
+            times.append(time.perf_counter() - t)
+        tb = min(times)
+        t = time.perf_counter()
+        L = loop_descriptor(name, desc, frames, base)
+        tl = time.perf_counter() - t
+        Xn = X.double().numpy()
+        err = float(np.max(np.abs(Xn - L)) / max(np.max(np.abs(L)), 1e-300))
+        ref = {"raw": "cv2.moments", "hu": "cv2.HuMoments", "zernike": "mahotas", "tactile_sift": "cv2 grad + numpy hist"}[name]
+        print(f"{name:>13} {X.shape[1]:>3} {tb:>10.3f} {tl:>8.2f} {tl / tb:>8.1f}x  {ref} (max |diff| / max {err:.1e})", flush=True)
+        t = time.perf_counter()
+        cb = Codebook(k=a.k, seed=0).fit(X)
+        tf = time.perf_counter() - t
+        t = time.perf_counter()
+        cb.predict(X)
+        tp = time.perf_counter() - t
+        res["descriptors"][name] = {"dim": int(X.shape[1]), "batched_s": tb, "loop_s": tl, "speedup": tl / tb, "max_rel_diff": err, "codebook_fit_s": tf, "codebook_predict_s": tp}
+    print("codebook (k=%d, n_init=4, standardised) fit / predict s: " % a.k + ", ".join(f"{n} {r['codebook_fit_s']:.2f} / {r['codebook_predict_s']:.3f}" for n, r in res["descriptors"].items()))
+    if a.json:
+        with open(a.json, "w") as fh:
+            json.dump(res, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
