@@ -131,10 +131,7 @@ def test_host_clock_csv_poses_and_gap_rejection(tmp_path):
     with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
         rec = acquire(s, poses, rate_hz=50, duration_s=script.duration_s, progress=None)
     r = rec.readings
-    j = read_journal(rec.journal) if rec.journal else None
-    assert j is None
-    host_of = r.timestamps + (time.time() - now)  # unused bound; positions come from host times
-    assert len(host_of) == len(r.frames)
+    assert rec.journal is None
     # x = 10 mm/s * (host time - now): monotonic in reading time, ~10 mm/s
     x = r.positions[:, 0]
     assert np.all(np.diff(x) > 0)
@@ -266,3 +263,59 @@ def test_record_kill9_then_recover(tmp_path):
     again = subprocess.run([sys.executable, "-m", "iclap_torch.sensors.cli",
                             "recover", str(journal)], capture_output=True, text=True, timeout=60)
     assert again.returncode == 2 and "already saved" in again.stderr
+
+
+def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
+    """`iclap emulate-wts --dataset DIR --object NAME` on a pty; `iclap record --poses sim` finds its pose file."""
+    from iclap_torch.data import ObjectInfo, TactileDataset, save_dataset
+    from iclap_torch.sensors.cli import main
+    from iclap_torch.sensors.poses import sim_pose_file
+
+    e = random_exploration(T=8, seed=11, object_id=4)
+    save_dataset(TactileDataset(SPEC, [ObjectInfo(4, "spoon")], [e]), tmp_path / "src")
+    cmd = [sys.executable, "-m", "iclap_torch.sensors.cli", "emulate-wts", "--dataset", str(tmp_path / "src"),
+           "--object", "spoon", "--step-ms", "10", "--faults", "garbage=0.05"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        dev = proc.stdout.readline().split()[1]
+        poses_line = proc.stdout.readline()
+        assert poses_line.startswith("poses: ") and sim_pose_file(dev).is_file()
+        rc = main(["record", "--sensor", dev, "--poses", "sim", "--object", "spoon", "--out", str(tmp_path / "ds"),
+                   "--rate", "100", "--max-contacts", "8", "--quiet"])
+        assert rc == 0
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(10) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert not sim_pose_file(dev).exists()  # cleaned up on Ctrl-C
+    got = load_dataset(tmp_path / "ds").explorations[0]
+    np.testing.assert_array_equal(got.frames, e.frames)
+    np.testing.assert_array_equal(got.positions, e.positions)
+    # the CLI reports bad arguments as errors, not tracebacks
+    assert main(["emulate-wts", "--dataset", str(tmp_path / "src"), "--object", "fork"]) == 2
+    assert main(["emulate-wts", "--dataset", str(tmp_path / "src"), "--object", "spoon", "--faults", "flood=1"]) == 2
+    assert main(["record", "--sensor", "/dev/nonexistent-wts", "--poses", "fixed:0,0,0", "--object", "x", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_faults_parse():
+    f = Faults.parse("bit_flip=0.01, drop=0.02,stall_s=0.3,disconnect_after=100,frames_only")
+    assert (f.bit_flip, f.drop, f.stall_s, f.disconnect_after, f.frames_only) == (0.01, 0.02, 0.3, 100, True)
+    assert Faults.parse("") == Faults()
+    with pytest.raises(ValueError, match="unknown fault"):
+        Faults.parse("flood=1")
+    with pytest.raises(ValueError, match="bit_flip"):
+        Faults(bit_flip=2)
+
+
+def test_record_without_contacts_appends_nothing(tmp_path):
+    e = random_exploration(T=3)
+    script = TouchScript(e, step_ms=10, lead_steps=40)
+    with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
+        rec, oid, index = record_exploration(s, SimulatedPoses(script), object_name="air", out=tmp_path / "ds",
+                                             rate_hz=100, duration_s=0.2, progress=None)
+    assert (oid, index) == (None, None) and rec.frames >= 10 and rec.contacts == 0
+    assert not (tmp_path / "ds" / "dataset.json").exists() and rec.journal.is_file()
+    with pytest.raises(JournalError, match="no contact reading"):
+        recover_journal(rec.journal)

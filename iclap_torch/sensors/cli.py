@@ -186,6 +186,13 @@ def _cmd_record(args) -> int:
         sensor.close()
         poses.close()
     r = rec.readings
+    if oid is None:
+        print(
+            f"iclap: no contact reading recorded ({rec.frames} frames, {rec.contacts} contacts, {r.rejected} without a pose; "
+            f"stopped: {rec.end}); nothing added to {args.out}; journal {rec.journal}",
+            file=sys.stderr,
+        )
+        return 1
     print(
         f"saved exploration {index} of {args.object!r} (object id {oid}) to {args.out}: {len(r.frames)} readings "
         f"from {rec.frames} frames, {rec.contacts} contacts, {r.rejected} rejected (no pose), "

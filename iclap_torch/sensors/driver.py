@@ -319,7 +319,7 @@ class WTSSensor:
         info = MatrixInfo(int(res_y), int(res_x), cw / 100.0, ch / 100.0, int(fs))
         self._info = info
         self._shape = (info.rows, info.cols)
-        self._parser.max_payload = max(64, 2 + 5 + 2 * info.rows * info.cols)
+        self._parser.max_payload = max(512, 2 + 5 + 2 * info.rows * info.cols)
         return info
 
     def sensor_type(self) -> str:

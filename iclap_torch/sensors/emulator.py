@@ -489,7 +489,6 @@ class WTSEmulator:
 
     def disconnect(self) -> None:
         """Pull the cable: close the line now (the host sees a vanished port)."""
-        self.injected["disconnect"] += 0  # explicit disconnects are not random faults
         self._running = False
         if self._transport is not None:
             self._transport.close()

@@ -12,7 +12,12 @@ packet including its CRC gives 0.
 
 :class:`PacketParser` finds packets in an arbitrary byte stream by scanning
 for the preamble; it never raises on any input, drops packets whose CRC is
-wrong (counting them) and re-synchronises after garbage or lost bytes.
+wrong (counting them) and re-synchronises after garbage or lost bytes: after
+a bad CRC it rescans from the byte after the failed preamble, and while a
+candidate packet is incomplete, a complete CRC-valid packet found later in
+the buffer wins (so a corrupted size field cannot hide the packets behind
+it). A packet whose payload itself contains a whole valid packet could be
+cut that way; WTS frames and answers do not.
 """
 
 from __future__ import annotations

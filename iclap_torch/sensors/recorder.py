@@ -652,13 +652,16 @@ def record_exploration(
         **kwargs: passed to :func:`acquire` (rate_hz, duration_s, ...).
 
     Returns:
-        (recording, object_id, index).
+        (recording, object_id, index); (recording, None, None) when no contact
+        reading was recorded (nothing is appended; the journal is kept).
     """
     if not object_name:
         raise ValueError("object_name: must be a non-empty string")
     journal = Path(journal) if journal is not None else default_journal_path(out, object_name)
     header = {"object": object_name, "out": str(Path(out).resolve()), **kwargs.pop("journal_header", {})}
     rec = acquire(sensor, poses, journal=journal, journal_header=header, **kwargs)
+    if len(rec.readings.frames) == 0:
+        return rec, None, None
     oid, index = append_exploration(out, rec.readings, object_name, rec.sensor)
     with open(journal, "a", encoding="utf-8") as fh:
         fh.write(json.dumps({"saved": {"dataset": str(Path(out).resolve()), "object_id": oid, "index": index}}) + "\n")
@@ -686,6 +689,8 @@ def recover_journal(path, out: str | os.PathLike | None = None, *, force: bool =
     if contents.baseline is None:
         raise JournalError(f"journal: {str(path)!r} ends before the baseline was recorded; nothing to recover")
     readings = readings_from_journal(contents)
+    if len(readings.frames) == 0:
+        raise JournalError(f"journal: {str(path)!r} holds {len(contents.frames)} frames but no contact reading with a pose")
     target = out if out is not None else contents.header.get("out")
     if not target:
         return contents, readings, None
