@@ -263,7 +263,7 @@ def plug() -> SimObject:
     pins = Union(cylinder_x(44.0, 63.0, 2.4, y=9.5, z=18.0), cylinder_x(44.0, 63.0, 2.4, y=-9.5, z=18.0))
     relief = Capsule((-25.0, 0.0, 9.0), (0.0, 0.0, 14.0), 6.0)
     cable = Capsule((-60.0, 0.0, 3.5), (-25.0, 0.0, 7.0), 3.5)
-    s = Union(body, Intersection(Union(*grip_rings), HalfSpaceZ(37.0)), face, pins, relief, cable)
+    s = Union(body, Intersection(Union(*grip_rings), Plane((0.0, 0.0, -1.0), 0.0)), face, pins, relief, cable)
     return SimObject("plug", s, (-64.0, -20.0, 0.0), (63.0, 20.0, 37.0))
 
 

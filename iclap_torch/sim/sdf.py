@@ -48,6 +48,11 @@ __all__ = [
 ]
 
 
+def _rownorm(x: np.ndarray) -> np.ndarray:
+    """Euclidean norm of each row of (N, D), faster than np.linalg.norm(axis=1)."""
+    return np.sqrt(np.einsum("ij,ij->i", x, x))
+
+
 def _points(p) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
@@ -91,13 +96,13 @@ class SDF:
 def box_sdf2d(q: np.ndarray, half: Sequence[float]) -> np.ndarray:
     """Exact 2D SDF of an axis-aligned rectangle centred at 0; q (N, 2), half (hx, hy) mm."""
     d = np.abs(q) - np.asarray(half, dtype=np.float64)
-    out = np.linalg.norm(np.maximum(d, 0.0), axis=1)
+    out = _rownorm(np.maximum(d, 0.0))
     return out + np.minimum(np.maximum(d[:, 0], d[:, 1]), 0.0)
 
 
 def circle_sdf2d(q: np.ndarray, center: Sequence[float], r: float) -> np.ndarray:
     """2D SDF of a disc; q (N, 2) mm."""
-    return np.linalg.norm(q - np.asarray(center, dtype=np.float64), axis=1) - r
+    return _rownorm(q - np.asarray(center, dtype=np.float64)) - r
 
 
 def _segments_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -105,9 +110,9 @@ def _segments_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarra
     ab = b - a  # (E, 2)
     aq = q[:, None, :] - a[None, :, :]  # (N, E, 2)
     denom = np.maximum((ab * ab).sum(-1), 1e-12)
-    t = np.clip((aq * ab[None]).sum(-1) / denom, 0.0, 1.0)
+    t = np.clip(np.einsum("nek,ek->ne", aq, ab) / denom, 0.0, 1.0)
     d = aq - t[..., None] * ab[None]
-    return np.sqrt((d * d).sum(-1))
+    return np.sqrt(np.einsum("nek,nek->ne", d, d))
 
 
 def polygon_sdf2d(q: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -146,7 +151,7 @@ class Box(SDF):
 
     def eval(self, p):
         d = np.abs(p - self.c) - self.h
-        return np.linalg.norm(np.maximum(d, 0.0), axis=1) + np.minimum(d.max(axis=1), 0.0)
+        return _rownorm(np.maximum(d, 0.0)) + np.minimum(d.max(axis=1), 0.0)
 
 
 class Sphere(SDF):
@@ -155,7 +160,7 @@ class Sphere(SDF):
         self.r = float(r)
 
     def eval(self, p):
-        return np.linalg.norm(p - self.c, axis=1) - self.r
+        return _rownorm(p - self.c) - self.r
 
 
 class Ellipsoid(SDF):
@@ -182,7 +187,7 @@ class CylinderZ(SDF):
         self.hz = 0.5 * (z1 - z0)
 
     def eval(self, p):
-        dr = np.linalg.norm(p[:, :2] - self.c, axis=1) - self.r
+        dr = _rownorm(p[:, :2] - self.c) - self.r
         dz = np.abs(p[:, 2] - self.zc) - self.hz
         return np.minimum(np.maximum(dr, dz), 0.0) + np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0))
 
@@ -199,7 +204,7 @@ class Capsule(SDF):
         ab = self.b - self.a
         ap = p - self.a
         t = np.clip(ap @ ab / max(ab @ ab, 1e-12), 0.0, 1.0)
-        return np.linalg.norm(ap - t[:, None] * ab, axis=1) - self.r
+        return _rownorm(ap - t[:, None] * ab) - self.r
 
 
 class Extrusion(SDF):
@@ -372,7 +377,7 @@ class Bounded(SDF):
 
     def eval(self, p):
         d = np.abs(p - self.c) - self.h
-        out = np.linalg.norm(np.maximum(d, 0.0), axis=1)
+        out = _rownorm(np.maximum(d, 0.0))
         near = out < self.margin
         if np.all(near):
             return self.base.eval(p)

@@ -49,7 +49,7 @@ class SensorModel:
     idle_std: float = 4.0
     idle_drift_std: float = 1.0
     noise_std: float = 2.5
-    subsamples: int = 3
+    subsamples: int = 2
     contact_threshold: float = 50.0
 
     def idle_offsets(self, rng: np.random.Generator, sensor: SensorSpec = WTS_0614_34A) -> np.ndarray:
@@ -136,7 +136,7 @@ def press_pad(
     depths: np.ndarray,
     sensor: SensorSpec = WTS_0614_34A,
     subsamples: int = 3,
-    iterations: int = 4,
+    iterations: int = 12,
     rotations: np.ndarray | None = None,
     bounds: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> PressResult:
@@ -192,15 +192,35 @@ def press_pad(
             out[sel] = np.maximum(0.0, -sdf(q[sel]))
         return out.reshape(len(cc), -1)
 
+    # rigid pad: find the back-off offset s along -z with max depth(s) = d. max depth
+    # decreases with s; the measured excess is a lower bound of the remaining
+    # back-off (slope <= 1 for thin features), so grow the step while the sign
+    # stays and bisect once the root is bracketed.
     depth = depth_at(c, rel)
+    c0 = c.copy()
+    s_cur = np.zeros(N)
+    lo_b = np.full(N, -np.inf)  # offsets known to press too deep (excess > 0)
+    hi_b = np.full(N, np.inf)  # offsets known to press too little (excess < 0)
+    grow = np.ones(N)
     active = np.arange(N)
     for _ in range(max(1, iterations)):
         excess = depth[active].max(axis=1) - d[active]
         move = np.abs(excess) >= 1e-3
         if not np.any(move):
             break
-        active = active[move]
-        c[active] = c[active] - excess[move, None] * z[active]  # back off (or push in) along the pad normal
+        active, excess = active[move], excess[move]
+        sc = s_cur[active]
+        pos = excess > 0
+        lo_b[active[pos]] = np.maximum(lo_b[active[pos]], sc[pos])
+        hi_b[active[~pos]] = np.minimum(hi_b[active[~pos]], sc[~pos])
+        g = grow[active]
+        new = sc + np.where(pos, excess * g, excess)  # push in by the deficit (exact on flat faces)
+        lo_a, hi_a = lo_b[active], hi_b[active]
+        bracketed = np.isfinite(lo_a) & np.isfinite(hi_a)
+        new = np.where(bracketed & ((new <= lo_a) | (new >= hi_a)), 0.5 * (lo_a + hi_a), new)
+        grow[active] = np.where(pos, g * 2.0, 1.0)
+        s_cur[active] = new
+        c[active] = c0[active] - new[:, None] * z[active]
         depth[active] = depth_at(c[active], rel[active])
     q = c[:, None, :] + rel
     table_hit = q[:, :, 2].min(axis=1) < 0.0

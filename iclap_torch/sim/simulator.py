@@ -158,7 +158,7 @@ def sample_surface(
     return P, N
 
 
-def reachable_area(obj: SimObject, samples: int = 60000, min_normal_z: float = -0.3, seed: int = 12345) -> float:
+def reachable_area(obj: SimObject, samples: int = 40000, min_normal_z: float = -0.3, seed: int = 12345) -> float:
     """Monte-Carlo estimate of the reachable surface area of ``obj`` in cm^2 (fixed seed)."""
     rng = np.random.default_rng([seed, zlib.crc32(obj.name.encode())])
     h = 0.5
@@ -242,6 +242,7 @@ def simulate_exploration(
     sensor: SensorSpec = WTS_0614_34A,
     idle: np.ndarray | None = None,
     area_cm2: float | None = None,
+    surface_pool: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> Exploration:
     """Simulate one exploration of ``obj`` (see the module docstring).
 
@@ -259,6 +260,10 @@ def simulate_exploration(
         idle: (rows, cols) per-taxel idle load in counts (the pad's offsets);
             default drawn from ``seed``.
         area_cm2: reachable area (default estimated with ``reachable_area``).
+        surface_pool: optional (points (M, 3) mm, normals (M, 3)) uniform samples
+            of the reachable surface in the object's own frame (see
+            ``sample_surface``); touch points are drawn from it (then moved by
+            the placement pose) instead of sampling the surface anew.
 
     Returns:
         Exploration with frames (T, rows, cols) uint16, positions (T, 3) mm,
@@ -288,12 +293,22 @@ def simulate_exploration(
     have = 0
     last_point = None
     angle = rng.uniform(0, 2 * np.pi)
+    acceptance = 0.8  # running estimate of the fraction of tried touches that are kept
+    pool_used = None if surface_pool is None else np.zeros(len(surface_pool[0]), dtype=bool)
     for attempt in range(20):
         need = num_readings - have
         if need <= 0:
             break
-        m = int(np.ceil(need * 1.4)) + 4
-        P, Nrm = sample_surface(sdf, lo, hi, m, rng, min_normal_z=config.min_normal_z)
+        m = int(np.ceil(need * 1.15 / max(acceptance, 0.15))) + 4
+        free = None if surface_pool is None else np.flatnonzero(~pool_used)
+        if free is None or len(free) < max(8, need):
+            P, Nrm = sample_surface(sdf, lo, hi, m, rng, min_normal_z=config.min_normal_z)
+        else:  # each pool point is used at most once
+            pick = rng.choice(free, size=min(m, len(free)), replace=False)
+            pool_used[pick] = True
+            P = surface_pool[0][pick] @ Rpose.T + tpose
+            Nrm = surface_pool[1][pick] @ Rpose.T
+            m = len(P)
         start = int(rng.integers(m)) if last_point is None else int(np.argmin(np.linalg.norm(P - last_point, axis=1)))
         order = _nearest_neighbour_order(P, start)
         P, Nrm = P[order], Nrm[order]
@@ -322,6 +337,7 @@ def simulate_exploration(
         peak = sensor_model.gain_counts_per_mm * res.compression.max(axis=(1, 2))
         ok = (~res.table_hit) & (peak > 2.0 * sensor_model.contact_threshold)
         idx = np.flatnonzero(ok)
+        acceptance = max(len(idx) / max(len(ok), 1), 0.05)
         if len(idx) > need:  # keep a random subset, in path order
             idx = np.sort(rng.choice(idx, need, replace=False))
         pts_all.append(P[idx])
@@ -440,6 +456,11 @@ def simulate_dataset(
     exps = []
     for oid, obj in pairs:
         area = reachable_area(obj, min_normal_z=config.min_normal_z)
+        # one pool of uniform surface samples per object (object frame), enough for all explorations
+        expected = np.clip(area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings)
+        pool_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(oid), 0x9001])
+        n_e = int(2.5 * expected) + 40
+        pool_p, pool_n = sample_surface(obj.sdf, obj.lo, obj.hi, n_e * int(explorations), pool_rng, min_normal_z=config.min_normal_z)
         for e in range(int(explorations)):
             exps.append(
                 simulate_exploration(
@@ -454,6 +475,7 @@ def simulate_dataset(
                     sensor=sensor,
                     idle=idle,
                     area_cm2=area,
+                    surface_pool=(pool_p[e::int(explorations)], pool_n[e::int(explorations)]),
                 )
             )
     meta = {
