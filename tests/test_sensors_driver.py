@@ -44,9 +44,10 @@ def transport(request):
 
 
 def start(emu: WTSEmulator, transport: str) -> str:
-    return emu.start_url() if transport == "url" else emu.start_pty()
+    return {"url": emu.start_url, "pty": emu.start_pty, "socket": emu.start_tcp}[transport]()
 
 
+@pytest.mark.parametrize("transport", ["url", "pty", "socket"])
 def test_every_command(transport):
     with WTSEmulator(ramp_source, SPEC, serial_number=987654) as emu:
         with WTSSensor(start(emu, transport), timeout=1.0) as s:
@@ -211,6 +212,7 @@ def test_stalled_answer_times_out_then_retry_succeeds():
         assert s.command(CMD.SENSOR_TYPE, timeout=1.0, retries=1).startswith(b"WTS")
 
 
+@pytest.mark.parametrize("transport", ["url", "pty", "socket"])
 @pytest.mark.parametrize("how", ["random", "pulled"])
 def test_disconnect_keeps_frames_already_read(transport, how):
     faults = Faults(disconnect=0.02, frames_only=True) if how == "random" else Faults()

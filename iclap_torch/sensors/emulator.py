@@ -4,6 +4,7 @@ Transports:
 
 * a pseudo terminal (``WTSEmulator.start_pty()`` returns ``/dev/pts/N``), usable
   by any program that opens a serial port (``iclap record --sensor /dev/pts/N``);
+* TCP (``start_tcp()`` returns ``socket://127.0.0.1:PORT``, pyserial's own URL);
 * an in-process pyserial URL ``wtsemu://NAME`` (``start_url()``): this package
   registers itself in ``serial.protocol_handler_packages``, so
   ``serial.serial_for_url("wtsemu://NAME")`` (and ``WTSSensor("wtsemu://NAME")``)
@@ -26,6 +27,7 @@ import itertools
 import os
 import random
 import select
+import socket
 import struct
 import threading
 import time
@@ -381,6 +383,58 @@ class _PtyTransport:
                     pass
 
 
+class _SocketTransport:
+    """A TCP server for pyserial's ``socket://HOST:PORT`` (one host at a time, reconnects allowed)."""
+
+    def __init__(self, host: str = "127.0.0.1", port: int = 0) -> None:
+        self.srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self.srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.srv.bind((host, int(port)))
+        self.srv.listen(1)
+        self.address = self.srv.getsockname()
+        self.conn: socket.socket | None = None
+        self.closed = False
+
+    def read(self, timeout: float) -> bytes | None:
+        if self.closed:
+            return None
+        try:
+            if self.conn is None:
+                r, _, _ = select.select([self.srv], [], [], max(0.0, timeout))
+                if r:
+                    self.conn, _ = self.srv.accept()
+                    self.conn.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                return b""
+            r, _, _ = select.select([self.conn], [], [], max(0.0, timeout))
+            if not r:
+                return b""
+            data = self.conn.recv(65536)
+            if not data:  # the host closed its end; wait for the next one
+                self.conn.close()
+                self.conn = None
+            return data
+        except OSError:
+            return None if self.closed else b""
+
+    def write(self, data: bytes) -> None:
+        if self.closed:
+            raise OSError("socket closed")
+        if self.conn is not None:
+            self.conn.sendall(data)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for sock in (self.conn, self.srv):
+            if sock is not None:
+                try:
+                    sock.shutdown(socket.SHUT_RDWR)
+                except OSError:
+                    pass
+                sock.close()
+
+
 # --------------------------------------------------------------------------- emulator
 class WTSEmulator:
     """Device side of the WTS protocol, serving frames from ``source``.
@@ -461,6 +515,13 @@ class WTSEmulator:
         self.path = t.path
         self._start(t)
         return t.path
+
+    def start_tcp(self, host: str = "127.0.0.1", port: int = 0) -> str:
+        """Serve on TCP; returns the pyserial URL ``socket://HOST:PORT`` (port 0: a free one)."""
+        t = _SocketTransport(host, port)
+        self.url = f"socket://{t.address[0]}:{t.address[1]}"
+        self._start(t)
+        return self.url
 
     def start_url(self, name: str | None = None) -> str:
         """Serve on an in-process line; returns its pyserial URL ``wtsemu://NAME``."""
