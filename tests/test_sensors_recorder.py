@@ -1,6 +1,5 @@
 """Touch scripts, the recorder (journal, dataset append, faults, kill -9 + recover)."""
 
-import json
 import os
 import signal
 import subprocess
