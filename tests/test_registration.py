@@ -446,3 +446,34 @@ def test_empty_batches_give_empty_results():
     res = batched_icp(torch.randn(0, 5, 3), torch.randn(2, 6, 3))
     assert res.error.shape == (0, 2) and res.rotation.shape == (0, 2, 3, 3)
     assert math.prod(res.iterations.shape) == 0
+
+
+def test_fused_kernel_matches_torch_path():
+    import shutil
+
+    from iclap_torch.registration import _fused_nn
+    from iclap_torch.registration.knn import nearest_indices, prepare_target
+
+    gen = torch.Generator().manual_seed(26)
+    if shutil.which("cc") or shutil.which("gcc"):
+        assert _fused_nn.available()
+    if not _fused_nn.available():
+        with pytest.raises(ValueError, match="^fused:"):
+            nearest_indices(torch.randn(3, 3), prepare_target(torch.randn(5, 3)), 1.0, fused=True)
+        return
+    for dtype in (torch.float32, torch.float64):
+        for dim in (1, 2, 3, 4):
+            q = torch.randn(2000 + dim, dim, generator=gen).to(dtype) * 20
+            t = torch.randn(300 + 7 * dim, dim, generator=gen).to(dtype) * 20  # not a multiple of the block
+            prep = prepare_target(t)
+            fused = nearest_indices(q, prep, 512.0, fused=True)
+            plain = nearest_indices(q, prep, 512.0, fused=False)
+            assert (fused == plain).float().mean().item() > 0.999
+            exact = torch.cdist(q.double(), t.double()).min(1).values ** 2
+            chosen = ((q.double() - t.double()[fused]) ** 2).sum(1)
+            torch.testing.assert_close(chosen, exact, rtol=1e-4, atol=1e-3)
+    # exact ties (duplicated target points) go to the lowest index, as with argmin
+    t = torch.tensor([[0, 1.0, 0], [1.0, 0, 0], [5.0, 5.0, 5.0], [1.0, 0, 0]])
+    q = torch.tensor([[0.9, 0.1, 0.0]]).repeat(5, 1)
+    for fused in (True, False):
+        assert (nearest_indices(q, prepare_target(t), 1.0, fused=fused) == 1).all()

@@ -15,9 +15,14 @@ from dataclasses import dataclass
 
 import torch
 
+from . import _fused_nn
+
 __all__ = ["nearest_neighbors", "PreparedTarget", "prepare_target", "nearest_indices"]
 
 DEFAULT_MEMORY_BUDGET_MB = 512.0
+# Distance blocks are also kept about cache-sized: the block is written by addmm and read back by argmin,
+# which is several times faster from cache than from main memory (measured on the 2-core CI machine).
+CACHE_BLOCK_BYTES = 1 << 20
 
 
 @dataclass
@@ -47,15 +52,26 @@ def prepare_target(points: torch.Tensor) -> PreparedTarget:
 
 
 def rows_per_chunk(num_points: int, itemsize: int, memory_budget_mb: float) -> int:
-    """Query rows whose (rows, P) distance block fits in ``memory_budget_mb``."""
-    budget = memory_budget_mb * 2**20
+    """Query rows whose (rows, P) distance block fits in ``memory_budget_mb`` (and about 1 MB of cache)."""
+    budget = min(memory_budget_mb * 2**20, CACHE_BLOCK_BYTES)
     return max(1, int(budget // max(1, num_points * itemsize)))
 
 
-def nearest_indices(queries: torch.Tensor, target: PreparedTarget, memory_budget_mb: float) -> torch.Tensor:
-    """Index (Q,) int64 of the nearest target point for each (Q, D) query row."""
-    rows = rows_per_chunk(target.size, queries.element_size(), memory_budget_mb)
+def nearest_indices(
+    queries: torch.Tensor, target: PreparedTarget, memory_budget_mb: float, fused: bool | None = None
+) -> torch.Tensor:
+    """Index (Q,) int64 of the nearest target point for each (Q, D) query row.
+
+    ``fused``: use the compiled kernel of :mod:`._fused_nn` (None: when
+    available, i.e. CPU tensors with D <= 4 and a C compiler); False: the
+    chunked ``addmm`` + ``argmin`` torch path.
+    """
     xc = queries - target.center
+    if (fused is None or fused) and _fused_nn.supports(xc):
+        return _fused_nn.nearest_indices_fused(xc, target.neg2_qt, target.sq_norm)
+    if fused:
+        raise ValueError("fused: the compiled nearest-neighbour kernel is not available here")
+    rows = rows_per_chunk(target.size, queries.element_size(), memory_budget_mb)
     if xc.shape[0] <= rows:
         return torch.addmm(target.sq_norm, xc, target.neg2_qt).argmin(1)
     out = torch.empty(xc.shape[0], dtype=torch.int64, device=queries.device)

@@ -1,0 +1,268 @@
+"""Benchmark of the batched registration engine (issue 7).
+
+Workloads are fixed in code so every run measures the same thing:
+
+* ``paper``: the paper protocol's registration load: 20,000 test sets
+  (touches 1..20, 1000 each = 5 folds x 20 objects x 10 repeats) against
+  M = 20 reference models of ~340 points, for ICP (3D, "se3") and iCLAP
+  (4D, "se3" with the label column untouched).
+* ``scale``: test sets of 20 touches against M = 20, 100, 300, 1000 models.
+
+The clouds are synthetic, of the protocol's sizes (points on random
+ellipsoid-like surfaces, mm; labels 1..50): the registration cost depends on
+the sizes and on the iteration counts, not on where the points came from.
+
+Baselines, timed in the same process: the per-pair reference
+(``reference_icp``: numpy + cKDTree) and Open3D ``registration_icp``
+(point-to-point, 3D only) when ``open3d`` is installed. Both run one pair at a
+time on a random sample of pairs; their time is extrapolated to the full
+workload (printed as such).
+
+Usage::
+
+    python experiments/benchmark.py [--quick] [--out benchmark.json] [--threads N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import platform
+import resource
+import sys
+import time
+
+import numpy as np
+import torch
+
+from iclap_torch.registration import batched_icp, reference_icp
+from iclap_torch.registration.knn import nearest_indices, prepare_target
+
+N_LABELS = 50
+PAPER_MODELS = 20
+PAPER_POINTS = 340
+PAPER_TEST_SETS = 20_000
+SCALE_MODELS = (20, 100, 300, 1000)
+SCALE_TEST_SETS = 200
+SAMPLE_PAIRS = 300
+
+
+# ----------------------------------------------------------------------------- synthetic workloads
+
+
+def make_models(n_models: int, points: int, seed: int) -> list[np.ndarray]:
+    """Reference clouds: (P_m, 4) points on random ellipsoid-like surfaces (mm) plus a label 1..50."""
+    rng = np.random.default_rng(seed)
+    models = []
+    for _ in range(n_models):
+        p = int(rng.integers(int(points * 0.85), int(points * 1.15) + 1))
+        axes = rng.uniform(20.0, 80.0, size=3)
+        d = rng.normal(size=(p, 3))
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        bump = 1.0 + 0.15 * np.sin(3 * d[:, :1] + rng.uniform(0, 6)) * np.cos(2 * d[:, 1:2])
+        xyz = d * axes * bump
+        labels = rng.integers(1, N_LABELS + 1, size=(p, 1)).astype(np.float64)
+        models.append(np.concatenate([xyz, labels], 1))
+    return models
+
+
+def make_test_sets(models: list[np.ndarray], n_sets: int, touches, seed: int) -> list[np.ndarray]:
+    """Partial test clouds: T readings of one model with 2 mm noise, 70% correct labels."""
+    rng = np.random.default_rng(seed)
+    sets = []
+    for i in range(n_sets):
+        model = models[int(rng.integers(len(models)))]
+        t = int(touches[i % len(touches)])
+        pick = rng.choice(model.shape[0], size=t, replace=False)
+        x = model[pick].copy()
+        x[:, :3] += rng.normal(scale=2.0, size=(t, 3))
+        wrong = rng.random(t) > 0.7
+        x[wrong, 3] = rng.integers(1, N_LABELS + 1, size=int(wrong.sum()))
+        sets.append(x)
+    return sets
+
+
+def pad(clouds: list[np.ndarray], dim: int, dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
+    n = max(c.shape[0] for c in clouds)
+    out = torch.zeros(len(clouds), n, dim, dtype=dtype)
+    for i, c in enumerate(clouds):
+        out[i, : c.shape[0]] = torch.from_numpy(c[:, :dim])
+    return out, torch.tensor([c.shape[0] for c in clouds])
+
+
+# ----------------------------------------------------------------------------- timing helpers
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def time_batched(sets, models, dim, transform, budget_mb):
+    src, slen = pad(sets, dim)
+    tgt, tlen = pad(models, dim)
+    t0 = time.perf_counter()
+    res = batched_icp(src, tgt, slen, tlen, transform=transform, memory_budget_mb=budget_mb)
+    elapsed = time.perf_counter() - t0
+    return elapsed, res
+
+
+def time_reference(sets, models, dim, transform, pairs):
+    t0 = time.perf_counter()
+    out = [reference_icp(sets[b][:, :dim], models[m][:, :dim], transform=transform) for b, m in pairs]
+    return time.perf_counter() - t0, out
+
+
+def time_open3d(sets, models, pairs):
+    """Open3D point-to-point ICP per pair (3D), stopping on the relative RMSE change."""
+    import open3d as o3d
+
+    reg = o3d.pipelines.registration
+    clouds = {}
+
+    def pcd(x):
+        c = o3d.geometry.PointCloud()
+        c.points = o3d.utility.Vector3dVector(np.ascontiguousarray(x[:, :3]))
+        return c
+
+    targets = {m: pcd(models[m]) for m in {m for _, m in pairs}}
+    sources = [pcd(sets[b]) for b, _ in pairs]
+    crit = reg.ICPConvergenceCriteria(relative_fitness=1e-6, relative_rmse=1e-6, max_iteration=50)
+    est = reg.TransformationEstimationPointToPoint(False)
+    eye = np.eye(4)
+    t0 = time.perf_counter()
+    out = [reg.registration_icp(s, targets[m], 1e9, eye, est, crit) for s, (_, m) in zip(sources, pairs)]
+    del clouds
+    return time.perf_counter() - t0, out
+
+
+def matmul_gflops(size: int = 2048, repeats: int = 5) -> float:
+    a = torch.randn(size, size)
+    b = torch.randn(size, size)
+    torch.mm(a, b)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        torch.mm(a, b)
+    return 2 * size**3 * repeats / (time.perf_counter() - t0) / 1e9
+
+
+def nn_search_rate(rows: int, points: int, dim: int, budget_mb: float = 512.0, repeats: int = 3):
+    """Distance evaluations / s and GFLOP/s (2 D + 1 flops per distance) of the chunked NN search."""
+    q = torch.randn(rows, dim) * 50
+    prep = prepare_target(torch.randn(points, dim) * 50)
+    nearest_indices(q, prep, budget_mb)
+    t0 = time.perf_counter()
+    for _ in range(repeats):
+        nearest_indices(q, prep, budget_mb)
+    rate = rows * points * repeats / (time.perf_counter() - t0)
+    return rate, rate * (2 * dim + 1) / 1e9
+
+
+# ----------------------------------------------------------------------------- workloads
+
+
+def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use_open3d):
+    n_pairs = len(sets) * len(models)
+    t_batch, res = time_batched(sets, models, dim, transform, budget_mb)
+    pairs = [(int(rng.integers(len(sets))), int(rng.integers(len(models)))) for _ in range(sample)]
+    t_ref, ref = time_reference(sets, models, dim, transform, pairs)
+    err_b = np.array([res.error[b, m].item() for b, m in pairs])
+    err_r = np.array([r.error for r in ref])
+    it_same = float(np.mean([res.iterations[b, m].item() == r.iterations for (b, m), r in zip(pairs, ref)]))
+    rel = np.abs(err_b - err_r) / np.maximum(np.abs(err_r), 1e-12)
+    row = {
+        "workload": name,
+        "pairs": n_pairs,
+        "batched_s": t_batch,
+        "reference_s_extrapolated": t_ref / sample * n_pairs,
+        "reference_sampled_pairs": sample,
+        "speedup_vs_reference": t_ref / sample * n_pairs / t_batch,
+        "mean_iterations": float(res.iterations.float().mean()),
+        "sample_same_iterations": it_same,
+        "sample_error_within_1e-5": float(np.mean(rel <= 1e-5)),
+        "sample_error_within_1e-3": float(np.mean(rel <= 1e-3)),
+    }
+    if use_open3d and dim == 3:
+        t_o3d, o3d_out = time_open3d(sets, models, pairs)
+        err_o = np.array([r.inlier_rmse**2 for r in o3d_out])
+        row["open3d_s_extrapolated"] = t_o3d / sample * n_pairs
+        row["speedup_vs_open3d"] = t_o3d / sample * n_pairs / t_batch
+        row["open3d_error_within_1e-3"] = float(np.mean(np.abs(err_o - err_r) <= 1e-3 * np.maximum(err_r, 1e-12)))
+    row["peak_rss_mb"] = peak_rss_mb()
+    return row
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="1/10 of the test sets, M up to 300 (smoke run)")
+    parser.add_argument("--out", default="benchmark.json", help="JSON output file")
+    parser.add_argument("--threads", type=int, default=0, help="torch threads (0: leave the default)")
+    parser.add_argument("--budget-mb", type=float, default=512.0, help="memory_budget_mb for batched_icp")
+    parser.add_argument("--no-open3d", action="store_true")
+    args = parser.parse_args(argv)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    try:
+        import open3d  # noqa: F401
+
+        use_open3d = not args.no_open3d
+    except ImportError:
+        use_open3d = False
+    rng = np.random.default_rng(0)
+    scale = 10 if args.quick else 1
+    rows = []
+    models = make_models(PAPER_MODELS, PAPER_POINTS, seed=1)
+    touches = np.repeat(np.arange(1, 21), 1)
+    sets = make_test_sets(models, PAPER_TEST_SETS // scale, touches, seed=2)
+    for name, dim in (("paper ICP (3D se3)", 3), ("paper iCLAP (4D se3)", 4)):
+        rows.append(run_workload(name, sets, models, dim, "se3", rng, SAMPLE_PAIRS // (2 if args.quick else 1),
+                                 args.budget_mb, use_open3d))
+        print(json.dumps(rows[-1]), flush=True)
+    big = make_models(max(SCALE_MODELS), PAPER_POINTS, seed=3)
+    for m in SCALE_MODELS:
+        if args.quick and m > 300:
+            continue
+        sub = big[:m]
+        sets20 = make_test_sets(sub, SCALE_TEST_SETS // (4 if args.quick else 1), [20], seed=4)
+        rows.append(run_workload(f"scale iCLAP M={m}", sets20, sub, 4, "se3", rng, SAMPLE_PAIRS // 3,
+                                 args.budget_mb, False))
+        print(json.dumps(rows[-1]), flush=True)
+    gflops = matmul_gflops()
+    nn = {}
+    for dim in (3, 4):
+        rate, gf = nn_search_rate(200_000, 340, dim, args.budget_mb)
+        nn[dim] = {"distances_per_s": rate, "gflops": gf, "fraction_of_matmul": gf / gflops}
+    summary = {
+        "machine": {"python": sys.version.split()[0], "torch": torch.__version__, "threads": torch.get_num_threads(),
+                    "platform": platform.platform()},
+        "matmul_gflops_2048": gflops,
+        "nn_search": nn,
+        "workloads": rows,
+        "peak_rss_mb": peak_rss_mb(),
+        "note": "reference and Open3D timed on a random sample of pairs, one at a time, and extrapolated",
+    }
+    with open(args.out, "w") as fh:
+        json.dump(summary, fh, indent=2)
+    print_table(summary)
+    return 0
+
+
+def print_table(summary) -> None:
+    print()
+    print(f"float32 matmul 2048^3: {summary['matmul_gflops_2048']:.1f} GFLOP/s, threads={summary['machine']['threads']}")
+    for dim, v in summary["nn_search"].items():
+        print(f"NN search D={dim} (200k x 340): {v['distances_per_s'] / 1e9:.2f} G dist/s, {v['gflops']:.1f} GFLOP/s "
+              f"= {100 * v['fraction_of_matmul']:.0f}% of matmul")
+    head = f"{'workload':24s} {'pairs':>8s} {'batched s':>10s} {'ref s*':>10s} {'x ref':>7s} {'o3d s*':>9s} {'x o3d':>7s} {'iters':>6s} {'same it':>7s} {'RSS MB':>7s}"
+    print(head)
+    for r in summary["workloads"]:
+        o3d_s = f"{r['open3d_s_extrapolated']:9.1f}" if "open3d_s_extrapolated" in r else f"{'-':>9s}"
+        o3d_x = f"{r['speedup_vs_open3d']:7.1f}" if "speedup_vs_open3d" in r else f"{'-':>7s}"
+        print(f"{r['workload']:24s} {r['pairs']:8d} {r['batched_s']:10.2f} {r['reference_s_extrapolated']:10.1f} "
+              f"{r['speedup_vs_reference']:7.1f} {o3d_s} {o3d_x} {r['mean_iterations']:6.1f} "
+              f"{r['sample_same_iterations']:7.2f} {r['peak_rss_mb']:7.0f}")
+    print("* extrapolated from a random sample of pairs run one at a time")
+
+
+if __name__ == "__main__":
+    sys.exit(main())
