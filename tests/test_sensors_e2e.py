@@ -119,3 +119,10 @@ def test_recognize_live_stops_at_threshold(sim):
         recognize_live(None, None, StandIn(), threshold=0)
     with pytest.raises(ValueError, match="recognizer"):
         recognize_live(None, None, object())
+    with pytest.raises(ValueError, match="min_touches"):
+        recognize_live(None, None, StandIn(), min_touches=0)
+
+
+def test_recognize_command_errors(tmp_path, capsys):
+    assert main(["recognize", "--model", str(tmp_path / "none.npz"), "--sensor", "loop://", "--poses", "fixed:0,0,0"]) == 2
+    assert "--model" in capsys.readouterr().err

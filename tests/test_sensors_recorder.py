@@ -11,6 +11,7 @@ import pytest
 
 from iclap_torch.data import Exploration, SensorSpec, load_dataset, segment_contacts
 from iclap_torch.sensors import (
+    ContactTracker,
     CsvPoses,
     Faults,
     FixedPose,
@@ -318,3 +319,33 @@ def test_record_without_contacts_appends_nothing(tmp_path):
     assert not (tmp_path / "ds" / "dataset.json").exists() and rec.journal.is_file()
     with pytest.raises(JournalError, match="no contact reading"):
         recover_journal(rec.journal)
+
+
+def test_recording_across_the_u32_millisecond_wrap():
+    e = random_exploration(T=6, seed=12)
+    script = TouchScript(e, step_ms=10)
+    emu = WTSEmulator(script, SPEC, clock_offset_ms=(1 << 32) - 150)  # wraps 150 ms after start
+    with emu, WTSSensor(emu.start_url()) as s:
+        rec = acquire(s, SimulatedPoses(script), rate_hz=100, max_contacts=6, progress=None)
+        stats = rec.stats
+    assert min(emu.sent_timestamps) < 1000 < (1 << 32) - 1000 < max(emu.sent_timestamps)  # it did wrap
+    np.testing.assert_array_equal(rec.readings.frames, e.frames)
+    np.testing.assert_allclose(rec.readings.timestamps, script.reading_times, atol=1e-9)
+    assert stats["dropped"] == 0
+
+
+def test_contact_tracker_agrees_with_segment_contacts():
+    rng = np.random.default_rng(5)
+    base = rng.integers(0, 20, (14, 6))
+    for mode in ("peak", "all"):
+        for trial in range(5):
+            T = 200
+            touching = rng.random(T) < 0.4
+            frames = base + rng.integers(0, 30, (T, 14, 6)) + touching[:, None, None] * rng.integers(0, 400, (T, 14, 6))
+            tr = ContactTracker(base, threshold=60, min_taxels=3, mode=mode)
+            live = [tr.update(f) for f in frames] + [tr.flush()]
+            ref = segment_contacts(frames, base, threshold=60, min_taxels=3, mode=mode)
+            np.testing.assert_array_equal(np.concatenate(live), ref)
+            active = np.zeros(T, int)
+            active[segment_contacts(frames, base, threshold=60, min_taxels=3, mode="all")] = 1
+            assert tr.contacts == int(np.sum(np.diff(np.r_[0, active]) == 1))  # rising edges = touches

@@ -449,6 +449,8 @@ class WTSEmulator:
         seed: seed of the fault injection.
         sensor_type: string answered to *get sensor type*.
         serial_number: u32 answered in *get system info*.
+        clock_offset_ms: device clock at start, ms (timestamps are u32 and wrap
+            after 2**32 ms, about 49.7 days of uptime).
 
     Attributes:
         injected: counts of injected faults by name.
@@ -469,6 +471,7 @@ class WTSEmulator:
         seed: int = 0,
         sensor_type: str = "WTS0614-34A",
         serial_number: int = 0x0001E240,
+        clock_offset_ms: int = 0,
     ) -> None:
         if hasattr(source, "frame_at"):
             self._source: Callable[[float], np.ndarray] = source.frame_at
@@ -487,6 +490,7 @@ class WTSEmulator:
         self._rng = random.Random(seed)
         self.sensor_type = sensor_type
         self.serial_number = int(serial_number) & 0xFFFFFFFF
+        self._clock_offset_ms = float(int(clock_offset_ms))
         self.injected = {"bit_flip": 0, "drop": 0, "garbage": 0, "stall": 0, "disconnect": 0}
         self.frames_sent = 0
         self.sent_timestamps: list[int] = []
@@ -580,8 +584,8 @@ class WTSEmulator:
 
     # ---------------------------------------------------------------- device
     def now_ms(self) -> float:
-        """Device clock, ms since start."""
-        return (time.monotonic() - self._t0) * 1000.0
+        """Device clock, ms since start (plus ``clock_offset_ms``; not wrapped)."""
+        return self._clock_offset_ms + (time.monotonic() - self._t0) * 1000.0
 
     def _frame(self, t_s: float) -> np.ndarray:
         v = np.asarray(self._source(float(t_s)))
