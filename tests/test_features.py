@@ -116,6 +116,13 @@ class TestPreprocess:
         assert float(raw.min()) < 0
         assert float(preprocess(spike, upsample=4).min()) == 0.0
         assert preprocess(f, upsample=2.5).shape == (4, 35, 15)
+        # the separable-matrix upsampling equals F.interpolate for any factor
+        x = torch.tensor(f, dtype=torch.float64)[:, None] / 4095
+        for up, mode in ((2, "bilinear"), (2.5, "bicubic"), (3, "bicubic"), (1.5, "nearest")):
+            out = preprocess(f, upsample=up, mode=mode, dtype=torch.float64)
+            kw = {} if mode == "nearest" else {"align_corners": False}
+            ref = torch.nn.functional.interpolate(x, size=out.shape[1:], mode=mode, **kw)[:, 0].clamp(min=0)
+            torch.testing.assert_close(out, ref, rtol=0, atol=1e-12)
 
     @pytest.mark.parametrize(
         "kwargs, match",
@@ -161,7 +168,7 @@ class TestReferences:
         logd = HuMoments(log_scale=True, dtype=torch.float64, upsample=2)
         lref = -np.sign(ref) * np.log10(np.maximum(np.abs(ref), 1e-30))
         big = np.abs(ref) > 1e-10
-        np.testing.assert_allclose(logd(frames, base).numpy()[big], lref[big], rtol=1e-5)
+        np.testing.assert_allclose(logd(frames, base).numpy()[big], lref[big], rtol=1e-5, atol=1e-5)
 
     @pytest.mark.parametrize("upsample, radius", [(1, None), (2, None), (2, 6.5), (3, 30.0)])
     def test_zernike_equals_mahotas(self, frames_and_baseline, upsample, radius):

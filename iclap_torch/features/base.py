@@ -10,6 +10,7 @@ preprocessed images (N, H, W), batched over N.
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Sequence
 
@@ -134,12 +135,27 @@ def preprocess(
         x = x - b.to(device=x.device, dtype=dtype)
     x = torch.clamp(x, min=0.0) / fs
     if (H, W) != (rows, cols) and n > 0:
-        kw = {} if mode in ("nearest", "area") else {"align_corners": False}
-        x = torch.nn.functional.interpolate(x[:, None], size=(H, W), mode=mode, **kw)[:, 0]
+        if mode in ("bicubic", "bilinear"):
+            # separable: out = Ay @ x @ Ax^T with the exact 1-D interpolation
+            # matrices of F.interpolate (same weights and border clamping),
+            # two small batched matmuls instead of the per-pixel kernel
+            Ay = _interp_matrix(rows, H, mode).to(device=x.device, dtype=dtype)
+            Ax = _interp_matrix(cols, W, mode).to(device=x.device, dtype=dtype)
+            x = torch.matmul(torch.matmul(Ay, x), Ax.T)
+        else:
+            x = torch.nn.functional.interpolate(x[:, None], size=(H, W), mode=mode)[:, 0]
         x = torch.clamp(x, min=0.0)
     elif (H, W) != (rows, cols):
         x = x.new_zeros((0, H, W))
     return x
+
+
+@functools.lru_cache(maxsize=64)
+def _interp_matrix(n_in: int, n_out: int, mode: str) -> torch.Tensor:
+    """(n_out, n_in) float64 matrix M with M @ v == F.interpolate(v, n_out, mode) along one axis."""
+    eye = torch.eye(n_in, dtype=torch.float64)[:, None, :, None]  # n_in impulses, (n_in, 1, n_in, 1)
+    out = torch.nn.functional.interpolate(eye, size=(n_out, 1), mode=mode, align_corners=False)
+    return out[:, 0, :, 0].T.contiguous()
 
 
 class Descriptor(nn.Module):

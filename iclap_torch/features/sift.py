@@ -155,15 +155,14 @@ def tactile_sift(
     b0.masked_fill_(b0 >= bins, 0)  # theta = 2 pi
     b1 = b0 + 1
     b1.masked_fill_(b1 >= bins, 0)
-    m1 = mag * f
-    m0 = mag - m1
     # per-row histograms of each column window, then the row windows
     hists = []
     for j in range(nc):
-        wj = wx[:, j, None, :]  # (N, 1, W)
+        mw = mag * wx[:, j, None, :]  # (N, H, W) magnitude x column window
+        m1 = mw * f
         R = torch.zeros(N, H, bins, dtype=dt, device=images.device)
-        R.scatter_add_(2, b0, m0 * wj)
-        R.scatter_add_(2, b1, m1 * wj)
+        R.scatter_add_(2, b0, mw - m1)
+        R.scatter_add_(2, b1, m1)
         hists.append(torch.einsum("niy,nyb->nib", wy, R))  # (N, nr, bins)
     hist = torch.stack(hists, dim=2).reshape(N, nr * nc * bins)  # patch (i, j) row-major
     norm = hist.norm(dim=1, keepdim=True)
