@@ -1,0 +1,116 @@
+"""Train learned tactile features through differentiable iCLAP and evaluate them (Hydra).
+
+    python experiments/train_features.py                                   # paper20, 5 folds
+    python experiments/train_features.py train.steps=40 dataset.num_objects=5
+    python experiments/train_features.py out_dir=runs/learned resume=true   # continue
+
+Per leave-one-out fold f, an encoder is trained on the explorations whose
+index is not f (``iclap_torch.training.train_folds``); then
+``iclap_torch.evaluation.leave_one_out`` evaluates iCLAP and BoW with the
+fold's own checkpoint (``FoldCheckpointRecognizer``) next to the hand-made
+descriptors in ``evaluate.compare`` and ICP. Outputs in the run folder:
+``fold_<f>/`` (checkpoints, ``encoder.pt``, TensorBoard ``tb/``),
+``fold_checkpoints.json``, ``results.json``, ``rates.md``, ``table1.md``.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import sys
+import time
+from pathlib import Path
+
+import hydra
+import torch
+from hydra.core.hydra_config import HydraConfig
+from omegaconf import DictConfig, OmegaConf
+
+from iclap_torch.evaluation import leave_one_out
+from iclap_torch.recognizers import BoWRecognizer, ICLAPRecognizer, ICPRecognizer
+from iclap_torch.training import TrainConfig, learned_recognizers, train_folds
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from recognize import build_dataset  # noqa: E402  (same dataset configs and cache)
+
+log = logging.getLogger("train_features")
+CONF = Path(__file__).resolve().parent.parent / "conf"
+
+
+def descriptor_params(name: str) -> dict:
+    """``params`` of ``conf/descriptor/<name>.yaml`` (the settings every experiment uses)."""
+    path = CONF / "descriptor" / f"{name}.yaml"
+    if not path.is_file():
+        raise ValueError(f"evaluate.compare: no descriptor config {path}")
+    return dict(OmegaConf.to_container(OmegaConf.load(path), resolve=True).get("params") or {})
+
+
+def comparison_recognizers(ev) -> dict:
+    """iCLAP and BoW with each hand-made descriptor of ``evaluate.compare`` (+ ICP)."""
+    out = {}
+    for name in ev.compare or []:
+        params = descriptor_params(str(name))
+        out[f"iclap/{name}"] = ICLAPRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
+                                               label_scale=float(ev.label_scale), transform=str(ev.transform),
+                                               init=str(ev.init), n_init=int(ev.n_init))
+        out[f"bow/{name}"] = BoWRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
+                                           distance=str(ev.bow_distance), n_init=int(ev.n_init))
+    if ev.get("icp", True):
+        out["icp"] = ICPRecognizer(transform=str(ev.transform), init=str(ev.init))
+    return out
+
+
+def run(cfg: DictConfig, out_dir: str | Path) -> dict:
+    """Train every fold, then evaluate; returns {"checkpoints": ..., "rates": ...}."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    torch.manual_seed(int(cfg.seed))
+    if cfg.get("num_threads"):
+        torch.set_num_threads(int(cfg.num_threads))
+    dataset = build_dataset(cfg.dataset, cfg.data_dir)
+    log.info("%s", dataset.summary().splitlines()[0])
+    tcfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True))
+    folds = None if cfg.folds is None else [int(f) for f in cfg.folds]
+    t0 = time.perf_counter()
+    runs = train_folds(dataset, out_dir, tcfg, folds=folds, resume=bool(cfg.resume), progress=bool(cfg.progress))
+    t_train = time.perf_counter() - t0
+    ckpts = {int(f): str(r.checkpoint) for f, r in runs.items()}
+    (out_dir / "fold_checkpoints.json").write_text(json.dumps(ckpts, indent=1))
+    for f, r in runs.items():
+        last = r.history[-1] if r.history else {}
+        log.info("fold %d: %d steps, last loss %.3f, val rate (hard labels) %s", f, r.step, last.get("loss", float("nan")),
+                 last.get("val_rate_hard"))
+    log.info("training: %.1f s", t_train)
+    summary = {"checkpoints": ckpts, "train_s": t_train}
+    if cfg.evaluate.enabled:
+        ev = cfg.evaluate
+        recs = learned_recognizers(ckpts, k=int(ev.k), label_scale=float(ev.label_scale), transform=str(ev.transform),
+                                   init=str(ev.init), n_init=int(ev.n_init), bow_distance=str(ev.bow_distance))
+        recs.update(comparison_recognizers(ev))
+        t0 = time.perf_counter()
+        result = leave_one_out(dataset, recs, touches=list(ev.touches), repeats=int(ev.repeats), seed=int(ev.seed),
+                               sampling=str(ev.sampling), folds=list(ckpts), progress=bool(cfg.progress))
+        summary["eval_s"] = time.perf_counter() - t0
+        result.meta["config"] = OmegaConf.to_container(cfg, resolve=True)
+        result.meta["train_s"] = t_train
+        result.to_json(out_dir / "results.json")
+        rates_md = result.rates_markdown(touches=list(ev.touches))
+        table_md = result.table1_markdown()
+        (out_dir / "rates.md").write_text(rates_md + "\n")
+        (out_dir / "table1.md").write_text(table_md + "\n")
+        log.info("recognition rates (%%, mean ± std over folds):\n%s", rates_md)
+        log.info("Table I:\n%s", table_md)
+        log.info("evaluation: %.1f s", summary["eval_s"])
+        summary["rates"] = result.rates()
+    log.info("outputs in %s", out_dir)
+    return summary
+
+
+@hydra.main(version_base="1.3", config_path="../conf", config_name="train_features")
+def main(cfg: DictConfig) -> None:
+    out = cfg.out_dir if cfg.out_dir else HydraConfig.get().runtime.output_dir
+    run(cfg, hydra.utils.to_absolute_path(str(out)))
+
+
+if __name__ == "__main__":
+    main()

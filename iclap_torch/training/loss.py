@@ -1,0 +1,172 @@
+"""The differentiable iCLAP recognition loss.
+
+For an :class:`~iclap_torch.training.episodes.Episode`:
+
+1. the encoder embeds every reading involved (optionally with pad-symmetry
+   augmentation), f (N, E);
+2. soft word probabilities p = ``Codebook.soft_assign(f, temperature,
+   centers=centers)`` (N, k);
+3. the label coordinates: ``"expectation"``: w = label_scale * p @ (1..k)
+   (N, 1), the soft version of the paper's label (word + 1); ``"embedding"``:
+   w = label_scale * p @ word_embedding (N, e), a learned low-dimensional
+   embedding of the words, giving (3 + e)-D points;
+4. points (x, y, z, w) form M reference clouds and B query clouds; one
+   :func:`~iclap_torch.registration.batched_icp` call registers every query
+   with every reference; errors are normalised to unit sum of squares per
+   query (as :class:`~iclap_torch.recognizers.ICLAPRecognizer` does);
+5. loss = cross-entropy of softmin(normalised errors / tau) against the true
+   object.
+
+Gradients reach the encoder, the centres and the word embedding through the
+soft labels and the ICP's final closed-form alignment.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import torch
+from torch.nn.utils.rnn import pad_sequence
+
+from ..codebook import Codebook
+from ..recognizers import normalize_errors
+from ..registration import batched_icp
+from ..features.learned import augment_images
+from .episodes import Episode, ReadingData
+
+__all__ = ["LossOutput", "label_coordinates", "iclap_loss", "LABEL_MODES"]
+
+LABEL_MODES = ("expectation", "embedding")
+
+
+class LossOutput(NamedTuple):
+    """Result of :func:`iclap_loss`.
+
+    Attributes:
+        loss: scalar cross-entropy (nats).
+        errors: (B, M) normalised ICP errors (unit L2 norm per row).
+        accuracy: fraction of queries whose smallest error is the true object.
+        labels: (B,) true class indices.
+        recognition: the cross-entropy term alone (nats).
+        usage_entropy: entropy (nats) of the mean word probabilities of the
+            episode's readings (log k when all words are used equally).
+    """
+
+    loss: torch.Tensor
+    errors: torch.Tensor
+    accuracy: float
+    labels: torch.Tensor
+    recognition: torch.Tensor
+    usage_entropy: torch.Tensor
+
+
+def label_coordinates(probabilities: torch.Tensor, label_scale: float = 1.0,
+                      word_embedding: torch.Tensor | None = None) -> torch.Tensor:
+    """Label coordinates of readings from their word probabilities.
+
+    Args:
+        probabilities: (N, k) soft (or one-hot) word assignments, rows sum to 1.
+        label_scale: mm per label unit (as ``ICLAPRecognizer.label_scale``).
+        word_embedding: None for the expectation of (label + 1), (N, 1); or a
+            (k, e) table, giving p @ table, (N, e).
+
+    Returns:
+        (N, 1) or (N, e) tensor, times ``label_scale``.
+    """
+    if probabilities.ndim != 2:
+        raise ValueError(f"probabilities: expected shape (N, k), got {tuple(probabilities.shape)}")
+    k = probabilities.shape[1]
+    if word_embedding is None:
+        w = probabilities @ torch.arange(1, k + 1, dtype=probabilities.dtype, device=probabilities.device)
+        return float(label_scale) * w[:, None]
+    if word_embedding.ndim != 2 or word_embedding.shape[0] != k:
+        raise ValueError(f"word_embedding: expected shape ({k}, e), got {tuple(word_embedding.shape)}")
+    return float(label_scale) * (probabilities @ word_embedding.to(probabilities.dtype))
+
+
+def iclap_loss(
+    encoder: torch.nn.Module,
+    centers: torch.Tensor,
+    codebook: Codebook,
+    data: ReadingData,
+    episode: Episode,
+    *,
+    temperature: float = 1.0,
+    tau: float = 0.02,
+    label_scale: float = 1.0,
+    word_embedding: torch.Tensor | None = None,
+    hard: bool = False,
+    usage_weight: float = 0.0,
+    augment: bool = False,
+    generator: torch.Generator | None = None,
+    transform: str = "se3",
+    max_iterations: int = 20,
+    relative_tolerance: float = 1e-6,
+) -> LossOutput:
+    """Recognition loss of one episode through soft labels and the batched ICP.
+
+    Args:
+        encoder: module mapping (N, rows, cols) preprocessed images to (N, E).
+        centers: (k, E) word centres in feature units (e.g. an nn.Parameter).
+        codebook: a fitted :class:`Codebook` (its standardisation ``mean_``,
+            ``scale_`` are used; its own centres are ignored).
+        data: the preprocessed training readings.
+        episode: references and queries (rows of ``data``).
+        temperature: soft-assignment temperature (> 0, standardised squared
+            distance units); annealed by the trainer.
+        tau: softmin temperature over the normalised errors (> 0).
+        label_scale: mm per label unit.
+        word_embedding: None ("expectation" labels) or (k, e) table ("embedding").
+        hard: use one-hot nearest-centre labels (evaluation-like; the loss
+            then has no gradient to the encoder through the labels).
+        usage_weight: weight (>= 0) of the anti-collapse term
+            ``log k - H(mean_n p_n)``, which keeps the readings spread over
+            the words (without it the loss may merge every reading into one
+            word, where labels carry no information and no gradient).
+        augment: random 180-degree rotations / flips of the images.
+        generator: torch Generator of the augmentation.
+        transform, max_iterations, relative_tolerance: ICP settings
+            (:func:`~iclap_torch.registration.batched_icp`).
+
+    Returns:
+        :class:`LossOutput` (loss scalar, errors (B, M), accuracy, labels (B,)).
+    """
+    t, ta = float(temperature), float(tau)
+    if not (math.isfinite(t) and t > 0):
+        raise ValueError(f"temperature: expected a positive number, got {temperature!r}")
+    if not (math.isfinite(ta) and ta > 0):
+        raise ValueError(f"tau: expected a positive number, got {tau!r}")
+    if not episode.query_rows or not episode.reference_rows:
+        raise ValueError("episode: needs at least one query and one reference")
+    all_rows = torch.cat(episode.reference_rows + episode.query_rows)
+    used, inverse = torch.unique(all_rows, return_inverse=True)
+    images = data.images[used]
+    if augment:
+        images = augment_images(images, generator)
+    feats = encoder(images)
+    if hard:
+        idx = codebook.predict(feats.detach(), centers=centers.detach())
+        p = torch.nn.functional.one_hot(idx, centers.shape[0]).to(feats.dtype)
+    else:
+        p = codebook.soft_assign(feats, temperature=t, centers=centers)
+    w = label_coordinates(p, label_scale, word_embedding)
+    points = torch.cat([data.positions[used].to(w.dtype), w], dim=1)
+    per_cloud = torch.split(points[inverse], [len(r) for r in episode.reference_rows + episode.query_rows])
+    M = len(episode.reference_rows)
+    refs, queries = list(per_cloud[:M]), list(per_cloud[M:])
+    rlen = torch.tensor([len(r) for r in refs])
+    qlen = torch.tensor([len(q) for q in queries])
+    res = batched_icp(pad_sequence(queries, batch_first=True), pad_sequence(refs, batch_first=True), qlen, rlen,
+                      transform=transform, max_iterations=int(max_iterations), relative_tolerance=relative_tolerance)
+    err = normalize_errors(res.error)
+    labels = episode.query_labels
+    rec = torch.nn.functional.cross_entropy(-err / ta, labels)
+    usage = p.mean(0)
+    entropy = -(usage * torch.log(torch.clamp(usage, min=1e-12))).sum()
+    uw = float(usage_weight)
+    if not (math.isfinite(uw) and uw >= 0):
+        raise ValueError(f"usage_weight: expected a number >= 0, got {usage_weight!r}")
+    loss = rec + uw * (math.log(p.shape[1]) - entropy) if uw > 0 else rec
+    acc = float((err.detach().argmin(1) == labels).double().mean())
+    return LossOutput(loss, err, acc, labels, rec, entropy)
