@@ -69,6 +69,7 @@ def plot_exploration(
     max_readings: int = 150,
     image_scale: float = 0.3,
     cmap: str = "jet",
+    per_reading_scale: bool = True,
     seed: int = 0,
     title: str | None = None,
     path: str | Path | None = None,
@@ -86,7 +87,10 @@ def plot_exploration(
         sensor: sensor spec (taken from the dataset; default WTS 0614-34A).
         max_readings: draw at most this many readings (an even subsample in path order).
         image_scale: size of the drawn tactile rectangle relative to the real pad.
-        cmap: colormap of the tactile images (baseline-subtracted counts, 0..full scale).
+        cmap: colormap of the tactile images (baseline-subtracted counts).
+        per_reading_scale: scale each image to its own maximum (as a display
+            of the contact shape, like the paper's figure); False uses the
+            fixed 0..full_scale range.
         seed: unused for the even subsample; kept for API stability of random subsampling.
         title: figure title (default: object name and exploration).
         path: when given, the PNG is saved there.
@@ -120,7 +124,11 @@ def plot_exploration(
     T = len(exp)
     idx = np.unique(np.linspace(0, T - 1, min(T, max_readings)).round().astype(int)) if T else np.zeros(0, int)
     P = exp.positions[idx]
-    F = exp.baseline_corrected()[idx] / float(sensor.full_scale)
+    F = exp.baseline_corrected()[idx]
+    if per_reading_scale:
+        F = F / np.maximum(F.max(axis=(1, 2), keepdims=True), 1.0)
+    else:
+        F = F / float(sensor.full_scale)
     if exp.orientations is not None:
         R = _quat_to_matrix(exp.orientations[idx])
     else:
@@ -165,8 +173,12 @@ def plot_exploration(
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
     ax.set_title(title or f"{name}, exploration {exp.index}: {len(idx)} of {T} readings")
-    sm = matplotlib.cm.ScalarMappable(cmap=cm, norm=matplotlib.colors.Normalize(0, sensor.full_scale))
-    fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.08, label="pressure above idle load (counts)")
+    if per_reading_scale:
+        sm = matplotlib.cm.ScalarMappable(cmap=cm, norm=matplotlib.colors.Normalize(0, 1))
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, label="pressure / reading's maximum")
+    else:
+        sm = matplotlib.cm.ScalarMappable(cmap=cm, norm=matplotlib.colors.Normalize(0, sensor.full_scale))
+        fig.colorbar(sm, ax=ax, shrink=0.6, pad=0.1, label="pressure above idle load (counts)")
     if path is not None:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path)

@@ -221,15 +221,15 @@ def test_quaternions_match_scipy_and_pad_frame():
 
 
 def test_determinism_and_seed():
-    a = simulate_dataset("paper20", explorations=1, seed=0, object_ids=[3, 9])
-    b = simulate_dataset("paper20", explorations=1, seed=0, object_ids=[3, 9])
-    c = simulate_dataset("paper20", explorations=1, seed=1, object_ids=[3, 9])
+    a = simulate_dataset("paper20", explorations=1, seed=0, object_ids=[5, 12])
+    b = simulate_dataset("paper20", explorations=1, seed=0, object_ids=[5, 12])
+    c = simulate_dataset("paper20", explorations=1, seed=1, object_ids=[5, 12])
     for ea, eb in zip(a.explorations, b.explorations):
         np.testing.assert_array_equal(ea.frames, eb.frames)
         np.testing.assert_array_equal(ea.positions, eb.positions)
         np.testing.assert_array_equal(ea.orientations, eb.orientations)
         np.testing.assert_array_equal(ea.baseline, eb.baseline)
-    assert [o.name for o in a.objects] == ["scissors 1", "Allen key"]
+    assert [o.name for o in a.objects] == ["fixed wrench 1", "wooden cuboid 2"]
     ec = c.explorations[0]
     ea = a.explorations[0]
     assert len(ec) != len(ea) or not np.array_equal(ec.frames, ea.frames)
@@ -246,7 +246,10 @@ def test_paper20_counts_values_and_contacts(paper20):
     for oid, exps in ds.by_object().items():
         assert [e.index for e in exps] == [0, 1, 2, 3, 4]
         for e in exps:
-            assert cfg.min_readings <= len(e) <= cfg.max_readings
+            lo = np.floor(cfg.min_readings * (1 - cfg.count_jitter))
+            hi = np.ceil(cfg.max_readings * (1 + cfg.count_jitter))
+            assert lo <= len(e) <= hi
+        assert len({len(e) for e in exps}) > 1  # counts vary between explorations
     # larger reachable surface -> more readings
     areas = {o.id: reachable_area(paper20_objects()[o.id - 1]) for o in ds.objects}
     rho = spearmanr([areas[i] for i in per_obj], [per_obj[i] for i in per_obj]).correlation
@@ -334,7 +337,7 @@ def test_random1000_small():
         assert 60.0 - 1e-6 <= o.size.max() <= 150.0 + 1e-6
         assert o.lo[2] == pytest.approx(0.0) and o.size[2] <= o.size[1] <= o.size[0]
     for e in ds.explorations:
-        assert len(e) >= ExplorationConfig().min_readings
+        assert len(e) >= np.floor(ExplorationConfig().min_readings * (1 - ExplorationConfig().count_jitter))
         np.testing.assert_array_equal(segment_contacts(e.frames, e.baseline, mode="all"), np.arange(len(e)))
 
 

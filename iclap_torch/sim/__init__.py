@@ -8,6 +8,7 @@ distance functions in mm (``iclap_torch.sim.sdf``), the paper's 20 objects in
 ``meshes`` extra) in ``iclap_torch.sim.meshes``.
 """
 
+from .meshes import random1000_objects
 from .objects import PAPER20_NAMES, SimObject, make_object, paper20_objects
 from .sensor_model import PressResult, SensorModel, matrix_to_quaternion, pad_frames_from_normals, press_pad, quaternion_to_matrix
 from .simulator import ExplorationConfig, reachable_area, sample_surface, simulate_dataset, simulate_exploration
@@ -31,4 +32,5 @@ __all__ = [
     "quaternion_to_matrix",
     "sample_surface",
     "reachable_area",
+    "random1000_objects",
 ]

@@ -294,16 +294,16 @@ def point_array() -> SimObject:
 
 
 def character_e() -> SimObject:
-    """A raised letter E (3 mm relief) on a hemisphere of radius 40 mm."""
+    """A raised letter E (40 x 48 mm, 3 mm relief) on a hemisphere of radius 40 mm."""
     R = 40.0
     dome = Intersection(Sphere((0.0, 0.0, 0.0), R), FuncSDF(lambda p: -p[:, 2]))
 
     def e2d(q):
-        parts = [
-            box_sdf2d(q - np.array([-10.0, 0.0]), (3.5, 16.0)),
-            box_sdf2d(q - np.array([1.5, 12.5]), (11.5, 3.5)),
-            box_sdf2d(q - np.array([-0.5, 0.0]), (9.5, 3.0)),
-            box_sdf2d(q - np.array([1.5, -12.5]), (11.5, 3.5)),
+        parts = [  # a 40 x 48 mm letter with 8-9 mm strokes
+            box_sdf2d(q - np.array([-15.5, 0.0]), (4.5, 24.0)),
+            box_sdf2d(q - np.array([2.5, 19.5]), (17.5, 4.5)),
+            box_sdf2d(q - np.array([0.0, 0.0]), (15.0, 4.0)),
+            box_sdf2d(q - np.array([2.5, -19.5]), (17.5, 4.5)),
         ]
         return np.minimum.reduce(parts)
 
