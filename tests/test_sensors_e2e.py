@@ -12,13 +12,15 @@ from iclap_torch.data import load_dataset
 from iclap_torch.sensors import SimulatedPoses, TouchScript, WTSEmulator, WTSSensor, recognize_live
 from iclap_torch.sim import ExplorationConfig, simulate_dataset
 
-OBJECTS = [3, 12]  # scissors 1, wooden cuboid 2
+OBJECTS = [3, 11]  # scissors 1, wooden cuboid 1
+TRAIN = (0, 1)  # explorations recorded through the emulator for fitting
+TEST = 2  # an unseen exploration, recognised live
 
 
 @pytest.fixture(scope="module")
 def sim():
-    cfg = ExplorationConfig(min_readings=20, max_readings=20)
-    return simulate_dataset("paper20", explorations=2, seed=0, object_ids=OBJECTS, config=cfg)
+    cfg = ExplorationConfig(min_readings=25, max_readings=25)
+    return simulate_dataset("paper20", explorations=3, seed=0, object_ids=OBJECTS, config=cfg)
 
 
 def serve(exploration, sensor, tmp_path, name):
@@ -41,43 +43,51 @@ def test_record_fit_recognize(sim, tmp_path):
     out = tmp_path / "recorded"
     by = sim.by_object()
     for oid in OBJECTS:
-        e = by[oid][0]
-        emu, dev, pose_file, script = serve(e, sim.sensor, tmp_path, f"rec{oid}")
-        with emu:
-            buf = io.StringIO()
-            with redirect_stdout(buf):
-                rc = main(["record", "--sensor", dev, "--poses", f"sim:{pose_file}", "--object", sim.object_name(oid),
-                           "--out", str(out), "--rate", "100", "--max-contacts", str(len(e)), "--quiet"])
-            assert rc == 0, buf.getvalue()
-            assert f"{len(e)} readings" in buf.getvalue()
+        for i in TRAIN:
+            e = by[oid][i]
+            emu, dev, pose_file, script = serve(e, sim.sensor, tmp_path, f"rec{oid}_{i}")
+            with emu:
+                buf = io.StringIO()
+                with redirect_stdout(buf):
+                    rc = main(["record", "--sensor", dev, "--poses", f"sim:{pose_file}", "--object", sim.object_name(oid),
+                               "--out", str(out), "--rate", "100", "--max-contacts", str(len(e)), "--quiet"])
+                assert rc == 0, buf.getvalue()
+                assert f"saved exploration {i} of {sim.object_name(oid)!r}" in buf.getvalue()
+                assert f"{len(e)} readings" in buf.getvalue()
     ds = load_dataset(out)
     assert [o.name for o in ds.objects] == [sim.object_name(i) for i in OBJECTS]
     for o, oid in zip(ds.objects, OBJECTS):
-        (rec,) = ds.by_object()[o.id]
-        src = by[oid][0]
-        # the recorded readings are the simulated ones, bit for bit
-        np.testing.assert_array_equal(rec.frames, src.frames)
-        np.testing.assert_array_equal(rec.baseline, src.baseline)
-        np.testing.assert_allclose(rec.positions, src.positions, rtol=0, atol=1e-9)
-        np.testing.assert_allclose(rec.orientations, src.orientations, rtol=0, atol=1e-9)
+        for rec, src in zip(ds.by_object()[o.id], [by[oid][i] for i in TRAIN]):
+            # the recorded readings are the simulated ones, bit for bit
+            np.testing.assert_array_equal(rec.frames, src.frames)
+            np.testing.assert_array_equal(rec.baseline, src.baseline)
+            np.testing.assert_allclose(rec.positions, src.positions, rtol=0, atol=1e-9)
+            np.testing.assert_allclose(rec.orientations, src.orientations, rtol=0, atol=1e-9)
     model = ICLAPRecognizer(k=8).fit(ds.explorations)
     model_path = model.save(tmp_path / "model.npz")
     names = {o.id: o.name for o in ds.objects}
     for o, oid in zip(ds.objects, OBJECTS):
-        test = by[oid][1]  # an unseen exploration of the same object
+        test = by[oid][TEST]
         emu, dev, pose_file, script = serve(test, sim.sensor, tmp_path, f"live{oid}")
         with emu:
             buf = io.StringIO()
             with redirect_stdout(buf):
                 rc = main(["recognize", "--model", str(model_path), "--sensor", dev, "--poses", f"sim:{pose_file}",
-                           "--threshold", "0.9", "--min-touches", "10", "--max-touches", str(len(test)), "--rate", "100", "--dataset", str(out), "--quiet"])
+                           "--threshold", "0.9", "--min-touches", "15", "--max-touches", str(len(test)),
+                           "--rate", "100", "--dataset", str(out), "--quiet"])
         text = buf.getvalue()
+        print(text)
         assert rc == 0, text
         touches = [ln for ln in text.splitlines() if ln.startswith("touch ")]
-        assert touches and all(len(re.findall(r"\d\. ", ln)) == 2 for ln in touches)  # top-3 of 2 classes
+        assert len(touches) >= 15 and all(len(re.findall(r"\d\. ", ln)) == 2 for ln in touches)  # top-3 of 2 classes
+        # live probabilities == the recognizer on the same first n readings, offline
+        n = len(touches)
+        offline = model.predict_proba([test.subset(range(n))])[0]
+        live = {name: float(p) for name, p in re.findall(r"\d\. (.+?) (\d\.\d{3})", touches[-1])}
+        for cls, p in zip(model.classes_, offline):
+            assert live[names[int(cls)]] == pytest.approx(p, abs=1e-3)
         result = [ln for ln in text.splitlines() if ln.startswith("result:")][-1]
         assert result.startswith(f"result: {names[o.id]} "), text
-        print(text)
 
 
 class StandIn:
