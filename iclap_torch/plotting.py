@@ -70,7 +70,6 @@ def plot_exploration(
     image_scale: float = 0.3,
     cmap: str = "jet",
     per_reading_scale: bool = True,
-    seed: int = 0,
     title: str | None = None,
     path: str | Path | None = None,
     figsize: tuple[float, float] = (9.0, 7.0),
@@ -91,7 +90,6 @@ def plot_exploration(
         per_reading_scale: scale each image to its own maximum (as a display
             of the contact shape, like the paper's figure); False uses the
             fixed 0..full_scale range.
-        seed: unused for the even subsample; kept for API stability of random subsampling.
         title: figure title (default: object name and exploration).
         path: when given, the PNG is saved there.
 

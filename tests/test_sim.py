@@ -317,6 +317,10 @@ def test_bad_arguments():
         simulate_dataset("paper20", explorations=0)
     with pytest.raises(ValueError, match="objects"):
         simulate_dataset("paper21")
+    by_name = simulate_dataset(["wooden cuboid 2", "fixed wrench 1"], explorations=1, seed=0)
+    assert [(o.id, o.name) for o in by_name.objects] == [(12, "wooden cuboid 2"), (5, "fixed wrench 1")]
+    with pytest.raises(ValueError, match="name"):
+        simulate_dataset(["teapot"], explorations=1)
     with pytest.raises(ValueError, match="object_ids"):
         simulate_dataset("paper20", explorations=1, object_ids=[21])
     with pytest.raises(ValueError, match="depths"):

@@ -37,7 +37,7 @@ from typing import Sequence
 import numpy as np
 
 from ..data.dataset import Exploration, ObjectInfo, SensorSpec, TactileDataset, WTS_0614_34A
-from .objects import SimObject, paper20_objects
+from .objects import PAPER20_NAMES, SimObject, make_object, paper20_objects
 from .sdf import SDF, Transformed, rotation_from_axis_angle, rotation_z, sdf_normals
 from .sensor_model import SensorModel, matrix_to_quaternion, press_pad
 
@@ -404,8 +404,10 @@ def _resolve_objects(objects, num_objects, seed) -> list[SimObject]:
             return random1000_objects(num_objects=1000 if num_objects is None else int(num_objects), seed=seed)
         raise ValueError(f"objects: expected 'paper20', 'random1000' or a list of SimObject, got {objects!r}")
     objs = list(objects)
+    if objs and all(isinstance(o, str) for o in objs):
+        return [make_object(o) for o in objs]
     if not objs or not all(isinstance(o, SimObject) for o in objs):
-        raise ValueError("objects: a list of SimObject must be non-empty and contain only SimObject")
+        raise ValueError("objects: expected a non-empty list of SimObject or of paper20 object names")
     return objs
 
 
@@ -427,7 +429,8 @@ def simulate_dataset(
     Args:
         objects: ``"paper20"`` (the paper's 20 objects, ids 1..20 in Fig. 4
             order), ``"random1000"`` (pybullet's procedural meshes, needs the
-            ``meshes`` extra) or a list of ``SimObject``.
+            ``meshes`` extra), a list of paper20 names (they keep their paper
+            ids) or a list of ``SimObject`` (ids 1..n).
         explorations: explorations per object (indices 0..explorations-1).
         seed: global seed; each exploration's Generator is seeded from
             (seed, object_id, exploration).
@@ -445,12 +448,17 @@ def simulate_dataset(
     if num_objects is not None and int(num_objects) < 1:
         raise ValueError(f"num_objects: must be >= 1, got {num_objects}")
     objs = _resolve_objects(objects, num_objects, seed)
-    ids = list(range(1, len(objs) + 1))
+    if not isinstance(objects, str) and all(isinstance(o, str) for o in objects):
+        ids = [PAPER20_NAMES.index(o.name) + 1 for o in objs]  # keep the paper's ids
+        if len(set(ids)) != len(ids):
+            raise ValueError("objects: duplicate object names")
+    else:
+        ids = list(range(1, len(objs) + 1))
     if object_ids is not None:
         keep = set(int(i) for i in object_ids)
         bad = keep - set(ids)
         if bad:
-            raise ValueError(f"object_ids: unknown ids {sorted(bad)}; valid 1..{len(objs)}")
+            raise ValueError(f"object_ids: unknown ids {sorted(bad)}; valid {ids}")
         pairs = [(i, o) for i, o in zip(ids, objs) if i in keep]
     else:
         pairs = list(zip(ids, objs))
@@ -482,7 +490,7 @@ def simulate_dataset(
             )
     meta = {
         "simulator": "iclap_torch.sim",
-        "objects": objects if isinstance(objects, str) else "custom",
+        "objects": objects if isinstance(objects, str) else [o.name for o in objs],
         "seed": int(seed),
         "explorations": int(explorations),
         "pose_jitter_mm": float(pose_jitter_mm),
