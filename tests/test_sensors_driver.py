@@ -214,7 +214,7 @@ def test_stalled_answer_times_out_then_retry_succeeds():
 @pytest.mark.parametrize("how", ["random", "pulled"])
 def test_disconnect_keeps_frames_already_read(transport, how):
     faults = Faults(disconnect=0.02, frames_only=True) if how == "random" else Faults()
-    emu = WTSEmulator(ramp_source, SPEC, faults=faults, seed=3)
+    emu = WTSEmulator(ramp_source, SPEC, faults=faults, seed=2)  # seed 2: the line dies at frame 148
     s = WTSSensor(start(emu, transport))
     s.start_periodic(0)
     got = []
@@ -223,7 +223,7 @@ def test_disconnect_keeps_frames_already_read(transport, how):
             got.append(f)
             if how == "pulled" and len(got) == 50:
                 emu.disconnect()
-    assert len(got) >= (50 if how == "pulled" else 1)
+    assert len(got) >= 50
     assert_only_true_frames(emu, got)
     if transport == "url":  # bytes already on the in-process line are still delivered before the error
         assert len(got) == emu.frames_sent - emu.injected["disconnect"]  # that packet was never sent
