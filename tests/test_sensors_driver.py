@@ -233,3 +233,16 @@ def test_disconnect_keeps_frames_already_read(transport, how):
     emu.stop()
     if how == "random":
         assert emu.injected["disconnect"] == 1
+
+
+def test_broken_source_looks_like_a_dead_device():
+    emu = WTSEmulator(lambda t: np.zeros((3, 3)), SPEC)
+    with emu, WTSSensor(emu.start_url(), timeout=0.5) as s:
+        assert s.matrix_info().rows == 14
+        with pytest.raises(WTSDisconnected):
+            s.read_frame()
+    assert isinstance(emu.error, ValueError) and "source" in str(emu.error)
+    with pytest.raises(ValueError, match="source"):
+        WTSEmulator(42)
+    with pytest.raises(ValueError, match="max_fps"):
+        WTSEmulator(ramp_source, SPEC, max_fps=0)

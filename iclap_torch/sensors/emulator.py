@@ -457,6 +457,7 @@ class WTSEmulator:
         frames_sent: periodic frames sent (including ones later corrupted).
         sent_timestamps: device timestamps (ms) of the periodic frames sent.
         commands: (id, payload) of every valid command received.
+        error: the exception that stopped the device thread (a broken source), or None.
     """
 
     FIRMWARE = 0x1204  # "1.2.0.4"
@@ -510,6 +511,7 @@ class WTSEmulator:
         self._packets_out = 0
         self.path: str | None = None
         self.url: str | None = None
+        self.error: BaseException | None = None
         self._link_name: str | None = None
 
     # ---------------------------------------------------------------- lifecycle
@@ -613,6 +615,9 @@ class WTSEmulator:
                 self._emit_due()
         except OSError:
             pass
+        except Exception as exc:  # noqa: BLE001 - a broken frame source: the device "dies"
+            self.error = exc
+            self._transport.close()
         finally:
             self._running = False
 

@@ -319,7 +319,8 @@ class PhantomOmni(PoseSource):
 
     A servo-loop callback (pyOpenHaptics, imported here, lazily: it loads the
     vendor library at import) stores the stylus transform with host time
-    stamps in a ring buffer; ``poses_at`` matches host times against it.
+    stamps in a ring buffer; ``poses_at`` matches host times of the last few
+    seconds against it (it is meant for live recording).
 
     Args:
         device_name: OpenHaptics device name (None: the default device).
@@ -363,9 +364,10 @@ class PhantomOmni(PoseSource):
             kwargs["device_name"] = device_name
         self._device = HapticDevice(**kwargs)
 
-    def _samples(self):
+    def _samples(self, window: int = 4000):
+        """The latest ``window`` samples (about 4 s at 1 kHz): live queries need no more."""
         with self._lock:
-            n = min(self._n, self._t.shape[0])
+            n = min(self._n, self._t.shape[0], window)
             start = self._n - n
             idx = (np.arange(start, self._n) % self._t.shape[0]) if n else np.zeros(0, int)
             return self._t[idx].copy(), self._m[idx].copy()
