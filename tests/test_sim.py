@@ -133,11 +133,13 @@ def test_mesh_sdf_matches_analytic_box():
     rng = np.random.default_rng(2)
     p = rng.uniform([-24, -16, -3], [24, 16, 19], (4000, 3))
     r = ref(p)
-    near = np.abs(r) < 3.0
     g = grid(p)
-    assert np.mean(np.sign(g[np.abs(r) > 1.5]) == np.sign(r[np.abs(r) > 1.5])) == 1.0
+    assert np.mean(np.sign(g[np.abs(r) > 1.0]) == np.sign(r[np.abs(r) > 1.0])) == 1.0
+    near = np.abs(r) < 1.5  # refined band: distance to the triangles
     err = np.abs(g[near] - r[near])
-    assert np.mean(err) < 0.45 and np.max(err) < 1.5  # voxel accuracy of a 1 mm grid
+    assert np.mean(err) < 0.15 and np.max(err) < 1.0
+    far = (np.abs(r) > 2.5) & (np.abs(r) < 4.0)  # voxel distance transform
+    assert np.mean(np.abs(g[far] - r[far])) < 0.6
 
 
 # ----------------------------------------------------------------------------- pad model: physical sanity

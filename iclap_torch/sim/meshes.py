@@ -12,8 +12,9 @@ tool size in [``min_size_mm``, ``max_size_mm``] (drawn per mesh with a fixed
 Generator, so the family is the same for every simulation seed), put on the
 table (min z = 0) with the footprint centred. The SDF is voxelised on a
 regular grid (``spacing_mm``): inside/outside by ray parity along z, signed
-Euclidean distance transforms (scipy) on both sides, a light Gaussian
-smoothing against the voxel staircase, trilinear interpolation.
+Euclidean distance transforms (scipy) on both sides, refined near the surface
+(2 voxels) to the distance to a dense lattice of points on the triangles
+(k-d tree), trilinear interpolation.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 from scipy.ndimage import distance_transform_edt, gaussian_filter
+from scipy.spatial import cKDTree
 
 from .objects import SimObject
 from .sdf import GridSDF
@@ -95,13 +97,22 @@ def _inside_by_parity(V: np.ndarray, F: np.ndarray, gx: np.ndarray, gy: np.ndarr
     return (np.cumsum(counts, axis=2)[:, :, :nz] % 2) == 1
 
 
-def mesh_to_sdf_grid(V: np.ndarray, F: np.ndarray, spacing_mm: float = 1.0, pad_mm: float = 4.0, smooth: float = 0.7) -> GridSDF:
+def mesh_to_sdf_grid(
+    V: np.ndarray,
+    F: np.ndarray,
+    spacing_mm: float = 1.0,
+    pad_mm: float = 4.0,
+    smooth: float = 0.0,
+    band_voxels: float = 2.0,
+) -> GridSDF:
     """Voxelised signed distance of a closed triangle mesh (vertices in mm).
 
     Args:
         V: (V, 3) vertices, mm.  F: (F, 3) triangle vertex indices.
         spacing_mm: grid step.  pad_mm: margin around the mesh.
-        smooth: Gaussian smoothing of the distance field, in voxels (0: none).
+        smooth: Gaussian smoothing of the voxel distance field, in voxels (0: none).
+        band_voxels: within this many voxels of the surface the distance is
+            refined to the distance to a dense sampling of the triangles (0: off).
 
     Returns:
         GridSDF (negative inside).
@@ -121,7 +132,35 @@ def mesh_to_sdf_grid(V: np.ndarray, F: np.ndarray, spacing_mm: float = 1.0, pad_
     sdf = np.where(inside, -(d_in - 0.5 * spacing_mm), d_out - 0.5 * spacing_mm)
     if smooth > 0:
         sdf = gaussian_filter(sdf, smooth, mode="nearest")
+    if band_voxels > 0:
+        # near the surface replace the voxel distance by the distance to a dense
+        # sampling of the triangles (error about half the sample step)
+        band = np.abs(sdf) < band_voxels * spacing_mm
+        pts = _sample_triangles(V, F, step=0.5 * spacing_mm)
+        if len(pts) and np.any(band):
+            idx = np.nonzero(band)
+            nodes = np.stack([gx[idx[0]], gy[idx[1]], gz[idx[2]]], axis=1)
+            ub = band_voxels * spacing_mm + 1.0
+            dist, _ = cKDTree(pts, balanced_tree=False, compact_nodes=False).query(nodes, distance_upper_bound=ub, workers=1)
+            dist = np.where(np.isfinite(dist), dist, np.abs(sdf[band]))  # inf beyond the bound
+            sdf[band] = np.where(inside[band], -dist, dist)
     return GridSDF(sdf, (gx[0], gy[0], gz[0]), spacing_mm)
+
+
+def _sample_triangles(V: np.ndarray, F: np.ndarray, step: float) -> np.ndarray:
+    """Points covering every triangle on a barycentric lattice of about ``step`` mm: (M, 3)."""
+    tri = V[F]  # (F, 3, 3)
+    edge = np.max(np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2), axis=1)
+    n = np.clip(np.ceil(edge / step).astype(np.int64), 1, 400)
+    out = []
+    for k in np.unique(n):
+        sel = tri[n == k]
+        i, j = np.meshgrid(np.arange(k + 1), np.arange(k + 1), indexing="ij")
+        keep = i + j <= k
+        a = (i[keep] / k)[None, :, None]
+        b = (j[keep] / k)[None, :, None]
+        out.append((sel[:, 0:1] + a * (sel[:, 1:2] - sel[:, 0:1]) + b * (sel[:, 2:3] - sel[:, 0:1])).reshape(-1, 3))
+    return np.concatenate(out) if out else np.zeros((0, 3))
 
 
 def mesh_object(
