@@ -171,7 +171,7 @@ def test_append_exploration_ids_and_indices(tmp_path):
     assert [o.name for o in ds.objects] == ["mug", "pen"]
     assert sorted((x.object_id, x.index, len(x)) for x in ds.explorations) == [(1, 0, 3), (1, 1, 4), (2, 0, 4)]
     np.testing.assert_array_equal(ds.by_object()[1][0].frames, a.frames)
-    with pytest.raises(ValueError, match="sensor gives"):
+    with pytest.raises(ValueError, match="sensor: .* says"):
         append_exploration(out, readings_of(a), "mug", SensorSpec("x", 4, 4))
     with pytest.raises(ValueError, match="object_name"):
         append_exploration(out, readings_of(a), "", SPEC)

@@ -2,7 +2,7 @@
 
 from .contact import contact_load, segment_contacts
 from .dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
-from .io import DatasetFormatError, load_dataset, load_exploration, save_dataset, save_exploration
+from .io import DatasetFormatError, append_exploration, load_dataset, load_exploration, save_dataset, save_exploration
 
 __all__ = [
     "SensorSpec",
@@ -15,6 +15,7 @@ __all__ = [
     "save_dataset",
     "load_exploration",
     "save_exploration",
+    "append_exploration",
     "segment_contacts",
     "contact_load",
 ]

@@ -33,7 +33,7 @@ import numpy as np
 
 from .dataset import Exploration, ObjectInfo, SensorSpec, TactileDataset
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "DatasetFormatError", "load_dataset", "save_dataset", "load_exploration", "save_exploration", "exploration_filename"]
+__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "DatasetFormatError", "load_dataset", "save_dataset", "load_exploration", "save_exploration", "exploration_filename", "append_exploration"]
 
 FORMAT_NAME = "iclap-tactile"
 FORMAT_VERSION = 1
@@ -101,15 +101,12 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike, *, overwrite:
         raise FileExistsError(f"path: {index} exists; pass overwrite=True to replace it")
     dataset.validate()
     root.mkdir(parents=True, exist_ok=True)
+    stale: set[str] = set()
     if overwrite and index.exists():
         try:
-            old = json.loads(index.read_text())
-            for entry in old.get("explorations", []):
-                f = root / str(entry.get("file", ""))
-                if f.is_file() and f.suffix == ".npz":
-                    f.unlink()
-        except (OSError, json.JSONDecodeError):
-            pass
+            stale = {str(entry.get("file", "")) for entry in json.loads(index.read_text()).get("explorations", [])}
+        except (OSError, json.JSONDecodeError, AttributeError):
+            stale = set()
     entries = []
     for e in dataset.explorations:
         name = exploration_filename(e.object_id, e.index)
@@ -124,9 +121,63 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike, *, overwrite:
     }
     if dataset.meta:
         doc["meta"] = dataset.meta
-    text = json.dumps(doc, indent=2)
-    _atomic_write_bytes(index, lambda fh: fh.write(text.encode()))
+    _write_index(root, doc)
+    # only now that the new index is in place, remove files it no longer lists
+    for name in stale - {e["file"] for e in entries}:
+        f = root / name
+        if f.is_file() and f.suffix == ".npz" and f.parent == root:
+            f.unlink()
     return root
+
+
+def _write_index(root: Path, doc: dict) -> None:
+    text = json.dumps(doc, indent=2)
+    _atomic_write_bytes(root / "dataset.json", lambda fh: fh.write(text.encode()))
+
+
+def append_exploration(path: str | os.PathLike, exploration: Exploration, object_name: str, sensor: SensorSpec | None = None) -> tuple[int, int]:
+    """Add one exploration of ``object_name`` to the dataset directory ``path``.
+
+    Creates the dataset if needed (with ``sensor``, default the WTS 0614-34A),
+    adds the object if it is new (next free id), and gives the exploration the
+    next free index of that object; its own ``object_id``/``index`` are
+    ignored. The ``.npz`` is written first, then ``dataset.json``, each
+    atomically, so an interruption leaves the dataset as it was.
+
+    Returns:
+        (object_id, index) under which the exploration was stored.
+    """
+    if not object_name:
+        raise ValueError("object_name: must be a non-empty string")
+    root = Path(path)
+    index_file = root / "dataset.json"
+
+    def relabel(oid: int, idx: int) -> Exploration:
+        e = exploration
+        return Exploration(oid, idx, e.frames, e.positions, e.timestamps, e.orientations, e.baseline)
+
+    if not index_file.exists():
+        ds = TactileDataset(sensor or SensorSpec(), [ObjectInfo(1, object_name)], [relabel(1, 0)])
+        save_dataset(ds, root)
+        return 1, 0
+    ds = load_dataset(root)  # validates what is there
+    if exploration.frames.shape[1:] != ds.sensor.shape:
+        raise ValueError(f"exploration: frames have (rows, cols) = {exploration.frames.shape[1:]}, {index_file} says {ds.sensor.shape}")
+    if sensor is not None and sensor.shape != ds.sensor.shape:
+        raise ValueError(f"sensor: {sensor.shape} taxels, {index_file} says {ds.sensor.shape}")
+    names = {o.name: o.id for o in ds.objects}
+    oid = names.get(object_name, max(ds.object_ids, default=0) + 1)
+    idx = 1 + max((e.index for e in ds.explorations if e.object_id == oid), default=-1)
+    fname = exploration_filename(oid, idx)
+    if (root / fname).exists():
+        raise FileExistsError(f"path: {root / fname} exists but is not listed in {index_file}")
+    save_exploration(relabel(oid, idx), root / fname)
+    doc = json.loads(index_file.read_text())
+    if object_name not in names:
+        doc["objects"].append({"id": oid, "name": object_name})
+    doc["explorations"].append({"file": fname, "object_id": oid, "index": idx})
+    _write_index(root, doc)
+    return oid, idx
 
 
 def _fail(where, msg: str):

@@ -46,8 +46,8 @@ from typing import Callable
 
 import numpy as np
 
-from ..data import Exploration, ObjectInfo, SensorSpec, TactileDataset, load_dataset, save_dataset, segment_contacts
-from ..data.io import _atomic_write_bytes, exploration_filename, save_exploration
+from ..data import Exploration, SensorSpec, segment_contacts
+from ..data.io import append_exploration as _append
 from .driver import WTSDisconnected, WTSError, WTSSensor, WTSTimeout
 
 __all__ = [
@@ -574,50 +574,16 @@ def acquire(
     return Recording(spec, readings_so_far(), len(frames), contacts, end, stats, None if jr is None else jr.path)
 
 
-def _write_index(root: Path, doc: dict) -> None:
-    text = json.dumps(doc, indent=2)
-    _atomic_write_bytes(root / "dataset.json", lambda fh: fh.write(text.encode()))
-
-
 def append_exploration(dataset_dir, readings: Readings, object_name: str, sensor: SensorSpec) -> tuple[int, int]:
     """Add readings as a new exploration of ``object_name`` to a dataset directory.
 
-    Creates the dataset if needed, adds the object if new (next free id),
-    uses the next free exploration index of that object. The exploration file
-    is written first (atomically), then ``dataset.json`` (atomically), so an
-    interruption leaves the dataset as it was.
+    See :func:`iclap_torch.data.append_exploration` (creates the dataset or
+    the object if new, next free index, npz then index written atomically).
 
     Returns:
         (object_id, index).
     """
-    if not object_name:
-        raise ValueError("object_name: must be a non-empty string")
-    root = Path(dataset_dir)
-    index_file = root / "dataset.json"
-    if not index_file.exists():
-        e = readings.to_exploration(1, 0)
-        save_dataset(TactileDataset(sensor, [ObjectInfo(1, object_name)], [e]), root)
-        return 1, 0
-    ds = load_dataset(root)  # validates the existing dataset
-    if ds.sensor.shape != sensor.shape:
-        raise ValueError(f"dataset_dir: {root} holds {ds.sensor.shape} frames, the sensor gives {sensor.shape}")
-    names = {o.name: o.id for o in ds.objects}
-    if object_name in names:
-        oid = names[object_name]
-    else:
-        oid = max(ds.object_ids, default=0) + 1
-    index = 1 + max((e.index for e in ds.explorations if e.object_id == oid), default=-1)
-    e = readings.to_exploration(oid, index)
-    doc = json.loads(index_file.read_text())
-    fname = exploration_filename(oid, index)
-    if (root / fname).exists():
-        raise FileExistsError(f"dataset_dir: {root / fname} exists but is not listed in dataset.json")
-    save_exploration(e, root / fname)
-    if object_name not in names:
-        doc.setdefault("objects", []).append({"id": oid, "name": object_name})
-    doc.setdefault("explorations", []).append({"file": fname, "object_id": oid, "index": index})
-    _write_index(root, doc)
-    return oid, index
+    return _append(dataset_dir, readings.to_exploration(0, 0), object_name, sensor)
 
 
 def default_journal_path(out_dir, object_name: str) -> Path:
