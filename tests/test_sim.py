@@ -248,10 +248,9 @@ def test_paper20_counts_values_and_contacts(paper20):
     for oid, exps in ds.by_object().items():
         assert [e.index for e in exps] == [0, 1, 2, 3, 4]
         for e in exps:
-            lo = np.floor(cfg.min_readings * (1 - cfg.count_jitter))
-            hi = np.ceil(cfg.max_readings * (1 + cfg.count_jitter))
-            assert lo <= len(e) <= hi
-        assert len({len(e) for e in exps}) > 1  # counts vary between explorations
+            assert cfg.min_readings <= len(e) <= cfg.max_readings
+    # counts vary between explorations (except where the lower bound holds them)
+    assert sum(len({len(e) for e in exps}) > 1 for exps in ds.by_object().values()) >= 15
     # larger reachable surface -> more readings
     areas = {o.id: reachable_area(paper20_objects()[o.id - 1]) for o in ds.objects}
     rho = spearmanr([areas[i] for i in per_obj], [per_obj[i] for i in per_obj]).correlation
@@ -343,7 +342,7 @@ def test_random1000_small():
         assert 60.0 - 1e-6 <= o.size.max() <= 150.0 + 1e-6
         assert o.lo[2] == pytest.approx(0.0) and o.size[2] <= o.size[1] <= o.size[0]
     for e in ds.explorations:
-        assert len(e) >= np.floor(ExplorationConfig().min_readings * (1 - ExplorationConfig().count_jitter))
+        assert len(e) >= ExplorationConfig().min_readings
         np.testing.assert_array_equal(segment_contacts(e.frames, e.baseline, mode="all"), np.arange(len(e)))
 
 

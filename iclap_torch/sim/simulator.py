@@ -24,8 +24,8 @@ so every stored reading is a contact in the sense of
 :func:`iclap_torch.data.segment_contacts`.
 
 The number of readings of an exploration is proportional to the reachable
-surface area (``touches_per_cm2``), clipped to ``[min_readings, max_readings]``,
-times a per-exploration factor ``1 +- count_jitter``.
+surface area (``touches_per_cm2``) times a per-exploration factor
+``1 +- count_jitter``, clipped to ``[min_readings, max_readings]``.
 """
 
 from __future__ import annotations
@@ -60,9 +60,9 @@ class ExplorationConfig:
 
     Attributes:
         touches_per_cm2: readings per cm^2 of reachable surface.
-        min_readings, max_readings: bounds on the area-based readings count.
+        min_readings, max_readings: hard bounds on readings per exploration.
         count_jitter: relative spread of the readings count between explorations
-            (uniform, applied after the bounds).
+            (uniform, applied before the bounds).
         depth_median_mm: median foam indentation of a touch (contact force).
         depth_log_std: log-normal spread of the indentation.
         depth_range_mm: (lo, hi) clip of the indentation.
@@ -76,7 +76,7 @@ class ExplorationConfig:
     """
 
     touches_per_cm2: float = 1.05
-    min_readings: int = 40
+    min_readings: int = 30
     max_readings: int = 200
     count_jitter: float = 0.08
     depth_median_mm: float = 1.1
@@ -282,8 +282,8 @@ def simulate_exploration(
     if num_readings is None:
         if area_cm2 is None:
             area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
-        base = np.clip(area_cm2 * config.touches_per_cm2, config.min_readings, config.max_readings)
-        num_readings = max(1, int(round(base * (1.0 + config.count_jitter * rng.uniform(-1.0, 1.0)))))
+        n = area_cm2 * config.touches_per_cm2 * (1.0 + config.count_jitter * rng.uniform(-1.0, 1.0))
+        num_readings = int(np.clip(round(n), config.min_readings, config.max_readings))
     num_readings = int(num_readings)
     if num_readings < 1:
         raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
@@ -467,7 +467,7 @@ def simulate_dataset(
     for oid, obj in pairs:
         area = reachable_area(obj, min_normal_z=config.min_normal_z)
         # one pool of uniform surface samples per object (object frame), enough for all explorations
-        expected = np.clip(area * config.touches_per_cm2, config.min_readings, config.max_readings) * (1 + config.count_jitter)
+        expected = np.clip(area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings)
         pool_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(oid), 0x9001])
         n_e = int(2.5 * expected) + 40
         pool_p, pool_n = sample_surface(obj.sdf, obj.lo, obj.hi, n_e * int(explorations), pool_rng, min_normal_z=config.min_normal_z)
