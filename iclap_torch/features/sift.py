@@ -127,18 +127,24 @@ def tactile_sift(
     nr, nc = layout
     dt = images.dtype
     p = F.pad(images[:, None], (1, 1, 1, 1), mode="replicate")[:, 0]
-    gx = 0.5 * (p[:, 1:-1, 2:] - p[:, 1:-1, :-2])
-    gy = 0.5 * (p[:, 2:, 1:-1] - p[:, :-2, 1:-1])
-    g2 = gx * gx + gy * gy
-    flat = g2 == 0
-    # m = g2 / sqrt(g2) is exact for g2 > 0 and 0 with a zero (not NaN) gradient at g2 = 0;
-    # atan2 gets x = 1 on flat pixels for the same reason (their weight m is 0 anyway)
-    mag = g2 * torch.rsqrt(torch.clamp(g2, min=1e-30))
-    theta = torch.atan2(gy, gx + flat.to(dt))
-    theta = theta + (2 * math.pi) * (theta < 0).to(dt)  # [0, 2 pi]
+    # minus twice the central-difference gradient: the factor 2 cancels in the
+    # L2 normalisation, and atan2(-gy, -gx) = theta - pi in (-pi, pi]
+    ngx = p[:, 1:-1, :-2] - p[:, 1:-1, 2:]
+    ngy = p[:, :-2, 1:-1] - p[:, 2:, 1:-1]
+    if torch.is_grad_enabled() and images.requires_grad:
+        # m = g2 / sqrt(g2): exact for g2 > 0, 0 with a zero (not NaN) gradient at g2 = 0;
+        # atan2 gets x = 1 on flat pixels for the same reason (their weight m is 0)
+        g2 = ngx * ngx + ngy * ngy
+        mag = g2 * torch.rsqrt(torch.clamp(g2, min=1e-30))
+        ngx = ngx + (g2 == 0).to(dt)
+    else:
+        mag = torch.hypot(ngx, ngy)
+    # orientation in units of bins, t = theta * bins / (2 pi) in (0, bins]
+    t = torch.atan2(ngy, ngx).mul_(bins / (2 * math.pi)).add_(bins / 2.0)
     if rotate_to_dominant:
+        theta = t * (2 * math.pi / bins)
         dom = _dominant(theta.reshape(N, H * W), mag.reshape(N, H * W), dominant_bins)
-        theta = torch.remainder(theta - dom[:, None, None], 2 * math.pi)
+        t = torch.remainder(theta - dom[:, None, None], 2 * math.pi).mul_(bins / (2 * math.pi))
     # centroid (the keypoint)
     m00 = images.sum(dim=(1, 2))
     safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
@@ -149,20 +155,19 @@ def tactile_sift(
     wy = _axis_windows(cy, nr, H, overlap, window_sigma)  # (N, nr, H)
     wx = _axis_windows(cx, nc, W, overlap, window_sigma)  # (N, nc, W)
     # soft orientation binning: bin b0 gets (1 - f), bin b0 + 1 gets f
-    t = theta * (bins / (2 * math.pi))
     b0 = t.long()  # floor, t >= 0
-    f = t - b0.to(dt)
-    b0.masked_fill_(b0 >= bins, 0)  # theta = 2 pi
+    f = t - b0
     b1 = b0 + 1
-    b1.masked_fill_(b1 >= bins, 0)
     # per-row histograms of each column window, then the row windows
     hists = []
     for j in range(nc):
         mw = mag * wx[:, j, None, :]  # (N, H, W) magnitude x column window
         m1 = mw * f
-        R = torch.zeros(N, H, bins, dtype=dt, device=images.device)
+        R = torch.zeros(N, H, bins + 2, dtype=dt, device=images.device)
         R.scatter_add_(2, b0, mw - m1)
         R.scatter_add_(2, b1, m1)
+        # index bins (theta = 2 pi) is bin 0; index bins + 1 only ever gets f = 0
+        R = R[:, :, :bins] + F.pad(R[:, :, bins : bins + 1], (0, bins - 1))
         hists.append(torch.einsum("niy,nyb->nib", wy, R))  # (N, nr, bins)
     hist = torch.stack(hists, dim=2).reshape(N, nr * nc * bins)  # patch (i, j) row-major
     norm = hist.norm(dim=1, keepdim=True)
