@@ -112,7 +112,8 @@ class _PolarFactor(torch.autograd.Function):
                 d = _det(u) * _det(vh)
                 sign[..., -1] = torch.where(d < 0, -1.0, 1.0).to(s.dtype)
             r = (u * sign.unsqueeze(-2)) @ vh
-        ctx.save_for_backward(u, s, vh, sign)
+        if ctx is not None:
+            ctx.save_for_backward(u, s, vh, sign)
         return r
 
     @staticmethod
@@ -128,6 +129,56 @@ class _PolarFactor(torch.autograd.Function):
         c = k * (b - b.mT) * 0.5
         grad_m = 2.0 * (u * sign.unsqueeze(-2)) @ c @ vh
         return grad_m, None
+
+
+def _cofactor3(x: torch.Tensor) -> torch.Tensor:
+    """Cofactor matrices of (..., 3, 3): ``X^{-T} = cof(X) / det(X)``."""
+    r0, r1, r2 = x[..., 0, :], x[..., 1, :], x[..., 2, :]
+    return torch.stack(
+        [torch.linalg.cross(r1, r2, dim=-1), torch.linalg.cross(r2, r0, dim=-1), torch.linalg.cross(r0, r1, dim=-1)],
+        dim=-2,
+    )
+
+
+NEWTON_STEPS = 12
+
+
+def _rotation_newton(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Fast forward-only SO(3) Procrustes for well-conditioned 3x3 ``M`` with det(M) > 0.
+
+    The rotation maximising tr(R^T M) is then the orthogonal polar factor of M,
+    computed with the scaled Newton iteration ``X <- (g X + X^{-T} / g) / 2``,
+    ``g = sqrt(||X^{-1}|| / ||X||)`` (Higham), which converges quadratically;
+    12 steps reach rounding level for condition numbers far beyond those
+    admitted here. Returns ``(R, ok)``: ``ok`` marks the matrices that were
+    eligible (``det M > sqrt(eps) ||M||_F^3``, so none is rank deficient in the
+    sense of :func:`null_tolerance`) and converged to an orthogonal matrix;
+    the others must be solved with the SVD.
+    """
+    info = torch.finfo(m.dtype)
+    scale = torch.linalg.matrix_norm(m).clamp_min(info.tiny)
+    x = m / scale[..., None, None]
+    det0 = (x[..., 0, :] * torch.linalg.cross(x[..., 1, :], x[..., 2, :], dim=-1)).sum(-1)
+    ok = det0 > math.sqrt(info.eps)
+    x = torch.where(ok[..., None, None], x, torch.eye(3, dtype=m.dtype, device=m.device))
+    for _ in range(NEWTON_STEPS):
+        cof = _cofactor3(x)
+        det = (x[..., 0, :] * cof[..., 0, :]).sum(-1)
+        inv_t = cof / det[..., None, None]
+        g = torch.sqrt(torch.linalg.matrix_norm(inv_t) / torch.linalg.matrix_norm(x))[..., None, None]
+        x = 0.5 * (g * x + inv_t / g)
+    err = torch.linalg.matrix_norm(x.mT @ x - torch.eye(3, dtype=m.dtype, device=m.device))
+    ok = ok & (err < 64 * info.eps)
+    return x, ok
+
+
+def _special_rotation_fast(m: torch.Tensor) -> torch.Tensor:
+    """SO(3) maximiser of tr(R^T M) for (A, 3, 3) ``M`` without autograd: Newton where possible, else SVD."""
+    r, ok = _rotation_newton(m)
+    bad = (~ok).nonzero().squeeze(1)
+    if bad.numel():
+        r[bad] = _PolarFactor.forward(None, m[bad], True)
+    return r
 
 
 def orthogonal_polar_factor(m: torch.Tensor, special: bool = False) -> torch.Tensor:
@@ -151,14 +202,10 @@ def _embed(r3: torch.Tensor, t3: torch.Tensor, dim: int) -> tuple[torch.Tensor, 
     if dim == 3:
         return r3, t3
     batch = r3.shape[:-2]
-    extra = dim - 3
-    z_top = r3.new_zeros(batch + (3, extra))
-    bottom = torch.cat(
-        [r3.new_zeros(batch + (extra, 3)), torch.eye(extra, dtype=r3.dtype, device=r3.device).expand(batch + (extra, extra))],
-        dim=-1,
-    )
-    r = torch.cat([torch.cat([r3, z_top], dim=-1), bottom], dim=-2)
-    t = torch.cat([t3, t3.new_zeros(batch + (extra,))], dim=-1)
+    r = torch.eye(dim, dtype=r3.dtype, device=r3.device).repeat(batch + (1, 1))
+    r[..., :3, :3] = r3
+    t = t3.new_zeros(batch + (dim,))
+    t[..., :3] = t3
     return r, t
 
 
@@ -206,7 +253,10 @@ def procrustes(
     pc = p - p_bar.unsqueeze(-2)
     qc = (q - q_bar.unsqueeze(-2)) * w
     m = qc.mT @ pc  # sum_i w_i q'_i p'_i^T = H^T
-    r = _PolarFactor.apply(m, transform == "se3")
+    if transform == "se3" and m.ndim == 3 and not (torch.is_grad_enabled() and m.requires_grad):
+        r = _special_rotation_fast(m)  # forward only (the ICP iterations run without autograd)
+    else:
+        r = _PolarFactor.apply(m, transform == "se3")
     t = q_bar - (r @ p_bar.unsqueeze(-1)).squeeze(-1)
     if transform == "paper":
         return r, t

@@ -257,48 +257,50 @@ def batched_icp(
             block = max(1, int(memory_budget_mb * 2**19 // per_pair))
             dist_budget = memory_budget_mb / 2
             weights_all = smask.to(dtype)
-            for k0 in range(0, n_pairs, block):
-                kk = torch.arange(k0, min(n_pairs, k0 + block), device=device)
+            # Pairs are processed target-major (k = m * B + b) in blocks; each block is trimmed to its longest
+            # source. (Bucketing the sources by length was tried: more, smaller blocks cost more than the padding.)
+            starts = [(k, min(n_pairs, k + block)) for k in range(0, n_pairs, block)]
+            for k0, k1 in starts:
+                kk = torch.arange(k0, k1, device=device)
                 m_blk, b_blk = kk // batch, kk % batch
+                n_blk = slen[b_blk]
+                n_trim = int(n_blk.max())
                 if init_rt is None:
                     rot = eye.repeat(kk.numel(), 1, 1)
                     trans = torch.zeros(kk.numel(), dim, dtype=dtype, device=device)
                 else:
                     rot = init_rt[0][b_blk, m_blk].clone()
                     trans = init_rt[1][b_blk, m_blk].clone()
-                n_blk = slen[b_blk]
-                valid_blk = smask[b_blk]
-                x = apply_transform(src_s[b_blk], rot, trans)
-                idx, _, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget)
+                src_blk = src_s[b_blk, :n_trim]
+                valid_blk = smask[b_blk, :n_trim]
+                w_blk = weights_all[b_blk, :n_trim]
+                x = apply_transform(src_blk, rot, trans)
+                idx, q_blk, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget)
                 prev = idx.clone() if need_grad else None
                 iters = torch.zeros(kk.numel(), dtype=torch.int64, device=device)
                 conv = torch.zeros(kk.numel(), dtype=torch.bool, device=device)
                 act = torch.arange(kk.numel(), device=device) if max_iterations > 0 else kk[:0]
                 while act.numel():
-                    b_act, m_act = b_blk[act], m_blk[act]
-                    p = src_s[b_act]
-                    q = tgt_s[m_act.unsqueeze(1), idx[act]]
-                    r_new, t_new = procrustes(p, q, weights_all[b_act], transform=transform)
+                    m_act = m_blk[act]
+                    p = src_blk[act]
+                    r_new, t_new = procrustes(p, q_blk[act], w_blk[act], transform=transform)
                     x = apply_transform(p, r_new, t_new)
-                    idx_new, _, e_new = _correspond(x, valid_blk[act], n_blk[act], m_act, tgt_s, prepared, dist_budget)
+                    idx_new, q_new, e_new = _correspond(x, valid_blk[act], n_blk[act], m_act, tgt_s, prepared, dist_budget)
                     e_old = err[act]
                     it = iters[act] + 1
                     stop = (e_new < tolerance) | ((e_old - e_new) <= relative_tolerance * e_old)
                     if need_grad:
                         prev[act] = idx[act]
-                    rot[act], trans[act], idx[act], err[act] = r_new, t_new, idx_new, e_new
+                    rot[act], trans[act], idx[act], err[act], q_blk[act] = r_new, t_new, idx_new, e_new, q_new
                     iters[act], conv[act] = it, stop
                     act = act[~stop & (it < max_iterations)]
-                sl = slice(k0, k0 + kk.numel())
-                out_err[sl], out_rot[sl], out_trans[sl], out_conv[sl], out_iter[sl] = err, rot, trans, conv, iters
+                out_err[kk], out_rot[kk], out_trans[kk], out_conv[kk], out_iter[kk] = err, rot, trans, conv, iters
                 if keep_idx:
-                    out_idx[sl] = idx
+                    out_idx[kk, :n_trim] = idx
                 if need_grad:
-                    out_prev[sl] = prev
+                    out_prev[kk, :n_trim] = prev
 
     if need_grad and n_pairs:
-        m_all = torch.arange(models, device=device).repeat_interleave(batch)
-        b_all = torch.arange(batch, device=device).repeat(models)
         src_g = torch.where(smask.unsqueeze(-1), source, 0.0)
         tgt_g = torch.where(tmask.unsqueeze(-1), target, 0.0)
         p = src_g[b_all]
