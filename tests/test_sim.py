@@ -338,6 +338,9 @@ def test_random1000_small():
     assert [o.name for o in ds.objects] == ["random_000", "random_001", "random_002"]
     from iclap_torch.sim.meshes import random1000_objects
 
+    with pytest.raises(ValueError, match="num_objects"):
+        random1000_objects(1000)  # only 999 usable meshes
+
     for o in random1000_objects(3):
         assert 60.0 - 1e-6 <= o.size.max() <= 150.0 + 1e-6
         assert o.lo[2] == pytest.approx(0.0) and o.size[2] <= o.size[1] <= o.size[0]

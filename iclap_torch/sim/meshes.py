@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 from .objects import SimObject
 from .sdf import GridSDF
 
-__all__ = ["random1000_dir", "load_obj", "mesh_to_sdf_grid", "mesh_object", "random1000_objects", "SKIPPED_MESHES"]
+__all__ = ["random1000_dir", "load_obj", "mesh_to_sdf_grid", "mesh_object", "random1000_objects", "random1000_specs", "LazyMeshObject", "SKIPPED_MESHES"]
 
 SKIPPED_MESHES = (168,)  # NaN vertices in pybullet_data
 
@@ -144,7 +144,7 @@ def mesh_to_sdf_grid(
             dist, _ = cKDTree(pts, balanced_tree=False, compact_nodes=False).query(nodes, distance_upper_bound=ub, workers=1)
             dist = np.where(np.isfinite(dist), dist, np.abs(sdf[band]))  # inf beyond the bound
             sdf[band] = np.where(inside[band], -dist, dist)
-    return GridSDF(sdf, (gx[0], gy[0], gz[0]), spacing_mm)
+    return GridSDF(sdf.astype(np.float32), (gx[0], gy[0], gz[0]), spacing_mm)
 
 
 def _sample_triangles(V: np.ndarray, F: np.ndarray, step: float) -> np.ndarray:
@@ -188,8 +188,55 @@ def mesh_object(
     return SimObject(name, grid, X.min(0), X.max(0))
 
 
+def random1000_specs(
+    num_objects: int | None = None,
+    *,
+    min_size_mm: float = 60.0,
+    max_size_mm: float = 150.0,
+    spacing_mm: float = 1.0,
+    data_dir: str | os.PathLike | None = None,
+) -> list["LazyMeshObject"]:
+    """The first ``num_objects`` usable meshes (default all 999) as lazily built objects.
+
+    Each entry has a ``name`` (``random_NNN``) and ``build() -> SimObject``; the
+    simulator builds one object at a time so that the voxel grids of all
+    meshes never sit in memory together.
+    """
+    usable = 1000 - len(SKIPPED_MESHES)
+    n = usable if num_objects is None else int(num_objects)
+    if not 1 <= n <= usable:
+        raise ValueError(f"num_objects: must be in 1..{usable} (mesh 168 is skipped), got {num_objects}")
+    if not 0 < min_size_mm <= max_size_mm:
+        raise ValueError(f"min_size_mm, max_size_mm: need 0 < min <= max, got {min_size_mm}, {max_size_mm}")
+    root = Path(data_dir) if data_dir is not None else random1000_dir()
+    ks = [k for k in range(1000) if k not in SKIPPED_MESHES][:n]
+    return [LazyMeshObject(f"random_{k:03d}", root / f"{k:03d}" / f"{k:03d}.obj", k, min_size_mm, max_size_mm, spacing_mm) for k in ks]
+
+
+class LazyMeshObject:
+    """A random_urdfs mesh object built on demand (``build()``)."""
+
+    def __init__(self, name: str, path: Path, number: int, min_size_mm: float, max_size_mm: float, spacing_mm: float):
+        self.name = name
+        self.path = Path(path)
+        self.number = int(number)
+        self.min_size_mm = float(min_size_mm)
+        self.max_size_mm = float(max_size_mm)
+        self.spacing_mm = float(spacing_mm)
+
+    def build(self) -> SimObject:
+        if not self.path.exists():
+            raise FileNotFoundError(f"data_dir: missing mesh {self.path}")
+        V, F = load_obj(self.path)
+        if not np.all(np.isfinite(V)):
+            raise ValueError(f"data_dir: mesh {self.path} has NaN or infinite vertices")
+        V = V * 15.0  # URDF scale 0.015 m -> mm, before rescaling
+        size = np.random.default_rng([self.number, 0x5EED]).uniform(self.min_size_mm, self.max_size_mm)
+        return mesh_object(self.name, V, F, size, self.spacing_mm)
+
+
 def random1000_objects(
-    num_objects: int = 1000,
+    num_objects: int | None = None,
     seed: int = 0,
     *,
     min_size_mm: float = 60.0,
@@ -197,40 +244,18 @@ def random1000_objects(
     spacing_mm: float = 1.0,
     data_dir: str | os.PathLike | None = None,
 ) -> list[SimObject]:
-    """The first ``num_objects`` usable meshes of pybullet's random_urdfs as objects.
+    """The first ``num_objects`` usable meshes of pybullet's random_urdfs, built now.
 
     Args:
-        num_objects: how many (1..999; mesh 168 is skipped).
+        num_objects: how many (1..999, default all 999; mesh 168 is skipped).
         seed: unused for geometry (the family is fixed); kept for signature symmetry.
-        min_size_mm, max_size_mm: range of the longest side.
+        min_size_mm, max_size_mm: range of the longest side (drawn per mesh with a fixed Generator).
         spacing_mm: SDF grid step.
         data_dir: folder with ``NNN/NNN.obj`` (default from pybullet_data).
 
     Returns:
-        list of SimObject named ``random_NNN`` (NNN the mesh number).
+        list of SimObject named ``random_NNN`` (NNN the mesh number). For many
+        meshes prefer :func:`random1000_specs` (one grid in memory at a time).
     """
-    if int(num_objects) < 1:
-        raise ValueError(f"num_objects: must be >= 1, got {num_objects}")
-    if not 0 < min_size_mm <= max_size_mm:
-        raise ValueError(f"min_size_mm, max_size_mm: need 0 < min <= max, got {min_size_mm}, {max_size_mm}")
-    root = Path(data_dir) if data_dir is not None else random1000_dir()
-    out: list[SimObject] = []
-    k = 0
-    while len(out) < int(num_objects) and k < 1000:
-        if k in SKIPPED_MESHES:
-            k += 1
-            continue
-        path = root / f"{k:03d}" / f"{k:03d}.obj"
-        if not path.exists():
-            raise FileNotFoundError(f"data_dir: missing mesh {path}")
-        V, F = load_obj(path)
-        if not np.all(np.isfinite(V)):
-            k += 1
-            continue
-        V = V * 15.0  # URDF scale 0.015 m -> mm, before rescaling
-        size = np.random.default_rng([k, 0x5EED]).uniform(min_size_mm, max_size_mm)
-        out.append(mesh_object(f"random_{k:03d}", V, F, size, spacing_mm))
-        k += 1
-    if len(out) < int(num_objects):
-        raise ValueError(f"num_objects: only {len(out)} usable meshes available")
-    return out
+    specs = random1000_specs(num_objects, min_size_mm=min_size_mm, max_size_mm=max_size_mm, spacing_mm=spacing_mm, data_dir=data_dir)
+    return [s.build() for s in specs]

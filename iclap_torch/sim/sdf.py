@@ -297,7 +297,7 @@ class GridSDF(SDF):
     """A sampled SDF on a regular grid (trilinear interpolation).
 
     Args:
-        values: (nx, ny, nz) signed distances in mm at grid nodes.
+        values: (nx, ny, nz) signed distances in mm at grid nodes (float32 or float64).
         origin: (3,) position of node (0, 0, 0) in mm.
         spacing: grid step in mm.
 
@@ -306,7 +306,9 @@ class GridSDF(SDF):
     """
 
     def __init__(self, values: np.ndarray, origin, spacing: float):
-        self.values = np.asarray(values, dtype=np.float64)
+        self.values = np.asarray(values)
+        if self.values.dtype not in (np.float32, np.float64):
+            self.values = self.values.astype(np.float64)
         self.origin = np.asarray(origin, dtype=np.float64)
         self.spacing = float(spacing)
         self.shape = np.asarray(self.values.shape)

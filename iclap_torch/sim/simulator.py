@@ -391,7 +391,7 @@ def simulate_exploration(
     )
 
 
-def _resolve_objects(objects, num_objects, seed) -> list[SimObject]:
+def _resolve_objects(objects, num_objects, seed) -> list:
     if isinstance(objects, str):
         if objects == "paper20":
             objs = paper20_objects()
@@ -399,9 +399,9 @@ def _resolve_objects(objects, num_objects, seed) -> list[SimObject]:
                 objs = objs[: int(num_objects)]
             return objs
         if objects == "random1000":
-            from .meshes import random1000_objects
+            from .meshes import random1000_specs
 
-            return random1000_objects(num_objects=1000 if num_objects is None else int(num_objects), seed=seed)
+            return random1000_specs(num_objects=None if num_objects is None else int(num_objects))  # built lazily
         raise ValueError(f"objects: expected 'paper20', 'random1000' or a list of SimObject, got {objects!r}")
     objs = list(objects)
     if objs and all(isinstance(o, str) for o in objs):
@@ -465,6 +465,8 @@ def simulate_dataset(
     idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
     exps = []
     for oid, obj in pairs:
+        if not isinstance(obj, SimObject):
+            obj = obj.build()  # a lazily built mesh object
         area = reachable_area(obj, min_normal_z=config.min_normal_z)
         # one pool of uniform surface samples per object (object frame), enough for all explorations
         expected = np.clip(area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings)
