@@ -477,3 +477,25 @@ def test_fused_kernel_matches_torch_path():
     q = torch.tensor([[0.9, 0.1, 0.0]]).repeat(5, 1)
     for fused in (True, False):
         assert (nearest_indices(q, prepare_target(t), 1.0, fused=fused) == 1).all()
+
+
+def test_fast_rotation_path_matches_svd_path():
+    """The forward-only Newton solve used inside the iterations equals the SVD solution (incl. fallbacks)."""
+    from iclap_torch.registration.alignment import _special_rotation_fast
+
+    gen = torch.Generator().manual_seed(27)
+    for dtype, atol in ((F64, 1e-12), (torch.float32, 1e-5)):
+        m = torch.randn(400, 3, 3, generator=gen, dtype=F64)
+        m[:5] = 0.0  # rank 0
+        m[5:10, :, 2] = 0.0  # rank 2
+        m[10:15] = m[10:15, :, :1] * torch.ones(1, 1, 3, dtype=F64)  # rank 1
+        m[15:20] = torch.diag(torch.tensor([1.0, 1e-3, 1e-6], dtype=F64))  # ill-conditioned, det > 0
+        m = m.to(dtype)
+        fast = _special_rotation_fast(m)
+        slow = orthogonal_polar_factor(m, special=True)
+        torch.testing.assert_close(fast, slow, atol=atol, rtol=0)
+        torch.testing.assert_close(_det3(fast), torch.ones(400, dtype=dtype), atol=atol * 10, rtol=0)
+
+
+def _det3(r):
+    return torch.linalg.det(r)

@@ -301,6 +301,8 @@ def batched_icp(
                     out_prev[kk, :n_trim] = prev
 
     if need_grad and n_pairs:
+        m_all = torch.arange(models, device=device).repeat_interleave(batch)
+        b_all = torch.arange(batch, device=device).repeat(models)
         src_g = torch.where(smask.unsqueeze(-1), source, 0.0)
         tgt_g = torch.where(tmask.unsqueeze(-1), target, 0.0)
         p = src_g[b_all]
