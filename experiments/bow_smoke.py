@@ -7,7 +7,7 @@ normalised word histogram is matched to the nearest object histogram (L2).
 Leave-one-exploration-out over the exploration indices, ``repeats`` random
 draws per test exploration.
 
-    python experiments/bow_smoke.py [--dataset DIR] [--k 50] [--touches 20] [--repeats 10] [--json PATH]
+    python experiments/bow_smoke.py [--dataset DIR] [--k 50] [--touches 20] [--repeats 10] [--params JSON] [--json PATH]
 
 Without ``--dataset`` it simulates paper20 (5 explorations, seed 0, ~2 min).
 """
@@ -28,13 +28,13 @@ from iclap_torch.features import describe, get_descriptor
 DESCRIPTOR_NAMES = ("tactile_sift", "zernike", "hu", "raw")
 
 
-def bow_rates(dataset, names=DESCRIPTOR_NAMES, k=50, touches=20, repeats=10, seed=0) -> dict:
+def bow_rates(dataset, names=DESCRIPTOR_NAMES, k=50, touches=20, repeats=10, seed=0, params=None) -> dict:
     exps = list(dataset.explorations)
     folds = sorted({e.index for e in exps})
     out = {}
     for name in names:
         t0 = time.perf_counter()
-        desc = get_descriptor(name)
+        desc = get_descriptor(name, **(params or {}).get(name, {}))
         feats = [describe(desc, [e], dataset.sensor.full_scale).to(torch.float64) for e in exps]
         correct, total = 0, 0
         per_fold = []
@@ -73,6 +73,7 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--descriptors", nargs="+", default=list(DESCRIPTOR_NAMES))
+    p.add_argument("--params", default="{}", help='descriptor parameters as JSON, e.g. \'{"tactile_sift": {"rotate_to_dominant": true}}\'')
     p.add_argument("--json", help="write the rates as JSON here")
     a = p.parse_args(argv)
     torch.set_num_threads(2)
@@ -88,10 +89,11 @@ def main(argv=None) -> int:
             ds = simulate_dataset(objects="paper20", explorations=5, seed=0)
     print(ds.summary().splitlines()[0])
     print(f"leave-one-exploration-out, k={a.k}, {a.touches} touches, {a.repeats} repeats, chance {1 / len(ds.objects):.1%}")
-    res = bow_rates(ds, a.descriptors, a.k, a.touches, a.repeats, a.seed)
+    params = json.loads(a.params)
+    res = bow_rates(ds, a.descriptors, a.k, a.touches, a.repeats, a.seed, params)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"k": a.k, "touches": a.touches, "repeats": a.repeats, "results": res}, fh, indent=2)
+            json.dump({"k": a.k, "touches": a.touches, "repeats": a.repeats, "params": params, "results": res}, fh, indent=2)
     return 0
 
 
