@@ -3,7 +3,6 @@ invariances, shapes, dtypes, empty frames and bad input."""
 
 from __future__ import annotations
 
-import math
 import warnings
 
 import cv2

@@ -54,7 +54,7 @@ def zernike_moments(images: torch.Tensor, radius: float, degree: int = 8, centro
         (N, len(zernike_indices(degree))) magnitudes, in the dtype of
         ``images``; all zeros for an image with no intensity inside its disc.
     """
-    N, H, W = images.shape
+    H, W = images.shape[-2:]
     dt = images.dtype
     dev = images.device
     y = torch.arange(H, dtype=dt, device=dev)
