@@ -17,6 +17,7 @@ progress: true
 resume: false           # continue every fold from <out_dir>/fold_<f>/checkpoints/last.pt
 out_dir: null           # null: the Hydra run dir; set it (and resume=true) to continue a run
 folds: null             # held-out exploration indices to train/evaluate (null: all)
+train_enabled: true     # false: only evaluate the fold checkpoints already in out_dir
 data_dir: ${oc.env:ICLAP_DATA_DIR,${oc.env:HOME,.}/.cache/iclap_torch}
 
 train:                  # iclap_torch.training.TrainConfig
@@ -51,6 +52,8 @@ train:                  # iclap_torch.training.TrainConfig
 
 evaluate:
   enabled: true
+  checkpoint: encoder.pt             # per-fold checkpoint to evaluate, relative to <out_dir>/fold_<f>/
+  name: learned                      # method names iclap/<name>, bow/<name>; outputs results[_<name>].json
   touches: [1, 5, 10, 20]
   repeats: 10
   seed: 0

@@ -69,9 +69,23 @@ def simulation_settings(dcfg) -> dict:
     }
 
 
+def simulator_digest() -> str:
+    """A digest of the simulator's source files, so that a changed simulator misses the cache."""
+    import iclap_torch.sim as sim
+
+    h = hashlib.sha1()
+    for f in sorted(Path(sim.__file__).parent.rglob("*.py")):
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def cache_path(settings: dict, data_dir: str | os.PathLike) -> Path:
-    """Cache folder of a simulated dataset: ``<data_dir>/sim/<objects>_e<explorations>_s<seed>_<hash>``."""
-    key = json.dumps(settings, sort_keys=True)
+    """Cache folder of a simulated dataset: ``<data_dir>/sim/<objects>_e<explorations>_s<seed>_<hash>``.
+
+    The hash covers the settings and the simulator's source code (:func:`simulator_digest`).
+    """
+    key = json.dumps({"settings": settings, "simulator": simulator_digest()}, sort_keys=True)
     digest = hashlib.sha1(key.encode()).hexdigest()[:10]
     n = "" if settings.get("num_objects") is None else f"_n{settings['num_objects']}"
     return Path(data_dir) / "sim" / f"{settings['objects']}{n}_e{settings['explorations']}_s{settings['seed']}_{digest}"

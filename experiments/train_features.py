@@ -72,20 +72,29 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
     tcfg = TrainConfig(**OmegaConf.to_container(cfg.train, resolve=True))
     folds = None if cfg.folds is None else [int(f) for f in cfg.folds]
     t0 = time.perf_counter()
-    runs = train_folds(dataset, out_dir, tcfg, folds=folds, resume=bool(cfg.resume), progress=bool(cfg.progress))
+    ev = cfg.evaluate
+    if cfg.get("train_enabled", True):
+        runs = train_folds(dataset, out_dir, tcfg, folds=folds, resume=bool(cfg.resume), progress=bool(cfg.progress))
+        for f, r in runs.items():
+            last = r.history[-1] if r.history else {}
+            log.info("fold %d: %d steps, last loss %.3f, val rate (hard labels) %s", f, r.step,
+                     last.get("loss", float("nan")), last.get("val_rate_hard"))
+        fold_list = list(runs)
+    else:  # evaluate the checkpoints of an earlier run in out_dir
+        fold_list = folds if folds is not None else dataset.exploration_indices()
     t_train = time.perf_counter() - t0
-    ckpts = {int(f): str(r.checkpoint) for f, r in runs.items()}
+    ckpts = {int(f): str(out_dir / f"fold_{f}" / str(ev.get("checkpoint", "encoder.pt"))) for f in fold_list}
+    missing = [p for p in ckpts.values() if not Path(p).is_file()]
+    if missing:
+        raise ValueError(f"evaluate.checkpoint: missing checkpoints {missing}")
     (out_dir / "fold_checkpoints.json").write_text(json.dumps(ckpts, indent=1))
-    for f, r in runs.items():
-        last = r.history[-1] if r.history else {}
-        log.info("fold %d: %d steps, last loss %.3f, val rate (hard labels) %s", f, r.step, last.get("loss", float("nan")),
-                 last.get("val_rate_hard"))
     log.info("training: %.1f s", t_train)
     summary = {"checkpoints": ckpts, "train_s": t_train}
-    if cfg.evaluate.enabled:
-        ev = cfg.evaluate
+    if ev.enabled:
         recs = learned_recognizers(ckpts, k=int(ev.k), label_scale=float(ev.label_scale), transform=str(ev.transform),
                                    init=str(ev.init), n_init=int(ev.n_init), bow_distance=str(ev.bow_distance))
+        name = str(ev.get("name", "learned"))
+        recs = {k.replace("/learned", f"/{name}"): v for k, v in recs.items()}
         recs.update(comparison_recognizers(ev))
         t0 = time.perf_counter()
         result = leave_one_out(dataset, recs, touches=list(ev.touches), repeats=int(ev.repeats), seed=int(ev.seed),
@@ -93,11 +102,12 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         summary["eval_s"] = time.perf_counter() - t0
         result.meta["config"] = OmegaConf.to_container(cfg, resolve=True)
         result.meta["train_s"] = t_train
-        result.to_json(out_dir / "results.json")
+        tag = "" if name == "learned" else f"_{name}"
+        result.to_json(out_dir / f"results{tag}.json")
         rates_md = result.rates_markdown(touches=list(ev.touches))
-        table_md = result.table1_markdown()
-        (out_dir / "rates.md").write_text(rates_md + "\n")
-        (out_dir / "table1.md").write_text(table_md + "\n")
+        table_md = result.table1_markdown() if any(m.startswith("icp") for m in recs) else ""
+        (out_dir / f"rates{tag}.md").write_text(rates_md + "\n")
+        (out_dir / f"table1{tag}.md").write_text(table_md + "\n")
         log.info("recognition rates (%%, mean ± std over folds):\n%s", rates_md)
         log.info("Table I:\n%s", table_md)
         log.info("evaluation: %.1f s", summary["eval_s"])
