@@ -234,6 +234,9 @@ class Descriptor(nn.Module):
 
 DESCRIPTORS: dict[str, type] = {}
 
+# descriptors living in modules that are imported only when first asked for
+_LAZY_MODULES = {"learned": "iclap_torch.features.learned"}
+
 
 def register_descriptor(name: str, cls: type) -> type:
     """Register a Descriptor subclass under ``name`` (for :func:`get_descriptor`).
@@ -264,6 +267,10 @@ def get_descriptor(name, **params) -> Descriptor:
         if params:
             raise ValueError(f"params: cannot apply {sorted(params)} to an already-built descriptor")
         return name
+    if isinstance(name, str) and name not in DESCRIPTORS and name in _LAZY_MODULES:
+        import importlib
+
+        importlib.import_module(_LAZY_MODULES[name])  # registers itself on import
     if not isinstance(name, str) or name not in DESCRIPTORS:
         raise ValueError(f"name: unknown descriptor {name!r}; known: {sorted(DESCRIPTORS)}")
     return DESCRIPTORS[name](**params)
