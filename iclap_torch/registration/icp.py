@@ -279,21 +279,31 @@ def batched_icp(
                 prev = idx.clone() if need_grad else None
                 iters = torch.zeros(kk.numel(), dtype=torch.int64, device=device)
                 conv = torch.zeros(kk.numel(), dtype=torch.bool, device=device)
-                act = torch.arange(kk.numel(), device=device) if max_iterations > 0 else kk[:0]
-                while act.numel():
-                    m_act = m_blk[act]
-                    p = src_blk[act]
-                    r_new, t_new = procrustes(p, q_blk[act], w_blk[act], transform=transform)
-                    x = apply_transform(p, r_new, t_new)
-                    idx_new, q_new, e_new = _correspond(x, valid_blk[act], n_blk[act], m_act, tgt_s, prepared, dist_budget)
-                    e_old = err[act]
-                    it = iters[act] + 1
-                    stop = (e_new < tolerance) | ((e_old - e_new) <= relative_tolerance * e_old)
-                    if need_grad:
-                        prev[act] = idx[act]
-                    rot[act], trans[act], idx[act], err[act], q_blk[act] = r_new, t_new, idx_new, e_new, q_new
-                    iters[act], conv[act] = it, stop
-                    act = act[~stop & (it < max_iterations)]
+                # Compacted state of the active pairs; a pair's results are written back when it stops.
+                act = torch.arange(kk.numel(), device=device)
+                p_a, q_a, w_a, valid_a, n_a, m_a = src_blk, q_blk, w_blk, valid_blk, n_blk, m_blk
+                err_a, idx_a = err, idx
+                it = 0
+                while act.numel() and it < max_iterations:
+                    it += 1
+                    r_new, t_new = procrustes(p_a, q_a, w_a, transform=transform)
+                    x = apply_transform(p_a, r_new, t_new)
+                    idx_new, q_new, e_new = _correspond(x, valid_a, n_a, m_a, tgt_s, prepared, dist_budget)
+                    stop = (e_new < tolerance) | ((err_a - e_new) <= relative_tolerance * err_a)
+                    done = stop | (it >= max_iterations)
+                    fin = done.nonzero().squeeze(1)
+                    if fin.numel():
+                        pos = act[fin]
+                        rot[pos], trans[pos], idx[pos], err[pos] = r_new[fin], t_new[fin], idx_new[fin], e_new[fin]
+                        iters[pos], conv[pos] = it, stop[fin]
+                        if need_grad:
+                            prev[pos] = idx_a[fin]
+                        keep = (~done).nonzero().squeeze(1)
+                        act = act[keep]
+                        p_a, w_a, valid_a, n_a, m_a = p_a[keep], w_a[keep], valid_a[keep], n_a[keep], m_a[keep]
+                        q_a, err_a, idx_a = q_new[keep], e_new[keep], idx_new[keep]
+                    else:
+                        q_a, err_a, idx_a = q_new, e_new, idx_new
                 out_err[kk], out_rot[kk], out_trans[kk], out_conv[kk], out_iter[kk] = err, rot, trans, conv, iters
                 if keep_idx:
                     out_idx[kk, :n_trim] = idx
