@@ -10,8 +10,8 @@ paper's folds: fold f trains on every exploration whose index is not f.
 Everything random is derived from (seed, fold, step), so a run resumed from
 its last checkpoint (``resume=True``) continues exactly as if uninterrupted.
 
-Files under ``out_dir``: ``checkpoints/step_<n>.pt`` (+ ``.json``) every
-``checkpoint_every`` steps, ``checkpoints/last.pt`` (the resume point),
+Files under ``out_dir``: ``checkpoints/step_<n>.pt`` (+ ``.json``) at step 0
+(the untrained encoder) and every ``checkpoint_every`` steps, ``checkpoints/last.pt`` (the resume point),
 ``encoder.pt`` (the final checkpoint, for ``LearnedDescriptor``), and
 TensorBoard events in ``tb/`` (``loss/train``, ``rate/train``, ``loss/val``,
 ``rate/val_soft``, ``rate/val_hard``, ``temperature``).
@@ -268,6 +268,9 @@ def train_fold(
         p = save_checkpoint(ckpt_dir / f"step_{step:06d}.pt", encoder, state, conf)
         save_checkpoint(last, encoder, state, conf)
         return p
+
+    if start == 0:
+        save(0)  # the untrained (calibrated) encoder: a baseline for what training adds
 
     bar = None
     if progress:
