@@ -455,7 +455,9 @@ def test_fused_kernel_matches_torch_path():
     from iclap_torch.registration.knn import nearest_indices, prepare_target
 
     gen = torch.Generator().manual_seed(26)
-    if shutil.which("cc") or shutil.which("gcc"):
+    import os
+
+    if (shutil.which("cc") or shutil.which("gcc")) and not os.environ.get("ICLAP_TORCH_NO_FUSED"):
         assert _fused_nn.available()
     if not _fused_nn.available():
         with pytest.raises(ValueError, match="^fused:"):
@@ -499,3 +501,15 @@ def test_fast_rotation_path_matches_svd_path():
 
 def _det3(r):
     return torch.linalg.det(r)
+
+
+def test_engine_same_with_torch_search_path(monkeypatch):
+    """The grouped fused kernel and the chunked torch search give the same ICP results."""
+    from iclap_torch.registration import _fused_nn
+
+    source, target, slen, tlen = clouds(28, 4, batch=5, models=4)
+    fast = batched_icp(source, target, slen, tlen, transform="se3")
+    monkeypatch.setattr(_fused_nn, "supports", lambda queries: False)
+    plain = batched_icp(source, target, slen, tlen, transform="se3")
+    assert torch.equal(fast.iterations, plain.iterations)
+    torch.testing.assert_close(fast.error, plain.error, rtol=1e-9, atol=1e-12)

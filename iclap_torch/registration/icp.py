@@ -27,6 +27,7 @@ from typing import NamedTuple, Sequence
 import torch
 
 from .alignment import apply_transform, check_transform, procrustes
+from . import _fused_nn
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
 __all__ = ["ICPResult", "batched_icp", "yaw_hypotheses", "select_best_hypothesis"]
@@ -137,18 +138,23 @@ def _parse_init(init, batch: int, models: int, dim: int, dtype, device):
 # ----------------------------------------------------------------------------- engine
 
 
-def _correspond(x, valid, n_points, m_act, tgt_s, prepared, budget_mb):
+def _correspond(x, valid, n_points, m_act, tgt_s, prepared, budget_mb, packed=None):
     """Nearest target points of the transformed points ``x`` (A, N, D) of pairs whose
     target indices ``m_act`` (A,) are sorted. Returns idx (A, N), matched q (A, N, D),
-    error (A,)."""
+    error (A,). ``packed``: the targets for the fused grouped kernel (None: torch path)."""
     xv = x[valid]
     models, pairs = torch.unique_consecutive(m_act, return_counts=True)
     row_end = n_points.cumsum(0)[pairs.cumsum(0) - 1]
-    idx_v = torch.empty(xv.shape[0], dtype=torch.int64, device=x.device)
-    start = 0
-    for model, end in zip(models.tolist(), row_end.tolist()):
-        idx_v[start:end] = nearest_indices(xv[start:end], prepared[model], budget_mb)
-        start = end
+    if packed is not None and _fused_nn.supports(xv):
+        row_start = torch.cat([row_end.new_zeros(1), row_end[:-1]])
+        xc = xv - packed.centers[torch.repeat_interleave(m_act, n_points)]
+        idx_v = _fused_nn.nearest_indices_grouped(xc, row_start, row_end, models, packed)
+    else:
+        idx_v = torch.empty(xv.shape[0], dtype=torch.int64, device=x.device)
+        start = 0
+        for model, end in zip(models.tolist(), row_end.tolist()):
+            idx_v[start:end] = nearest_indices(xv[start:end], prepared[model], budget_mb)
+            start = end
     idx = torch.zeros(valid.shape, dtype=torch.int64, device=x.device)
     idx[valid] = idx_v
     q = tgt_s[m_act.unsqueeze(1), idx]
@@ -252,6 +258,7 @@ def batched_icp(
     if n_pairs:
         with torch.no_grad():
             prepared = [prepare_target(tgt_s[j, : int(tlen[j])]) for j in range(models)]
+            packed = _fused_nn.PackedTargets(prepared) if _fused_nn.supports(tgt_s[0]) else None
             # Half the budget for the iteration state of a block of pairs, half for distance blocks.
             per_pair = n_max * (dim * source.element_size() * 12 + 8 * 4) + dim * dim * source.element_size() * 4 + 64
             block = max(1, int(memory_budget_mb * 2**19 // per_pair))
@@ -275,7 +282,7 @@ def batched_icp(
                 valid_blk = smask[b_blk, :n_trim]
                 w_blk = weights_all[b_blk, :n_trim]
                 x = apply_transform(src_blk, rot, trans)
-                idx, q_blk, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget)
+                idx, q_blk, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget, packed)
                 prev = idx.clone() if need_grad else None
                 iters = torch.zeros(kk.numel(), dtype=torch.int64, device=device)
                 conv = torch.zeros(kk.numel(), dtype=torch.bool, device=device)
@@ -288,7 +295,7 @@ def batched_icp(
                     it += 1
                     r_new, t_new = procrustes(p_a, q_a, w_a, transform=transform)
                     x = apply_transform(p_a, r_new, t_new)
-                    idx_new, q_new, e_new = _correspond(x, valid_a, n_a, m_a, tgt_s, prepared, dist_budget)
+                    idx_new, q_new, e_new = _correspond(x, valid_a, n_a, m_a, tgt_s, prepared, dist_budget, packed)
                     stop = (e_new < tolerance) | ((err_a - e_new) <= relative_tolerance * err_a)
                     done = stop | (it >= max_iterations)
                     fin = done.nonzero().squeeze(1)
