@@ -275,6 +275,11 @@ def test_training_never_sees_the_test_fold(tmp_path, dataset, monkeypatch):
     leaky = train_fold(dataset.explorations, tmp_path / "leaky", _tiny_config(steps=1), progress=False, tensorboard=False)
     with pytest.raises(ValueError, match="test readings"):
         FoldCheckpointRecognizer(base, {**ckpts, 1: str(leaky.checkpoint)}).fit(train1)
+    # same (object_id, index) pairs but other readings (e.g. a re-simulated dataset) are refused too
+    altered = [Exploration(e.object_id, e.index, e.frames // 2, e.positions, baseline=e.baseline) if i == 0 else e
+               for i, e in enumerate(train1)]
+    with pytest.raises(ValueError, match="other data"):
+        FoldCheckpointRecognizer(base, ckpts).fit(altered)
     with pytest.raises(ValueError, match="exactly one"):
         FoldCheckpointRecognizer(base, ckpts).fit(dataset.explorations)
     # and the protocol runs with per-fold checkpoints

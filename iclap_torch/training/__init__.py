@@ -10,8 +10,8 @@ Hydra entry point.
 """
 
 from ..features import learned as _learned  # registers the "learned" descriptor
-from .episodes import Episode, ReadingData, fold_split, prepare_readings, sample_episode
-from .evaluate import FoldCheckpointRecognizer, checkpoint_train_explorations, learned_recognizers
+from .episodes import Episode, ReadingData, exploration_digest, fold_split, prepare_readings, sample_episode
+from .evaluate import FoldCheckpointRecognizer, checkpoint_train_digests, checkpoint_train_explorations, learned_recognizers
 from .loss import LABEL_MODES, LossOutput, iclap_loss, label_coordinates
 from .trainer import FoldTraining, TrainConfig, temperature_at, train_fold, train_folds
 
@@ -33,4 +33,6 @@ __all__ = [
     "FoldCheckpointRecognizer",
     "learned_recognizers",
     "checkpoint_train_explorations",
+    "checkpoint_train_digests",
+    "exploration_digest",
 ]

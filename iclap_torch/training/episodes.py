@@ -19,7 +19,23 @@ import torch
 from ..data import Exploration
 from ..features import preprocess
 
-__all__ = ["ReadingData", "Episode", "prepare_readings", "sample_episode", "fold_split"]
+__all__ = ["ReadingData", "Episode", "prepare_readings", "sample_episode", "fold_split", "exploration_digest"]
+
+
+def exploration_digest(exploration: Exploration) -> str:
+    """SHA-1 (hex) of an exploration's frames, baseline and positions: identifies its data.
+
+    Recorded in checkpoints so that an encoder is never evaluated on data other
+    than those its training explorations held (e.g. a re-simulated dataset
+    with the same (object_id, index) pairs).
+    """
+    import hashlib
+
+    h = hashlib.sha1()
+    h.update(np.ascontiguousarray(exploration.frames).tobytes())
+    h.update(b"-" if exploration.baseline is None else np.ascontiguousarray(exploration.baseline).tobytes())
+    h.update(np.ascontiguousarray(exploration.positions).tobytes())
+    return h.hexdigest()
 
 
 @dataclass

@@ -25,7 +25,7 @@ from ..features.learned import checkpoint_config_path
 from ..recognizers import BoWRecognizer, ICLAPRecognizer
 from ..recognizers.base import check_explorations
 
-__all__ = ["FoldCheckpointRecognizer", "learned_recognizers", "checkpoint_train_explorations"]
+__all__ = ["FoldCheckpointRecognizer", "learned_recognizers", "checkpoint_train_explorations", "checkpoint_train_digests"]
 
 
 def checkpoint_train_explorations(path) -> set[tuple[int, int]]:
@@ -37,6 +37,15 @@ def checkpoint_train_explorations(path) -> set[tuple[int, int]]:
     if "train_explorations" not in cfg:
         raise ValueError(f"fold_checkpoints: {cfg_path} does not record its training explorations")
     return {(int(o), int(i)) for o, i in cfg["train_explorations"]}
+
+
+def checkpoint_train_digests(path) -> dict[tuple[int, int], str]:
+    """{(object_id, index): data digest} of a checkpoint's training explorations ({} if not recorded)."""
+    cfg = json.loads(checkpoint_config_path(path).read_text())
+    digests = cfg.get("train_digests")
+    if not digests:
+        return {}
+    return {(int(o), int(i)): str(d) for (o, i), d in zip(cfg["train_explorations"], digests)}
 
 
 class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
@@ -85,6 +94,17 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
                 f"fold_checkpoints[{fold}]: {path} was trained on explorations {leaked[:5]} that are not "
                 "training data of this fit (it would have seen test readings)"
             )
+        digests = checkpoint_train_digests(path)
+        if digests:
+            from .episodes import exploration_digest
+
+            by_key = {(e.object_id, e.index): e for e in exps}
+            changed = sorted(k for k, d in digests.items() if exploration_digest(by_key[k]) != d)
+            if changed:
+                raise ValueError(
+                    f"fold_checkpoints[{fold}]: {path} was trained on other data for explorations {changed[:5]} "
+                    "(same ids, different readings: e.g. a re-simulated dataset)"
+                )
         self.fold_ = fold
         self.checkpoint_ = path
         self.estimator_ = clone(self.estimator).set_params(descriptor="learned", descriptor_params={"checkpoint": path})

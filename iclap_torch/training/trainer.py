@@ -31,7 +31,7 @@ import torch
 from ..codebook import Codebook
 from ..data import Exploration, TactileDataset
 from ..features.learned import TactileEncoder, load_checkpoint, save_checkpoint
-from .episodes import ReadingData, fold_split, prepare_readings, sample_episode
+from .episodes import ReadingData, exploration_digest, fold_split, prepare_readings, sample_episode
 from .loss import LABEL_MODES, iclap_loss
 
 __all__ = ["TrainConfig", "FoldTraining", "train_fold", "train_folds", "temperature_at"]
@@ -215,12 +215,14 @@ def train_fold(
     ckpt_dir = out_dir / "checkpoints"
     last = ckpt_dir / "last.pt"
     rows, cols = data.images.shape[1:]
-    meta = {"fold": None if fold is None else int(fold), "train_explorations": keys, "train": asdict(cfg)}
+    meta = {"fold": None if fold is None else int(fold), "train_explorations": keys,
+            "train_digests": [exploration_digest(e) for e in exps], "train": asdict(cfg)}
 
     history: list[dict] = []
     if resume and last.is_file():
         encoder, payload, old = load_checkpoint(last)
-        if old.get("train_explorations") != keys or old.get("fold") != meta["fold"]:
+        if (old.get("train_explorations") != keys or old.get("fold") != meta["fold"]
+                or old.get("train_digests", meta["train_digests"]) != meta["train_digests"]):
             raise ValueError(f"resume: {last} was trained on other explorations or another fold")
         if {k: v for k, v in old.get("train", {}).items() if k != "steps"} != {k: v for k, v in meta["train"].items() if k != "steps"}:
             raise ValueError(f"resume: {last} has other training settings than config (only steps may change)")
