@@ -99,6 +99,7 @@ class Recorder(ClassifierMixin, BaseEstimator):
 
     def fit(self, explorations, y=None):
         self.classes_ = np.array(sorted({e.object_id for e in explorations}))
+        _SEEN.setdefault(self.tag + "/fit", []).append(sorted({(e.object_id, e.index) for e in explorations}))
         return self
 
     def decision_function(self, test_sets):
@@ -189,6 +190,16 @@ def test_training_excludes_held_out_exploration_and_labels_are_hidden():
     seen = _SEEN["x"]
     assert len(seen) == 4 * 3 * 3  # folds x objects x repeats
     assert {(s[0], s[1]) for s in seen} == {(-1, -1)}
+    # fold f trains on every exploration except index f of every object
+    fits = _SEEN["x/fit"]
+    assert fits == [sorted((o, k) for o in (1, 2, 3) for k in range(4) if k != f) for f in range(4)]
+    # and its test readings are those of exploration f
+    held = {f: {p.tobytes() for e in ds.explorations if e.index == f for p in e.positions} for f in range(4)}
+    per_fold = len(seen) // 4
+    for f in range(4):
+        for s in seen[f * per_fold:(f + 1) * per_fold]:
+            rows = np.frombuffer(s[2]).reshape(-1, 3)
+            assert all(r.tobytes() in held[f] for r in rows)
 
 
 def test_estimators_are_cloned_not_fitted_in_place():
