@@ -20,14 +20,14 @@ workload (printed as such).
 
 Usage::
 
-    python experiments/benchmark.py [--quick] [--out benchmark.json] [--threads N]
+    python experiments/benchmark.py [--quick] [--out results/benchmark.json] [--threads N]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
+import os
 import platform
 import resource
 import sys
@@ -195,7 +195,7 @@ def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="1/10 of the test sets, M up to 300 (smoke run)")
-    parser.add_argument("--out", default="benchmark.json", help="JSON output file")
+    parser.add_argument("--out", default="results/benchmark.json", help="JSON output file (directories created)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: leave the default)")
     parser.add_argument("--budget-mb", type=float, default=512.0, help="memory_budget_mb for batched_icp")
     parser.add_argument("--no-open3d", action="store_true")
@@ -241,6 +241,7 @@ def main(argv=None) -> int:
         "peak_rss_mb": peak_rss_mb(),
         "note": "reference and Open3D timed on a random sample of pairs, one at a time, and extrapolated",
     }
+    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out, "w") as fh:
         json.dump(summary, fh, indent=2)
     print_table(summary)
