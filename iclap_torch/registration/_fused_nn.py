@@ -28,51 +28,57 @@ import torch
 
 _SOURCE = r"""
 #include <stdint.h>
-#define BLK 256
-#define RB 4
-/* Rows are processed RB at a time so every target value loaded is used RB times; the block minimum is a
-   vectorisable reduction, and only a block that improves a row's minimum is scanned for the first index. */
-#define KERNEL(NAME, T, D)                                                                      \
-void NAME(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, int64_t* out) {         \
-    T buf[RB][BLK];                                                                             \
-    for (int64_t i0 = 0; i0 < rows; i0 += RB) {                                                 \
-        int r = rows - i0 < RB ? (int)(rows - i0) : RB;                                         \
-        T xi[RB][D]; T best[RB]; int64_t bi[RB];                                                \
+#include <stdlib.h>
+#include <math.h>
+#include <float.h>
+#define RB 4   /* query rows per pass: every target value loaded is used RB times */
+#define W 16   /* lanes of the running minimum (one or two SIMD registers) */
+
+/* Nearest target of RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p) and
+   sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
+   indices j = l (mod W) in increasing order and keeps its first strict minimum; the final reduction over the
+   lanes takes the lowest index among equal minima. Only the first r rows are written to out. */
+#define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
+static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
+    T bv[RB][W]; IT bj[RB][W];                                                                  \
+    for (int k = 0; k < RB; ++k) for (int l = 0; l < W; ++l) { bv[k][l] = BIG; bj[k][l] = 0; } \
+    int64_t full = p - p % W;                                                                   \
+    for (int64_t j0 = 0; j0 < full; j0 += W)                                                    \
+        for (int k = 0; k < RB; ++k)                                                            \
+            for (int l = 0; l < W; ++l) {                                                       \
+                T v = sq[j0 + l];                                                               \
+                for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j0 + l];                  \
+                int c = v < bv[k][l];                                                           \
+                bv[k][l] = c ? v : bv[k][l];                                                    \
+                bj[k][l] = c ? (IT)(j0 + l) : bj[k][l];                                         \
+            }                                                                                   \
+    for (int64_t j = full; j < p; ++j)                                                          \
         for (int k = 0; k < RB; ++k) {                                                          \
-            int64_t src = i0 + (k < r ? k : r - 1);                                             \
-            for (int d = 0; d < D; ++d) xi[k][d] = x[src * D + d];                              \
-            bi[k] = -1; best[k] = 0;                                                            \
+            T v = sq[j];                                                                        \
+            for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
+            if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
         }                                                                                       \
-        for (int64_t j0 = 0; j0 < p; j0 += BLK) {                                               \
-            int64_t n = p - j0 < BLK ? p - j0 : BLK;                                            \
-            const T* aa = a + j0; const T* ss = sq + j0;                                        \
-            for (int64_t j = 0; j < n; ++j) {                                                   \
-                for (int k = 0; k < RB; ++k) {                                                  \
-                    T v = xi[k][0] * aa[j];                                                     \
-                    for (int d = 1; d < D; ++d) v += xi[k][d] * aa[d * p + j];                  \
-                    buf[k][j] = v + ss[j];                                                      \
-                }                                                                               \
-            }                                                                                   \
-            for (int k = 0; k < r; ++k) {                                                       \
-                T m = buf[k][0];                                                                \
-                for (int64_t j = 1; j < n; ++j) m = buf[k][j] < m ? buf[k][j] : m;              \
-                if (bi[k] < 0 || m < best[k]) {                                                 \
-                    int64_t j = 0; while (buf[k][j] != m) ++j;                                  \
-                    best[k] = m; bi[k] = j0 + j;                                                \
-                }                                                                               \
-            }                                                                                   \
-        }                                                                                       \
-        for (int k = 0; k < r; ++k) out[i0 + k] = bi[k];                                        \
+    for (int k = 0; k < r; ++k) {                                                               \
+        T m = bv[k][0]; IT i = bj[k][0];                                                        \
+        for (int l = 1; l < W; ++l)                                                             \
+            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
+        out[k] = (int64_t)i;                                                                    \
     }                                                                                           \
 }
-KERNEL(nn_f32_3, float, 3)
-KERNEL(nn_f32_4, float, 4)
-KERNEL(nn_f64_3, double, 3)
-KERNEL(nn_f64_4, double, 4)
-KERNEL(nn_f32_1, float, 1)
-KERNEL(nn_f32_2, float, 2)
-KERNEL(nn_f64_1, double, 1)
-KERNEL(nn_f64_2, double, 2)
+
+/* (rows, D) centred queries x against one target: out[i] = nearest index. */
+#define KERNEL(NAME, ROWS, T, D)                                                                \
+void NAME(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, int64_t* out) {         \
+    for (int64_t i0 = 0; i0 < rows; i0 += RB) {                                                 \
+        int r = rows - i0 < RB ? (int)(rows - i0) : RB;                                         \
+        T xi[RB][D]; int64_t o[RB];                                                             \
+        for (int k = 0; k < RB; ++k)                                                            \
+            for (int d = 0; d < D; ++d) xi[k][d] = x[(i0 + (k < r ? k : r - 1)) * D + d];       \
+        ROWS(xi, r, a, sq, p, o);                                                               \
+        for (int k = 0; k < r; ++k) out[i0 + k] = o[k];                                         \
+    }                                                                                           \
+}
+
 /* Many (rows, target) groups in one call: group g = query rows rs[g]..re[g]-1 against target gt[g], whose
    (D, P) block starts at a + D * p_off[m] and its squared norms at sq + p_off[m]. */
 #define GROUPED(NAME, KNAME, T, D)                                                              \
@@ -83,14 +89,116 @@ void NAME(const T* x, const int64_t* rs, const int64_t* re, const int64_t* gt, i
         KNAME(x + rs[g] * D, re[g] - rs[g], a + D * p_off[m], sq + p_off[m], p_len[m], out + rs[g]); \
     }                                                                                           \
 }
-GROUPED(nng_f32_1, nn_f32_1, float, 1)
-GROUPED(nng_f32_2, nn_f32_2, float, 2)
-GROUPED(nng_f32_3, nn_f32_3, float, 3)
-GROUPED(nng_f32_4, nn_f32_4, float, 4)
-GROUPED(nng_f64_1, nn_f64_1, double, 1)
-GROUPED(nng_f64_2, nn_f64_2, double, 2)
-GROUPED(nng_f64_3, nn_f64_3, double, 3)
-GROUPED(nng_f64_4, nn_f64_4, double, 4)
+
+/* One ICP correspondence step for n_pairs pairs. Pair i: the first n[i] rows of source sb[i] (src, row stride
+   s_stride), target tm[i] (points tgt + tm[i] * t_stride; search data at p_off[tm[i]], centre centers[tm[i]]),
+   transform rot[i] (D x D, row-major), trans[i]. Each point is moved to x = R p + t and matched to its nearest
+   target point q_j (the search of NN_ROWS on coordinates centred at the target centre). Outputs, with sums in
+   double: err[i] = mean ||x - q_j||^2; pbar[i], qbar[i] = mean p, mean q_j; cov[i] = sum (q_j - qbar)(p - pbar)^T;
+   and, when idx is not NULL, the indices j in row orow[i] of idx (row stride i_stride). */
+#define ICP_STEP(NAME, ROWS, T, D)                                                              \
+void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, const int64_t* tm, \
+          int64_t n_pairs, const T* rot, const T* trans, const T* tgt, int64_t t_stride,          \
+          const T* centers, const T* a, const T* sq, const int64_t* p_off, const int64_t* p_len,  \
+          int64_t* idx, const int64_t* orow, int64_t i_stride, T* err, T* pbar, T* qbar, T* cov) { \
+    int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
+    if (!jj) return;                                                                            \
+    for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
+        const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
+        const T* q = tgt + m * t_stride; const T* c = centers + m * D;                          \
+        const T* R = rot + i * D * D; const T* t = trans + i * D;                               \
+        double e = 0.0;                                                                         \
+        for (int64_t i0 = 0; i0 < np; i0 += RB) {                                               \
+            int r = np - i0 < RB ? (int)(np - i0) : RB;                                         \
+            T xs[RB][D], xi[RB][D];                                                             \
+            for (int k = 0; k < RB; ++k) {                                                      \
+                const T* pk = p + (i0 + (k < r ? k : r - 1)) * D;                               \
+                for (int d = 0; d < D; ++d) {                                                   \
+                    T v = 0;                                                                    \
+                    for (int f = 0; f < D; ++f) v += pk[f] * R[d * D + f];                      \
+                    xs[k][d] = v + t[d]; xi[k][d] = xs[k][d] - c[d];                            \
+                }                                                                               \
+            }                                                                                   \
+            ROWS(xi, r, a + D * p_off[m], sq + p_off[m], p_len[m], jj + i0);                    \
+            for (int k = 0; k < r; ++k)                                                         \
+                for (int d = 0; d < D; ++d) {                                                   \
+                    T diff = xs[k][d] - q[jj[i0 + k] * D + d];                                  \
+                    e += (double)diff * (double)diff;                                           \
+                }                                                                               \
+        }                                                                                       \
+        double pb[D], qb[D], h[D][D];                                                           \
+        for (int d = 0; d < D; ++d) { pb[d] = 0; qb[d] = 0; for (int f = 0; f < D; ++f) h[d][f] = 0; } \
+        for (int64_t k = 0; k < np; ++k)                                                        \
+            for (int d = 0; d < D; ++d) { pb[d] += p[k * D + d]; qb[d] += q[jj[k] * D + d]; }   \
+        for (int d = 0; d < D; ++d) { pb[d] /= (double)np; qb[d] /= (double)np; }               \
+        for (int64_t k = 0; k < np; ++k)                                                        \
+            for (int d = 0; d < D; ++d) {                                                       \
+                double qd = q[jj[k] * D + d] - qb[d];                                           \
+                for (int f = 0; f < D; ++f) h[d][f] += qd * (p[k * D + f] - pb[f]);             \
+            }                                                                                   \
+        err[i] = (T)(e / (double)np);                                                           \
+        for (int d = 0; d < D; ++d) {                                                           \
+            pbar[i * D + d] = (T)pb[d]; qbar[i * D + d] = (T)qb[d];                             \
+            for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)h[d][f];                  \
+        }                                                                                       \
+        if (idx) for (int64_t k = 0; k < np; ++k) idx[orow[i] * i_stride + k] = jj[k];          \
+    }                                                                                           \
+    free(jj);                                                                                   \
+}
+
+#define ALL(T, IT, TN, D, BIG)                                                                  \
+NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
+KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
+GROUPED(nng_##TN##_##D, nn_##TN##_##D, T, D)                                                    \
+ICP_STEP(icp_##TN##_##D, rows_##TN##_##D, T, D)
+ALL(float, int32_t, f32, 1, FLT_MAX)
+ALL(float, int32_t, f32, 2, FLT_MAX)
+ALL(float, int32_t, f32, 3, FLT_MAX)
+ALL(float, int32_t, f32, 4, FLT_MAX)
+ALL(double, int64_t, f64, 1, DBL_MAX)
+ALL(double, int64_t, f64, 2, DBL_MAX)
+ALL(double, int64_t, f64, 3, DBL_MAX)
+ALL(double, int64_t, f64, 4, DBL_MAX)
+
+/* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the same steps as
+   alignment._rotation_newton (which documents them). ok[i] = 0 where m is not eligible (det <= sqrt(eps) after
+   scaling to unit Frobenius norm) or the result is not orthogonal to 64 eps; eps is the caller's dtype's. */
+static double frob9(const double* x) { double s = 0; for (int i = 0; i < 9; ++i) s += x[i] * x[i]; return sqrt(s); }
+#define POLAR3(NAME, T)                                                                         \
+void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {                \
+    for (int64_t i = 0; i < n; ++i) {                                                           \
+        double x[9], cof[9];                                                                    \
+        for (int k = 0; k < 9; ++k) x[k] = m[i * 9 + k];                                        \
+        double s = frob9(x); if (s < DBL_MIN) s = DBL_MIN;                                      \
+        for (int k = 0; k < 9; ++k) x[k] /= s;                                                  \
+        double det0 = x[0] * (x[4] * x[8] - x[5] * x[7]) - x[1] * (x[3] * x[8] - x[5] * x[6])   \
+                    + x[2] * (x[3] * x[7] - x[4] * x[6]);                                       \
+        int good = det0 > sqrt(eps);                                                            \
+        if (!good) for (int k = 0; k < 9; ++k) x[k] = (k % 4 == 0);                             \
+        for (int64_t it = 0; it < steps; ++it) {                                                \
+            for (int a = 0; a < 3; ++a) {  /* row a of cof = row a+1 x row a+2 */               \
+                const double* u = x + 3 * ((a + 1) % 3); const double* v = x + 3 * ((a + 2) % 3); \
+                cof[3 * a] = u[1] * v[2] - u[2] * v[1];                                         \
+                cof[3 * a + 1] = u[2] * v[0] - u[0] * v[2];                                     \
+                cof[3 * a + 2] = u[0] * v[1] - u[1] * v[0];                                     \
+            }                                                                                   \
+            double det = x[0] * cof[0] + x[1] * cof[1] + x[2] * cof[2];                         \
+            for (int k = 0; k < 9; ++k) cof[k] /= det;                                          \
+            double g = sqrt(frob9(cof) / frob9(x));                                             \
+            for (int k = 0; k < 9; ++k) x[k] = 0.5 * (g * x[k] + cof[k] / g);                   \
+        }                                                                                       \
+        double o = 0;                                                                           \
+        for (int a = 0; a < 3; ++a)                                                             \
+            for (int b = 0; b < 3; ++b) {                                                       \
+                double v = x[a] * x[b] + x[3 + a] * x[3 + b] + x[6 + a] * x[6 + b] - (a == b);  \
+                o += v * v;                                                                     \
+            }                                                                                   \
+        ok[i] = good && sqrt(o) < 64 * eps;                                                     \
+        for (int k = 0; k < 9; ++k) r[i * 9 + k] = (T)x[k];                                     \
+    }                                                                                           \
+}
+POLAR3(polar3_f32, float)
+POLAR3(polar3_f64, double)
 """
 
 _LOCK = threading.Lock()
@@ -105,7 +213,7 @@ def _build() -> ctypes.CDLL | bool:
     cc = shutil.which(os.environ.get("CC", "cc")) or shutil.which("gcc")
     if cc is None:
         return False
-    flags = ["-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=off",
+    flags = ["-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=fast",
              "-ffinite-math-only", "-fno-signed-zeros"]
     key = hashlib.sha256((_SOURCE + " ".join(flags) + platform.machine() + platform.node()).encode()).hexdigest()[:16]
     cache = Path(os.environ.get("ICLAP_TORCH_CACHE", Path.home() / ".cache" / "iclap_torch"))
@@ -122,6 +230,7 @@ def _build() -> ctypes.CDLL | bool:
         lib = ctypes.CDLL(str(lib_path))
     except (OSError, subprocess.SubprocessError):
         return False
+    ptr, i64 = ctypes.c_void_p, ctypes.c_int64
     for dt in ("f32", "f64"):
         for d in (1, 2, 3, 4):
             fn = getattr(lib, f"nn_{dt}_{d}")
@@ -130,6 +239,12 @@ def _build() -> ctypes.CDLL | bool:
             fn = getattr(lib, f"nng_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int64] + [ctypes.c_void_p] * 5
+            fn = getattr(lib, f"icp_{dt}_{d}")
+            fn.restype = None
+            fn.argtypes = ([ptr, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, i64] + [ptr] * 7 + [i64] + [ptr] * 4)
+        fn = getattr(lib, f"polar3_{dt}")
+        fn.restype = None
+        fn.argtypes = [ptr, i64, ctypes.c_double, i64, ptr, ptr]
     return lib
 
 
@@ -230,3 +345,84 @@ def nearest_indices_grouped(
     for j in jobs:
         j.result()
     return out
+
+
+def _split_calls(call, n_items: int, threads: int) -> None:
+    """Run ``call(i0, i1)`` over ``threads`` contiguous runs of 0..n_items-1 on the pool (or inline)."""
+    global _POOL
+    if threads <= 1 or n_items < 2:
+        call(0, n_items)
+        return
+    if _POOL is None or _POOL._max_workers < threads:  # noqa: SLF001
+        _POOL = ThreadPoolExecutor(max_workers=threads)
+    step = -(-n_items // threads)
+    jobs = [_POOL.submit(call, i0, min(n_items, i0 + step)) for i0 in range(0, n_items, step)]
+    for j in jobs:
+        j.result()
+
+
+def _ptr(t: torch.Tensor | None, offset_rows: int = 0) -> int | None:
+    if t is None:
+        return None
+    return t.data_ptr() + offset_rows * t[0].numel() * t.element_size() if offset_rows else t.data_ptr()
+
+
+def icp_step(
+    source: torch.Tensor, pair_source: torch.Tensor, pair_length: torch.Tensor, pair_target: torch.Tensor,
+    rotation: torch.Tensor, translation: torch.Tensor, target: torch.Tensor, packed: PackedTargets,
+    idx_out: torch.Tensor | None = None, idx_row: torch.Tensor | None = None,
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """One fused ICP correspondence step for A pairs (CPU, D <= 4; no autograd).
+
+    Args:
+        source: (B, N, D) contiguous padded sources; pair a uses the first
+            ``pair_length[a]`` rows of ``source[pair_source[a]]``.
+        pair_source, pair_length, pair_target: (A,) int64.
+        rotation, translation: (A, D, D), (A, D) transforms ``x = R p + t``.
+        target: (M, P, D) contiguous padded targets (``packed`` holds their search data).
+        idx_out, idx_row: optional (K, N) int64 buffer and (A,) rows of it that
+            receive each pair's nearest-point indices.
+
+    Returns:
+        ``(err (A,), p_bar (A, D), q_bar (A, D), cov (A, D, D))``: the mean
+        squared distance of the moved points to their nearest target points
+        q_j, the means of the original points and of the q_j, and
+        ``sum (q_j - q_bar)(p - p_bar)^T`` (accumulated in double).
+    """
+    n_pairs = pair_source.numel()
+    dim = source.shape[-1]
+    dtype = source.dtype
+    err = torch.empty(n_pairs, dtype=dtype)
+    p_bar = torch.empty(n_pairs, dim, dtype=dtype)
+    q_bar = torch.empty(n_pairs, dim, dtype=dtype)
+    cov = torch.empty(n_pairs, dim, dim, dtype=dtype)
+    if not n_pairs:
+        return err, p_bar, q_bar, cov
+    fn = getattr(_LIB, f"icp_{'f32' if dtype == torch.float32 else 'f64'}_{dim}")
+    sb, n, tm = (t.contiguous() for t in (pair_source, pair_length, pair_target))
+    rot, trans = rotation.contiguous(), translation.contiguous()
+    orow = idx_row.contiguous() if idx_out is not None else None
+    s_stride, t_stride = source[0].numel(), target[0].numel()
+
+    def call(i0, i1):
+        fn(source.data_ptr(), s_stride, _ptr(sb, i0), _ptr(n, i0), _ptr(tm, i0), i1 - i0, _ptr(rot, i0),
+           _ptr(trans, i0), target.data_ptr(), t_stride, packed.centers.data_ptr(), packed.a.data_ptr(),
+           packed.sq.data_ptr(), packed.p_off.data_ptr(), packed.p_len.data_ptr(), _ptr(idx_out),
+           _ptr(orow, i0), 0 if idx_out is None else idx_out.shape[1], _ptr(err, i0), _ptr(p_bar, i0),
+           _ptr(q_bar, i0), _ptr(cov, i0))
+
+    threads = max(1, min(torch.get_num_threads(), n_pairs // 64))
+    _split_calls(call, n_pairs, threads)
+    return err, p_bar, q_bar, cov
+
+
+def polar3(m: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Scaled Newton orthogonal polar factor of (A, 3, 3) CPU ``m`` in double: ``(R (A, 3, 3), ok (A,) bool)``."""
+    m = m.contiguous()
+    n = m.shape[0]
+    r = torch.empty_like(m)
+    ok = torch.empty(n, dtype=torch.uint8)
+    if n:
+        fn = getattr(_LIB, f"polar3_{'f32' if m.dtype == torch.float32 else 'f64'}")
+        fn(m.data_ptr(), n, torch.finfo(m.dtype).eps, steps, r.data_ptr(), ok.data_ptr())
+    return r, ok.bool()

@@ -23,7 +23,9 @@ import math
 
 import torch
 
-__all__ = ["TRANSFORMS", "procrustes", "apply_transform", "to_homogeneous", "orthogonal_polar_factor"]
+from . import _fused_nn
+
+__all__ = ["TRANSFORMS", "procrustes", "procrustes_from_moments", "apply_transform", "to_homogeneous", "orthogonal_polar_factor"]
 
 TRANSFORMS = ("paper", "se3", "translation")
 
@@ -172,9 +174,14 @@ def _rotation_newton(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return x, ok
 
 
-def _special_rotation_fast(m: torch.Tensor) -> torch.Tensor:
-    """SO(3) maximiser of tr(R^T M) for (A, 3, 3) ``M`` without autograd: Newton where possible, else SVD."""
-    r, ok = _rotation_newton(m)
+def _special_rotation_fast(m: torch.Tensor, compiled: bool | None = None) -> torch.Tensor:
+    """SO(3) maximiser of tr(R^T M) for (A, 3, 3) ``M`` without autograd: Newton where possible, else SVD.
+
+    ``compiled``: run the Newton steps in the C kernel of :mod:`._fused_nn` (in double; None: when available).
+    """
+    if compiled is None:
+        compiled = _fused_nn.supports(m[:1, 0])
+    r, ok = _fused_nn.polar3(m, NEWTON_STEPS) if compiled else _rotation_newton(m)
     bad = (~ok).nonzero().squeeze(1)
     if bad.numel():
         r[bad] = _PolarFactor.forward(None, m[bad], True)
@@ -261,6 +268,33 @@ def procrustes(
     if transform == "paper":
         return r, t
     return _embed(r, t, dim)
+
+
+def procrustes_from_moments(
+    p_bar: torch.Tensor, q_bar: torch.Tensor, cov: torch.Tensor, transform: str
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """:func:`procrustes` (unit weights, forward only) from the moments of the matched sets.
+
+    Args:
+        p_bar, q_bar: (A, D) means of the source points and of their matches.
+        cov: (A, D, D) ``sum_i (q_i - q_bar)(p_i - p_bar)^T``.
+        transform: ``"paper"``, ``"se3"`` or ``"translation"``.
+
+    Returns:
+        ``(R (A, D, D), t (A, D))``, the same solution as :func:`procrustes`.
+    """
+    dim = p_bar.shape[-1]
+    if transform == "translation":
+        r = torch.eye(3, dtype=p_bar.dtype, device=p_bar.device).expand(p_bar.shape[:-1] + (3, 3))
+        return _embed(r, q_bar[..., :3] - p_bar[..., :3], dim)
+    cols = dim if transform == "paper" else 3
+    pb, qb = p_bar[..., :cols], q_bar[..., :cols]
+    if transform == "se3":
+        r = _special_rotation_fast(cov[..., :3, :3])
+    else:
+        r = _PolarFactor.forward(None, cov, False)
+    t = qb - (r @ pb.unsqueeze(-1)).squeeze(-1)
+    return (r, t) if transform == "paper" else _embed(r, t, dim)
 
 
 def apply_transform(points: torch.Tensor, rotation: torch.Tensor, translation: torch.Tensor) -> torch.Tensor:

@@ -26,7 +26,7 @@ from typing import NamedTuple, Sequence
 
 import torch
 
-from .alignment import apply_transform, check_transform, procrustes
+from .alignment import apply_transform, check_transform, procrustes, procrustes_from_moments
 from . import _fused_nn
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
@@ -163,6 +163,53 @@ def _correspond(x, valid, n_points, m_act, tgt_s, prepared, budget_mb, packed=No
     return idx, q, sq.sum(1) / n_points.to(x.dtype)
 
 
+def _icp_fused(src_s, slen, tgt_s, packed, init_rt, transform, max_iterations, tolerance, relative_tolerance,
+               block, outputs, idx_bufs):
+    """The iteration with the per-pair work in the compiled kernel (:func:`._fused_nn.icp_step`).
+
+    Each step moves, matches and sums the points of every active pair in C, returning only per-pair moments
+    (error, centroids, cross-covariance); the closed-form alignment is solved from them
+    (:func:`procrustes_from_moments`), so no (pairs, N, D) state is kept. ``outputs`` are the flat
+    target-major (err, rot, trans, conv, iter) tensors; ``idx_bufs``: None or two (pairs, N) int64 buffers,
+    iteration ``i`` writing its correspondences to ``idx_bufs[i % 2]``.
+    """
+    out_err, out_rot, out_trans, out_conv, out_iter = outputs
+    batch, dim = src_s.shape[0], src_s.shape[-1]
+    n_pairs = out_err.numel()
+    eye = torch.eye(dim, dtype=src_s.dtype)
+    buf = (None, None) if idx_bufs is None else idx_bufs
+    for k0 in range(0, n_pairs, block):
+        kk = torch.arange(k0, min(n_pairs, k0 + block))
+        m_a, b_a = kk // batch, kk % batch
+        n_a = slen[b_a]
+        if init_rt is None:
+            rot, trans = eye.repeat(kk.numel(), 1, 1), torch.zeros(kk.numel(), dim, dtype=src_s.dtype)
+        else:
+            rot, trans = init_rt[0][b_a, m_a].contiguous(), init_rt[1][b_a, m_a].contiguous()
+        err, p_bar, q_bar, cov = _fused_nn.icp_step(src_s, b_a, n_a, m_a, rot, trans, tgt_s, packed, buf[0], kk)
+        iters = torch.zeros(kk.numel(), dtype=torch.int64)
+        conv = torch.zeros(kk.numel(), dtype=torch.bool)
+        act, row_a, err_a = torch.arange(kk.numel()), kk, err.clone()
+        it = 0
+        while act.numel() and it < max_iterations:
+            it += 1
+            r_new, t_new = procrustes_from_moments(p_bar, q_bar, cov, transform)
+            e_new, _, q_bar, cov = _fused_nn.icp_step(
+                src_s, b_a, n_a, m_a, r_new, t_new, tgt_s, packed, buf[it % 2], row_a
+            )
+            stop = (e_new < tolerance) | ((err_a - e_new) <= relative_tolerance * err_a)
+            done = stop | (it >= max_iterations)
+            err_a = e_new
+            fin = done.nonzero().squeeze(1)
+            if fin.numel():
+                pos = act[fin]
+                rot[pos], trans[pos], err[pos], iters[pos], conv[pos] = r_new[fin], t_new[fin], e_new[fin], it, stop[fin]
+                keep = (~done).nonzero().squeeze(1)
+                act, row_a, b_a, n_a, m_a = act[keep], row_a[keep], b_a[keep], n_a[keep], m_a[keep]
+                err_a, p_bar, q_bar, cov = err_a[keep], p_bar[keep], q_bar[keep], cov[keep]
+        out_err[kk], out_rot[kk], out_trans[kk], out_conv[kk], out_iter[kk] = err, rot, trans, conv, iters
+
+
 def batched_icp(
     source: torch.Tensor,
     target: torch.Tensor,
@@ -259,6 +306,24 @@ def batched_icp(
         with torch.no_grad():
             prepared = [prepare_target(tgt_s[j, : int(tlen[j])]) for j in range(models)]
             packed = _fused_nn.PackedTargets(prepared) if _fused_nn.supports(tgt_s[0]) else None
+        if packed is not None:
+            # Per-pair state: a few (D, D) and (D,) tensors (x 3 for the temporaries of the alignment).
+            per_pair = 3 * ((4 * dim * dim + 8 * dim + 8) * source.element_size() + 64)
+            bufs = None
+            if keep_idx:
+                bufs = (torch.zeros(n_pairs, n_max, dtype=torch.int64), torch.zeros(n_pairs, n_max, dtype=torch.int64))
+            with torch.no_grad():
+                _icp_fused(src_s.contiguous(), slen, tgt_s.contiguous(), packed, init_rt, transform, max_iterations,
+                           tolerance, relative_tolerance, max(1, int(memory_budget_mb * 2**20 // per_pair)),
+                           (out_err, out_rot, out_trans, out_conv, out_iter), bufs)
+            if keep_idx:
+                odd = (out_iter % 2 == 1).unsqueeze(1)
+                out_idx = torch.where(odd, bufs[1], bufs[0])
+                if need_grad:
+                    out_prev = torch.where(odd, bufs[0], bufs[1])
+                del bufs
+    if n_pairs and packed is None:
+        with torch.no_grad():
             # Half the budget for the iteration state of a block of pairs, half for distance blocks.
             per_pair = n_max * (dim * source.element_size() * 12 + 8 * 4) + dim * dim * source.element_size() * 4 + 64
             block = max(1, int(memory_budget_mb * 2**19 // per_pair))
