@@ -300,3 +300,39 @@ def test_learned_descriptor_in_iclap_recognizer_fit_predict_save_load(tmp_path, 
     back = load_recognizer(saved)
     assert back.descriptor_params == {"checkpoint": str(path)}
     np.testing.assert_allclose(back.decision_function(sets), rec.decision_function(sets), rtol=1e-6)
+
+
+# ----------------------------------------------------------------------------- Hydra entry point
+
+
+def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset):
+    import importlib.util
+    from pathlib import Path
+
+    from hydra import compose, initialize_config_dir
+
+    from iclap_torch.data import save_dataset
+
+    root = Path(__file__).resolve().parent.parent
+    save_dataset(dataset, tmp_path / "data")
+    overrides = [
+        "dataset=recorded", f"dataset.path={tmp_path / 'data'}", f"out_dir={tmp_path / 'run'}", "progress=false",
+        "train.steps=2", "train.k=4", "train.embedding_dim=6", "train.channels=[4,8]", "train.hidden=12",
+        "train.queries_per_object=2", "train.max_touches=6", "train.max_iterations=5", "train.n_init=1",
+        "train.validate_every=2", "evaluate.k=4", "evaluate.n_init=1", "evaluate.touches=[2,4]", "evaluate.repeats=2",
+        "evaluate.compare=[raw]",
+    ]
+    with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
+        cfg = compose(config_name="train_features", overrides=overrides)
+        learned_cfg = compose(config_name="train_features", overrides=["+descriptor=learned"])
+    assert learned_cfg.descriptor.name == "learned"
+    spec = importlib.util.spec_from_file_location("train_features", root / "experiments" / "train_features.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    out = mod.run(cfg, tmp_path / "run")
+    assert set(out["checkpoints"]) == {0, 1, 2}
+    assert set(out["rates"]) == {"iclap/learned", "bow/learned", "iclap/raw", "bow/raw", "icp"}
+    assert "learned" in (tmp_path / "run" / "table1.md").read_text()
+    for f in range(3):
+        assert (tmp_path / "run" / f"fold_{f}" / "encoder.pt").is_file()
+        assert list((tmp_path / "run" / f"fold_{f}" / "tb").iterdir())
