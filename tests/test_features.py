@@ -24,7 +24,7 @@ from iclap_torch.features import (
     preprocess,
     register_descriptor,
 )
-from iclap_torch.features.sift import tactile_sift_reference
+from iclap_torch.features.sift import tactile_sift, tactile_sift_reference
 
 NAMES = ["tactile_sift", "zernike", "hu", "raw"]
 
@@ -204,6 +204,19 @@ class TestReferences:
         np.testing.assert_allclose(out, ref, atol=1e-9)
         # float32 end-to-end path agrees with the float64 reference to float32 accuracy
         np.testing.assert_allclose(TactileSIFT(**kwargs)(frames, base).numpy(), ref, atol=2e-4)
+
+    @pytest.mark.parametrize("shape", [(14, 6), (3, 2), (5, 1), (1, 4), (60, 30)])
+    def test_sift_fast_path_equals_naive_odd_shapes(self, shape):
+        # the no-grad fast path (cache-sized steps, slicing gradients) on tiny and
+        # multi-step inputs against the naive per-image version and the autograd path
+        rng = np.random.default_rng(3)
+        imgs = torch.tensor(rng.random((50,) + shape) * (rng.random((50, 1, 1)) > 0.1))
+        kw = dict(bins=8, layout=(3, 1), overlap=0.5, window_sigma=0.5, clip=0.2)
+        out = tactile_sift(imgs, **kw)
+        ref = np.stack([tactile_sift_reference(im, **kw) for im in imgs.numpy()])
+        np.testing.assert_allclose(out.numpy(), ref, atol=1e-9)
+        g = imgs.clone().requires_grad_(True)
+        np.testing.assert_allclose(tactile_sift(g, **kw).detach().numpy(), ref, atol=1e-9)
 
     def test_sift_norm_and_clip(self, blob_frames):
         out = TactileSIFT()(blob_frames)

@@ -126,6 +126,8 @@ def tactile_sift(
     N, H, W = images.shape
     nr, nc = layout
     dt = images.dtype
+    if not rotate_to_dominant and not (torch.is_grad_enabled() and images.requires_grad):
+        return _tactile_sift_fast(images, bins, nr, nc, overlap, window_sigma, clip)
     p = F.pad(images[:, None], (1, 1, 1, 1), mode="replicate")[:, 0]
     # minus twice the central-difference gradient: the factor 2 cancels in the
     # L2 normalisation, and atan2(-gy, -gx) = theta - pi in (-pi, pi]
@@ -175,6 +177,82 @@ def tactile_sift(
     v = torch.clamp(v, max=clip)
     norm2 = v.norm(dim=1, keepdim=True)
     return v / torch.clamp(norm2, min=_EPS)
+
+
+# Images per step of the fast path: every per-pixel tensor of a step stays
+# below ATen's parallel grain (32768 elements), so the per-pixel ops run on the
+# calling thread out of L1/L2 cache, with no OpenMP fork/join per op.
+_GRAIN = 32768
+
+
+def _centroid_windows(images: torch.Tensor, nr: int, nc: int, overlap: float, sigma: float):
+    """(N, nr, H) row and (N, nc, W) column windows about each image's intensity centroid."""
+    N, H, W = images.shape
+    dt = images.dtype
+    m00 = images.sum(dim=(1, 2))
+    safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
+    ys = torch.arange(H, dtype=dt, device=images.device)
+    xs = torch.arange(W, dtype=dt, device=images.device)
+    cy = torch.where(m00 > 0, (images.sum(dim=2) @ ys) / safe, torch.full_like(m00, (H - 1) / 2.0))
+    cx = torch.where(m00 > 0, (images.sum(dim=1) @ xs) / safe, torch.full_like(m00, (W - 1) / 2.0))
+    return _axis_windows(cy, nr, H, overlap, sigma), _axis_windows(cx, nc, W, overlap, sigma)
+
+
+def _tactile_sift_fast(images: torch.Tensor, bins: int, nr: int, nc: int, overlap: float, sigma: float, clip: float) -> torch.Tensor:
+    """Inference path of :func:`tactile_sift` (no dominant rotation, no autograd).
+
+    Same arithmetic as the general path, but in cache-sized steps of images
+    writing into preallocated buffers: minus-twice central differences with
+    replicated borders by slicing (no padded copy), m = sqrt(gx^2 + gy^2),
+    orientation bins from one atan2, per-row histograms by two scatter_adds,
+    and one batched contraction with the row windows at the end.
+    """
+    N, H, W = images.shape
+    wy, wx = _centroid_windows(images, nr, nc, overlap, sigma)
+    step = max(1, (_GRAIN - 1) // (H * W))
+    s = bins / (2 * math.pi)
+    R = images.new_zeros((N, nc, H, bins + 2))  # per-row histograms of each column window
+    gxb = images.new_empty((min(step, N), H, W))
+    gyb = torch.empty_like(gxb)
+    for i in range(0, N, step):
+        x = images[i : i + step]
+        c = x.shape[0]
+        gx, gy = gxb[:c], gyb[:c]
+        if W > 1:
+            torch.sub(x[:, :, :-2], x[:, :, 2:], out=gx[:, :, 1:-1])
+            torch.sub(x[:, :, :1], x[:, :, 1:2], out=gx[:, :, :1])
+            torch.sub(x[:, :, -2:-1], x[:, :, -1:], out=gx[:, :, -1:])
+        else:
+            gx.zero_()
+        if H > 1:
+            torch.sub(x[:, :-2], x[:, 2:], out=gy[:, 1:-1])
+            torch.sub(x[:, :1], x[:, 1:2], out=gy[:, :1])
+            torch.sub(x[:, -2:-1], x[:, -1:], out=gy[:, -1:])
+        else:
+            gy.zero_()
+        mag = (gx * gx).addcmul_(gy, gy).sqrt_()
+        t = torch.atan2(gy, gx).mul_(s).add_(bins / 2.0)  # in (0, bins]
+        fl = torch.floor(t)
+        f = t.sub_(fl)
+        b0 = fl.long()
+        b1 = b0 + 1
+        for j in range(nc):
+            mw = mag * wx[i : i + c, j, None, :]
+            m1 = mw * f
+            Rj = R[i : i + c, j]
+            Rj.scatter_add_(2, b0, mw.sub_(m1))
+            Rj.scatter_add_(2, b1, m1)
+    # index bins (theta = 2 pi) is bin 0; index bins + 1 only ever gets f = 0
+    R = R[..., :bins] + F.pad(R[..., bins : bins + 1], (0, bins - 1))
+    hist = torch.einsum("niy,njyb->nijb", wy, R).reshape(N, nr * nc * bins)
+    return _normalise(hist, clip)
+
+
+def _normalise(hist: torch.Tensor, clip: float) -> torch.Tensor:
+    """SIFT normalisation of (N, D) histograms: L2, clip, L2 (zeros stay zeros)."""
+    v = hist / torch.clamp(hist.norm(dim=1, keepdim=True), min=_EPS)
+    v = torch.clamp(v, max=clip)
+    return v / torch.clamp(v.norm(dim=1, keepdim=True), min=_EPS)
 
 
 def tactile_sift_reference(
