@@ -160,33 +160,39 @@ ALL(double, int64_t, f64, 2, DBL_MAX)
 ALL(double, int64_t, f64, 3, DBL_MAX)
 ALL(double, int64_t, f64, 4, DBL_MAX)
 
-/* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the same steps as
-   alignment._rotation_newton (which documents them). ok[i] = 0 where m is not eligible (det <= sqrt(eps) after
-   scaling to unit Frobenius norm) or the result is not orthogonal to 64 eps; eps is the caller's dtype's. */
-static double frob9(const double* x) { double s = 0; for (int i = 0; i < 9; ++i) s += x[i] * x[i]; return sqrt(s); }
+/* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
+   alignment._rotation_newton (which documents them), stopped early once a step changes X by less than 1e-10
+   (the next error is then far below double rounding: the convergence is quadratic). ok[i] = 0 where m is not
+   eligible (det <= sqrt(eps) after scaling to unit Frobenius norm) or the result is not orthogonal to 64 eps;
+   eps is the caller's dtype's. */
 #define POLAR3(NAME, T)                                                                         \
 void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {                \
     for (int64_t i = 0; i < n; ++i) {                                                           \
-        double x[9], cof[9];                                                                    \
-        for (int k = 0; k < 9; ++k) x[k] = m[i * 9 + k];                                        \
-        double s = frob9(x); if (s < DBL_MIN) s = DBL_MIN;                                      \
-        for (int k = 0; k < 9; ++k) x[k] /= s;                                                  \
+        double x[9], cof[9], s = 0;                                                             \
+        for (int k = 0; k < 9; ++k) { x[k] = m[i * 9 + k]; s += x[k] * x[k]; }                  \
+        s = s > DBL_MIN ? 1.0 / sqrt(s) : 1.0 / DBL_MIN;                                        \
+        for (int k = 0; k < 9; ++k) x[k] *= s;                                                  \
         double det0 = x[0] * (x[4] * x[8] - x[5] * x[7]) - x[1] * (x[3] * x[8] - x[5] * x[6])   \
                     + x[2] * (x[3] * x[7] - x[4] * x[6]);                                       \
         int good = det0 > sqrt(eps);                                                            \
-        if (!good) for (int k = 0; k < 9; ++k) x[k] = (k % 4 == 0);                             \
-        for (int64_t it = 0; it < steps; ++it) {                                                \
+        for (int64_t it = 0; good && it < steps; ++it) {                                        \
             for (int a = 0; a < 3; ++a) {  /* row a of cof = row a+1 x row a+2 */               \
                 const double* u = x + 3 * ((a + 1) % 3); const double* v = x + 3 * ((a + 2) % 3); \
                 cof[3 * a] = u[1] * v[2] - u[2] * v[1];                                         \
                 cof[3 * a + 1] = u[2] * v[0] - u[0] * v[2];                                     \
                 cof[3 * a + 2] = u[0] * v[1] - u[1] * v[0];                                     \
             }                                                                                   \
-            double det = x[0] * cof[0] + x[1] * cof[1] + x[2] * cof[2];                         \
-            for (int k = 0; k < 9; ++k) cof[k] /= det;                                          \
-            double g = sqrt(frob9(cof) / frob9(x));                                             \
-            for (int k = 0; k < 9; ++k) x[k] = 0.5 * (g * x[k] + cof[k] / g);                   \
+            double inv_det = 1.0 / (x[0] * cof[0] + x[1] * cof[1] + x[2] * cof[2]);             \
+            double sx = 0, sc = 0;                                                              \
+            for (int k = 0; k < 9; ++k) { cof[k] *= inv_det; sx += x[k] * x[k]; sc += cof[k] * cof[k]; } \
+            double g = sqrt(sqrt(sc / sx)), hg = 0.5 * g, hig = 0.5 / g, change = 0;            \
+            for (int k = 0; k < 9; ++k) {                                                       \
+                double y = hg * x[k] + hig * cof[k];                                            \
+                change += (y - x[k]) * (y - x[k]); x[k] = y;                                    \
+            }                                                                                   \
+            if (change < 1e-20) break;                                                          \
         }                                                                                       \
+        if (!good) for (int k = 0; k < 9; ++k) x[k] = (k % 4 == 0);                             \
         double o = 0;                                                                           \
         for (int a = 0; a < 3; ++a)                                                             \
             for (int b = 0; b < 3; ++b) {                                                       \
