@@ -35,8 +35,15 @@ _DESCRIBE_CHUNK = 65536
 
 
 def _as_tensor(value, name: str) -> torch.Tensor:
+    return _as_tensor_unsigned(value, name)[0]
+
+
+def _as_tensor_unsigned(value, name: str) -> tuple[torch.Tensor, bool]:
+    """(tensor, True if the input's dtype cannot hold negative values or NaN)."""
+    unsigned = False
     if isinstance(value, torch.Tensor):
         t = value
+        unsigned = t.dtype in (torch.uint8, torch.bool) or str(t.dtype) in ("torch.uint16", "torch.uint32", "torch.uint64")
     else:
         try:
             arr = np.asarray(value)
@@ -44,6 +51,7 @@ def _as_tensor(value, name: str) -> torch.Tensor:
             raise ValueError(f"{name}: cannot be converted to an array ({exc})") from exc
         if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
             raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
+        unsigned = arr.dtype == bool or np.issubdtype(arr.dtype, np.unsignedinteger)
         if arr.dtype in (np.uint16, np.uint32):
             arr = arr.astype(np.int64 if arr.dtype == np.uint32 else np.int32)
         elif arr.dtype == np.uint64:
@@ -51,17 +59,21 @@ def _as_tensor(value, name: str) -> torch.Tensor:
         t = torch.from_numpy(np.ascontiguousarray(arr))
     if t.is_complex():
         raise ValueError(f"{name}: complex values are not tactile counts")
-    return t
+    return t, unsigned
 
 
-def _check_counts(t: torch.Tensor, name: str) -> None:
-    if t.numel() == 0:
+def _check_counts(t: torch.Tensor, name: str, unsigned: bool = False) -> None:
+    """Finite (floating input) and >= 0 (signed input); one pass each, none for unsigned input."""
+    if t.numel() == 0 or unsigned or t.dtype in (torch.uint8, torch.bool):
         return
-    if t.is_floating_point() and not bool(torch.isfinite(t.detach()).all()):
-        raise ValueError(f"{name}: contains NaN or infinite values")
-    if t.dtype in (torch.uint8, torch.bool):
-        return
-    mn = t.detach().min()
+    if t.is_floating_point():
+        d = t.detach()
+        # one min/max pass: NaN propagates into min and max, +-inf shows in them
+        mn, mx = torch.aminmax(d)
+        if not (math.isfinite(float(mn)) and math.isfinite(float(mx))):
+            raise ValueError(f"{name}: contains NaN or infinite values")
+    else:
+        mn = t.detach().min()
     if bool(mn < 0):
         raise ValueError(f"{name}: counts must be >= 0, found {float(mn)}")
 
@@ -104,10 +116,10 @@ def preprocess(
         with bicubic undershoot clipped at 0 (values are in [0, 1] for frames
         <= full_scale, up to a small bicubic overshoot above 1).
     """
-    f = _as_tensor(frames, "frames")
+    f, f_unsigned = _as_tensor_unsigned(frames, "frames")
     if f.ndim != 3:
         raise ValueError(f"frames: expected shape (N, rows, cols), got {tuple(f.shape)}")
-    _check_counts(f, "frames")
+    _check_counts(f, "frames", f_unsigned)
     if not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
         raise ValueError(f"dtype: expected a floating torch dtype, got {dtype!r}")
     try:
@@ -122,7 +134,7 @@ def preprocess(
     H, W = upsampled_shape(rows, cols, upsample)
     x = f.to(dtype)
     if baseline is not None:
-        b = _as_tensor(baseline, "baseline")
+        b, b_unsigned = _as_tensor_unsigned(baseline, "baseline")
         if b.ndim == 2:
             if tuple(b.shape) != (rows, cols):
                 raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
@@ -131,7 +143,7 @@ def preprocess(
                 raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
         else:
             raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
-        _check_counts(b, "baseline")
+        _check_counts(b, "baseline", b_unsigned)
         x = x - b.to(device=x.device, dtype=dtype)
     x = torch.clamp(x, min=0.0) / fs
     if (H, W) != (rows, cols) and n > 0:

@@ -7,6 +7,8 @@ computed in float64 and cast to the descriptor's dtype at the end.
 
 from __future__ import annotations
 
+import functools
+
 import torch
 
 from .base import Descriptor, register_descriptor
@@ -14,11 +16,23 @@ from .base import Descriptor, register_descriptor
 __all__ = ["RawMoments", "HuMoments", "raw_moments", "central_moments", "hu_moments"]
 
 
-def _grids(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    H, W = images.shape[-2:]
-    y = torch.arange(H, dtype=images.dtype, device=images.device)
-    x = torch.arange(W, dtype=images.dtype, device=images.device)
-    return y, x
+# (p, q) exponents of x^p y^q: order <= 2 in cv2.moments' order, then order 3
+_ORDER2 = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+_ORDER3 = _ORDER2 + ((3, 0), (2, 1), (1, 2), (0, 3))
+
+
+@functools.lru_cache(maxsize=32)
+def _monomials(H: int, W: int, order: int) -> torch.Tensor:
+    """(H * W, K) float64 basis x^p y^q at pixel (y, x), row-major pixels."""
+    y, x = torch.meshgrid(torch.arange(H, dtype=torch.float64), torch.arange(W, dtype=torch.float64), indexing="ij")
+    x, y = x.reshape(-1), y.reshape(-1)
+    return torch.stack([x**p * y**q for p, q in (_ORDER2 if order == 2 else _ORDER3)], dim=1).contiguous()
+
+
+def _moment_matmul(images: torch.Tensor, order: int) -> torch.Tensor:
+    N, H, W = images.shape
+    B = _monomials(H, W, order).to(device=images.device, dtype=images.dtype)
+    return images.reshape(N, H * W) @ B
 
 
 def raw_moments(images: torch.Tensor) -> torch.Tensor:
@@ -29,18 +43,10 @@ def raw_moments(images: torch.Tensor) -> torch.Tensor:
 
     Returns:
         (N, 6) [m00, m10, m01, m20, m11, m02], m_pq = sum x^p y^q I(y, x)
-        with x the column and y the row index (pixel units).
+        with x the column and y the row index (pixel units). One matmul of
+        the flattened images with a cached (H * W, 6) monomial basis.
     """
-    y, x = _grids(images)
-    row = images.sum(dim=2)  # (N, H): sum over x
-    col = images.sum(dim=1)  # (N, W): sum over y
-    m00 = row.sum(dim=1)
-    m10 = col @ x
-    m01 = row @ y
-    m20 = col @ (x * x)
-    m02 = row @ (y * y)
-    m11 = torch.einsum("nhw,h,w->n", images, y, x)
-    return torch.stack([m00, m10, m01, m20, m11, m02], dim=1)
+    return _moment_matmul(images, 2)
 
 
 def central_moments(images: torch.Tensor) -> tuple[torch.Tensor, dict[tuple[int, int], torch.Tensor]]:
@@ -52,21 +58,27 @@ def central_moments(images: torch.Tensor) -> tuple[torch.Tensor, dict[tuple[int,
     Returns:
         m00 (N,), and {(p, q): (N,) mu_pq} about the intensity centroid. An
         all-zero image has centroid (0, 0), as in OpenCV, and mu_pq = 0.
+        Computed as ``cv2.moments`` does: raw moments up to order 3 (one
+        matmul with a cached monomial basis), then the closed-form binomial
+        shift to the centroid.
     """
-    y, x = _grids(images)
-    m00 = images.sum(dim=(1, 2))
+    m = _moment_matmul(images, 3)
+    m00, m10, m01, m20, m11, m02, m30, m21, m12, m03 = m.unbind(1)
     safe = torch.where(m00 > 0, m00, torch.ones_like(m00))
-    row = images.sum(dim=2)
-    col = images.sum(dim=1)
-    cx = torch.where(m00 > 0, (col @ x) / safe, torch.zeros_like(m00))
-    cy = torch.where(m00 > 0, (row @ y) / safe, torch.zeros_like(m00))
-    dx = x[None, :] - cx[:, None]  # (N, W)
-    dy = y[None, :] - cy[:, None]  # (N, H)
-    px = torch.stack([dx**p for p in range(4)], dim=1)  # (N, 4, W)
-    py = torch.stack([dy**q for q in range(4)], dim=1)  # (N, 4, H)
-    # M[n, q, p] = sum_hw dy^q I dx^p
-    M = torch.einsum("nqh,nhw,npw->nqp", py, images, px)
-    mu = {(p, q): M[:, q, p] for p in range(4) for q in range(4) if 2 <= p + q <= 3}
+    cx = torch.where(m00 > 0, m10 / safe, torch.zeros_like(m00))
+    cy = torch.where(m00 > 0, m01 / safe, torch.zeros_like(m00))
+    mu20 = m20 - m10 * cx
+    mu11 = m11 - m10 * cy
+    mu02 = m02 - m01 * cy
+    mu = {
+        (2, 0): mu20,
+        (1, 1): mu11,
+        (0, 2): mu02,
+        (3, 0): m30 - cx * (3 * mu20 + cx * m10),
+        (2, 1): m21 - cx * (2 * mu11 + cx * m01) - cy * mu20,
+        (1, 2): m12 - cy * (2 * mu11 + cy * m10) - cx * mu02,
+        (0, 3): m03 - cy * (3 * mu02 + cy * m01),
+    }
     return m00, mu
 
 
