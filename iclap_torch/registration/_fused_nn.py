@@ -79,17 +79,6 @@ void NAME(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, int64_t*
     }                                                                                           \
 }
 
-/* Many (rows, target) groups in one call: group g = query rows rs[g]..re[g]-1 against target gt[g], whose
-   (D, P) block starts at a + D * p_off[m] and its squared norms at sq + p_off[m]. */
-#define GROUPED(NAME, KNAME, T, D)                                                              \
-void NAME(const T* x, const int64_t* rs, const int64_t* re, const int64_t* gt, int64_t n_groups,  \
-          const T* a, const T* sq, const int64_t* p_off, const int64_t* p_len, int64_t* out) {  \
-    for (int64_t g = 0; g < n_groups; ++g) {                                                    \
-        int64_t m = gt[g];                                                                      \
-        KNAME(x + rs[g] * D, re[g] - rs[g], a + D * p_off[m], sq + p_off[m], p_len[m], out + rs[g]); \
-    }                                                                                           \
-}
-
 /* One ICP correspondence step for n_pairs pairs. Pair i: the first n[i] rows of source sb[i] (src, row stride
    s_stride), target tm[i] (points tgt + tm[i] * t_stride; search data at p_off[tm[i]], centre centers[tm[i]]),
    transform rot[i] (D x D, row-major), trans[i]. Each point is moved to x = R p + t and matched to its nearest
@@ -149,7 +138,6 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
 #define ALL(T, IT, TN, D, BIG)                                                                  \
 NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
 KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
-GROUPED(nng_##TN##_##D, nn_##TN##_##D, T, D)                                                    \
 ICP_STEP(icp_##TN##_##D, rows_##TN##_##D, T, D)
 ALL(float, int32_t, f32, 1, FLT_MAX)
 ALL(float, int32_t, f32, 2, FLT_MAX)
@@ -242,9 +230,6 @@ def _build() -> ctypes.CDLL | bool:
             fn = getattr(lib, f"nn_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int64, ctypes.c_void_p]
-            fn = getattr(lib, f"nng_{dt}_{d}")
-            fn.restype = None
-            fn.argtypes = [ctypes.c_void_p] * 4 + [ctypes.c_int64] + [ctypes.c_void_p] * 5
             fn = getattr(lib, f"icp_{dt}_{d}")
             fn.restype = None
             fn.argtypes = ([ptr, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, i64] + [ptr] * 7 + [i64] + [ptr] * 4)
@@ -301,56 +286,30 @@ def nearest_indices_fused(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm:
 
 
 class PackedTargets:
-    """All prepared targets in one buffer for :func:`nearest_indices_grouped`.
+    """All prepared targets in one buffer for :func:`icp_step`, each padded to whole lanes of the kernel.
 
     Attributes:
         centers: (M, D) per-target centres (queries are centred with them).
-        a: concatenated (D, P_m) blocks of ``-2 (q - center)^T``; sq: concatenated ``||q - center||^2``;
-        p_off, p_len: (M,) int64 offsets and sizes.
+        a: concatenated (D, P'_m) blocks of ``-2 (q - center)^T``; sq: concatenated ``||q - center||^2``;
+            P'_m = P_m rounded up to a multiple of LANES, the padding has a = 0 and a huge sq (never chosen).
+        p_off, p_len: (M,) int64 offsets and padded sizes P'_m.
     """
+
+    LANES = 16  # W of the C source
 
     def __init__(self, prepared) -> None:
         self.centers = torch.stack([t.center for t in prepared])
-        self.a = torch.cat([t.neg2_qt.reshape(-1) for t in prepared]).contiguous()
-        self.sq = torch.cat([t.sq_norm.reshape(-1) for t in prepared]).contiguous()
-        sizes = torch.tensor([t.size for t in prepared], dtype=torch.int64)
-        self.p_len = sizes
-        self.p_off = (torch.cumsum(sizes, 0) - sizes).contiguous()
-
-
-def nearest_indices_grouped(
-    queries: torch.Tensor, row_start: torch.Tensor, row_end: torch.Tensor, group_target: torch.Tensor,
-    packed: PackedTargets,
-) -> torch.Tensor:
-    """(Q,) nearest-point index of every already-centred (Q, D) query row; group g = rows
-    row_start[g]..row_end[g]-1 against target group_target[g] (int64 tensors)."""
-    global _POOL
-    x = queries.contiguous()
-    rows, dim = x.shape
-    out = torch.empty(rows, dtype=torch.int64)
-    fn = getattr(_LIB, f"nng_{'f32' if x.dtype == torch.float32 else 'f64'}_{dim}")
-    rs, re, gt = (t.contiguous() for t in (row_start, row_end, group_target))
-    n_groups = gt.numel()
-    threads = max(1, min(torch.get_num_threads(), rows // _MIN_ROWS_PER_THREAD, n_groups))
-
-    def call(g0, g1):
-        fn(x.data_ptr(), rs.data_ptr() + 8 * g0, re.data_ptr() + 8 * g0, gt.data_ptr() + 8 * g0, g1 - g0,
-           packed.a.data_ptr(), packed.sq.data_ptr(), packed.p_off.data_ptr(), packed.p_len.data_ptr(),
-           out.data_ptr())
-
-    if threads == 1:
-        call(0, n_groups)
-        return out
-    if _POOL is None or _POOL._max_workers < threads:  # noqa: SLF001
-        _POOL = ThreadPoolExecutor(max_workers=threads)
-    # split the groups into `threads` runs of about equal work (rows x points)
-    work = torch.cumsum((re - rs) * packed.p_len[gt], 0)
-    cuts = torch.searchsorted(work, work[-1] * torch.arange(1, threads) / threads).tolist()
-    bounds = [0, *cuts, n_groups]
-    jobs = [_POOL.submit(call, g0, g1) for g0, g1 in zip(bounds[:-1], bounds[1:]) if g1 > g0]
-    for j in jobs:
-        j.result()
-    return out
+        big = torch.finfo(self.centers.dtype).max
+        a, sq, sizes = [], [], []
+        for t in prepared:
+            pad = -t.size % self.LANES
+            a.append(torch.nn.functional.pad(t.neg2_qt, (0, pad)).reshape(-1))
+            sq.append(torch.nn.functional.pad(t.sq_norm.reshape(-1), (0, pad), value=big))
+            sizes.append(t.size + pad)
+        self.a = torch.cat(a).contiguous()
+        self.sq = torch.cat(sq).contiguous()
+        self.p_len = torch.tensor(sizes, dtype=torch.int64)
+        self.p_off = (torch.cumsum(self.p_len, 0) - self.p_len).contiguous()
 
 
 def _split_calls(call, n_items: int, threads: int) -> None:

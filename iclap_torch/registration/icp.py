@@ -138,23 +138,18 @@ def _parse_init(init, batch: int, models: int, dim: int, dtype, device):
 # ----------------------------------------------------------------------------- engine
 
 
-def _correspond(x, valid, n_points, m_act, tgt_s, prepared, budget_mb, packed=None):
+def _correspond(x, valid, n_points, m_act, tgt_s, prepared, budget_mb):
     """Nearest target points of the transformed points ``x`` (A, N, D) of pairs whose
-    target indices ``m_act`` (A,) are sorted. Returns idx (A, N), matched q (A, N, D),
-    error (A,). ``packed``: the targets for the fused grouped kernel (None: torch path)."""
+    target indices ``m_act`` (A,) are sorted (torch path). Returns idx (A, N), matched q (A, N, D),
+    error (A,)."""
     xv = x[valid]
     models, pairs = torch.unique_consecutive(m_act, return_counts=True)
     row_end = n_points.cumsum(0)[pairs.cumsum(0) - 1]
-    if packed is not None and _fused_nn.supports(xv):
-        row_start = torch.cat([row_end.new_zeros(1), row_end[:-1]])
-        xc = xv - packed.centers[torch.repeat_interleave(m_act, n_points)]
-        idx_v = _fused_nn.nearest_indices_grouped(xc, row_start, row_end, models, packed)
-    else:
-        idx_v = torch.empty(xv.shape[0], dtype=torch.int64, device=x.device)
-        start = 0
-        for model, end in zip(models.tolist(), row_end.tolist()):
-            idx_v[start:end] = nearest_indices(xv[start:end], prepared[model], budget_mb)
-            start = end
+    idx_v = torch.empty(xv.shape[0], dtype=torch.int64, device=x.device)
+    start = 0
+    for model, end in zip(models.tolist(), row_end.tolist()):
+        idx_v[start:end] = nearest_indices(xv[start:end], prepared[model], budget_mb, fused=False)
+        start = end
     idx = torch.zeros(valid.shape, dtype=torch.int64, device=x.device)
     idx[valid] = idx_v
     q = tgt_s[m_act.unsqueeze(1), idx]
@@ -347,7 +342,7 @@ def batched_icp(
                 valid_blk = smask[b_blk, :n_trim]
                 w_blk = weights_all[b_blk, :n_trim]
                 x = apply_transform(src_blk, rot, trans)
-                idx, q_blk, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget, packed)
+                idx, q_blk, err = _correspond(x, valid_blk, n_blk, m_blk, tgt_s, prepared, dist_budget)
                 prev = idx.clone() if need_grad else None
                 iters = torch.zeros(kk.numel(), dtype=torch.int64, device=device)
                 conv = torch.zeros(kk.numel(), dtype=torch.bool, device=device)
@@ -360,7 +355,7 @@ def batched_icp(
                     it += 1
                     r_new, t_new = procrustes(p_a, q_a, w_a, transform=transform)
                     x = apply_transform(p_a, r_new, t_new)
-                    idx_new, q_new, e_new = _correspond(x, valid_a, n_a, m_a, tgt_s, prepared, dist_budget, packed)
+                    idx_new, q_new, e_new = _correspond(x, valid_a, n_a, m_a, tgt_s, prepared, dist_budget)
                     stop = (e_new < tolerance) | ((err_a - e_new) <= relative_tolerance * err_a)
                     done = stop | (it >= max_iterations)
                     fin = done.nonzero().squeeze(1)
