@@ -172,6 +172,25 @@ def test_labels_separate_objects_that_positions_cannot():
     np.testing.assert_array_equal(iclap.predict(test), [1, 2])
 
 
+def test_auto_label_scale_is_chosen_on_training_data_only():
+    rng = np.random.default_rng(3)
+
+    def plate():  # the same kind of geometry for both objects, new points every exploration
+        return np.c_[rng.uniform(0, 100, 60), rng.uniform(0, 30, 60), np.zeros(60)]
+
+    train = [_exploration(o, i, points=plate(), pattern=p, seed=i) for o, p in ((1, "bar_rows"), (2, "dot")) for i in range(3)]
+    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, n_init=2, label_scale="auto",
+                          label_scale_grid=(1e-6, 20.0), label_scale_touches=(5,), label_scale_draws=10).fit(train)
+    # geometry cannot tell the objects apart: only a visible label axis separates them in the inner folds
+    assert rec.label_scale_ == 20.0
+    assert rec.label_scale_scores_[20.0] > rec.label_scale_scores_[1e-6] + 0.2, rec.label_scale_scores_
+    np.testing.assert_allclose(np.unique(rec.reference_clouds_[0, :180, 3].numpy()) % 20.0, 0.0, atol=1e-4)
+    with pytest.raises(ValueError, match="two different indices"):
+        ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, label_scale="auto").fit([e for e in train if e.index == 0])
+    with pytest.raises(ValueError, match="label_scale"):
+        ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, label_scale=-1.0).fit(train)
+
+
 def test_multi_init_recovers_a_yaw_turned_object():
     rng = np.random.default_rng(5)
     L = np.r_[np.c_[rng.uniform(0, 100, 80), np.zeros(80), np.zeros(80)], np.c_[np.zeros(40), rng.uniform(0, 50, 40), np.zeros(40)]]

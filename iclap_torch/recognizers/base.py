@@ -10,6 +10,7 @@ through one batched call.
 
 from __future__ import annotations
 
+import inspect
 import json
 from pathlib import Path
 from typing import Sequence
@@ -178,7 +179,12 @@ def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
         raise ValueError(f"path: {path} holds an unknown recognizer class {meta['class']!r}")
     if expected is not None and expected is not RecognizerBase and not issubclass(cls, expected):
         raise ValueError(f"path: {path} holds a {meta['class']}, not a {expected.__name__}")
-    rec = cls(**meta["params"])
+    params = dict(meta["params"])
+    defaults = inspect.signature(cls.__init__).parameters
+    for key, value in params.items():  # JSON turned tuples into lists
+        if isinstance(value, list) and key in defaults and isinstance(defaults[key].default, tuple):
+            params[key] = tuple(value)
+    rec = cls(**params)
     rec.classes_ = np.asarray(meta["classes"], dtype=np.int64)
     if meta.get("class_names"):
         rec.class_names_ = list(meta["class_names"])

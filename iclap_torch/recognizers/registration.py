@@ -33,8 +33,6 @@ def normalize_errors(errors: torch.Tensor) -> torch.Tensor:
 class _RegistrationRecognizer(RecognizerBase):
     """Shared fit/registration logic; subclasses define how readings become points."""
 
-    _point_dim = 3
-
     # -- points -------------------------------------------------------------------
     def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -56,14 +54,18 @@ class _RegistrationRecognizer(RecognizerBase):
         """
         exps = check_explorations(explorations, "explorations")
         self._check_params()
-        device, dtype = self._torch()
         points = self._points(exps, fitting=True)
-        ids = np.array([e.object_id for e in exps])
-        self.classes_ = np.unique(ids)
-        clouds = [torch.cat([p for p, i in zip(points, ids) if i == c]) for c in self.classes_]
-        self.reference_lengths_ = torch.tensor([len(c) for c in clouds], dtype=torch.int64)
-        self.reference_clouds_ = pad_sequence(clouds, batch_first=True).to(device=device, dtype=dtype)
+        self.classes_, self.reference_clouds_, self.reference_lengths_ = self._references(exps, points)
         return self
+
+    def _references(self, exps, points):
+        """Classes (M,), padded reference clouds (M, P, D) and lengths (M,) from training points."""
+        device, dtype = self._torch()
+        ids = np.array([e.object_id for e in exps])
+        classes = np.unique(ids)
+        clouds = [torch.cat([p for p, i in zip(points, ids) if i == c]) for c in classes]
+        lengths = torch.tensor([len(c) for c in clouds], dtype=torch.int64)
+        return classes, pad_sequence(clouds, batch_first=True).to(device=device, dtype=dtype), lengths
 
     def register(self, test_sets):
         """Register every test set against every reference model.
@@ -78,8 +80,11 @@ class _RegistrationRecognizer(RecognizerBase):
         """
         self._check_fitted()
         tests = check_explorations(test_sets, "test_sets")
+        return self._register_points(self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_)
+
+    def _register_points(self, pts, target, target_lengths):
+        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
         device, dtype = self._torch()
-        pts = self._points(tests, fitting=False)
         lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
         source = pad_sequence(pts, batch_first=True).to(device=device, dtype=dtype)
         kwargs = dict(
@@ -88,7 +93,7 @@ class _RegistrationRecognizer(RecognizerBase):
             tolerance=self.tolerance,
             relative_tolerance=self.relative_tolerance,
         )
-        target, tlen = self.reference_clouds_, self.reference_lengths_.to(device)
+        tlen = target_lengths.to(device)
         if self.init == "identity":
             return batched_icp(source, target, lengths, tlen, **kwargs)
         B, N, D = source.shape
@@ -193,7 +198,14 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         descriptor_params: keyword arguments of the descriptor (with a name).
         k: dictionary size.
         label_scale: mm per label step on the fourth axis (weights touch
-            appearance against position).
+            appearance against position), or ``"auto"``: chosen from
+            ``label_scale_grid`` by an inner leave-one-exploration-out on the
+            training explorations only (test sets of ``label_scale_touches``
+            readings, ``label_scale_draws`` draws per exploration and m; the
+            codebook of the whole training set is reused). The value used is
+            ``label_scale_`` and the inner rates ``label_scale_scores_``.
+        label_scale_grid, label_scale_touches, label_scale_draws: the search
+            of ``label_scale="auto"``.
         soft_labels: None for the paper's hard labels, or a temperature: the
             label becomes the expectation of (label + 1) under
             ``Codebook.soft_assign(features, soft_labels)``.
@@ -204,14 +216,15 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         relative_tolerance, temperature, device, dtype: as for :class:`ICPRecognizer`.
     """
 
-    _point_dim = 4
-
     def __init__(
         self,
         descriptor="zernike",
         descriptor_params: dict | None = None,
         k: int = 50,
-        label_scale: float = 1.0,
+        label_scale: float | str = 1.0,
+        label_scale_grid: tuple = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0),
+        label_scale_touches: tuple = (5, 10),
+        label_scale_draws: int = 3,
         soft_labels: float | None = None,
         transform: str = "se3",
         init: str = "identity",
@@ -231,6 +244,9 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         self.descriptor_params = descriptor_params
         self.k = k
         self.label_scale = label_scale
+        self.label_scale_grid = label_scale_grid
+        self.label_scale_touches = label_scale_touches
+        self.label_scale_draws = label_scale_draws
         self.soft_labels = soft_labels
         self.transform = transform
         self.init = init
@@ -247,7 +263,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         self.dtype = dtype
 
     def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
-        """(sum T_i,) fourth coordinate of every reading (label units times label_scale)."""
+        """(sum T_i,) unscaled fourth coordinate of every reading: label + 1 (or its expectation)."""
         if fitting:
             words = self._fit_words(explorations)
         if self.soft_labels is not None:
@@ -258,11 +274,10 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             w = p @ torch.arange(1, p.shape[1] + 1, dtype=p.dtype)
         else:
             w = (words if fitting else self._words(explorations)).to(torch.float64) + 1.0
-        return float(self.label_scale) * w.to(torch.float64)
+        return w.to(torch.float64)
 
-    def _points(self, explorations, fitting):
-        _, dtype = self._torch()
-        w = self._label_values(explorations, fitting)
+    @staticmethod
+    def _stack(explorations, w: torch.Tensor, dtype) -> list[torch.Tensor]:
         out, start = [], 0
         for e in explorations:
             n = len(e)
@@ -271,9 +286,60 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             start += n
         return out
 
+    def _points(self, explorations, fitting):
+        _, dtype = self._torch()
+        w = self._label_values(explorations, fitting)
+        if fitting:
+            self.label_scale_ = self._resolve_label_scale(explorations, w)
+        return self._stack(explorations, w * self.label_scale_, dtype)
+
+    def _resolve_label_scale(self, exps, w: torch.Tensor) -> float:
+        if not isinstance(self.label_scale, str):
+            value = float(self.label_scale)
+            if not value > 0:
+                raise ValueError(f"label_scale: must be > 0 (mm per label step) or 'auto', got {self.label_scale!r}")
+            return value
+        if self.label_scale != "auto":
+            raise ValueError(f"label_scale: expected a positive number or 'auto', got {self.label_scale!r}")
+        grid = [float(g) for g in self.label_scale_grid]
+        if not grid or not all(g > 0 for g in grid):
+            raise ValueError(f"label_scale_grid: expected positive numbers, got {self.label_scale_grid!r}")
+        indices = sorted({e.index for e in exps})
+        if len(indices) < 2:
+            raise ValueError("label_scale: 'auto' needs training explorations with at least two different indices")
+        _, dtype = self._torch()
+        rng = np.random.default_rng(self.seed)
+        starts = np.cumsum([0] + [len(e) for e in exps])
+        correct, total = np.zeros(len(grid)), 0
+        for held in indices:
+            train = [i for i, e in enumerate(exps) if e.index != held]
+            known = {exps[i].object_id for i in train}
+            sets, truth = [], []
+            for i, e in enumerate(exps):
+                if e.index != held or e.object_id not in known:
+                    continue
+                for m in self.label_scale_touches:
+                    for _ in range(int(self.label_scale_draws) if len(e) >= int(m) else 0):
+                        sets.append((i, rng.choice(len(e), int(m), replace=False)))
+                        truth.append(e.object_id)
+            if not sets:
+                continue
+            for g, scale in enumerate(grid):
+                ref_pts = [self._stack([exps[i]], w[starts[i]:starts[i + 1]] * scale, dtype)[0] for i in train]
+                classes, target, tlen = self._references([exps[i] for i in train], ref_pts)
+                src = [self._stack([exps[i]], w[starts[i]:starts[i + 1]] * scale, dtype)[0][idx] for i, idx in sets]
+                err = self._register_points(src, target, tlen).error
+                correct[g] += np.sum(classes[err.argmin(1).cpu().numpy()] == np.asarray(truth))
+            total += len(sets)
+        if total == 0:
+            raise ValueError("label_scale: 'auto' found no inner test sets (explorations shorter than label_scale_touches?)")
+        self.label_scale_scores_ = {g: float(c / total) for g, c in zip(grid, correct)}
+        return grid[int(np.argmax(correct))]
+
     def _state(self):
-        return {**super()._state(), **self._codebook_state()}
+        return {**super()._state(), **self._codebook_state(), "label_scale": np.float64(self.label_scale_)}
 
     def _set_state(self, arrays, meta):
         super()._set_state(arrays, meta)
+        self.label_scale_ = float(arrays["label_scale"])
         self._restore_words(arrays)
