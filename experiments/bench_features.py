@@ -11,18 +11,27 @@ readings; ``--synthetic N`` for random blob frames instead):
 
 Prints times and ratios, the agreement of both, and the codebook fit time.
 
-    python experiments/bench_features.py [--dataset DIR] [--synthetic N] [--threads 2] [--json PATH]
+OpenMP wait policy: on an oversubscribed machine (more runnable processes
+than cores) the default *active* wait of the OpenMP runtime lets each idle
+intra-op thread spin for a core after every parallel region, which made
+2-thread runs several times slower than 1-thread runs here. The script
+therefore sets ``OMP_WAIT_POLICY=PASSIVE`` before importing torch unless the
+variable is already set or ``--omp-wait-policy default`` is given; the value
+in effect and the load average are printed and written to the JSON.
+
+    python experiments/bench_features.py [--dataset DIR] [--synthetic N] [--threads 2]
+        [--omp-wait-policy passive|active|default] [--json PATH]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 import warnings
 
 import numpy as np
-import torch
 
 
 def load_frames(args):
@@ -98,10 +107,20 @@ def main(argv=None) -> int:
     p.add_argument("--dataset")
     p.add_argument("--synthetic", type=int, default=0, help="use N synthetic blob frames")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--repeats", type=int, default=3, help="batched timing: best of this many")
+    p.add_argument("--repeats", type=int, default=5, help="batched timing: best of this many")
     p.add_argument("--k", type=int, default=50)
+    p.add_argument("--omp-wait-policy", default="passive", choices=("passive", "active", "default"),
+                   help="OMP_WAIT_POLICY set before importing torch, unless already set ('default': leave unset)")
     p.add_argument("--json")
     a = p.parse_args(argv)
+    if a.omp_wait_policy != "default":
+        os.environ.setdefault("OMP_WAIT_POLICY", a.omp_wait_policy.upper())
+    import sys
+
+    late = "torch" in sys.modules  # then the variable no longer takes effect
+    import torch
+
+    globals()["torch"] = torch
     torch.set_num_threads(a.threads)
     import cv2
 
@@ -110,9 +129,13 @@ def main(argv=None) -> int:
     from iclap_torch.features import get_descriptor
 
     frames, base, src = load_frames(a)
-    print(f"{len(frames)} frames ({src}), torch threads {torch.get_num_threads()}")
-    res = {"frames": int(len(frames)), "source": src, "threads": a.threads, "descriptors": {}}
-    print(f"{'descriptor':>13} {'D':>3} {'batched s':>10} {'loop s':>8} {'speed-up':>9}  loop reference")
+    policy = os.environ.get("OMP_WAIT_POLICY", "unset") + (" (torch imported earlier: not in effect)" if late else "")
+    load0 = os.getloadavg()
+    print(f"{len(frames)} frames ({src}), torch threads {torch.get_num_threads()}, OMP_WAIT_POLICY {policy}, "
+          f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}")
+    res = {"frames": int(len(frames)), "source": src, "threads": a.threads, "omp_wait_policy": policy,
+           "cpus": os.cpu_count(), "loadavg_start": load0, "descriptors": {}}
+    print(f"{'descriptor':>13} {'D':>3} {'batched s':>10} {'(median)':>9} {'loop s':>8} {'speed-up':>9}  loop reference")
     for name in ("raw", "hu", "zernike", "tactile_sift"):
         desc = get_descriptor(name)
         desc(frames[:64], base[:64])  # warm-up
@@ -122,21 +145,24 @@ def main(argv=None) -> int:
             X = desc(frames, base)
             times.append(time.perf_counter() - t)
         tb = min(times)
+        tb_med = float(np.median(times))
         t = time.perf_counter()
         L = loop_descriptor(name, desc, frames, base)
         tl = time.perf_counter() - t
         Xn = X.double().numpy()
         err = float(np.max(np.abs(Xn - L)) / max(np.max(np.abs(L)), 1e-300))
         ref = {"raw": "cv2.moments", "hu": "cv2.HuMoments", "zernike": "mahotas", "tactile_sift": "cv2 grad + numpy hist"}[name]
-        print(f"{name:>13} {X.shape[1]:>3} {tb:>10.3f} {tl:>8.2f} {tl / tb:>8.1f}x  {ref} (max |diff| / max {err:.1e})", flush=True)
+        print(f"{name:>13} {X.shape[1]:>3} {tb:>10.4f} {tb_med:>9.4f} {tl:>8.2f} {tl / tb:>8.1f}x  {ref} (max |diff| / max {err:.1e})", flush=True)
         t = time.perf_counter()
         cb = Codebook(k=a.k, seed=0).fit(X)
         tf = time.perf_counter() - t
         t = time.perf_counter()
         cb.predict(X)
         tp = time.perf_counter() - t
-        res["descriptors"][name] = {"dim": int(X.shape[1]), "batched_s": tb, "loop_s": tl, "speedup": tl / tb, "max_rel_diff": err, "codebook_fit_s": tf, "codebook_predict_s": tp}
+        res["descriptors"][name] = {"dim": int(X.shape[1]), "batched_s": tb, "batched_median_s": tb_med, "loop_s": tl, "speedup": tl / tb, "max_rel_diff": err, "codebook_fit_s": tf, "codebook_predict_s": tp}
     print("codebook (k=%d, n_init=4, standardised) fit / predict s: " % a.k + ", ".join(f"{n} {r['codebook_fit_s']:.2f} / {r['codebook_predict_s']:.3f}" for n, r in res["descriptors"].items()))
+    res["loadavg_end"] = os.getloadavg()
+    print(f"load average at the end {res['loadavg_end'][0]:.2f} (on {os.cpu_count()} CPUs)")
     if a.json:
         with open(a.json, "w") as fh:
             json.dump(res, fh, indent=2)

@@ -38,8 +38,13 @@ def _as_tensor(value, name: str) -> torch.Tensor:
     return _as_tensor_unsigned(value, name)[0]
 
 
-def _as_tensor_unsigned(value, name: str) -> tuple[torch.Tensor, bool]:
-    """(tensor, True if the input's dtype cannot hold negative values or NaN)."""
+def _as_tensor_unsigned(value, name: str, float_dtype: torch.dtype | None = None) -> tuple[torch.Tensor, bool]:
+    """(tensor, True if the input's dtype cannot hold negative values or NaN).
+
+    With ``float_dtype``, unsigned integer numpy input is converted straight
+    to that floating dtype (one pass; exact for uint16 counts) instead of to
+    a wider signed integer first.
+    """
     unsigned = False
     if isinstance(value, torch.Tensor):
         t = value
@@ -52,7 +57,9 @@ def _as_tensor_unsigned(value, name: str) -> tuple[torch.Tensor, bool]:
         if arr.dtype == object or not (np.issubdtype(arr.dtype, np.number) or arr.dtype == bool):
             raise ValueError(f"{name}: expected a numeric array, got dtype {arr.dtype}")
         unsigned = arr.dtype == bool or np.issubdtype(arr.dtype, np.unsignedinteger)
-        if arr.dtype in (np.uint16, np.uint32):
+        if unsigned and arr.dtype != bool and float_dtype in (torch.float32, torch.float64):
+            arr = arr.astype(np.float64 if float_dtype == torch.float64 else np.float32)
+        elif arr.dtype in (np.uint16, np.uint32):
             arr = arr.astype(np.int64 if arr.dtype == np.uint32 else np.int32)
         elif arr.dtype == np.uint64:
             arr = arr.astype(np.float64)
@@ -116,7 +123,8 @@ def preprocess(
         with bicubic undershoot clipped at 0 (values are in [0, 1] for frames
         <= full_scale, up to a small bicubic overshoot above 1).
     """
-    f, f_unsigned = _as_tensor_unsigned(frames, "frames")
+    fd = dtype if isinstance(dtype, torch.dtype) else None
+    f, f_unsigned = _as_tensor_unsigned(frames, "frames", fd)
     if f.ndim != 3:
         raise ValueError(f"frames: expected shape (N, rows, cols), got {tuple(f.shape)}")
     _check_counts(f, "frames", f_unsigned)
@@ -134,7 +142,7 @@ def preprocess(
     H, W = upsampled_shape(rows, cols, upsample)
     x = f.to(dtype)
     if baseline is not None:
-        b, b_unsigned = _as_tensor_unsigned(baseline, "baseline")
+        b, b_unsigned = _as_tensor_unsigned(baseline, "baseline", fd)
         if b.ndim == 2:
             if tuple(b.shape) != (rows, cols):
                 raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
@@ -145,7 +153,10 @@ def preprocess(
             raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
         _check_counts(b, "baseline", b_unsigned)
         x = x - b.to(device=x.device, dtype=dtype)
-    x = torch.clamp(x, min=0.0) / fs
+    if x.requires_grad or (baseline is None and x.data_ptr() == f.data_ptr()):
+        x = torch.clamp(x, min=0.0) / fs
+    else:  # x is a fresh tensor: clip and scale it in place
+        x = x.clamp_(min=0.0).div_(fs)
     if (H, W) != (rows, cols) and n > 0:
         if mode in ("bicubic", "bilinear"):
             # separable: out = Ay @ x @ Ax^T with the exact 1-D interpolation
