@@ -149,46 +149,64 @@ ALL(double, int64_t, f64, 3, DBL_MAX)
 ALL(double, int64_t, f64, 4, DBL_MAX)
 
 /* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
-   alignment._rotation_newton (which documents them), stopped early once a step changes X by less than 1e-10
-   (the next error is then far below double rounding: the convergence is quadratic). ok[i] = 0 where m is not
-   eligible (det <= sqrt(eps) after scaling to unit Frobenius norm) or the result is not orthogonal to 64 eps;
-   eps is the caller's dtype's. */
+   alignment._rotation_newton (which documents them), PL matrices at a time in SIMD lanes, stopped early once a
+   step changes every X of the group by less than 1e-10 (the next error is then far below double rounding: the
+   convergence is quadratic). ok[i] = 0 where m is not eligible (det <= sqrt(eps) after scaling to unit
+   Frobenius norm; solved as the identity here) or the result is not orthogonal to 64 eps; eps is the caller's
+   dtype's. */
+#define PL 8
 #define POLAR3(NAME, T)                                                                         \
 void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {                \
-    for (int64_t i = 0; i < n; ++i) {                                                           \
-        double x[9], cof[9], s = 0;                                                             \
-        for (int k = 0; k < 9; ++k) { x[k] = m[i * 9 + k]; s += x[k] * x[k]; }                  \
-        s = s > DBL_MIN ? 1.0 / sqrt(s) : 1.0 / DBL_MIN;                                        \
-        for (int k = 0; k < 9; ++k) x[k] *= s;                                                  \
-        double det0 = x[0] * (x[4] * x[8] - x[5] * x[7]) - x[1] * (x[3] * x[8] - x[5] * x[6])   \
-                    + x[2] * (x[3] * x[7] - x[4] * x[6]);                                       \
-        int good = det0 > sqrt(eps);                                                            \
-        for (int64_t it = 0; good && it < steps; ++it) {                                        \
-            for (int a = 0; a < 3; ++a) {  /* row a of cof = row a+1 x row a+2 */               \
-                const double* u = x + 3 * ((a + 1) % 3); const double* v = x + 3 * ((a + 2) % 3); \
-                cof[3 * a] = u[1] * v[2] - u[2] * v[1];                                         \
-                cof[3 * a + 1] = u[2] * v[0] - u[0] * v[2];                                     \
-                cof[3 * a + 2] = u[0] * v[1] - u[1] * v[0];                                     \
-            }                                                                                   \
-            double inv_det = 1.0 / (x[0] * cof[0] + x[1] * cof[1] + x[2] * cof[2]);             \
-            double sx = 0, sc = 0;                                                              \
-            for (int k = 0; k < 9; ++k) { cof[k] *= inv_det; sx += x[k] * x[k]; sc += cof[k] * cof[k]; } \
-            double g = sqrt(sqrt(sc / sx)), hg = 0.5 * g, hig = 0.5 / g, change = 0;            \
+    for (int64_t i0 = 0; i0 < n; i0 += PL) {                                                    \
+        int cnt = n - i0 < PL ? (int)(n - i0) : PL;                                             \
+        double x[9][PL], cof[9][PL], good[PL];                                                  \
+        for (int l = 0; l < PL; ++l) {                                                          \
+            double s = 0;                                                                       \
             for (int k = 0; k < 9; ++k) {                                                       \
-                double y = hg * x[k] + hig * cof[k];                                            \
-                change += (y - x[k]) * (y - x[k]); x[k] = y;                                    \
+                x[k][l] = l < cnt ? (double)m[(i0 + l) * 9 + k] : (double)(k % 4 == 0);        \
+                s += x[k][l] * x[k][l];                                                         \
+            }                                                                                   \
+            s = s > DBL_MIN ? 1.0 / sqrt(s) : 1.0 / DBL_MIN;                                    \
+            for (int k = 0; k < 9; ++k) x[k][l] *= s;                                           \
+            double det0 = x[0][l] * (x[4][l] * x[8][l] - x[5][l] * x[7][l])                     \
+                        - x[1][l] * (x[3][l] * x[8][l] - x[5][l] * x[6][l])                     \
+                        + x[2][l] * (x[3][l] * x[7][l] - x[4][l] * x[6][l]);                    \
+            good[l] = det0 > sqrt(eps);                                                         \
+            for (int k = 0; k < 9; ++k) x[k][l] = good[l] ? x[k][l] : (double)(k % 4 == 0);     \
+        }                                                                                       \
+        for (int64_t it = 0; it < steps; ++it) {                                                \
+            double change = 0;                                                                  \
+            for (int l = 0; l < PL; ++l) {                                                      \
+                for (int a = 0; a < 3; ++a) {  /* row a of cof = row a+1 x row a+2 */           \
+                    int u = 3 * ((a + 1) % 3), v = 3 * ((a + 2) % 3);                           \
+                    cof[3 * a][l] = x[u + 1][l] * x[v + 2][l] - x[u + 2][l] * x[v + 1][l];      \
+                    cof[3 * a + 1][l] = x[u + 2][l] * x[v][l] - x[u][l] * x[v + 2][l];          \
+                    cof[3 * a + 2][l] = x[u][l] * x[v + 1][l] - x[u + 1][l] * x[v][l];          \
+                }                                                                               \
+                double inv_det = 1.0 / (x[0][l] * cof[0][l] + x[1][l] * cof[1][l] + x[2][l] * cof[2][l]); \
+                double sx = 0, sc = 0;                                                          \
+                for (int k = 0; k < 9; ++k) {                                                   \
+                    cof[k][l] *= inv_det; sx += x[k][l] * x[k][l]; sc += cof[k][l] * cof[k][l]; \
+                }                                                                               \
+                double g = sqrt(sqrt(sc / sx)), hg = 0.5 * g, hig = 0.5 / g, c = 0;             \
+                for (int k = 0; k < 9; ++k) {                                                   \
+                    double y = hg * x[k][l] + hig * cof[k][l];                                  \
+                    c += (y - x[k][l]) * (y - x[k][l]); x[k][l] = y;                            \
+                }                                                                               \
+                change = c > change ? c : change;                                               \
             }                                                                                   \
             if (change < 1e-20) break;                                                          \
         }                                                                                       \
-        if (!good) for (int k = 0; k < 9; ++k) x[k] = (k % 4 == 0);                             \
-        double o = 0;                                                                           \
-        for (int a = 0; a < 3; ++a)                                                             \
-            for (int b = 0; b < 3; ++b) {                                                       \
-                double v = x[a] * x[b] + x[3 + a] * x[3 + b] + x[6 + a] * x[6 + b] - (a == b);  \
-                o += v * v;                                                                     \
-            }                                                                                   \
-        ok[i] = good && sqrt(o) < 64 * eps;                                                     \
-        for (int k = 0; k < 9; ++k) r[i * 9 + k] = (T)x[k];                                     \
+        for (int l = 0; l < cnt; ++l) {                                                         \
+            double o = 0;                                                                       \
+            for (int a = 0; a < 3; ++a)                                                         \
+                for (int b = 0; b < 3; ++b) {                                                   \
+                    double v = x[a][l] * x[b][l] + x[3 + a][l] * x[3 + b][l] + x[6 + a][l] * x[6 + b][l] - (a == b); \
+                    o += v * v;                                                                 \
+                }                                                                               \
+            ok[i0 + l] = good[l] != 0 && sqrt(o) < 64 * eps;                                    \
+            for (int k = 0; k < 9; ++k) r[(i0 + l) * 9 + k] = (T)x[k][l];                       \
+        }                                                                                       \
     }                                                                                           \
 }
 POLAR3(polar3_f32, float)
