@@ -157,20 +157,31 @@ def preprocess(
         x = torch.clamp(x, min=0.0) / fs
     else:  # x is a fresh tensor: clip and scale it in place
         x = x.clamp_(min=0.0).div_(fs)
-    if (H, W) != (rows, cols) and n > 0:
-        if mode in ("bicubic", "bilinear"):
-            # separable: out = Ay @ x @ Ax^T with the exact 1-D interpolation
-            # matrices of F.interpolate (same weights and border clamping),
-            # two small batched matmuls instead of the per-pixel kernel
-            Ay = _interp_matrix(rows, H, mode).to(device=x.device, dtype=dtype)
-            Ax = _interp_matrix(cols, W, mode).to(device=x.device, dtype=dtype)
-            x = torch.matmul(torch.matmul(Ay, x), Ax.T)
-        else:
-            x = torch.nn.functional.interpolate(x[:, None], size=(H, W), mode=mode)[:, 0]
-        x = torch.clamp(x, min=0.0)
-    elif (H, W) != (rows, cols):
-        x = x.new_zeros((0, H, W))
-    return x
+    return resample(x, H, W, mode)
+
+
+def resample(x: torch.Tensor, H: int, W: int, mode: str = "bicubic") -> torch.Tensor:
+    """The upsampling step of :func:`preprocess`: (N, rows, cols) -> (N, H, W).
+
+    ``x`` holds already clipped and scaled images; the result is interpolated
+    (align_corners=False) and clipped at 0. Returns ``x`` itself when
+    (H, W) == (rows, cols).
+    """
+    n, rows, cols = x.shape
+    if (H, W) == (rows, cols):
+        return x
+    if n == 0:
+        return x.new_zeros((0, H, W))
+    if mode in ("bicubic", "bilinear"):
+        # separable: out = Ay @ x @ Ax^T with the exact 1-D interpolation
+        # matrices of F.interpolate (same weights and border clamping),
+        # two small batched matmuls instead of the per-pixel kernel
+        Ay = _interp_matrix(rows, H, mode).to(device=x.device, dtype=x.dtype)
+        Ax = _interp_matrix(cols, W, mode).to(device=x.device, dtype=x.dtype)
+        x = torch.matmul(torch.matmul(Ay, x), Ax.T)
+    else:
+        x = torch.nn.functional.interpolate(x[:, None], size=(H, W), mode=mode)[:, 0]
+    return torch.clamp(x, min=0.0) if x.requires_grad else x.clamp_(min=0.0)
 
 
 @functools.lru_cache(maxsize=64)

@@ -49,7 +49,7 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .base import Descriptor, register_descriptor
+from .base import Descriptor, preprocess, register_descriptor, resample, upsampled_shape
 
 __all__ = ["TactileSIFT", "tactile_sift", "tactile_sift_reference", "resolve_layout"]
 
@@ -203,7 +203,7 @@ def _tactile_sift_fast(images: torch.Tensor, bins: int, nr: int, nc: int, overla
 
     Same arithmetic as the general path, but in cache-sized steps of images
     writing into preallocated buffers: minus-twice central differences with
-    replicated borders by slicing (no padded copy), m = sqrt(gx^2 + gy^2),
+    replicated borders by slicing (no padded copy), m = hypot(gx, gy),
     orientation bins from one atan2, per-row histograms by two scatter_adds,
     and one batched contraction with the row windows at the end.
     """
@@ -230,18 +230,16 @@ def _tactile_sift_fast(images: torch.Tensor, bins: int, nr: int, nc: int, overla
             torch.sub(x[:, -2:-1], x[:, -1:], out=gy[:, -1:])
         else:
             gy.zero_()
-        mag = (gx * gx).addcmul_(gy, gy).sqrt_()
+        mag = torch.hypot(gx, gy)
         t = torch.atan2(gy, gx).mul_(s).add_(bins / 2.0)  # in (0, bins]
-        fl = torch.floor(t)
-        f = t.sub_(fl)
-        b0 = fl.long()
-        b1 = b0 + 1
+        b0 = t.long()  # floor, as t >= 0
+        f = torch.frac(t)  # t - floor(t)
         for j in range(nc):
             mw = mag * wx[i : i + c, j, None, :]
             m1 = mw * f
             Rj = R[i : i + c, j]
             Rj.scatter_add_(2, b0, mw.sub_(m1))
-            Rj.scatter_add_(2, b1, m1)
+            Rj[:, :, 1:].scatter_add_(2, b0, m1)  # bin b0 + 1
     # index bins (theta = 2 pi) is bin 0; index bins + 1 only ever gets f = 0
     R = R[..., :bins] + F.pad(R[..., bins : bins + 1], (0, bins - 1))
     hist = torch.einsum("niy,njyb->nijb", wy, R).reshape(N, nr * nc * bins)
@@ -410,6 +408,33 @@ class TactileSIFT(Descriptor):
         if images.shape[0] <= self.chunk:
             return tactile_sift(images, **kw)
         return torch.cat([tactile_sift(images[i : i + self.chunk], **kw) for i in range(0, images.shape[0], self.chunk)])
+
+    def forward(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+        """Descriptors of tactile frames, (N, rows, cols) counts -> (N, D) (see :class:`Descriptor`).
+
+        Same result as ``compute(preprocess(frames, ...))``. Without autograd
+        and dominant rotation, frames are validated, clipped and scaled once at
+        pad resolution and then upsampled and described ``fuse_chunk`` frames
+        at a time, so the (N, H, W) upsampled batch is never materialised
+        (it would not fit in cache, and allocating it costs page faults).
+        """
+        needs_grad = torch.is_grad_enabled() and any(
+            isinstance(v, torch.Tensor) and v.requires_grad for v in (frames, baseline)
+        )
+        if needs_grad or self.rotate_to_dominant:
+            return super().forward(frames, baseline, full_scale)
+        low = preprocess(frames, baseline, full_scale, upsample=1, dtype=self.compute_dtype)
+        n, rows, cols = low.shape
+        H, W = upsampled_shape(rows, cols, self.upsample)
+        if n == 0:
+            return torch.zeros((0, self.output_dim(rows, cols)), dtype=self.dtype)
+        kw = self.params(H, W)
+        k = self.fuse_chunk
+        out = torch.cat([tactile_sift(resample(low[i : i + k], H, W, self.mode), **kw) for i in range(0, n, k)])
+        return out.to(self.dtype)
+
+    #: frames per fused upsample + describe step of :meth:`forward` (cache-sized)
+    fuse_chunk: int = 512
 
     def output_dim(self, rows: int, cols: int) -> int:
         nr, nc = resolve_layout(self.layout, self.n_patches, rows, cols)
