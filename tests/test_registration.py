@@ -481,10 +481,16 @@ def test_fused_kernel_matches_torch_path():
         assert (nearest_indices(q, prepare_target(t), 1.0, fused=fused) == 1).all()
 
 
-def test_fast_rotation_path_matches_svd_path():
-    """The forward-only Newton solve used inside the iterations equals the SVD solution (incl. fallbacks)."""
+@pytest.mark.parametrize("compiled", [False, True])
+def test_fast_rotation_path_matches_svd_path(compiled):
+    """The forward-only Newton solve used inside the iterations (torch, or compiled in C with the
+    cofactor shift for det <= 0 / rank 2) equals the SVD solution (incl. fallbacks)."""
+    from iclap_torch.registration import _fused_nn
     from iclap_torch.registration.alignment import _special_rotation_fast
 
+    if compiled and not _fused_nn.available():
+        assert not _compiler_expected()
+        return
     gen = torch.Generator().manual_seed(27)
     for dtype, atol in ((F64, 1e-12), (torch.float32, 1e-5)):
         m = torch.randn(400, 3, 3, generator=gen, dtype=F64)
@@ -492,11 +498,20 @@ def test_fast_rotation_path_matches_svd_path():
         m[5:10, :, 2] = 0.0  # rank 2
         m[10:15] = m[10:15, :, :1] * torch.ones(1, 1, 3, dtype=F64)  # rank 1
         m[15:20] = torch.diag(torch.tensor([1.0, 1e-3, 1e-6], dtype=F64))  # ill-conditioned, det > 0
+        m[20:30] = torch.randn(10, 3, 2, generator=gen, dtype=F64) @ torch.randn(10, 2, 3, generator=gen, dtype=F64)
+        m[30:35] = -torch.eye(3, dtype=F64)  # det < 0, all singular values equal
         m = m.to(dtype)
-        fast = _special_rotation_fast(m)
+        fast = _special_rotation_fast(m, compiled=compiled)
         slow = orthogonal_polar_factor(m, special=True)
         torch.testing.assert_close(fast, slow, atol=atol, rtol=0)
         torch.testing.assert_close(_det3(fast), torch.ones(400, dtype=dtype), atol=atol * 10, rtol=0)
+
+
+def _compiler_expected() -> bool:
+    import os
+    import shutil
+
+    return bool(shutil.which("cc") or shutil.which("gcc")) and not os.environ.get("ICLAP_TORCH_NO_FUSED")
 
 
 def _det3(r):
@@ -504,7 +519,7 @@ def _det3(r):
 
 
 def test_engine_same_with_torch_search_path(monkeypatch):
-    """The grouped fused kernel and the chunked torch search give the same ICP results."""
+    """The fused per-pair C step and the torch path (chunked addmm search, torch Newton) give the same ICP results."""
     from iclap_torch.registration import _fused_nn
 
     source, target, slen, tlen = clouds(28, 4, batch=5, models=4)

@@ -151,9 +151,14 @@ ALL(double, int64_t, f64, 4, DBL_MAX)
 /* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
    alignment._rotation_newton (which documents them), PL matrices at a time in SIMD lanes, stopped early once a
    step changes every X of the group by less than 1e-10 (the next error is then far below double rounding: the
-   convergence is quadratic). ok[i] = 0 where m is not eligible (det <= sqrt(eps) after scaling to unit
-   Frobenius norm; solved as the identity here) or the result is not orthogonal to 64 eps; eps is the caller's
-   dtype's. */
+   convergence is quadratic). M = 0 gives R = I (as the SVD path's null-space rule). When det M <= sqrt(eps)
+   (M scaled to unit Frobenius norm: det <= 0, or rank 2), M is shifted by cof(M) / ||cof(M)||: with
+   M = U S V^T, cof(M) = det(U V^T) U diag(s2 s3, s1 s3, s1 s2) V^T, so the shift has the singular vectors
+   of M and, for s3 << s2, turns the smallest singular value into about det(U V^T); the polar factor of the
+   shifted matrix is then U diag(1, 1, det(U V^T)) V^T, the SO(3) solution (Kabsch's sign fix; the unique
+   one for rank 2). It is used only when ||cof|| > 4 sqrt(eps) (s2 clearly non-zero: rank 1 goes to the SVD).
+   ok[i] = 0 where the (shifted) matrix is not eligible (det <= sqrt(eps)) or the result is not orthogonal to
+   64 eps; eps is the caller's dtype's. */
 #define PL 8
 #define POLAR3(NAME, T)                                                                         \
 void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {                \
@@ -166,13 +171,36 @@ void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {
                 x[k][l] = l < cnt ? (double)m[(i0 + l) * 9 + k] : (double)(k % 4 == 0);        \
                 s += x[k][l] * x[k][l];                                                         \
             }                                                                                   \
-            s = s > DBL_MIN ? 1.0 / sqrt(s) : 1.0 / DBL_MIN;                                    \
+            int zero = !(s > DBL_MIN);                                                          \
+            s = zero ? 1.0 : 1.0 / sqrt(s);                                                     \
             for (int k = 0; k < 9; ++k) x[k][l] *= s;                                           \
             double det0 = x[0][l] * (x[4][l] * x[8][l] - x[5][l] * x[7][l])                     \
                         - x[1][l] * (x[3][l] * x[8][l] - x[5][l] * x[6][l])                     \
                         + x[2][l] * (x[3][l] * x[7][l] - x[4][l] * x[6][l]);                    \
             good[l] = det0 > sqrt(eps);                                                         \
-            for (int k = 0; k < 9; ++k) x[k][l] = good[l] ? x[k][l] : (double)(k % 4 == 0);     \
+            if (zero) good[l] = 2;  /* M = 0: R = I */                                          \
+            if (!good[l]) {  /* det <= 0 or rank 2: shift along the smallest singular pair */  \
+                double c[9], nc = 0;                                                            \
+                for (int a = 0; a < 3; ++a) {                                                   \
+                    int u = 3 * ((a + 1) % 3), v = 3 * ((a + 2) % 3);                           \
+                    c[3 * a] = x[u + 1][l] * x[v + 2][l] - x[u + 2][l] * x[v + 1][l];           \
+                    c[3 * a + 1] = x[u + 2][l] * x[v][l] - x[u][l] * x[v + 2][l];               \
+                    c[3 * a + 2] = x[u][l] * x[v + 1][l] - x[u + 1][l] * x[v][l];               \
+                }                                                                               \
+                for (int k = 0; k < 9; ++k) nc += c[k] * c[k];                                  \
+                nc = sqrt(nc);                                                                  \
+                double y[9], sy = 0;                                                            \
+                for (int k = 0; k < 9; ++k) { y[k] = x[k][l] + c[k] / (nc + DBL_MIN); sy += y[k] * y[k]; } \
+                if (nc > 4 * sqrt(eps) && sy > 1e-3) {                                          \
+                    sy = 1.0 / sqrt(sy);                                                        \
+                    for (int k = 0; k < 9; ++k) x[k][l] = y[k] * sy;                            \
+                    det0 = x[0][l] * (x[4][l] * x[8][l] - x[5][l] * x[7][l])                    \
+                         - x[1][l] * (x[3][l] * x[8][l] - x[5][l] * x[6][l])                    \
+                         + x[2][l] * (x[3][l] * x[7][l] - x[4][l] * x[6][l]);                   \
+                    good[l] = det0 > sqrt(eps);                                                 \
+                }                                                                               \
+            }                                                                                   \
+            for (int k = 0; k < 9; ++k) x[k][l] = good[l] == 1 ? x[k][l] : (double)(k % 4 == 0); \
         }                                                                                       \
         for (int64_t it = 0; it < steps; ++it) {                                                \
             double change = 0;                                                                  \
