@@ -202,7 +202,7 @@ def test_multirun_tensorboard_events(sweep):
         hp = ssi.hparams
         assert hp["descriptor.name"].string_value == desc
         assert hp["codebook.k"].number_value == k
-        assert hp["icp.label_scale"].number_value == 1.0 and hp["icp.transform"].string_value == "se3"
+        assert hp["icp.label_scale"].string_value == "auto" and hp["icp.transform"].string_value == "se3"
         assert hp["dataset.kind"].string_value == "recorded"
         exp = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
         assert {m.name.tag for m in exp.metric_infos} >= {"hparam/iclap_rate@3", "hparam/bow_rate@3"}

@@ -5,4 +5,7 @@ n_hypotheses: 8         # yaw hypotheses of init=multi
 max_iterations: 50
 tolerance: 1.0e-9
 relative_tolerance: 1.0e-6
-label_scale: 1.0        # iCLAP: the 4th coordinate is label_scale * (word + 1)
+# iCLAP: the 4th coordinate is label_scale * (word + 1), in mm per label step. "auto" picks it
+# from label_scale_grid by an inner leave-one-exploration-out on each fold's TRAINING data only
+# (ICLAPRecognizer(label_scale="auto")); a number fixes it (the paper's integer labels: 1.0).
+label_scale: auto
