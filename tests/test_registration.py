@@ -500,6 +500,7 @@ def test_fast_rotation_path_matches_svd_path(compiled):
         m[15:20] = torch.diag(torch.tensor([1.0, 1e-3, 1e-6], dtype=F64))  # ill-conditioned, det > 0
         m[20:30] = torch.randn(10, 3, 2, generator=gen, dtype=F64) @ torch.randn(10, 2, 3, generator=gen, dtype=F64)
         m[30:35] = -torch.eye(3, dtype=F64)  # det < 0, all singular values equal
+        m[35:60] = torch.randn(25, 3, 1, generator=gen, dtype=F64) @ torch.randn(25, 1, 3, generator=gen, dtype=F64)
         m = m.to(dtype)
         fast = _special_rotation_fast(m, compiled=compiled)
         slow = orthogonal_polar_factor(m, special=True)

@@ -156,7 +156,9 @@ ALL(double, int64_t, f64, 4, DBL_MAX)
    M = U S V^T, cof(M) = det(U V^T) U diag(s2 s3, s1 s3, s1 s2) V^T, so the shift has the singular vectors
    of M and, for s3 << s2, turns the smallest singular value into about det(U V^T); the polar factor of the
    shifted matrix is then U diag(1, 1, det(U V^T)) V^T, the SO(3) solution (Kabsch's sign fix; the unique
-   one for rank 2). It is used only when ||cof|| > 4 sqrt(eps) (s2 clearly non-zero: rank 1 goes to the SVD).
+   one for rank 2). It is used only when ||cof|| > 4 sqrt(eps) (s2 clearly non-zero). For rank 1
+   (||cof|| <= sqrt(eps) / 2, M ~ u v^T) the solution closest to the identity, as the SVD path's null-space
+   rule picks, is the smallest rotation taking v to u (Rodrigues; u . v > -1/2, else the SVD).
    ok[i] = 0 where the (shifted) matrix is not eligible (det <= sqrt(eps)) or the result is not orthogonal to
    64 eps; eps is the caller's dtype's. */
 #define PL 8
@@ -198,9 +200,33 @@ void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {
                          - x[1][l] * (x[3][l] * x[8][l] - x[5][l] * x[6][l])                    \
                          + x[2][l] * (x[3][l] * x[7][l] - x[4][l] * x[6][l]);                   \
                     good[l] = det0 > sqrt(eps);                                                 \
+                } else if (!zero && nc <= 0.5 * sqrt(eps)) {  /* rank 1: M ~ u v^T */           \
+                    int i = 0; double best = -1, v[3], u[3] = {0, 0, 0}, nu = 0;                \
+                    for (int a = 0; a < 3; ++a) {                                               \
+                        double n2 = x[3 * a][l] * x[3 * a][l] + x[3 * a + 1][l] * x[3 * a + 1][l] \
+                                  + x[3 * a + 2][l] * x[3 * a + 2][l];                          \
+                        if (n2 > best) { best = n2; i = a; }                                    \
+                    }                                                                           \
+                    for (int b = 0; b < 3; ++b) v[b] = x[3 * i + b][l] / sqrt(best);            \
+                    for (int a = 0; a < 3; ++a) {                                               \
+                        for (int b = 0; b < 3; ++b) u[a] += x[3 * a + b][l] * v[b];             \
+                        nu += u[a] * u[a];                                                      \
+                    }                                                                           \
+                    for (int a = 0; a < 3; ++a) u[a] /= sqrt(nu);                               \
+                    double cs = u[0] * v[0] + u[1] * v[1] + u[2] * v[2];                        \
+                    double kx = v[1] * u[2] - v[2] * u[1], ky = v[2] * u[0] - v[0] * u[2],      \
+                           kz = v[0] * u[1] - v[1] * u[0];                                      \
+                    if (cs > -0.5) {  /* the smallest rotation taking v to u (Rodrigues) */     \
+                        double f = 1.0 / (1.0 + cs), k3[3] = {kx, ky, kz};                      \
+                        double sk[9] = {0, -kz, ky, kz, 0, -kx, -ky, kx, 0};                    \
+                        for (int a = 0; a < 3; ++a)                                             \
+                            for (int b = 0; b < 3; ++b)                                         \
+                                x[3 * a + b][l] = cs * (a == b) + sk[3 * a + b] + f * k3[a] * k3[b]; \
+                        good[l] = 3;                                                            \
+                    }                                                                           \
                 }                                                                               \
             }                                                                                   \
-            for (int k = 0; k < 9; ++k) x[k][l] = good[l] == 1 ? x[k][l] : (double)(k % 4 == 0); \
+            if (good[l] == 0 || good[l] == 2) for (int k = 0; k < 9; ++k) x[k][l] = (double)(k % 4 == 0); \
         }                                                                                       \
         for (int64_t it = 0; it < steps; ++it) {                                                \
             double change = 0;                                                                  \
