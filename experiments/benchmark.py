@@ -98,13 +98,39 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def _proc_status_mb(field: str) -> float | None:
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def _reset_peak_rss() -> bool:
+    """Reset the kernel's peak-RSS counter (VmHWM) of this process (Linux); False where unsupported."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
 def time_batched(sets, models, dim, transform, budget_mb):
+    """Time one batched_icp call; also the peak RSS it adds above the padded inputs (MB, None if unknown)."""
     src, slen = pad(sets, dim)
     tgt, tlen = pad(models, dim)
+    reset = _reset_peak_rss()
+    before = _proc_status_mb("VmRSS")
     t0 = time.perf_counter()
     res = batched_icp(src, tgt, slen, tlen, transform=transform, memory_budget_mb=budget_mb)
     elapsed = time.perf_counter() - t0
-    return elapsed, res
+    peak = _proc_status_mb("VmHWM")
+    extra = peak - before if reset and peak is not None and before is not None else None
+    return elapsed, res, extra
 
 
 def time_reference(sets, models, dim, transform, pairs):
@@ -163,7 +189,7 @@ def nn_search_rate(rows: int, points: int, dim: int, budget_mb: float = 512.0, r
 
 def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use_open3d):
     n_pairs = len(sets) * len(models)
-    t_batch, res = time_batched(sets, models, dim, transform, budget_mb)
+    t_batch, res, extra_mb = time_batched(sets, models, dim, transform, budget_mb)
     pairs = [(int(rng.integers(len(sets))), int(rng.integers(len(models)))) for _ in range(sample)]
     t_ref, ref = time_reference(sets, models, dim, transform, pairs)
     err_b = np.array([res.error[b, m].item() for b, m in pairs])
@@ -174,6 +200,8 @@ def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use
         "workload": name,
         "pairs": n_pairs,
         "batched_s": t_batch,
+        "batched_us_per_pair": t_batch / n_pairs * 1e6,
+        "batched_peak_mb_above_inputs": extra_mb,
         "reference_s_extrapolated": t_ref / sample * n_pairs,
         "reference_sampled_pairs": sample,
         "speedup_vs_reference": t_ref / sample * n_pairs / t_batch,
@@ -239,6 +267,8 @@ def main(argv=None) -> int:
         "nn_search": nn,
         "workloads": rows,
         "peak_rss_mb": peak_rss_mb(),
+        "memory_budget_mb": args.budget_mb,
+        "load_average": [round(x, 2) for x in os.getloadavg()] if hasattr(os, "getloadavg") else None,
         "note": "reference and Open3D timed on a random sample of pairs, one at a time, and extrapolated",
     }
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
@@ -254,15 +284,17 @@ def print_table(summary) -> None:
     for dim, v in summary["nn_search"].items():
         print(f"NN search D={dim} (200k x 340): {v['distances_per_s'] / 1e9:.2f} G dist/s, {v['gflops']:.1f} GFLOP/s "
               f"= {100 * v['fraction_of_matmul']:.0f}% of matmul")
-    head = f"{'workload':24s} {'pairs':>8s} {'batched s':>10s} {'ref s*':>10s} {'x ref':>7s} {'o3d s*':>9s} {'x o3d':>7s} {'iters':>6s} {'same it':>7s} {'RSS MB':>7s}"
+    head = f"{'workload':24s} {'pairs':>8s} {'batched s':>10s} {'ref s*':>10s} {'x ref':>7s} {'o3d s*':>9s} {'x o3d':>7s} {'iters':>6s} {'same it':>7s} {'us/pair':>7s} {'+MB':>5s} {'RSS MB':>7s}"
     print(head)
     for r in summary["workloads"]:
         o3d_s = f"{r['open3d_s_extrapolated']:9.1f}" if "open3d_s_extrapolated" in r else f"{'-':>9s}"
         o3d_x = f"{r['speedup_vs_open3d']:7.1f}" if "speedup_vs_open3d" in r else f"{'-':>7s}"
+        extra = "-" if r["batched_peak_mb_above_inputs"] is None else f"{r['batched_peak_mb_above_inputs']:.0f}"
         print(f"{r['workload']:24s} {r['pairs']:8d} {r['batched_s']:10.2f} {r['reference_s_extrapolated']:10.1f} "
               f"{r['speedup_vs_reference']:7.1f} {o3d_s} {o3d_x} {r['mean_iterations']:6.1f} "
-              f"{r['sample_same_iterations']:7.2f} {r['peak_rss_mb']:7.0f}")
-    print("* extrapolated from a random sample of pairs run one at a time")
+              f"{r['sample_same_iterations']:7.2f} {r['batched_us_per_pair']:7.1f} {extra:>5s} {r['peak_rss_mb']:7.0f}")
+    print("* extrapolated from a random sample of pairs run one at a time; +MB: peak RSS added by batched_icp "
+          f"above its padded inputs (budget {summary['memory_budget_mb']:.0f} MB); load average {summary['load_average']}")
 
 
 if __name__ == "__main__":
