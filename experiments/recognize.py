@@ -24,6 +24,8 @@ import hashlib
 import json
 import logging
 import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch: idle OpenMP threads sleep (see iclap_torch/__init__.py)
 import shutil
 import tempfile
 import time
