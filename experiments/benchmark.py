@@ -45,7 +45,7 @@ PAPER_POINTS = 340
 PAPER_TEST_SETS = 20_000
 SCALE_MODELS = (20, 100, 300, 1000)
 SCALE_TEST_SETS = 200
-SAMPLE_PAIRS = 300
+SAMPLE_PAIRS = 2000
 
 
 # ----------------------------------------------------------------------------- synthetic workloads
