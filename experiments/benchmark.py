@@ -33,11 +33,13 @@ import resource
 import sys
 import time
 
-import numpy as np
-import torch
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before torch: idle OpenMP threads must not spin on a shared machine
 
-from iclap_torch.registration import batched_icp, reference_icp
-from iclap_torch.registration.knn import nearest_indices, prepare_target
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+
+from iclap_torch.registration import batched_icp, reference_icp  # noqa: E402
+from iclap_torch.registration.knn import nearest_indices, prepare_target  # noqa: E402
 
 N_LABELS = 50
 PAPER_MODELS = 20
