@@ -1,14 +1,22 @@
-"""Optional fused nearest-neighbour kernel (C, loaded with ctypes).
+"""Optional compiled kernels of the registration engine (C, loaded with ctypes).
 
-The torch path materialises a (rows, P) block of expanded distances with
-``addmm`` and reads it back with ``argmin``; for D = 3 or 4 that is memory
-bound. This kernel computes the same expansion ``(x . a) + ||q||^2`` (``a`` =
--2 q, the same operand order as ``addmm``'s result plus its input) and keeps a
-running minimum, so nothing is materialised. It is compiled on first use with
-the system C compiler into ``~/.cache/iclap_torch`` and called without the GIL
-on a few threads; if no compiler is available (or ``ICLAP_TORCH_NO_FUSED=1``)
-:func:`available` is False and the torch path is used. Ties go to the lowest
-index, as with ``argmin``.
+* ``nn_*``: nearest target point of every query row. The torch path
+  materialises a (rows, P) block of expanded distances with ``addmm`` and
+  reads it back with ``argmin`` (memory bound for D = 3, 4); this computes the
+  same expansion ``||q||^2 + x . a`` (``a`` = -2 q) with a running minimum in
+  SIMD lanes, so nothing is materialised. Ties go to the lowest index, as with
+  ``argmin``.
+* ``icp_*`` (:func:`icp_step`): one ICP step of many pairs: move the source
+  points, match them with the same search, and return only the per-pair
+  error, centroids and cross-covariance (the moments the alignment needs).
+* ``polar3_*`` (:func:`polar3`): the SO(3) polar factor of 3x3 matrices by the
+  scaled Newton iteration, with closed forms for the rank-deficient cases.
+
+The source is compiled on first use with the system C compiler into
+``~/.cache/iclap_torch`` (``ICLAP_TORCH_CACHE``) and called without the GIL,
+split over a thread pool when torch uses several threads. If no compiler is
+available (or ``ICLAP_TORCH_NO_FUSED=1``) :func:`available` is False and the
+torch path is used.
 """
 
 from __future__ import annotations

@@ -14,8 +14,12 @@ The iteration (identical in :func:`iclap_torch.registration.reference_icp`):
 
 Each pair stops on its own: finished pairs are frozen and only active pairs
 are transformed, searched and aligned. Pairs are processed target-major in
-blocks sized from ``memory_budget_mb``, and the nearest-neighbour search runs
-one chunked matrix product per target cloud over all active query rows.
+blocks sized from ``memory_budget_mb``. On the CPU (D <= 4, with a C
+compiler) each step of all active pairs is one call of the compiled
+:func:`._fused_nn.icp_step`, which returns per-pair moments the alignment is
+solved from (:func:`_icp_fused`); otherwise the torch path keeps (pairs, N, D)
+state and runs one chunked matrix product per target cloud over all active
+query rows.
 """
 
 from __future__ import annotations
