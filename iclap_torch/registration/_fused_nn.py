@@ -42,17 +42,18 @@ _SOURCE = r"""
 #define RB 4   /* query rows per pass: every target value loaded is used RB times */
 #define W 16   /* lanes of the running minimum (one or two SIMD registers) */
 
-/* Nearest target of RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p) and
-   sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
+/* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
+   and sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
    indices j = l (mod W) in increasing order and keeps its first strict minimum; the final reduction over the
-   lanes takes the lowest index among equal minima. Only the first r rows are written to out. */
-#define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
-static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
-    T bv[RB][W]; IT bj[RB][W];                                                                  \
-    for (int k = 0; k < RB; ++k) for (int l = 0; l < W; ++l) { bv[k][l] = BIG; bj[k][l] = 0; } \
+   lanes takes the lowest index among equal minima. NN_ROWS defines one function per R = 1..RB (so a short
+   last group does no wasted work) and NAME(xi, r, ...) dispatching on r. */
+#define NN_ROWS_R(NAME, T, IT, D, BIG, R)                                                       \
+static inline void NAME(T xi[RB][D], const T* a, const T* sq, int64_t p, int64_t* out) {        \
+    T bv[R][W]; IT bj[R][W];                                                                    \
+    for (int k = 0; k < R; ++k) for (int l = 0; l < W; ++l) { bv[k][l] = BIG; bj[k][l] = 0; }  \
     int64_t full = p - p % W;                                                                   \
     for (int64_t j0 = 0; j0 < full; j0 += W)                                                    \
-        for (int k = 0; k < RB; ++k)                                                            \
+        for (int k = 0; k < R; ++k)                                                             \
             for (int l = 0; l < W; ++l) {                                                       \
                 T v = sq[j0 + l];                                                               \
                 for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j0 + l];                  \
@@ -61,16 +62,29 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
                 bj[k][l] = c ? (IT)(j0 + l) : bj[k][l];                                         \
             }                                                                                   \
     for (int64_t j = full; j < p; ++j)                                                          \
-        for (int k = 0; k < RB; ++k) {                                                          \
+        for (int k = 0; k < R; ++k) {                                                           \
             T v = sq[j];                                                                        \
             for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
             if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
         }                                                                                       \
-    for (int k = 0; k < r; ++k) {                                                               \
+    for (int k = 0; k < R; ++k) {                                                               \
         T m = bv[k][0]; IT i = bj[k][0];                                                        \
         for (int l = 1; l < W; ++l)                                                             \
             if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
         out[k] = (int64_t)i;                                                                    \
+    }                                                                                           \
+}
+#define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
+NN_ROWS_R(NAME##_r1, T, IT, D, BIG, 1)                                                          \
+NN_ROWS_R(NAME##_r2, T, IT, D, BIG, 2)                                                          \
+NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3)                                                          \
+NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)                                                          \
+static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
+    switch (r) {                                                                                \
+        case 1: NAME##_r1(xi, a, sq, p, out); break;                                            \
+        case 2: NAME##_r2(xi, a, sq, p, out); break;                                            \
+        case 3: NAME##_r3(xi, a, sq, p, out); break;                                            \
+        default: NAME##_r4(xi, a, sq, p, out); break;                                           \
     }                                                                                           \
 }
 
