@@ -13,11 +13,6 @@ defaults:
 
 publish_dir: ${hydra:runtime.cwd}/results/paper
 
-# Lighter than the protocol's default of 10 repeats so that the whole study runs in
-# minutes on 2 CPU cores (see docs/experiments.md for timings); eval.repeats=10 for the full one.
-eval:
-  repeats: 3
-
 figures:
   rates: null
   fig6:

@@ -7,10 +7,6 @@ defaults:
   - /descriptor@descriptors.raw: raw
   - override /methods: paper
 
-# Lighter than the protocol's default of 10 repeats so that the whole study runs in
-# minutes on 2 CPU cores (see docs/experiments.md for timings); eval.repeats=10 for the full one.
-eval:
-  repeats: 3
 
 figures:
   rates: null
