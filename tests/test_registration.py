@@ -211,6 +211,32 @@ def test_alignment_matches_reference_alignment():
             np.testing.assert_allclose(t.numpy(), t_ref, atol=1e-9)
 
 
+@pytest.mark.parametrize("compiled", [False, True])
+def test_alignment_from_moments_matches_reference_alignment(compiled, monkeypatch):
+    """The moment form used by the fused engine gives the reference solution (incl. 1-3 point sets)."""
+    from iclap_torch.registration import _fused_nn
+    from iclap_torch.registration.alignment import procrustes_from_moments
+
+    if compiled and not _fused_nn.available():
+        assert not _compiler_expected()
+        return
+    if not compiled:
+        monkeypatch.setattr(_fused_nn, "supports", lambda queries: False)
+    gen = torch.Generator().manual_seed(29)
+    for dim in (3, 4):
+        for transform in TRANSFORMS:
+            for n in (1, 2, 3, 4, 10):
+                p = torch.randn(30, n, dim, generator=gen, dtype=F64)
+                q = p @ random_rotation(gen, dim).T + torch.randn(30, n, dim, generator=gen, dtype=F64) * 0.3
+                p_bar, q_bar = p.mean(1), q.mean(1)
+                cov = (q - q_bar.unsqueeze(1)).mT @ (p - p_bar.unsqueeze(1))
+                r, t = procrustes_from_moments(p_bar, q_bar, cov, transform)
+                for i in range(30):
+                    r_ref, t_ref = reference_alignment(p[i].numpy(), q[i].numpy(), transform)
+                    np.testing.assert_allclose(r[i].numpy(), r_ref, atol=1e-9)
+                    np.testing.assert_allclose(t[i].numpy(), t_ref, atol=1e-9)
+
+
 # ----------------------------------------------------------------------------- batch independence, padding, memory
 
 
