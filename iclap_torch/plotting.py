@@ -17,6 +17,7 @@ from typing import Sequence
 import numpy as np
 
 from .data.dataset import Exploration, SensorSpec, TactileDataset, WTS_0614_34A
+from .data.geometry import quaternion_to_matrix
 
 __all__ = ["plot_exploration", "plot_tactile_samples", "FIG5_OBJECTS"]
 
@@ -31,19 +32,6 @@ def _mpl():
     import matplotlib.pyplot as plt
 
     return matplotlib, plt
-
-
-def _quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], 1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], 1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1),
-        ],
-        axis=1,
-    )
 
 
 def _find_object(dataset: TactileDataset, obj) -> int:
@@ -128,7 +116,7 @@ def plot_exploration(
     else:
         F = F / float(sensor.full_scale)
     if exp.orientations is not None:
-        R = _quat_to_matrix(exp.orientations[idx])
+        R = quaternion_to_matrix(exp.orientations[idx])
     else:
         R = np.repeat(np.eye(3)[None], len(idx), axis=0)
     cm = matplotlib.colormaps[cmap]

@@ -7,7 +7,6 @@ fit(list[Exploration]) -> self, decision_function(list[Exploration]) ->
 
 from __future__ import annotations
 
-import json
 import math
 
 import numpy as np

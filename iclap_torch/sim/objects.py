@@ -39,10 +39,8 @@ from .sdf import (
     Transformed,
     Union,
     box_sdf2d,
-    circle_sdf2d,
     polygon_sdf2d,
     polyline_sdf2d,
-    rotation_from_axis_angle,
     rotation_z,
 )
 

@@ -22,6 +22,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter
 
 from ..data.dataset import SensorSpec, WTS_0614_34A
+from ..data.geometry import quaternion_to_matrix  # noqa: F401  (re-exported)
 from .sdf import SDF
 
 __all__ = ["SensorModel", "PressResult", "press_pad", "pad_frames_from_normals", "matrix_to_quaternion", "quaternion_to_matrix"]
@@ -175,7 +176,6 @@ def press_pad(
     gy = tc[:, :, 1][:, :, None, None] + off[None, None, :, None] * dy  # (rows, cols, s, 1)
     gx, gy = np.broadcast_arrays(gx, gy)
     local = np.stack([gx, gy], axis=-1).reshape(-1, 2)  # (rows*cols*s*s, 2)
-    K = len(local)
     rel = local[None, :, 0:1] * R[:, None, :, 0] + local[None, :, 1:2] * R[:, None, :, 1]  # (N, K, 3)
     z = R[:, :, 2]
     c = p + d[:, None] * z  # pad surface starts d into the object at the contact point
@@ -262,17 +262,3 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
     q[q[:, 0] < 0] *= -1
     return q
 
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Unit quaternions (N, 4) (w, x, y, z) -> rotation matrices (N, 3, 3)."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack(
-        [
-            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], 1),
-            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], 1),
-            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], 1),
-        ],
-        axis=1,
-    )

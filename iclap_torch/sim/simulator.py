@@ -38,7 +38,7 @@ import numpy as np
 
 from ..data.dataset import Exploration, ObjectInfo, SensorSpec, TactileDataset, WTS_0614_34A
 from .objects import PAPER20_NAMES, SimObject, make_object, paper20_objects
-from .sdf import SDF, Transformed, rotation_from_axis_angle, rotation_z, sdf_normals
+from .sdf import SDF, Transformed, rotation_z, sdf_normals
 from .sensor_model import SensorModel, matrix_to_quaternion, press_pad
 
 __all__ = [
