@@ -259,3 +259,33 @@ def test_bad_input(world):
         from iclap_torch.features import get_descriptor
 
         ICLAPRecognizer(descriptor=get_descriptor("hu"), descriptor_params={"log_scale": True}, k=3).fit(train)
+
+
+@pytest.mark.parametrize("cls", [ICPRecognizer, BoWRecognizer])
+def test_auto_temperature_is_calibrated_on_training_data(cls, world, tmp_path):
+    train, test = world
+    extra = {} if cls is ICPRecognizer else dict(descriptor="hu", descriptor_params=HU, k=3, n_init=2)
+    rec = cls(temperature="auto", **extra).fit(train)
+    grid = np.asarray(list(rec.temperature_nll_))
+    assert grid.min() <= rec.temperature_ <= grid.max()
+    assert rec.temperature_nll_[rec.temperature_] == min(rec.temperature_nll_.values())
+    # held-out sets of several sizes: the calibrated temperature is close to the best one in hindsight
+    sets = [t.subset(np.arange(m)) for t in test for m in (1, 3, 12)]
+    truth = np.searchsorted(rec.classes_, [1, 1, 1, 2, 2, 2, 3, 3, 3])
+
+    def nll(temperature):
+        p = rec.set_params(temperature=temperature).fit(train).predict_proba(sets)
+        return -np.mean(np.log(np.clip(p[np.arange(len(sets)), truth], 1e-300, None)))
+
+    auto = -np.mean(np.log(np.clip(cls(temperature="auto", **extra).fit(train).predict_proba(sets)[np.arange(len(sets)), truth], 1e-300, None)))
+    hindsight = {t: nll(t) for t in (1e-3, 1e-2, 0.1, 1.0, 10.0)}
+    assert auto <= min(hindsight.values()) + 0.05, (auto, hindsight)
+    assert auto < hindsight[10.0] - 0.1
+    rec = cls(temperature="auto", **extra).fit(train)
+    back = load_recognizer(rec.save(tmp_path / "m"))
+    assert back.temperature_ == rec.temperature_
+    np.testing.assert_allclose(back.predict_proba(sets), rec.predict_proba(sets), rtol=1e-6)
+    with pytest.raises(ValueError, match="two different indices"):
+        cls(temperature="auto", **extra).fit([e for e in train if e.index == 0])
+    with pytest.raises(ValueError, match="temperature"):
+        cls(temperature=0.0, **extra).fit(train)

@@ -17,7 +17,7 @@ from typing import Sequence
 
 import numpy as np
 import torch
-from sklearn.base import BaseEstimator, ClassifierMixin
+from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.exceptions import NotFittedError
 
 from ..data import Exploration
@@ -74,8 +74,12 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
     higher is better, plus ``_state()``/``_set_state()`` for persistence.
     """
 
-    #: temperature of ``predict_proba`` (softmax of decision values / temperature)
     _fitted_attr = "classes_"
+    #: touch counts and draws per held-out exploration of ``temperature="auto"``
+    _calibration_touches = (1, 3, 5, 10, 20)
+    _calibration_draws = 2
+    #: candidate temperatures of ``temperature="auto"`` (decision-value units)
+    _calibration_grid = tuple(np.logspace(-3, 1, 61))
 
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
@@ -98,13 +102,66 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         return self.classes_[np.argmax(scores, axis=1)]
 
     def predict_proba(self, test_sets: Sequence[Exploration]) -> np.ndarray:
-        """Class probabilities, (B, n_classes): softmax(decision_function / temperature).
+        """Class probabilities, (B, n_classes): softmax(decision_function / temperature_).
 
-        ``temperature`` is the estimator parameter of the same name (in units of
-        the decision values; see each recognizer's documentation).
+        ``temperature_`` is the ``temperature`` parameter (decision-value
+        units; see each recognizer), or with ``temperature="auto"`` the value
+        fitted on the training data (see :meth:`_fit_temperature`).
         """
         scores = torch.as_tensor(self.decision_function(test_sets), dtype=torch.float64)
-        return torch.softmax(scores / float(self.temperature), dim=1).numpy()
+        return torch.softmax(scores / float(self.temperature_), dim=1).numpy()
+
+    def _fit_temperature(self, exps: list[Exploration]) -> float:
+        """The ``temperature_`` of ``predict_proba``: the parameter, or calibrated.
+
+        With ``temperature="auto"``: an inner leave-one-exploration-out on the
+        training explorations only (a clone fitted without exploration index i,
+        test sets of 1, 3, 5, 10, 20 readings of the explorations with index i,
+        2 draws each); the temperature of the grid 1e-3..10 with the lowest
+        mean negative log-likelihood of the true objects wins. It makes the
+        probabilities of few-touch test sets honest (a threshold on them is
+        what live recognition stops on).
+        """
+        if not isinstance(self.temperature, str):
+            value = float(self.temperature)
+            if not value > 0:
+                raise ValueError(f"temperature: must be > 0 or 'auto', got {self.temperature!r}")
+            return value
+        if self.temperature != "auto":
+            raise ValueError(f"temperature: expected a positive number or 'auto', got {self.temperature!r}")
+        indices = sorted({e.index for e in exps})
+        if len(indices) < 2:
+            raise ValueError("temperature: 'auto' needs training explorations with at least two different indices")
+        fixed = {"temperature": 1.0}
+        if hasattr(self, "label_scale_"):
+            fixed["label_scale"] = self.label_scale_  # already chosen on the same data
+        grid = np.asarray(self._calibration_grid, dtype=np.float64)
+        nll, count = np.zeros(len(grid)), 0
+        rng = np.random.default_rng(int(getattr(self, "seed", 0)))
+        for held in indices:
+            train = [e for e in exps if e.index != held]
+            known = {e.object_id for e in train}
+            sets = [
+                e.subset(rng.choice(len(e), m, replace=False))
+                for e in exps
+                if e.index == held and e.object_id in known
+                for m in self._calibration_touches
+                if len(e) >= m
+                for _ in range(self._calibration_draws)
+            ]
+            if not sets:
+                continue
+            inner = clone(self).set_params(**fixed).fit(train)
+            scores = torch.as_tensor(inner.decision_function(sets), dtype=torch.float64)
+            truth = torch.as_tensor(np.searchsorted(inner.classes_, [e.object_id for e in sets]))
+            for g, t in enumerate(grid):
+                logp = torch.log_softmax(scores / t, dim=1)
+                nll[g] -= float(logp[torch.arange(len(sets)), truth].sum())
+            count += len(sets)
+        if count == 0:
+            raise ValueError("temperature: 'auto' found no inner test sets")
+        self.temperature_nll_ = dict(zip(grid.tolist(), (nll / count).tolist()))
+        return float(grid[int(np.argmin(nll))])
 
     def score(self, test_sets, y=None, sample_weight=None) -> float:
         """Recognition rate on ``test_sets`` (their own object ids unless ``y`` is given)."""
@@ -148,6 +205,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
             "params": self._json_params(),
             "classes": [int(c) for c in self.classes_],
             "class_names": list(getattr(self, "class_names_", [])),
+            "temperature": float(self.temperature_),
         }
         arrays = {k: np.asarray(v) for k, v in self._state().items()}
         if "__meta__" in arrays:
@@ -188,5 +246,6 @@ def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
     rec.classes_ = np.asarray(meta["classes"], dtype=np.int64)
     if meta.get("class_names"):
         rec.class_names_ = list(meta["class_names"])
+    rec.temperature_ = float(meta["temperature"])
     rec._set_state(arrays, meta)
     return rec

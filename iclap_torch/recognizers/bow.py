@@ -57,7 +57,9 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
             as for :class:`~iclap_torch.recognizers.ICLAPRecognizer`.
         distance: ``"l2"`` (default), ``"chi2"`` or ``"intersection"`` between
             normalised histograms.
-        temperature: softmax temperature of ``predict_proba`` (distance units).
+        temperature: softmax temperature of ``predict_proba`` (distance units),
+            or ``"auto"`` (calibrated on the training data, see
+            :class:`~iclap_torch.recognizers.ICPRecognizer`).
     """
 
     def __init__(
@@ -66,7 +68,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         descriptor_params: dict | None = None,
         k: int = 50,
         distance: str = "l2",
-        temperature: float = 0.05,
+        temperature: float | str = 0.05,
         n_init: int = 4,
         standardize: bool = True,
         seed: int = 0,
@@ -87,14 +89,13 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         exps = check_explorations(explorations, "explorations")
         if self.distance not in _DISTANCES:
             raise ValueError(f"distance: expected one of {_DISTANCES}, got {self.distance!r}")
-        if not float(self.temperature) > 0:
-            raise ValueError(f"temperature: must be > 0, got {self.temperature}")
         words = self._fit_words(exps)
         ids = np.array([e.object_id for e in exps])
         self.classes_ = np.unique(ids)
         cls_index = np.searchsorted(self.classes_, ids)
         groups = torch.as_tensor(np.repeat(cls_index, [len(e) for e in exps]), dtype=torch.int64)
         self.histograms_ = word_histograms(words, groups, len(self.classes_), int(self.k))
+        self.temperature_ = self._fit_temperature(exps)
         return self
 
     def test_histograms(self, test_sets) -> torch.Tensor:

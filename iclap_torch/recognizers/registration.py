@@ -42,8 +42,6 @@ class _RegistrationRecognizer(RecognizerBase):
             raise ValueError(f"init: expected one of {_INITS}, got {self.init!r}")
         if self.init == "multi" and int(self.n_hypotheses) < 1:
             raise ValueError(f"n_hypotheses: expected >= 1, got {self.n_hypotheses}")
-        if not float(self.temperature) > 0:
-            raise ValueError(f"temperature: must be > 0, got {self.temperature}")
 
     def fit(self, explorations, y=None):
         """Build one reference cloud per object from its training explorations.
@@ -56,6 +54,7 @@ class _RegistrationRecognizer(RecognizerBase):
         self._check_params()
         points = self._points(exps, fitting=True)
         self.classes_, self.reference_clouds_, self.reference_lengths_ = self._references(exps, points)
+        self.temperature_ = self._fit_temperature(exps)
         return self
 
     def _references(self, exps, points):
@@ -120,11 +119,12 @@ class _RegistrationRecognizer(RecognizerBase):
         return -self.errors(test_sets)
 
     def predict_proba(self, test_sets) -> np.ndarray:
-        """Softmin of the normalised errors with ``temperature``, (B, n_classes).
+        """Softmin of the normalised errors with ``temperature_``, (B, n_classes).
 
-        The errors of one test set have unit Euclidean norm, so ``temperature``
+        The errors of one test set have unit Euclidean norm, so the temperature
         is in those units: 0.05 means a model whose normalised error is 0.05
-        larger is e times less likely.
+        larger is e times less likely. ``temperature="auto"`` fits it on the
+        training data (inner leave-one-exploration-out, lowest NLL).
         """
         return super().predict_proba(test_sets)
 
@@ -153,7 +153,10 @@ class ICPRecognizer(_RegistrationRecognizer):
         n_hypotheses: number of yaw hypotheses for ``init="multi"``.
         max_iterations, tolerance, relative_tolerance: ICP stopping rules
             (see :func:`~iclap_torch.registration.batched_icp`).
-        temperature: softmin temperature of ``predict_proba`` (normalised error units).
+        temperature: softmin temperature of ``predict_proba`` (normalised error
+            units), or ``"auto"``: calibrated on the training data (lowest
+            negative log-likelihood in an inner leave-one-exploration-out);
+            the value used is ``temperature_``.
         device, dtype: where and in which precision the registration runs.
     """
 
@@ -165,7 +168,7 @@ class ICPRecognizer(_RegistrationRecognizer):
         max_iterations: int = 50,
         tolerance: float = 1e-9,
         relative_tolerance: float = 1e-6,
-        temperature: float = 0.05,
+        temperature: float | str = 0.05,
         device: str = "cpu",
         dtype: str = "float32",
     ):
@@ -232,7 +235,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         max_iterations: int = 50,
         tolerance: float = 1e-9,
         relative_tolerance: float = 1e-6,
-        temperature: float = 0.05,
+        temperature: float | str = 0.05,
         n_init: int = 4,
         standardize: bool = True,
         seed: int = 0,
