@@ -30,7 +30,7 @@ train:                  # iclap_torch.training.TrainConfig
   input_gain: 4.0
   label_mode: expectation   # expectation (4-D clouds) | embedding ((3 + word_dim)-D clouds)
   word_dim: 2
-  label_scale: ${evaluate.label_scale}
+  label_scale: 1.0        # mm per label unit during training (evaluate.label_scale may be auto)
   temperature_start: 10.0
   temperature_end: 0.5
   tau: 0.02
@@ -61,7 +61,10 @@ evaluate:
   compare: [zernike, tactile_sift]   # hand-made descriptors evaluated alongside (conf/descriptor/<name>.yaml)
   icp: true                          # the kinesthetic-only ICP baseline (Table I's comparison)
   k: 50
-  label_scale: 1.0
+  label_scale: auto                  # mm per label unit, or auto (per fold, inner leave-one-exploration-out)
+  label_sources: [kmeans, trained]   # iCLAP variants: kmeans (refit, as hand-made) | trained | trained_soft | embedding
+  word_temperature: null             # soft sources: null = the checkpoint's last training temperature
+  bow: true                          # also evaluate bow/<name>
   transform: se3
   init: identity
   n_init: 4

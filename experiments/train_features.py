@@ -48,13 +48,18 @@ def descriptor_params(name: str) -> dict:
     return dict(OmegaConf.to_container(OmegaConf.load(path), resolve=True).get("params") or {})
 
 
+def label_scale(value):
+    """``evaluate.label_scale``: a positive number (mm per label unit) or ``"auto"``."""
+    return value if isinstance(value, str) else float(value)
+
+
 def comparison_recognizers(ev) -> dict:
     """iCLAP and BoW with each hand-made descriptor of ``evaluate.compare`` (+ ICP)."""
     out = {}
     for name in ev.compare or []:
         params = descriptor_params(str(name))
         out[f"iclap/{name}"] = ICLAPRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
-                                               label_scale=float(ev.label_scale), transform=str(ev.transform),
+                                               label_scale=label_scale(ev.label_scale), transform=str(ev.transform),
                                                init=str(ev.init), n_init=int(ev.n_init))
         out[f"bow/{name}"] = BoWRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
                                            distance=str(ev.bow_distance), n_init=int(ev.n_init))
@@ -94,10 +99,14 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
     log.info("training: %.1f s", t_train)
     summary = {"checkpoints": ckpts, "train_s": t_train}
     if ev.enabled:
-        recs = learned_recognizers(ckpts, k=int(ev.k), label_scale=float(ev.label_scale), transform=str(ev.transform),
-                                   init=str(ev.init), n_init=int(ev.n_init), bow_distance=str(ev.bow_distance))
+        recs = learned_recognizers(ckpts, k=int(ev.k), label_scale=label_scale(ev.label_scale), transform=str(ev.transform),
+                                   init=str(ev.init), n_init=int(ev.n_init), bow_distance=str(ev.bow_distance),
+                                   label_sources=list(ev.get("label_sources", ["kmeans"])),
+                                   word_temperature=ev.get("word_temperature"))
         name = str(ev.get("name", "learned"))
         recs = {k.replace("/learned", f"/{name}"): v for k, v in recs.items()}
+        if ev.get("bow", True) is False:
+            recs = {k: v for k, v in recs.items() if not k.startswith("bow/")}
         recs.update(comparison_recognizers(ev))
         t0 = time.perf_counter()
         result = leave_one_out(dataset, recs, touches=list(ev.touches), repeats=int(ev.repeats), seed=int(ev.seed),

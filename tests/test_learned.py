@@ -302,6 +302,68 @@ def test_learned_descriptor_in_iclap_recognizer_fit_predict_save_load(tmp_path, 
     np.testing.assert_allclose(back.decision_function(sets), rec.decision_function(sets), rtol=1e-6)
 
 
+# ----------------------------------------------------------------------------- trained-codebook iCLAP
+
+
+def _trained_checkpoint(tmp_path, dataset, embedding: bool):
+    data, enc, cb, centers, emb, _ = _setup(dataset, embedding=embedding)
+    with torch.no_grad():  # move the trained centres away from the k-means ones, as training does
+        centers.add_(torch.randn(centers.shape, generator=torch.Generator().manual_seed(3)) * 0.5)
+    state = {"centers": centers.detach(), "codebook": cb.state_dict()}
+    if embedding:
+        state["word_embedding"] = emb.detach()
+    return save_checkpoint(tmp_path / f"enc_{int(embedding)}.pt", enc, state), data, enc, cb, centers.detach(), emb
+
+
+@pytest.mark.parametrize("source", ["trained", "trained_soft", "embedding"])
+def test_trained_codebook_iclap_uses_the_checkpoint_centres_and_embedding(tmp_path, dataset, source):
+    path, data, enc, cb, centers, emb = _trained_checkpoint(tmp_path, dataset, embedding=source == "embedding")
+    train, test = fold_split(dataset.explorations, 2)
+    rec = training.TrainedCodebookICLAPRecognizer(descriptor="learned", descriptor_params={"checkpoint": str(path)},
+                                                  label_source=source, word_temperature=0.7, label_scale=0.5,
+                                                  n_init=1).fit(train)
+    # independent reference: numpy nearest centre / softmax in the standardised space of the checkpoint's codebook
+    frames = np.concatenate([e.frames for e in train]).astype(np.float64)
+    base = np.concatenate([np.broadcast_to(e.baseline, e.frames.shape) for e in train]).astype(np.float64)
+    with torch.no_grad():
+        f = enc(torch.as_tensor(np.clip(frames - base, 0, None) / 4095, dtype=torch.float32)).double().numpy()
+    mu, sd = cb.mean_.numpy(), cb.scale_.numpy()
+    d2 = (((f - mu) / sd)[:, None, :] - ((centers.double().numpy() - mu) / sd)[None]) ** 2
+    d2 = d2.sum(-1)
+    if source == "trained":
+        w = (d2.argmin(1) + 1.0)[:, None]
+    else:
+        p = np.exp(-(d2 - d2.min(1, keepdims=True)) / 0.7)
+        p /= p.sum(1, keepdims=True)
+        w = (p @ np.arange(1, p.shape[1] + 1))[:, None] if source == "trained_soft" else p @ emb.detach().double().numpy()
+    ids = np.concatenate([[e.object_id] * len(e) for e in train])
+    for m, oid in enumerate(rec.classes_):
+        n = int(rec.reference_lengths_[m])
+        cloud = rec.reference_clouds_[m, :n].double().numpy()
+        assert cloud.shape[1] == 3 + w.shape[1]
+        np.testing.assert_allclose(cloud[:, 3:], 0.5 * w[ids == oid], rtol=1e-4, atol=1e-4)
+    sets = [e.subset(np.arange(6)) for e in test]
+    assert rec.predict(sets).shape == (3,)
+    back = load_recognizer(rec.save(tmp_path / f"rec_{source}.npz"))
+    assert isinstance(back, training.TrainedCodebookICLAPRecognizer)
+    np.testing.assert_allclose(back.decision_function(sets), rec.decision_function(sets), rtol=1e-6)
+
+
+def test_trained_codebook_iclap_bad_arguments_and_auto_scale(tmp_path, dataset):
+    path, *_ = _trained_checkpoint(tmp_path, dataset, embedding=False)
+    train, _ = fold_split(dataset.explorations, 0)
+    kw = dict(descriptor="learned", descriptor_params={"checkpoint": str(path)}, n_init=1)
+    with pytest.raises(ValueError, match="label_source"):
+        training.TrainedCodebookICLAPRecognizer(label_source="nope", **kw).fit(train)
+    with pytest.raises(ValueError, match="embedding"):
+        training.TrainedCodebookICLAPRecognizer(label_source="embedding", **kw).fit(train)
+    rec = training.TrainedCodebookICLAPRecognizer(label_source="trained", label_scale="auto",
+                                                  label_scale_grid=(0.1, 1.0), label_scale_touches=(3,),
+                                                  label_scale_draws=1, **kw).fit(train)
+    assert rec.label_scale_ in (0.1, 1.0) and set(rec.label_scale_scores_) == {0.1, 1.0}
+    assert rec.word_temperature_ == 0.5  # no history: the default final temperature
+
+
 # ----------------------------------------------------------------------------- Hydra entry point
 
 
@@ -320,7 +382,7 @@ def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset
         "train.steps=2", "train.k=4", "train.embedding_dim=6", "train.channels=[4,8]", "train.hidden=12",
         "train.queries_per_object=2", "train.max_touches=6", "train.max_iterations=5", "train.n_init=1",
         "train.validate_every=2", "evaluate.k=4", "evaluate.n_init=1", "evaluate.touches=[2,4]", "evaluate.repeats=2",
-        "evaluate.compare=[raw]",
+        "evaluate.compare=[raw]", "evaluate.label_scale=1.0", "evaluate.label_sources=[kmeans,trained]",
     ]
     with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
         cfg = compose(config_name="train_features", overrides=overrides)
@@ -331,7 +393,7 @@ def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset
     spec.loader.exec_module(mod)
     out = mod.run(cfg, tmp_path / "run")
     assert set(out["checkpoints"]) == {0, 1, 2}
-    assert set(out["rates"]) == {"iclap/learned", "bow/learned", "iclap/raw", "bow/raw", "icp"}
+    assert set(out["rates"]) == {"iclap/learned", "iclap/learned_trained", "bow/learned", "iclap/raw", "bow/raw", "icp"}
     assert "learned" in (tmp_path / "run" / "table1.md").read_text()
     for f in range(3):
         assert (tmp_path / "run" / f"fold_{f}" / "encoder.pt").is_file()

@@ -12,6 +12,7 @@ Hydra entry point.
 from ..features import learned as _learned  # registers the "learned" descriptor
 from .episodes import Episode, ReadingData, exploration_digest, fold_split, prepare_readings, sample_episode
 from .evaluate import FoldCheckpointRecognizer, checkpoint_train_digests, checkpoint_train_explorations, learned_recognizers
+from .recognizer import LABEL_SOURCES, TrainedCodebookICLAPRecognizer
 from .loss import LABEL_MODES, LossOutput, iclap_loss, label_coordinates
 from .trainer import FoldTraining, TrainConfig, temperature_at, train_fold, train_folds
 
@@ -31,6 +32,8 @@ __all__ = [
     "train_fold",
     "train_folds",
     "FoldCheckpointRecognizer",
+    "TrainedCodebookICLAPRecognizer",
+    "LABEL_SOURCES",
     "learned_recognizers",
     "checkpoint_train_explorations",
     "checkpoint_train_digests",

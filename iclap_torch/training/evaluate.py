@@ -132,16 +132,41 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
         return self.estimator_.save(path)
 
 
-def learned_recognizers(fold_checkpoints: Mapping, *, k: int = 50, label_scale: float = 1.0, transform: str = "se3",
+def learned_recognizers(fold_checkpoints: Mapping, *, k: int = 50, label_scale: float | str = 1.0, transform: str = "se3",
                         init: str = "identity", n_init: int = 4, seed: int = 0, bow_distance: str = "l2",
-                        device: str = "cpu", dtype: str = "float32") -> dict:
-    """``{"iclap/learned": ..., "bow/learned": ...}`` fold-aware recognizers for ``leave_one_out``.
+                        device: str = "cpu", dtype: str = "float32", label_sources=("kmeans",),
+                        word_temperature: float | None = None) -> dict:
+    """Fold-aware recognizers for ``leave_one_out``: ``"bow/learned"`` and one iCLAP per label source.
 
-    The recognizers refit their k-means codebook on the learned features of
-    each fold's training readings, exactly as for the hand-made descriptors.
+    Args:
+        fold_checkpoints: {held-out exploration index: checkpoint path}.
+        label_sources: iCLAP variants (:data:`~iclap_torch.training.recognizer.LABEL_SOURCES`):
+            ``"kmeans"`` -> ``"iclap/learned"`` (refit k-means on the learned
+            features of each fold's training readings, hard labels, exactly as
+            for the hand-made descriptors); ``"trained"``, ``"trained_soft"``,
+            ``"embedding"`` -> ``"iclap/learned_<source>"``
+            (:class:`TrainedCodebookICLAPRecognizer`: the checkpoint's trained
+            centres / word embedding).
+        label_scale: mm per label unit, or ``"auto"`` (chosen per fold on the
+            training explorations only, see ``ICLAPRecognizer``).
+        word_temperature: soft-assignment temperature of the soft sources
+            (None: the checkpoint's last training temperature).
+        Others: recognizer settings.
     """
-    iclap = ICLAPRecognizer(descriptor="learned", k=k, label_scale=label_scale, transform=transform, init=init,
-                            n_init=n_init, seed=seed, device=device, dtype=dtype)
+    from .recognizer import LABEL_SOURCES, TrainedCodebookICLAPRecognizer
+
+    scale = label_scale if isinstance(label_scale, str) else float(label_scale)
+    out = {}
+    for source in label_sources:
+        if source not in LABEL_SOURCES:
+            raise ValueError(f"label_sources: expected entries of {LABEL_SOURCES}, got {source!r}")
+        common = dict(descriptor="learned", k=k, label_scale=scale, transform=transform, init=init, n_init=n_init,
+                      seed=seed, device=device, dtype=dtype)
+        if source == "kmeans":
+            out["iclap/learned"] = FoldCheckpointRecognizer(ICLAPRecognizer(**common), dict(fold_checkpoints))
+        else:
+            rec = TrainedCodebookICLAPRecognizer(label_source=source, word_temperature=word_temperature, **common)
+            out[f"iclap/learned_{source}"] = FoldCheckpointRecognizer(rec, dict(fold_checkpoints))
     bow = BoWRecognizer(descriptor="learned", k=k, distance=bow_distance, n_init=n_init, seed=seed)
-    return {"iclap/learned": FoldCheckpointRecognizer(iclap, dict(fold_checkpoints)),
-            "bow/learned": FoldCheckpointRecognizer(bow, dict(fold_checkpoints))}
+    out["bow/learned"] = FoldCheckpointRecognizer(bow, dict(fold_checkpoints))
+    return out
