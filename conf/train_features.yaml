@@ -49,6 +49,9 @@ train:                  # iclap_torch.training.TrainConfig
   seed: 0
   full_scale: 4095
   n_init: 2
+  objective: icp          # icp (through batched_icp) | nn (soft nearest neighbour, cheaper, more queries)
+  match_temperature: 1.0  # objective=nn: soft-minimum temperature (mm^2)
+  lr_schedule: constant   # constant | cosine
 
 evaluate:
   enabled: true

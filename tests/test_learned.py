@@ -302,6 +302,41 @@ def test_learned_descriptor_in_iclap_recognizer_fit_predict_save_load(tmp_path, 
     np.testing.assert_allclose(back.decision_function(sets), rec.decision_function(sets), rtol=1e-6)
 
 
+def test_nn_loss_matches_naive_nearest_neighbour_and_has_gradients(dataset):
+    from scipy.spatial import cKDTree
+
+    data, enc, cb, centers, emb, ep = _setup(dataset, embedding=True)
+    out = training.nn_loss(enc, centers, cb, data, ep, temperature=0.5, tau=0.05, word_embedding=emb,
+                           match_temperature=1e-4, usage_weight=0.1)
+    with torch.no_grad():
+        f = enc(data.images)
+        w = label_coordinates(cb.soft_assign(f, 0.5, centers=centers), 1.0, emb)
+        pts = torch.cat([data.positions.to(w.dtype), w], 1).double().numpy()
+    trees = [cKDTree(pts[r.numpy()]) for r in ep.reference_rows]
+    naive = np.array([[np.mean(t.query(pts[q.numpy()])[0] ** 2) for t in trees] for q in ep.query_rows])
+    naive /= np.linalg.norm(naive, axis=1, keepdims=True)
+    np.testing.assert_allclose(out.errors.detach().double().numpy(), naive, rtol=1e-3, atol=1e-4)
+    expected = torch.nn.functional.cross_entropy(-torch.as_tensor(naive) / 0.05, ep.query_labels)
+    assert abs(float(out.recognition.detach()) - float(expected)) < 1e-2
+    out.loss.backward()
+    for name, p in list(enc.named_parameters()) + [("centers", centers), ("embedding", emb)]:
+        assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
+    with pytest.raises(ValueError, match="match_temperature"):
+        training.nn_loss(enc, centers, cb, data, ep, match_temperature=0.0)
+
+
+def test_nn_objective_and_cosine_schedule_train(tmp_path, dataset):
+    train, _ = fold_split(dataset.explorations, 0)
+    run = train_fold(train, tmp_path / "nn", _tiny_config(steps=2, objective="nn", lr_schedule="cosine",
+                                                          label_mode="embedding"),
+                     fold=0, progress=False, tensorboard=False)
+    assert run.step == 2 and all(np.isfinite(h["loss"]) for h in run.history)
+    with pytest.raises(ValueError, match="objective"):
+        _tiny_config(objective="nope").validate()
+    with pytest.raises(ValueError, match="lr_schedule"):
+        _tiny_config(lr_schedule="nope").validate()
+
+
 # ----------------------------------------------------------------------------- trained-codebook iCLAP
 
 

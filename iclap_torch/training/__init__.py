@@ -13,7 +13,7 @@ from ..features import learned as _learned  # registers the "learned" descriptor
 from .episodes import Episode, ReadingData, exploration_digest, fold_split, prepare_readings, sample_episode
 from .evaluate import FoldCheckpointRecognizer, checkpoint_train_digests, checkpoint_train_explorations, learned_recognizers
 from .recognizer import LABEL_SOURCES, TrainedCodebookICLAPRecognizer
-from .loss import LABEL_MODES, LossOutput, iclap_loss, label_coordinates
+from .loss import LABEL_MODES, OBJECTIVES, LossOutput, iclap_loss, label_coordinates, nn_loss
 from .trainer import FoldTraining, TrainConfig, temperature_at, train_fold, train_folds
 
 __all__ = [
@@ -26,6 +26,8 @@ __all__ = [
     "LABEL_MODES",
     "label_coordinates",
     "iclap_loss",
+    "nn_loss",
+    "OBJECTIVES",
     "TrainConfig",
     "FoldTraining",
     "temperature_at",

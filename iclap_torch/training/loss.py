@@ -35,7 +35,7 @@ from ..registration import batched_icp
 from ..features.learned import augment_images
 from .episodes import Episode, ReadingData
 
-__all__ = ["LossOutput", "label_coordinates", "iclap_loss", "LABEL_MODES"]
+__all__ = ["LossOutput", "label_coordinates", "iclap_loss", "nn_loss", "LABEL_MODES", "OBJECTIVES"]
 
 LABEL_MODES = ("expectation", "embedding")
 
@@ -167,6 +167,84 @@ def iclap_loss(
     uw = float(usage_weight)
     if not (math.isfinite(uw) and uw >= 0):
         raise ValueError(f"usage_weight: expected a number >= 0, got {usage_weight!r}")
+    loss = rec + uw * (math.log(p.shape[1]) - entropy) if uw > 0 else rec
+    acc = float((err.detach().argmin(1) == labels).double().mean())
+    return LossOutput(loss, err, acc, labels, rec, entropy)
+
+
+OBJECTIVES = ("icp", "nn")
+
+
+def nn_loss(
+    encoder: torch.nn.Module,
+    centers: torch.Tensor,
+    codebook: Codebook,
+    data: ReadingData,
+    episode: Episode,
+    *,
+    temperature: float = 1.0,
+    tau: float = 0.02,
+    label_scale: float = 1.0,
+    word_embedding: torch.Tensor | None = None,
+    usage_weight: float = 0.0,
+    match_temperature: float = 1.0,
+    augment: bool = False,
+    generator: torch.Generator | None = None,
+) -> LossOutput:
+    """A lower-variance surrogate of :func:`iclap_loss`: soft nearest-neighbour errors without the ICP.
+
+    The (3 + e)-D points are built exactly as in :func:`iclap_loss`. Each
+    query reading q is matched to every reference cloud R_m (identity
+    alignment: the explorations share the world frame) by a soft minimum of
+    its squared distances, ``-s log sum_j exp(-||q - r_j||^2 / s)`` with
+    s = ``match_temperature`` (mm^2 and label units^2; s -> 0 is the hard
+    nearest neighbour, i.e. the first correspondence step of the ICP); a
+    query's error against R_m is the mean over its readings. The errors are
+    normalised and scored as in :func:`iclap_loss` (cross-entropy of
+    softmin(errors / tau), + the usage term). Every reading's label receives
+    a gradient through its soft correspondences, not only through the ICP's
+    last alignment.
+
+    Args: as :func:`iclap_loss`, plus ``match_temperature`` (> 0).
+
+    Returns:
+        :class:`LossOutput`; ``errors`` (B, M) normalised.
+    """
+    t, ta, s = float(temperature), float(tau), float(match_temperature)
+    for name, v in (("temperature", t), ("tau", ta), ("match_temperature", s)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{name}: expected a positive number, got {v!r}")
+    if not episode.query_rows or not episode.reference_rows:
+        raise ValueError("episode: needs at least one query and one reference")
+    all_rows = torch.cat(episode.reference_rows + episode.query_rows)
+    used, inverse = torch.unique(all_rows, return_inverse=True)
+    images = data.images[used]
+    if augment:
+        images = augment_images(images, generator)
+    feats = encoder(images)
+    p = codebook.soft_assign(feats, temperature=t, centers=centers)
+    w = label_coordinates(p, label_scale, word_embedding)
+    points = torch.cat([data.positions[used].to(w.dtype), w], dim=1)
+    sizes = [len(r) for r in episode.reference_rows + episode.query_rows]
+    per_cloud = torch.split(points[inverse], sizes)
+    M = len(episode.reference_rows)
+    refs = pad_sequence(list(per_cloud[:M]), batch_first=True)  # (M, P, D)
+    rlen = torch.tensor(sizes[:M])
+    pad = torch.arange(refs.shape[1])[None, :] >= rlen[:, None]  # (M, P)
+    qpts = torch.cat(per_cloud[M:])  # (NQ, D)
+    owner = torch.repeat_interleave(torch.arange(len(sizes) - M), torch.tensor(sizes[M:]))  # (NQ,)
+    d2 = ((qpts[:, None, None, :] - refs[None]) ** 2).sum(-1)  # (NQ, M, P)
+    d2 = d2.masked_fill(pad[None], float("inf"))
+    per_reading = -s * torch.logsumexp(-d2 / s, dim=2)  # (NQ, M)
+    B = len(sizes) - M
+    err = torch.zeros(B, M, dtype=per_reading.dtype).index_add(0, owner, per_reading)
+    err = err / torch.tensor(sizes[M:], dtype=err.dtype)[:, None]
+    err = normalize_errors(err)
+    labels = episode.query_labels
+    rec = torch.nn.functional.cross_entropy(-err / ta, labels)
+    usage = p.mean(0)
+    entropy = -(usage * torch.log(torch.clamp(usage, min=1e-12))).sum()
+    uw = float(usage_weight)
     loss = rec + uw * (math.log(p.shape[1]) - entropy) if uw > 0 else rec
     acc = float((err.detach().argmin(1) == labels).double().mean())
     return LossOutput(loss, err, acc, labels, rec, entropy)

@@ -32,7 +32,7 @@ from ..codebook import Codebook
 from ..data import Exploration, TactileDataset
 from ..features.learned import TactileEncoder, load_checkpoint, save_checkpoint
 from .episodes import ReadingData, exploration_digest, fold_split, prepare_readings, sample_episode
-from .loss import LABEL_MODES, iclap_loss
+from .loss import LABEL_MODES, OBJECTIVES, iclap_loss, nn_loss
 
 __all__ = ["TrainConfig", "FoldTraining", "train_fold", "train_folds", "temperature_at"]
 
@@ -65,6 +65,12 @@ class TrainConfig:
         seed: seed of initialisation, episodes and augmentation.
         full_scale: sensor full scale in counts.
         n_init: k-means restarts of the initial codebook.
+        objective: ``"icp"`` (:func:`~iclap_torch.training.loss.iclap_loss`,
+            through the batched ICP) or ``"nn"`` (:func:`~iclap_torch.training.loss.nn_loss`,
+            soft nearest-neighbour errors at identity alignment: cheaper, so
+            episodes can hold many more queries). Validation always uses the ICP.
+        match_temperature: soft-minimum temperature of ``objective="nn"``.
+        lr_schedule: ``"constant"`` or ``"cosine"`` (lr * (1 + cos(pi * step / steps)) / 2).
     """
 
     steps: int = 200
@@ -95,6 +101,9 @@ class TrainConfig:
     seed: int = 0
     full_scale: int = 4095
     n_init: int = 2
+    objective: str = "icp"
+    match_temperature: float = 1.0
+    lr_schedule: str = "constant"
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting."""
@@ -111,6 +120,12 @@ class TrainConfig:
                 raise ValueError(f"{name}: expected a positive number, got {v!r}")
         if self.label_mode not in LABEL_MODES:
             raise ValueError(f"label_mode: expected one of {LABEL_MODES}, got {self.label_mode!r}")
+        if self.objective not in OBJECTIVES:
+            raise ValueError(f"objective: expected one of {OBJECTIVES}, got {self.objective!r}")
+        if self.lr_schedule not in ("constant", "cosine"):
+            raise ValueError(f"lr_schedule: expected 'constant' or 'cosine', got {self.lr_schedule!r}")
+        if not (isinstance(self.match_temperature, (int, float)) and self.match_temperature > 0):
+            raise ValueError(f"match_temperature: expected a positive number, got {self.match_temperature!r}")
         if self.min_touches > self.max_touches:
             raise ValueError(f"min_touches: {self.min_touches} > max_touches {self.max_touches}")
 
@@ -285,11 +300,20 @@ def train_fold(
             temp = temperature_at(step, cfg)
             ep = sample_episode(data, _rng(cfg, fold, step), cfg.queries_per_object, cfg.min_touches,
                                 cfg.max_touches, cfg.max_reference_readings)
-            out = iclap_loss(encoder, centers, codebook, data, ep, temperature=temp, tau=cfg.tau,
-                             label_scale=cfg.label_scale, word_embedding=embedding, augment=cfg.augment,
-                             usage_weight=cfg.usage_weight,
-                             generator=_torch_gen(cfg, fold, step), transform=cfg.transform,
-                             max_iterations=cfg.max_iterations)
+            if cfg.lr_schedule == "cosine":
+                for group in opt.param_groups:
+                    group["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * step / cfg.steps))
+            if cfg.objective == "nn":
+                out = nn_loss(encoder, centers, codebook, data, ep, temperature=temp, tau=cfg.tau,
+                              label_scale=cfg.label_scale, word_embedding=embedding, augment=cfg.augment,
+                              usage_weight=cfg.usage_weight, match_temperature=cfg.match_temperature,
+                              generator=_torch_gen(cfg, fold, step))
+            else:
+                out = iclap_loss(encoder, centers, codebook, data, ep, temperature=temp, tau=cfg.tau,
+                                 label_scale=cfg.label_scale, word_embedding=embedding, augment=cfg.augment,
+                                 usage_weight=cfg.usage_weight,
+                                 generator=_torch_gen(cfg, fold, step), transform=cfg.transform,
+                                 max_iterations=cfg.max_iterations)
             opt.zero_grad()
             out.loss.backward()
             gnorm = float(torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm))
