@@ -252,6 +252,14 @@ def test_bad_input(world):
         BoWRecognizer(descriptor="hu", k=3, distance="cosine").fit(train)
     with pytest.raises(ValueError, match="dtype"):
         ICPRecognizer(dtype="int8").fit(train)
+    with pytest.raises(ValueError, match="device"):
+        ICPRecognizer(device="nope").fit(train)
+    with pytest.raises(ValueError, match="transform"):
+        ICPRecognizer(transform="affine").fit(train)
+    with pytest.raises(ValueError, match="max_iterations"):
+        ICPRecognizer(max_iterations=-3).fit(train)
+    with pytest.raises(ValueError, match="relative_tolerance"):
+        ICPRecognizer(relative_tolerance=float("nan")).fit(train)
     rec = ICPRecognizer().fit(train)
     with pytest.raises(ValueError, match=r"test_sets\[0\].*no readings"):
         rec.predict([test[0].subset([])])

@@ -18,7 +18,7 @@ from iclap_torch.sensors.protocol import (
     status_name,
 )
 
-# whole packets from ../shared/WTS-PROTOCOL.md
+# whole packets from docs/WTS-PROTOCOL.md
 VECTORS = [
     (0x20, b"\x00", "AA AA AA 20 01 00 00 8F 83"),
     (0x22, b"", "AA AA AA 22 00 00 0E 76"),

@@ -90,10 +90,19 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(explorations) first")
 
     def _torch(self):
-        return torch.device(getattr(self, "device", "cpu")), resolve_dtype(getattr(self, "dtype", "float32"))
+        """(torch.device, torch.dtype) of the ``device`` and ``dtype`` parameters (ValueError if invalid)."""
+        device = getattr(self, "device", "cpu")
+        try:
+            dev = torch.device(device)
+        except (RuntimeError, TypeError) as exc:
+            raise ValueError(f"device: not a torch device ({device!r}): {exc}") from None
+        if dev.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"device: {device!r} requested but CUDA is not available")
+        return dev, resolve_dtype(getattr(self, "dtype", "float32"))
 
     # -- prediction --------------------------------------------------------------
     def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:  # pragma: no cover - abstract
+        """Scores (B, n_classes), higher is better, in the order of ``classes_``."""
         raise NotImplementedError
 
     def predict(self, test_sets: Sequence[Exploration]) -> np.ndarray:

@@ -12,7 +12,7 @@ import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
-from ..registration import batched_icp, select_best_hypothesis, yaw_hypotheses
+from ..registration import TRANSFORMS, batched_icp, select_best_hypothesis, yaw_hypotheses
 from .base import RecognizerBase, check_explorations
 from ._tactile import TactileWordsMixin
 
@@ -38,6 +38,15 @@ class _RegistrationRecognizer(RecognizerBase):
         raise NotImplementedError
 
     def _check_params(self):
+        if self.transform not in TRANSFORMS:
+            raise ValueError(f"transform: expected one of {tuple(TRANSFORMS)}, got {self.transform!r}")
+        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 0:
+            raise ValueError(f"max_iterations: expected an integer >= 0, got {self.max_iterations!r}")
+        for name in ("tolerance", "relative_tolerance"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
+                raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+        self._torch()  # device and dtype
         if self.init not in _INITS:
             raise ValueError(f"init: expected one of {_INITS}, got {self.init!r}")
         if self.init == "multi" and int(self.n_hypotheses) < 1:
