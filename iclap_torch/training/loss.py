@@ -224,21 +224,26 @@ def nn_loss(
     feats = encoder(images)
     p = codebook.soft_assign(feats, temperature=t, centers=centers)
     w = label_coordinates(p, label_scale, word_embedding)
-    points = torch.cat([data.positions[used].to(w.dtype), w], dim=1)
-    sizes = [len(r) for r in episode.reference_rows + episode.query_rows]
-    per_cloud = torch.split(points[inverse], sizes)
+    xyz = data.positions[used].to(w.dtype)
+    points = torch.cat([xyz - xyz.mean(0), w], dim=1)  # centred: distances are translation invariant
+    pos = {int(r): i for i, r in enumerate(used.tolist())}  # data row -> row of `points`
     M = len(episode.reference_rows)
-    refs = pad_sequence(list(per_cloud[:M]), batch_first=True)  # (M, P, D)
-    rlen = torch.tensor(sizes[:M])
+    refs = pad_sequence([points[[pos[int(r)] for r in rows.tolist()]] for rows in episode.reference_rows],
+                        batch_first=True)  # (M, P, D)
+    rlen = torch.tensor([len(r) for r in episode.reference_rows])
     pad = torch.arange(refs.shape[1])[None, :] >= rlen[:, None]  # (M, P)
-    qpts = torch.cat(per_cloud[M:])  # (NQ, D)
-    owner = torch.repeat_interleave(torch.arange(len(sizes) - M), torch.tensor(sizes[M:]))  # (NQ,)
-    d2 = ((qpts[:, None, None, :] - refs[None]) ** 2).sum(-1)  # (NQ, M, P)
-    d2 = d2.masked_fill(pad[None], float("inf"))
-    per_reading = -s * torch.logsumexp(-d2 / s, dim=2)  # (NQ, M)
-    B = len(sizes) - M
-    err = torch.zeros(B, M, dtype=per_reading.dtype).index_add(0, owner, per_reading)
-    err = err / torch.tensor(sizes[M:], dtype=err.dtype)[:, None]
+    # per-reading errors depend on the reading only: compute them once per distinct query reading
+    qrows = torch.cat(episode.query_rows)
+    qu, qinv = torch.unique(qrows, return_inverse=True)
+    q = points[[pos[int(r)] for r in qu.tolist()]]  # (NU, D)
+    r = refs.reshape(-1, refs.shape[2])  # (M P, D)
+    d2 = (q * q).sum(1)[:, None] - 2.0 * q @ r.T + (r * r).sum(1)[None, :]
+    d2 = torch.clamp(d2, min=0.0).reshape(len(qu), M, -1).masked_fill(pad[None], float("inf"))
+    per_reading = -s * torch.logsumexp(-d2 / s, dim=2)  # (NU, M)
+    sizes = torch.tensor([len(rows) for rows in episode.query_rows])
+    owner = torch.repeat_interleave(torch.arange(len(sizes)), sizes)
+    err = torch.zeros(len(sizes), M, dtype=per_reading.dtype).index_add(0, owner, per_reading[qinv])
+    err = err / sizes.to(err.dtype)[:, None]
     err = normalize_errors(err)
     labels = episode.query_labels
     rec = torch.nn.functional.cross_entropy(-err / ta, labels)
