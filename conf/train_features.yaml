@@ -21,14 +21,14 @@ train_enabled: true     # false: only evaluate the fold checkpoints already in o
 data_dir: ${oc.env:ICLAP_DATA_DIR,${oc.env:HOME,.}/.cache/iclap_torch}
 
 train:                  # iclap_torch.training.TrainConfig
-  steps: 200
-  lr: 1.0e-3
+  steps: 250
+  lr: 3.0e-3
   k: 50
   embedding_dim: 16
   channels: [8, 16, 16]
   hidden: 32
   input_gain: 4.0
-  label_mode: expectation   # expectation (4-D clouds) | embedding ((3 + word_dim)-D clouds)
+  label_mode: embedding     # embedding ((3 + word_dim)-D clouds, no arbitrary word order) | expectation (4-D clouds)
   word_dim: 2
   label_scale: 1.0        # mm per label unit during training (evaluate.label_scale may be auto)
   temperature_start: 10.0
@@ -39,7 +39,7 @@ train:                  # iclap_torch.training.TrainConfig
   queries_per_object: 4
   min_touches: 3
   max_touches: 20
-  max_reference_readings: null
+  max_reference_readings: 150
   transform: ${evaluate.transform}
   max_iterations: 10
   augment: true
@@ -51,7 +51,7 @@ train:                  # iclap_torch.training.TrainConfig
   n_init: 2
   objective: icp          # icp (through batched_icp) | nn (soft nearest neighbour, cheaper, more queries)
   match_temperature: 1.0  # objective=nn: soft-minimum temperature (mm^2)
-  lr_schedule: constant   # constant | cosine
+  lr_schedule: cosine     # constant | cosine
 
 evaluate:
   enabled: true
@@ -65,7 +65,7 @@ evaluate:
   icp: true                          # the kinesthetic-only ICP baseline (Table I's comparison)
   k: 50
   label_scale: auto                  # mm per label unit, or auto (per fold, inner leave-one-exploration-out)
-  label_sources: [kmeans, trained]   # iCLAP variants: kmeans (refit, as hand-made) | trained | trained_soft | embedding
+  label_sources: [kmeans, trained, embedding]   # iCLAP variants: kmeans (refit, as hand-made) | trained | trained_soft | embedding
   word_temperature: null             # soft sources: null = the checkpoint's last training temperature
   bow: true                          # also evaluate bow/<name>
   transform: se3
