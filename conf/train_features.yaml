@@ -66,6 +66,7 @@ evaluate:
   k: 50
   label_scale: auto                  # mm per label unit, or auto (per fold, inner leave-one-exploration-out)
   label_sources: [kmeans, trained, embedding]   # iCLAP variants: kmeans (refit, as hand-made) | trained | trained_soft | embedding
+  table1_source: null               # the label source paired with bow/<name> in table1.md (null: embedding if evaluated)
   word_temperature: null             # soft sources: null = the checkpoint's last training temperature
   bow: true                          # also evaluate bow/<name>
   transform: se3

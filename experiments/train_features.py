@@ -48,6 +48,23 @@ def descriptor_params(name: str) -> dict:
     return dict(OmegaConf.to_container(OmegaConf.load(path), resolve=True).get("params") or {})
 
 
+def table1_pairing(name: str, recs: dict, ev) -> dict:
+    """{method: descriptor} so that Table I pairs ``bow/<name>`` with one iCLAP label source.
+
+    The source is ``evaluate.table1_source`` (default: ``embedding`` if evaluated, else
+    the first of ``evaluate.label_sources``); the other learned iCLAP rows keep their own names.
+    """
+    sources = [str(x) for x in ev.get("label_sources", ["kmeans"])]
+    pick = ev.get("table1_source") or ("embedding" if "embedding" in sources else sources[0])
+    if pick not in sources:
+        raise ValueError(f"evaluate.table1_source: {pick!r} is not among evaluate.label_sources {sources}")
+    method = {s: (f"iclap/{name}" if s == "kmeans" else f"iclap/{name}_{s}") for s in sources}
+    out = {m: f"{name}_{s}" for s, m in method.items() if s != pick and m in recs}
+    if method[pick] in recs:
+        out[method[pick]] = name
+    return out
+
+
 def label_scale(value):
     """``evaluate.label_scale``: a positive number (mm per label unit) or ``"auto"``."""
     return value if isinstance(value, str) else float(value)
@@ -117,7 +134,9 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         tag = "" if name == "learned" else f"_{name}"
         result.to_json(out_dir / f"results{tag}.json")
         rates_md = result.rates_markdown(touches=list(ev.touches))
-        table_md = result.table1_markdown() if any(m.startswith("icp") for m in recs) else ""
+        table_md = ""
+        if any(m.startswith("icp") for m in recs):
+            table_md = result.table1_markdown(descriptor_of_method=table1_pairing(name, recs, ev))
         (out_dir / f"rates{tag}.md").write_text(rates_md + "\n")
         (out_dir / f"table1{tag}.md").write_text(table_md + "\n")
         log.info("recognition rates (%%, mean ± std over folds):\n%s", rates_md)
