@@ -283,9 +283,15 @@ def test_training_never_sees_the_test_fold(tmp_path, dataset, monkeypatch):
     with pytest.raises(ValueError, match="exactly one"):
         FoldCheckpointRecognizer(base, ckpts).fit(dataset.explorations)
     # and the protocol runs with per-fold checkpoints
-    res = leave_one_out(dataset, training.learned_recognizers(ckpts, k=4, n_init=1), touches=[3], repeats=2,
-                        progress=False)
-    assert set(res.rates()) == {"iclap/learned", "bow/learned"}
+    res = leave_one_out(dataset, training.learned_recognizers(ckpts, k=4, n_init=1, label_sources=("kmeans", "trained")),
+                        touches=[3], repeats=2, progress=False)
+    assert set(res.rates()) == {"iclap/learned", "iclap/learned_trained", "bow/learned"}
+    # the trained-codebook recognizer goes through the same fold checks
+    trained = training.TrainedCodebookICLAPRecognizer(k=4, n_init=1, label_scale=1.0)
+    with pytest.raises(ValueError, match="test readings"):
+        FoldCheckpointRecognizer(trained, {**ckpts, 1: str(leaky.checkpoint)}).fit(train1)
+    with pytest.raises(ValueError, match="label_sources"):
+        training.learned_recognizers(ckpts, label_sources=("nope",))
 
 
 def test_learned_descriptor_in_iclap_recognizer_fit_predict_save_load(tmp_path, dataset):
