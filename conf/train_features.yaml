@@ -21,7 +21,7 @@ train_enabled: true     # false: only evaluate the fold checkpoints already in o
 data_dir: ${oc.env:ICLAP_DATA_DIR,${oc.env:HOME,.}/.cache/iclap_torch}
 
 train:                  # iclap_torch.training.TrainConfig
-  steps: 250
+  steps: 500
   lr: 3.0e-3
   k: 50
   embedding_dim: 16
