@@ -253,11 +253,9 @@ def main(argv: list[str] | None = None) -> int:
     """``python -m iclap_torch.sensors.cli COMMAND ...``: the rig commands alone (no torch import)."""
     parser = argparse.ArgumentParser(prog="iclap", description="WTS rig commands (same as the iclap subcommands).")
     register(parser.add_subparsers(dest="command", metavar="COMMAND"))
-    args = parser.parse_args(argv)
-    if not getattr(args, "func", None):
-        parser.print_help()
-        return 2
-    return int(args.func(args) or 0)
+    from ..cli import dispatch  # the top-level CLI module imports no torch
+
+    return dispatch(parser, argv)
 
 
 if __name__ == "__main__":  # pragma: no cover
