@@ -79,10 +79,6 @@ def save_exploration(exploration: Exploration, path: str | os.PathLike) -> None:
     _atomic_write_bytes(Path(path), lambda fh: np.savez_compressed(fh, **arrays))
 
 
-def _sensor_json(dataset: TactileDataset) -> dict:
-    return dataset.sensor.to_json()
-
-
 def save_dataset(dataset: TactileDataset, path: str | os.PathLike, *, overwrite: bool = False) -> Path:
     """Write ``dataset`` to directory ``path`` (created if needed).
 
@@ -115,7 +111,7 @@ def save_dataset(dataset: TactileDataset, path: str | os.PathLike, *, overwrite:
     doc = {
         "format": FORMAT_NAME,
         "version": FORMAT_VERSION,
-        "sensor": _sensor_json(dataset),
+        "sensor": dataset.sensor.to_json(),
         "objects": [{"id": o.id, "name": o.name} for o in dataset.objects],
         "explorations": entries,
     }

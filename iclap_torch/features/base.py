@@ -34,6 +34,17 @@ _MODES = ("bicubic", "bilinear", "nearest", "area")
 _DESCRIBE_CHUNK = 65536
 
 
+def positive_number(value, name: str, expected: str = "a positive number") -> float:
+    """``float(value)`` if it is finite and > 0, else a ValueError naming ``name``."""
+    try:
+        out = float(value)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected {expected}, got {value!r}") from exc
+    if not math.isfinite(out) or out <= 0:
+        raise ValueError(f"{name}: expected {expected}, got {value!r}")
+    return out
+
+
 def _as_tensor(value, name: str) -> torch.Tensor:
     return _as_tensor_unsigned(value, name)[0]
 
@@ -130,12 +141,7 @@ def preprocess(
     _check_counts(f, "frames", f_unsigned)
     if not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
         raise ValueError(f"dtype: expected a floating torch dtype, got {dtype!r}")
-    try:
-        fs = float(full_scale)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"full_scale: expected a positive number of counts, got {full_scale!r}") from exc
-    if not math.isfinite(fs) or fs <= 0:
-        raise ValueError(f"full_scale: expected a positive number of counts, got {full_scale!r}")
+    fs = positive_number(full_scale, "full_scale", "a positive number of counts")
     if mode not in _MODES:
         raise ValueError(f"mode: expected one of {_MODES}, got {mode!r}")
     n, rows, cols = f.shape

@@ -30,7 +30,7 @@ import math
 import numpy as np
 import torch
 
-from .base import Descriptor, register_descriptor
+from .base import Descriptor, positive_number, register_descriptor
 
 __all__ = ["ZernikeMoments", "zernike_moments", "zernike_indices"]
 
@@ -136,12 +136,7 @@ class ZernikeMoments(Descriptor):
         if isinstance(degree, bool) or not isinstance(degree, int) or degree < 0:
             raise ValueError(f"degree: expected an integer >= 0, got {degree!r}")
         if radius is not None:
-            try:
-                r = float(radius)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"radius: expected a positive number of pixels or None, got {radius!r}") from exc
-            if not math.isfinite(r) or r <= 0:
-                raise ValueError(f"radius: expected a positive number of pixels or None, got {radius!r}")
+            positive_number(radius, "radius", "a positive number of pixels or None")
         self.degree = degree
         self.radius = radius
 

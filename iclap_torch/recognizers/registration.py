@@ -290,11 +290,13 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
 
     @staticmethod
     def _stack(explorations, w: torch.Tensor, dtype) -> list[torch.Tensor]:
+        """Per exploration (T_i, 3 + e) points: positions (mm) and the (N,) or (N, e) label coordinates."""
+        w2 = (w[:, None] if w.ndim == 1 else w).to(torch.float64)
         out, start = [], 0
         for e in explorations:
             n = len(e)
             p = torch.as_tensor(e.positions, dtype=torch.float64)
-            out.append(torch.cat([p, w[start:start + n, None]], dim=1).to(dtype))
+            out.append(torch.cat([p, w2[start:start + n]], dim=1).to(dtype))
             start += n
         return out
 
@@ -321,7 +323,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             raise ValueError("label_scale: 'auto' needs training explorations with at least two different indices")
         _, dtype = self._torch()
         rng = np.random.default_rng(self.seed)
-        starts = np.cumsum([0] + [len(e) for e in exps])
+        points = self._stack(exps, w, torch.float64)  # per exploration, unscaled label column
         correct, total = np.zeros(len(grid)), 0
         for held in indices:
             train = [i for i, e in enumerate(exps) if e.index != held]
@@ -337,9 +339,11 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             if not sets:
                 continue
             for g, scale in enumerate(grid):
-                ref_pts = [self._stack([exps[i]], w[starts[i]:starts[i + 1]] * scale, dtype)[0] for i in train]
+                weight = torch.ones(points[0].shape[1], dtype=torch.float64)
+                weight[3:] = scale
+                ref_pts = [(points[i] * weight).to(dtype) for i in train]
                 classes, target, tlen = self._references([exps[i] for i in train], ref_pts)
-                src = [self._stack([exps[i]], w[starts[i]:starts[i + 1]] * scale, dtype)[0][idx] for i, idx in sets]
+                src = [(points[i][idx] * weight).to(dtype) for i, idx in sets]
                 err = self._register_points(src, target, tlen).error
                 correct[g] += np.sum(classes[err.argmin(1).cpu().numpy()] == np.asarray(truth))
             total += len(sets)

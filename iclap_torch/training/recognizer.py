@@ -124,18 +124,6 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
             return p @ torch.arange(1, p.shape[1] + 1, dtype=torch.float64)
         return p @ self.word_embedding_
 
-    @staticmethod
-    def _stack(explorations, w: torch.Tensor, dtype) -> list[torch.Tensor]:
-        """Per exploration (T_i, 3 + e) points from positions and (N,) or (N, e) label coordinates."""
-        w2 = w[:, None] if w.ndim == 1 else w
-        out, start = [], 0
-        for e in explorations:
-            n = len(e)
-            p = torch.as_tensor(e.positions, dtype=torch.float64)
-            out.append(torch.cat([p, w2[start:start + n].to(torch.float64)], dim=1).to(dtype))
-            start += n
-        return out
-
     # -- persistence ------------------------------------------------------------------
     def _state(self):
         state = super()._state()
