@@ -37,15 +37,33 @@ from iclap_torch.sim.simulator import ExplorationConfig
 VARIANTS: dict[str, tuple[str, dict, dict, bool]] = {
     "default": ("compliant foam, force control (the default)", {}, {}, True),
     "rigid": ("rigid pad, indentation control (the earlier model)", {"press": "depth"}, {}, True),
-    "rigid_old_objects": ("rigid pad and the objects without the issue-12 detail (the earlier simulator)",
-                          {"press": "depth"}, {}, False),
+    "rigid_old_objects": (
+        "rigid pad and the objects without the issue-12 detail (the earlier simulator)",
+        {"press": "depth"},
+        {},
+        False,
+    ),
     "no_spread": ("no foam spread (blur 0)", {}, {"foam_sigma_taxels": 0.0}, True),
     "wide_spread": ("wide foam spread (blur 1.0 taxel)", {}, {"foam_sigma_taxels": 1.0}, True),
     "narrow_force": ("narrow force range (log-std 0.1)", {"force_log_std": 0.1}, {}, True),
-    "wide_force": ("wide force range (log-std 0.9, 0.5-40 N)", {"force_log_std": 0.9, "force_range_n": (0.5, 40.0)}, {}, True),
-    "no_rotation": ("no in-plane rotation (fixed pad angle)", {"rotation_step_deg": 0.0, "side_rotation_std_deg": 0.0,
-                                                              "rotation_start_deg": 0.0}, {}, True),
-    "no_noise": ("no pressure noise, no idle offsets", {}, {"noise_std": 0.0, "idle_std": 0.0, "idle_drift_std": 0.0}, True),
+    "wide_force": (
+        "wide force range (log-std 0.9, 0.5-40 N)",
+        {"force_log_std": 0.9, "force_range_n": (0.5, 40.0)},
+        {},
+        True,
+    ),
+    "no_rotation": (
+        "no in-plane rotation (fixed pad angle)",
+        {"rotation_step_deg": 0.0, "side_rotation_std_deg": 0.0, "rotation_start_deg": 0.0},
+        {},
+        True,
+    ),
+    "no_noise": (
+        "no pressure noise, no idle offsets",
+        {},
+        {"noise_std": 0.0, "idle_std": 0.0, "idle_drift_std": 0.0},
+        True,
+    ),
     "high_noise": ("10x read noise (25 counts)", {}, {"noise_std": 25.0}, True),
     "no_detail": ("objects without the issue-12 detail (plier joint, pipe grip)", {}, {}, False),
     "top_only": ("top faces only (no side or edge contacts: normal z > 0.7)", {"min_normal_z": 0.7}, {}, True),
@@ -122,16 +140,28 @@ def main(argv=None):
     for name in names:
         what, cfg, sm, detail = VARIANTS[name]
         t0 = time.process_time()
-        ds = simulate_dataset(_objects(detail, args.objects), explorations=args.explorations, seed=args.seed,
-                              config=replace(ExplorationConfig(), **cfg), sensor_model=replace(SensorModel(), **sm))
+        ds = simulate_dataset(
+            _objects(detail, args.objects),
+            explorations=args.explorations,
+            seed=args.seed,
+            config=replace(ExplorationConfig(), **cfg),
+            sensor_model=replace(SensorModel(), **sm),
+        )
         sim_s = time.process_time() - t0
-        row = {"variant": name, "what": what, "sim_cpu_s": round(sim_s, 1), "readings": sum(len(e) for e in ds.explorations)}
+        row = {
+            "variant": name,
+            "what": what,
+            "sim_cpu_s": round(sim_s, 1),
+            "readings": sum(len(e) for e in ds.explorations),
+        }
         for d in descs:
             r = single_touch(ds, d, k=args.k, seed=args.seed)
             row[f"{d}_rate"], row[f"{d}_mi_bits"] = r["rate"], r["mi_bits"]
         rows.append(row)
         print(json.dumps(row), flush=True)
-    head = "| variant | what | " + " | ".join(f"{d} m=1 rate | {d} I(word; object) bits" for d in descs) + " | sim CPU s |"
+    head = (
+        "| variant | what | " + " | ".join(f"{d} m=1 rate | {d} I(word; object) bits" for d in descs) + " | sim CPU s |"
+    )
     sep = "|---|---|" + "---:|---:|" * len(descs) + "---:|"
     lines = [head, sep]
     for r in rows:

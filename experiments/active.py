@@ -69,7 +69,9 @@ def plot_active(rates: list[dict]):
                 continue
             m = [r["m"] for r in rs]
             ax.plot(m, [r["rate"] for r in rs], styles[pol], color=colors[i % len(colors)], label=f"{meth} / {pol}")
-            ax.fill_between(m, [r["ci_low"] for r in rs], [r["ci_high"] for r in rs], color=colors[i % len(colors)], alpha=0.08)
+            ax.fill_between(
+                m, [r["ci_low"] for r in rs], [r["ci_high"] for r in rs], color=colors[i % len(colors)], alpha=0.08
+            )
     ax.set_xlabel("touches (contact readings)")
     ax.set_ylabel("recognition rate")
     ax.set_ylim(0, 1)
@@ -95,9 +97,16 @@ def run(cfg: DictConfig, out_dir) -> dict:
     policies = list(POLICIES) if cfg.policy == "all" else [str(cfg.policy)]
     a = cfg.active
     result = active_leave_one_out(
-        dataset, recognizers, policies=policies, touches=int(a.touches), repeats=int(a.repeats), seed=int(a.seed),
-        folds=None if a.folds is None else list(a.folds), object_ids=None if a.object_ids is None else list(a.object_ids),
-        active_params=OmegaConf.to_container(a.params, resolve=True) or {}, progress=bool(cfg.progress),
+        dataset,
+        recognizers,
+        policies=policies,
+        touches=int(a.touches),
+        repeats=int(a.repeats),
+        seed=int(a.seed),
+        folds=None if a.folds is None else list(a.folds),
+        object_ids=None if a.object_ids is None else list(a.object_ids),
+        active_params=OmegaConf.to_container(a.params, resolve=True) or {},
+        progress=bool(cfg.progress),
     )
     wall = time.perf_counter() - t0
     result.settings["config"] = OmegaConf.to_container(cfg, resolve=True)
@@ -122,8 +131,13 @@ def write_outputs(result: ActiveResult, cfg: DictConfig, out_dir: Path) -> dict:
     cal = []
     for posterior, r in variants.items():
         cal += [{"posterior": posterior, **c} for c in r.calibration(bins) + r.calibration(bins, by_m=True)]
-    files.append(_write_csv(cal, out_dir / "calibration.csv",
-                            ["posterior", "policy", "method", "m", "ece", "mean_confidence", "accuracy", "draws"]))
+    files.append(
+        _write_csv(
+            cal,
+            out_dir / "calibration.csv",
+            ["posterior", "policy", "method", "m", "ece", "mean_confidence", "accuracy", "draws"],
+        )
+    )
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, len(variants), figsize=(4.5 * len(variants), 4.5), squeeze=False)
@@ -137,11 +151,29 @@ def write_outputs(result: ActiveResult, cfg: DictConfig, out_dir: Path) -> dict:
             plot_reliability(curves, bins, ax=ax, title=f"random touches, m=1..{int(r.m.max())}: {posterior}")
     fig.tight_layout()
     files.append(save_figure(fig, out_dir / "reliability.png"))
-    stop = [{"posterior": posterior, **row} for posterior, r in variants.items()
-            for row in r.stopping(float(cfg.calibration.threshold))]
-    files.append(_write_csv(stop, out_dir / "stopping.csv", ["posterior", "policy", "method", "threshold", "runs", "stop_rate",
-                                                              "mean_touches_at_stop", "wrong_of_stops", "wrong_of_runs",
-                                                              "accuracy_at_end"]))
+    stop = [
+        {"posterior": posterior, **row}
+        for posterior, r in variants.items()
+        for row in r.stopping(float(cfg.calibration.threshold))
+    ]
+    files.append(
+        _write_csv(
+            stop,
+            out_dir / "stopping.csv",
+            [
+                "posterior",
+                "policy",
+                "method",
+                "threshold",
+                "runs",
+                "stop_rate",
+                "mean_touches_at_stop",
+                "wrong_of_stops",
+                "wrong_of_runs",
+                "accuracy_at_end",
+            ],
+        )
+    )
     timing = {}
     for key, t in result.timings.items():
         prop = float(np.mean(t["propose_s"])) if t["propose_s"] else 0.0
@@ -161,8 +193,14 @@ def write_outputs(result: ActiveResult, cfg: DictConfig, out_dir: Path) -> dict:
             for c in cal:
                 if c["m"] != "all" and c["posterior"] == "trained":
                     w.add_scalar(f"ece/{c['policy']}/{c['method'].replace('/', '_')}", c["ece"], c["m"])
-    log.info("rates:\n%s", "\n".join(f"{r['policy']:>6} {r['method']:<14} m={r['m']:>2} {r['rate']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
-                                     for r in rates if r["m"] in (1, 5, 10, 20)))
+    log.info(
+        "rates:\n%s",
+        "\n".join(
+            f"{r['policy']:>6} {r['method']:<14} m={r['m']:>2} {r['rate']:.3f} [{r['ci_low']:.3f}, {r['ci_high']:.3f}]"
+            for r in rates
+            if r["m"] in (1, 5, 10, 20)
+        ),
+    )
     log.info("stopping rule: %s", stop)
     log.info("timing: %s", timing)
     log.info("done in %.1f s; outputs in %s", float(result.settings.get("wall_time_s", float("nan"))), out_dir)

@@ -43,7 +43,9 @@ def load_frames(args):
         a, b, t = rng.uniform(0.6, 2.5, n), rng.uniform(0.6, 2.5, n), rng.uniform(0, np.pi, n)
         u = (xx - cx[:, None, None]) * np.cos(t)[:, None, None] + (yy - cy[:, None, None]) * np.sin(t)[:, None, None]
         v = -(xx - cx[:, None, None]) * np.sin(t)[:, None, None] + (yy - cy[:, None, None]) * np.cos(t)[:, None, None]
-        f = rng.uniform(800, 3500, n)[:, None, None] * np.exp(-0.5 * ((u / a[:, None, None]) ** 2 + (v / b[:, None, None]) ** 2))
+        f = rng.uniform(800, 3500, n)[:, None, None] * np.exp(
+            -0.5 * ((u / a[:, None, None]) ** 2 + (v / b[:, None, None]) ** 2)
+        )
         frames = (f + 12).astype(np.uint16)
         return frames, np.full_like(frames, 12), "synthetic blobs"
     if args.dataset:
@@ -94,7 +96,11 @@ def loop_descriptor(name, desc, frames, base):
             if m["m00"] <= 0:
                 out.append(np.zeros(desc.dim))
                 continue
-            out.append(mahotas.features.zernike_moments(img, desc.radius_for(*img.shape), desc.degree, cm=(m["m01"] / m["m00"], m["m10"] / m["m00"])))
+            out.append(
+                mahotas.features.zernike_moments(
+                    img, desc.radius_for(*img.shape), desc.degree, cm=(m["m01"] / m["m00"], m["m10"] / m["m00"])
+                )
+            )
     elif name == "tactile_sift":
         for f, b in zip(frames, base):
             img = _pre(f, b, desc.upsample_for(*f.shape[-2:]))
@@ -109,14 +115,20 @@ def main(argv=None) -> int:
     p.add_argument("--threads", type=int, default=2)
     p.add_argument("--repeats", type=int, default=5, help="batched timing: best of this many")
     p.add_argument("--k", type=int, default=50)
-    p.add_argument("--omp-wait-policy", default="passive", choices=("passive", "active", "default"),
-                   help="OMP_WAIT_POLICY set before importing torch, unless already set ('default': leave unset)")
+    p.add_argument(
+        "--omp-wait-policy",
+        default="passive",
+        choices=("passive", "active", "default"),
+        help="OMP_WAIT_POLICY set before importing torch, unless already set ('default': leave unset)",
+    )
     p.add_argument("--json")
     a = p.parse_args(argv)
     from iclap_torch.runtime import configure_threads
 
     threads = configure_threads(a.threads, wait_policy=None if a.omp_wait_policy == "default" else a.omp_wait_policy)
-    late = threads["wait_policy"] is not None and not threads["wait_policy_in_effect"]  # torch was imported earlier: the variable no longer takes effect
+    late = (
+        threads["wait_policy"] is not None and not threads["wait_policy_in_effect"]
+    )  # torch was imported earlier: the variable no longer takes effect
     import torch
 
     globals()["torch"] = torch
@@ -129,11 +141,22 @@ def main(argv=None) -> int:
     frames, base, src = load_frames(a)
     policy = os.environ.get("OMP_WAIT_POLICY", "unset") + (" (torch imported earlier: not in effect)" if late else "")
     load0 = os.getloadavg()
-    print(f"{len(frames)} frames ({src}), torch threads {torch.get_num_threads()}, OMP_WAIT_POLICY {policy}, "
-          f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}")
-    res = {"frames": int(len(frames)), "source": src, "threads": a.threads, "omp_wait_policy": policy,
-           "cpus": os.cpu_count(), "loadavg_start": load0, "descriptors": {}}
-    print(f"{'descriptor':>13} {'D':>3} {'batched s':>10} {'(median)':>9} {'loop s':>8} {'speed-up':>9}  loop reference")
+    print(
+        f"{len(frames)} frames ({src}), torch threads {torch.get_num_threads()}, OMP_WAIT_POLICY {policy}, "
+        f"{os.cpu_count()} CPUs, load average {load0[0]:.2f}"
+    )
+    res = {
+        "frames": int(len(frames)),
+        "source": src,
+        "threads": a.threads,
+        "omp_wait_policy": policy,
+        "cpus": os.cpu_count(),
+        "loadavg_start": load0,
+        "descriptors": {},
+    }
+    print(
+        f"{'descriptor':>13} {'D':>3} {'batched s':>10} {'(median)':>9} {'loop s':>8} {'speed-up':>9}  loop reference"
+    )
     for name in ("raw", "hu", "zernike", "tactile_sift"):
         desc = get_descriptor(name)
         desc(frames[:64], base[:64])  # warm-up
@@ -149,16 +172,38 @@ def main(argv=None) -> int:
         tl = time.perf_counter() - t
         Xn = X.double().numpy()
         err = float(np.max(np.abs(Xn - L)) / max(np.max(np.abs(L)), 1e-300))
-        ref = {"raw": "cv2.moments", "hu": "cv2.HuMoments", "zernike": "mahotas", "tactile_sift": "cv2 grad + numpy hist"}[name]
-        print(f"{name:>13} {X.shape[1]:>3} {tb:>10.4f} {tb_med:>9.4f} {tl:>8.2f} {tl / tb:>8.1f}x  {ref} (max |diff| / max {err:.1e})", flush=True)
+        ref = {
+            "raw": "cv2.moments",
+            "hu": "cv2.HuMoments",
+            "zernike": "mahotas",
+            "tactile_sift": "cv2 grad + numpy hist",
+        }[name]
+        print(
+            f"{name:>13} {X.shape[1]:>3} {tb:>10.4f} {tb_med:>9.4f} {tl:>8.2f} {tl / tb:>8.1f}x  {ref} (max |diff| / max {err:.1e})",
+            flush=True,
+        )
         t = time.perf_counter()
         cb = Codebook(k=a.k, seed=0).fit(X)
         tf = time.perf_counter() - t
         t = time.perf_counter()
         cb.predict(X)
         tp = time.perf_counter() - t
-        res["descriptors"][name] = {"dim": int(X.shape[1]), "batched_s": tb, "batched_median_s": tb_med, "loop_s": tl, "speedup": tl / tb, "max_rel_diff": err, "codebook_fit_s": tf, "codebook_predict_s": tp}
-    print(f"codebook (k={int(a.k)}, n_init=4, standardised) fit / predict s: " + ", ".join(f"{n} {r['codebook_fit_s']:.2f} / {r['codebook_predict_s']:.3f}" for n, r in res["descriptors"].items()))
+        res["descriptors"][name] = {
+            "dim": int(X.shape[1]),
+            "batched_s": tb,
+            "batched_median_s": tb_med,
+            "loop_s": tl,
+            "speedup": tl / tb,
+            "max_rel_diff": err,
+            "codebook_fit_s": tf,
+            "codebook_predict_s": tp,
+        }
+    print(
+        f"codebook (k={int(a.k)}, n_init=4, standardised) fit / predict s: "
+        + ", ".join(
+            f"{n} {r['codebook_fit_s']:.2f} / {r['codebook_predict_s']:.3f}" for n, r in res["descriptors"].items()
+        )
+    )
     res["loadavg_end"] = os.getloadavg()
     print(f"load average at the end {res['loadavg_end'][0]:.2f} (on {os.cpu_count()} CPUs)")
     if a.json:

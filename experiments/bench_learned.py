@@ -92,7 +92,9 @@ def main(argv=None) -> int:
         prof = cProfile.Profile()
         t0, c0 = time.perf_counter(), time.process_time()
         prof.runcall(LearnedICLAPRecognizer(**VARIANTS[args.profile]).fit, train)
-        print(f"fit {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU, load {os.getloadavg()}")
+        print(
+            f"fit {time.perf_counter() - t0:.1f} s wall, {time.process_time() - c0:.1f} s CPU, load {os.getloadavg()}"
+        )
         pstats.Stats(prof).sort_stats("cumulative").print_stats(30)
         return 0
     results = []
@@ -107,14 +109,27 @@ def main(argv=None) -> int:
             fit_s, cpu_s = time.perf_counter() - t0, time.process_time() - c0
             load1 = os.getloadavg()[0]
             r = rates(rec, test, args.touches, args.repeats, fold=f)
-            results.append({"variant": name, "fold": f, "fit_s": fit_s, "cpu_s": cpu_s, "load": [load0, load1], "steps": rec.steps_,
-                            "label_scale": rec.label_scale_, "rates": r})
+            results.append(
+                {
+                    "variant": name,
+                    "fold": f,
+                    "fit_s": fit_s,
+                    "cpu_s": cpu_s,
+                    "load": [load0, load1],
+                    "steps": rec.steps_,
+                    "label_scale": rec.label_scale_,
+                    "rates": r,
+                }
+            )
             base = next(x["fit_s"] for x in results if x["fold"] == f)
             base_cpu = next(x["cpu_s"] for x in results if x["fold"] == f)
-            print(f"{name:>10} fold {f}: fit {fit_s:6.1f} s wall, {cpu_s:6.1f} s CPU (x{cpu_s / base_cpu:.2f} of "
-                  f"{args.variants[0]} in CPU, x{fit_s / base:.2f} wall), "
-                  f"load {load0:.1f}->{load1:.1f}, step kept {rec.steps_}, label_scale {rec.label_scale_:g}, "
-                  + ", ".join(f"m={m}: {v:.3f}" for m, v in r.items()), flush=True)
+            print(
+                f"{name:>10} fold {f}: fit {fit_s:6.1f} s wall, {cpu_s:6.1f} s CPU (x{cpu_s / base_cpu:.2f} of "
+                f"{args.variants[0]} in CPU, x{fit_s / base:.2f} wall), "
+                f"load {load0:.1f}->{load1:.1f}, step kept {rec.steps_}, label_scale {rec.label_scale_:g}, "
+                + ", ".join(f"m={m}: {v:.3f}" for m, v in r.items()),
+                flush=True,
+            )
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1))
     return 0

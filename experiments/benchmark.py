@@ -256,7 +256,9 @@ def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="1/10 of the test sets, M up to 300, 1/4 of the points-series test sets")
+    parser.add_argument(
+        "--quick", action="store_true", help="1/10 of the test sets, M up to 300, 1/4 of the points-series test sets"
+    )
     parser.add_argument("--out", default="results/benchmark.json", help="JSON output file (directories created)")
     parser.add_argument("--threads", type=int, default=0, help="torch threads (0: leave the default)")
     parser.add_argument("--budget-mb", type=float, default=512.0, help="memory_budget_mb for batched_icp")
@@ -279,9 +281,20 @@ def main(argv=None) -> int:
     models = make_models(PAPER_MODELS, PAPER_POINTS, seed=1)
     touches = np.repeat(np.arange(1, 21), 1)
     sets = make_test_sets(models, PAPER_TEST_SETS // scale, touches, seed=2)
-    for name, dim in (() if args.points_only else (("paper ICP (3D se3)", 3), ("paper iCLAP (4D se3)", 4))):
-        rows.append(run_workload(name, sets, models, dim, "se3", rng, SAMPLE_PAIRS // (2 if args.quick else 1),
-                                 args.budget_mb, use_open3d))
+    for name, dim in () if args.points_only else (("paper ICP (3D se3)", 3), ("paper iCLAP (4D se3)", 4)):
+        rows.append(
+            run_workload(
+                name,
+                sets,
+                models,
+                dim,
+                "se3",
+                rng,
+                SAMPLE_PAIRS // (2 if args.quick else 1),
+                args.budget_mb,
+                use_open3d,
+            )
+        )
         print(json.dumps(rows[-1]), flush=True)
     big = make_models(max(SCALE_MODELS), PAPER_POINTS, seed=3)
     for m in () if args.points_only else SCALE_MODELS:
@@ -289,16 +302,29 @@ def main(argv=None) -> int:
             continue
         sub = big[:m]
         sets20 = make_test_sets(sub, SCALE_TEST_SETS // (4 if args.quick else 1), [20], seed=4)
-        rows.append(run_workload(f"scale iCLAP M={m}", sets20, sub, 4, "se3", rng, SAMPLE_PAIRS // 3,
-                                 args.budget_mb, False))
+        rows.append(
+            run_workload(f"scale iCLAP M={m}", sets20, sub, 4, "se3", rng, SAMPLE_PAIRS // 3, args.budget_mb, False)
+        )
         print(json.dumps(rows[-1]), flush=True)
     for p_model in POINTS_PER_MODEL:
         sub = make_models(POINTS_MODELS, p_model, seed=5)
         sample = args.sample or SAMPLE_PAIRS // 3
         sets20 = make_test_sets(sub, SCALE_TEST_SETS // (4 if args.quick else 1), [20], seed=6)
         for name, dim in ((f"points ICP P={p_model}", 3), (f"points iCLAP P={p_model}", 4)):
-            rows.append(run_workload(name, sets20, sub, dim, "se3", rng, sample, args.budget_mb,
-                                     use_open3d, compare_brute=not args.no_index))
+            rows.append(
+                run_workload(
+                    name,
+                    sets20,
+                    sub,
+                    dim,
+                    "se3",
+                    rng,
+                    sample,
+                    args.budget_mb,
+                    use_open3d,
+                    compare_brute=not args.no_index,
+                )
+            )
             print(json.dumps(rows[-1]), flush=True)
     gflops = matmul_gflops()
     nn = {}
@@ -306,8 +332,12 @@ def main(argv=None) -> int:
         rate, gf = nn_search_rate(200_000, 340, dim, args.budget_mb)
         nn[dim] = {"distances_per_s": rate, "gflops": gf, "fraction_of_matmul": gf / gflops}
     summary = {
-        "machine": {"python": sys.version.split()[0], "torch": torch.__version__, "threads": torch.get_num_threads(),
-                    "platform": platform.platform()},
+        "machine": {
+            "python": sys.version.split()[0],
+            "torch": torch.__version__,
+            "threads": torch.get_num_threads(),
+            "platform": platform.platform(),
+        },
         "matmul_gflops_2048": gflops,
         "nn_search": nn,
         "workloads": rows,
@@ -336,10 +366,11 @@ def scaling_exponents(rows) -> dict:
     out = {}
     series = {
         "iCLAP vs models M": ([r for r in rows if r["workload"].startswith("scale iCLAP")], "models"),
-        "iCLAP vs points per model P": ([r for r in rows if r["workload"].startswith("points iCLAP")],
-                                        "model_points_mean"),
-        "ICP vs points per model P": ([r for r in rows if r["workload"].startswith("points ICP")],
-                                      "model_points_mean"),
+        "iCLAP vs points per model P": (
+            [r for r in rows if r["workload"].startswith("points iCLAP")],
+            "model_points_mean",
+        ),
+        "ICP vs points per model P": ([r for r in rows if r["workload"].startswith("points ICP")], "model_points_mean"),
     }
     for name, (sel, key) in series.items():
         sizes = [r[key] for r in sel]
@@ -356,24 +387,32 @@ def scaling_exponents(rows) -> dict:
 
 def print_table(summary) -> None:
     print()
-    print(f"float32 matmul 2048^3: {summary['matmul_gflops_2048']:.1f} GFLOP/s, threads={summary['machine']['threads']}")
+    print(
+        f"float32 matmul 2048^3: {summary['matmul_gflops_2048']:.1f} GFLOP/s, threads={summary['machine']['threads']}"
+    )
     for dim, v in summary["nn_search"].items():
-        print(f"NN search D={dim} (200k x 340): {v['distances_per_s'] / 1e9:.2f} G dist/s, {v['gflops']:.1f} GFLOP/s "
-              f"= {100 * v['fraction_of_matmul']:.0f}% of matmul")
+        print(
+            f"NN search D={dim} (200k x 340): {v['distances_per_s'] / 1e9:.2f} G dist/s, {v['gflops']:.1f} GFLOP/s "
+            f"= {100 * v['fraction_of_matmul']:.0f}% of matmul"
+        )
     head = f"{'workload':24s} {'pairs':>8s} {'batched s':>10s} {'ref s*':>10s} {'x ref':>7s} {'o3d s*':>9s} {'x o3d':>7s} {'iters':>6s} {'same it':>7s} {'err 1e-5':>8s} {'us/pair':>7s} {'+MB':>5s} {'RSS MB':>7s}"
     print(head)
     for r in summary["workloads"]:
         o3d_s = f"{r['open3d_s_extrapolated']:9.1f}" if "open3d_s_extrapolated" in r else f"{'-':>9s}"
         o3d_x = f"{r['speedup_vs_open3d']:7.1f}" if "speedup_vs_open3d" in r else f"{'-':>7s}"
         extra = "-" if r["batched_peak_mb_above_inputs"] is None else f"{r['batched_peak_mb_above_inputs']:.0f}"
-        print(f"{r['workload']:24s} {r['pairs']:8d} {r['batched_s']:10.2f} {r['reference_s_extrapolated']:10.1f} "
-              f"{r['speedup_vs_reference']:7.1f} {o3d_s} {o3d_x} {r['mean_iterations']:6.1f} "
-              f"{r['sample_same_iterations']:7.2f} {r['sample_error_within_1e-5']:8.4f} {r['batched_us_per_pair']:7.1f} "
-              f"{extra:>5s} {r['peak_rss_mb']:7.0f}")
+        print(
+            f"{r['workload']:24s} {r['pairs']:8d} {r['batched_s']:10.2f} {r['reference_s_extrapolated']:10.1f} "
+            f"{r['speedup_vs_reference']:7.1f} {o3d_s} {o3d_x} {r['mean_iterations']:6.1f} "
+            f"{r['sample_same_iterations']:7.2f} {r['sample_error_within_1e-5']:8.4f} {r['batched_us_per_pair']:7.1f} "
+            f"{extra:>5s} {r['peak_rss_mb']:7.0f}"
+        )
     for r in summary["workloads"]:
         if "index_s" in r:
-            print(f"{r['workload']:24s} grid index (opt-in) {r['index_s']:.2f} s vs brute force {r['batched_s']:.2f} s: "
-                  f"x{r['index_speedup_vs_brute_force']:.2f}, identical results: {r['index_identical_to_brute_force']}")
+            print(
+                f"{r['workload']:24s} grid index (opt-in) {r['index_s']:.2f} s vs brute force {r['batched_s']:.2f} s: "
+                f"x{r['index_speedup_vs_brute_force']:.2f}, identical results: {r['index_identical_to_brute_force']}"
+            )
     for name, e in summary.get("exponents", {}).items():
         if e["batched"] is None:
             continue
@@ -381,8 +420,10 @@ def print_table(summary) -> None:
         if e.get("open3d") is not None:
             parts.append(f"Open3D {e['open3d']:.2f}")
         print(f"exponent of time per pair, {name} ({min(e['sizes']):.0f}..{max(e['sizes']):.0f}): " + ", ".join(parts))
-    print("* extrapolated from a random sample of pairs run one at a time; +MB: peak RSS added by batched_icp "
-          f"above its padded inputs (budget {summary['memory_budget_mb']:.0f} MB); load average {summary['load_average']}")
+    print(
+        "* extrapolated from a random sample of pairs run one at a time; +MB: peak RSS added by batched_icp "
+        f"above its padded inputs (budget {summary['memory_budget_mb']:.0f} MB); load average {summary['load_average']}"
+    )
 
 
 if __name__ == "__main__":

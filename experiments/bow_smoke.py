@@ -60,8 +60,16 @@ def bow_rates(dataset, names=DESCRIPTOR_NAMES, k=50, touches=20, repeats=10, see
             correct += c_fold
             total += len(test) * repeats
             per_fold.append(c_fold / (len(test) * repeats))
-        out[name] = {"rate": correct / total, "per_fold": per_fold, "seconds": time.perf_counter() - t0, "dim": desc.dim}
-        print(f"{name:>13}: BoW rate {correct / total:6.2%}  per fold {[round(r, 3) for r in per_fold]}  ({out[name]['seconds']:.1f} s)", flush=True)
+        out[name] = {
+            "rate": correct / total,
+            "per_fold": per_fold,
+            "seconds": time.perf_counter() - t0,
+            "dim": desc.dim,
+        }
+        print(
+            f"{name:>13}: BoW rate {correct / total:6.2%}  per fold {[round(r, 3) for r in per_fold]}  ({out[name]['seconds']:.1f} s)",
+            flush=True,
+        )
     return out
 
 
@@ -73,7 +81,11 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=10)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--descriptors", nargs="+", default=list(DESCRIPTOR_NAMES))
-    p.add_argument("--params", default="{}", help='descriptor parameters as JSON, e.g. \'{"tactile_sift": {"rotate_to_dominant": true}}\'')
+    p.add_argument(
+        "--params",
+        default="{}",
+        help='descriptor parameters as JSON, e.g. \'{"tactile_sift": {"rotate_to_dominant": true}}\'',
+    )
     p.add_argument("--json", help="write the rates as JSON here")
     a = p.parse_args(argv)
     torch.set_num_threads(2)
@@ -88,12 +100,16 @@ def main(argv=None) -> int:
             warnings.simplefilter("ignore", RuntimeWarning)
             ds = simulate_dataset(objects="paper20", explorations=5, seed=0)
     print(ds.summary().splitlines()[0])
-    print(f"leave-one-exploration-out, k={a.k}, {a.touches} touches, {a.repeats} repeats, chance {1 / len(ds.objects):.1%}")
+    print(
+        f"leave-one-exploration-out, k={a.k}, {a.touches} touches, {a.repeats} repeats, chance {1 / len(ds.objects):.1%}"
+    )
     params = json.loads(a.params)
     res = bow_rates(ds, a.descriptors, a.k, a.touches, a.repeats, a.seed, params)
     if a.json:
         with open(a.json, "w") as fh:
-            json.dump({"k": a.k, "touches": a.touches, "repeats": a.repeats, "params": params, "results": res}, fh, indent=2)
+            json.dump(
+                {"k": a.k, "touches": a.touches, "repeats": a.repeats, "params": params, "results": res}, fh, indent=2
+            )
     return 0
 
 

@@ -61,8 +61,14 @@ def run(args) -> None:
     dcfg.seed = args.dataset_seed
     ds = build_dataset(dcfg, os.environ.get("ICLAP_DATA_DIR", str(Path.home() / ".cache" / "iclap_torch")))
     t0 = time.perf_counter()
-    res = leave_one_out(ds, methods(json.loads(args.learned)), touches=args.touches, repeats=args.repeats,
-                        folds=[args.fold], progress=False)
+    res = leave_one_out(
+        ds,
+        methods(json.loads(args.learned)),
+        touches=args.touches,
+        repeats=args.repeats,
+        folds=[args.fold],
+        progress=False,
+    )
     res.meta["wall_s"] = time.perf_counter() - t0
     res.meta["load"] = os.getloadavg()
     res.meta["learned_fit_cpu_s"] = FIT_CPU_S
@@ -81,9 +87,12 @@ def summarize(args) -> None:
     rng = np.random.default_rng(0)
     print(f"folds {[p.folds[0] for p in parts]}")
     for p in parts:
-        print(f"fold {p.folds[0]}: fit s " + ", ".join(f"{m} {np.mean(p.timings[m]['fit_s']):.0f}" for m in methods_)
-              + f"; learned fit CPU s {p.meta.get('learned_fit_cpu_s')} ({p.meta.get('threads')} thread(s));"
-              f" load {p.meta.get('load')}")
+        print(
+            f"fold {p.folds[0]}: fit s "
+            + ", ".join(f"{m} {np.mean(p.timings[m]['fit_s']):.0f}" for m in methods_)
+            + f"; learned fit CPU s {p.meta.get('learned_fit_cpu_s')} ({p.meta.get('threads')} thread(s));"
+            f" load {p.meta.get('load')}"
+        )
     touches = parts[0].touches
     for m in touches:
         correct = {k: [] for k in methods_}
@@ -103,8 +112,10 @@ def summarize(args) -> None:
             cell_means = np.array([d[cells == i].mean() for i in ids])
             boot = [rng.choice(cell_means, len(cell_means)).mean() for _ in range(2000)]
             lo, hi = np.percentile(boot, [2.5, 97.5])
-            line += (f" | learned - {other}: {100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] (bootstrap over "
-                     f"{len(ids)} fold x object cells; per fold {', '.join(f'{100 * x:+.1f}' for x in per_fold)})")
+            line += (
+                f" | learned - {other}: {100 * d.mean():+.1f} [{100 * lo:+.1f}, {100 * hi:+.1f}] (bootstrap over "
+                f"{len(ids)} fold x object cells; per fold {', '.join(f'{100 * x:+.1f}' for x in per_fold)})"
+            )
         print(line)
 
 

@@ -48,8 +48,18 @@ def paired_bootstrap(result: EvaluationResult, a: str, b: str, m: int, n_boot: i
     w = np.stack([np.bincount(p, minlength=C) for p in pick])  # (n_boot, C) multiplicities
     diffs = (w @ (sa - sb)) / (w @ n)
     lo, hi = np.percentile(diffs, [2.5, 97.5])
-    return {"a": a, "b": b, "m": int(m), "rate_a": float(ca.mean()), "rate_b": float(cb.mean()),
-            "diff": float(ca.mean() - cb.mean()), "lo": float(lo), "hi": float(hi), "clusters": int(C), "draws": int(sel.sum())}
+    return {
+        "a": a,
+        "b": b,
+        "m": int(m),
+        "rate_a": float(ca.mean()),
+        "rate_b": float(cb.mean()),
+        "diff": float(ca.mean() - cb.mean()),
+        "lo": float(lo),
+        "hi": float(hi),
+        "clusters": int(C),
+        "draws": int(sel.sum()),
+    }
 
 
 def main(argv=None):
@@ -67,8 +77,10 @@ def main(argv=None):
     print("|---|---:|---:|---:|---|---|")
     for r in rows:
         finding = "yes" if r["lo"] > 0 or r["hi"] < 0 else "no (CI includes 0)"
-        print(f"| {r['a']} | {r['m']} | {100 * r['rate_a']:.1f} % | {100 * r['rate_b']:.1f} % | "
-              f"{100 * r['diff']:+.1f} [{100 * r['lo']:+.1f}, {100 * r['hi']:+.1f}] pts | {finding} |")
+        print(
+            f"| {r['a']} | {r['m']} | {100 * r['rate_a']:.1f} % | {100 * r['rate_b']:.1f} % | "
+            f"{100 * r['diff']:+.1f} [{100 * r['lo']:+.1f}, {100 * r['hi']:+.1f}] pts | {finding} |"
+        )
     if args.json:
         with open(args.json, "w") as f:
             json.dump(rows, f, indent=1)

@@ -147,8 +147,13 @@ def job_runtime(threads: dict) -> dict:
     launcher = None
     if HydraConfig.initialized():
         launcher = str(HydraConfig.get().launcher.get("_target_", "")) or None
-    out = {"host": platform.node(), "pid": os.getpid(), "launcher": launcher, **threads,
-           **{v: os.environ.get(v) for v in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS", "SLURM_JOB_ID")}}
+    out = {
+        "host": platform.node(),
+        "pid": os.getpid(),
+        "launcher": launcher,
+        **threads,
+        **{v: os.environ.get(v) for v in ("OMP_WAIT_POLICY", "OMP_NUM_THREADS", "SLURM_JOB_ID")},
+    }
     ray = sys.modules.get("ray")
     if ray is not None and ray.is_initialized():  # a Ray task: the address of the node that ran it
         out["ray_node_ip"] = ray.util.get_node_ip_address()
@@ -214,9 +219,13 @@ def descriptor_embedding(dataset: TactileDataset, recognizers: dict, samples: in
 def stats_settings(cfg: DictConfig) -> dict:
     """Keyword arguments of the bootstrap (``stats`` config) and the m of its tables."""
     st = OmegaConf.to_container(cfg.get("stats") or {}, resolve=True)
-    return {"n_boot": int(st.get("n_boot", 2000)), "level": float(st.get("level", 0.95)),
-            "levels": tuple(st.get("levels", ("world", "fold", "draw"))), "seed": int(st.get("seed", 0)),
-            "touches": [int(t) for t in st.get("touches", (5, 10, 20))]}
+    return {
+        "n_boot": int(st.get("n_boot", 2000)),
+        "level": float(st.get("level", 0.95)),
+        "levels": tuple(st.get("levels", ("world", "fold", "draw"))),
+        "seed": int(st.get("seed", 0)),
+        "touches": [int(t) for t in st.get("touches", (5, 10, 20))],
+    }
 
 
 def comparisons(result: EvaluationResult, cfg: DictConfig):
@@ -237,12 +246,16 @@ def write_outputs(result: EvaluationResult, cfg: DictConfig, out_dir: Path, boot
     (out_dir / "rates.md").write_text(result.rates_markdown())
     files += [out_dir / "rates.md", write_rates_csv(result, out_dir / "rates.csv")]
     st = stats_settings(cfg)
-    worlds = (f"{len(result.worlds)} independent simulated datasets (seeds {result.worlds})"
-              if len(result.worlds) > 1 else "one dataset")
+    worlds = (
+        f"{len(result.worlds)} independent simulated datasets (seeds {result.worlds})"
+        if len(result.worlds) > 1
+        else "one dataset"
+    )
     if boot is not None:
         (out_dir / "rate_intervals.md").write_text(
             f"Recognition rate (%) with its {100 * st['level']:.0f} % bootstrap interval over "
-            f"{'/'.join(st['levels'])}; {worlds}.\n\n" + format_rate_intervals_markdown(boot))
+            f"{'/'.join(st['levels'])}; {worlds}.\n\n" + format_rate_intervals_markdown(boot)
+        )
         files.append(out_dir / "rate_intervals.md")
     diff_text = ""
     if diffs:
@@ -252,9 +265,11 @@ def write_outputs(result: EvaluationResult, cfg: DictConfig, out_dir: Path, boot
     rows = result.table1()
     if rows:
         paper = {r["descriptor"]: PAPER_TABLE1[r["descriptor"]] for r in rows if r["descriptor"] in PAPER_TABLE1}
-        text = ("Recognition rates of simulated data (leave-one-out, best over m); "
-                "the paper's numbers (real WTS + Phantom data) for reference.\n\n"
-                + format_table1_markdown(rows, paper=paper))
+        text = (
+            "Recognition rates of simulated data (leave-one-out, best over m); "
+            "the paper's numbers (real WTS + Phantom data) for reference.\n\n"
+            + format_table1_markdown(rows, paper=paper)
+        )
         if diff_text:
             text += "\nPaired differences at fixed m (a finding only where marked *):\n\n" + diff_text
         (out_dir / "table1.md").write_text(text)
@@ -286,7 +301,9 @@ def hparams_of(cfg: DictConfig) -> dict:
         out["descriptor"] = {"name": "+".join(c["descriptors"])}
     out["methods"] = ",".join(str(v["name"]) for v in c.get("methods", {}).values() if v)
     if isinstance(out.get("eval"), dict):
-        out["eval"]["touches"] = f"{min(c['eval']['touches'])}..{max(c['eval']['touches'])} ({len(c['eval']['touches'])})"
+        out["eval"]["touches"] = (
+            f"{min(c['eval']['touches'])}..{max(c['eval']['touches'])} ({len(c['eval']['touches'])})"
+        )
     return out
 
 
@@ -305,17 +322,19 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
     for seed in seeds or [None]:
         dataset = build_dataset(cfg.dataset, cfg.data_dir, seed=seed)
         log.info("%s%s", "" if seed is None else f"world seed {seed}: ", dataset.summary().splitlines()[0])
-        results.append(leave_one_out(
-            dataset,
-            recognizers,
-            touches=list(ev.touches),
-            repeats=int(ev.repeats),
-            seed=int(ev.seed),
-            sampling=str(ev.sampling),
-            too_short=str(ev.too_short),
-            folds=None if ev.folds is None else list(ev.folds),
-            progress=bool(cfg.progress),
-        ))
+        results.append(
+            leave_one_out(
+                dataset,
+                recognizers,
+                touches=list(ev.touches),
+                repeats=int(ev.repeats),
+                seed=int(ev.seed),
+                sampling=str(ev.sampling),
+                too_short=str(ev.too_short),
+                folds=None if ev.folds is None else list(ev.folds),
+                progress=bool(cfg.progress),
+            )
+        )
         summaries.append(dataset.summary())
     if seeds is None:
         result = results[0]
@@ -337,10 +356,18 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
     if cfg.tensorboard.enabled:
         embeddings = {}
         if cfg.tensorboard.embedding:
-            embeddings = descriptor_embedding(dataset, recognizers, int(cfg.tensorboard.embedding_samples), int(cfg.seed))
-        write_tensorboard(result, out_dir, hparams_of(cfg), confusion=bool(cfg.tensorboard.confusion),
-                          embedding={f"descriptor_{k}": v for k, v in embeddings.items()} or None,
-                          differences=diffs, intervals=boot)
+            embeddings = descriptor_embedding(
+                dataset, recognizers, int(cfg.tensorboard.embedding_samples), int(cfg.seed)
+            )
+        write_tensorboard(
+            result,
+            out_dir,
+            hparams_of(cfg),
+            confusion=bool(cfg.tensorboard.confusion),
+            embedding={f"descriptor_{k}": v for k, v in embeddings.items()} or None,
+            differences=diffs,
+            intervals=boot,
+        )
     if cfg.get("publish_dir"):
         pub = Path(hydra.utils.to_absolute_path(str(cfg.publish_dir)))
         pub.mkdir(parents=True, exist_ok=True)
@@ -351,16 +378,22 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
         log.info("published %d files to %s", len(files), pub)
     rates = result.rates()
     m_max = result.touches[-1]
-    log.info("recognition rates (%%, mean ± std over folds):\n%s", result.rates_markdown(
-        touches=[m for m in (1, 2, 3, 5, 10, 15, 20) if m in result.touches] or result.touches))
+    log.info(
+        "recognition rates (%%, mean ± std over folds):\n%s",
+        result.rates_markdown(touches=[m for m in (1, 2, 3, 5, 10, 15, 20) if m in result.touches] or result.touches),
+    )
     if result.table1():
         log.info("Table I:\n%s", result.table1_markdown())
     if diffs:
         st = stats_settings(cfg)
-        log.info("paired differences (points):\n%s",
-                 format_differences_markdown(diffs, touches=[t for t in st["touches"] if t in result.touches]))
-    log.info("timings (s, summed over folds): %s", {k: {kk: round(sum(vv), 2) for kk, vv in v.items()}
-                                                    for k, v in result.timings.items()})
+        log.info(
+            "paired differences (points):\n%s",
+            format_differences_markdown(diffs, touches=[t for t in st["touches"] if t in result.touches]),
+        )
+    log.info(
+        "timings (s, summed over folds): %s",
+        {k: {kk: round(sum(vv), 2) for kk, vv in v.items()} for k, v in result.timings.items()},
+    )
     log.info("done in %.1f s (evaluation %.1f s); outputs in %s", time.perf_counter() - t_start, t_eval, out_dir)
     for k in rates:
         if m_max in rates[k]:
@@ -418,8 +451,13 @@ def absolute_sweep_dir(argv: list[str]) -> list[str]:
     out = []
     for arg in argv:
         key, sep, value = arg.partition("=")
-        if sep and key.lstrip("+") == "hydra.sweep.dir" and value and not os.path.isabs(os.path.expanduser(value)) \
-                and "${" not in value:
+        if (
+            sep
+            and key.lstrip("+") == "hydra.sweep.dir"
+            and value
+            and not os.path.isabs(os.path.expanduser(value))
+            and "${" not in value
+        ):
             arg = f"{key}={os.path.abspath(os.path.expanduser(value))}"
         out.append(arg)
     return out

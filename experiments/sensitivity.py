@@ -50,8 +50,19 @@ from iclap_torch.sim.errors import add_position_noise
 log = logging.getLogger("sensitivity")
 
 CSV_COLUMNS = ["position_noise_mm", "placement_mm", "placement_deg", "method", "m", "rate", "ci_low", "ci_high"]
-DIFF_COLUMNS = ["position_noise_mm", "placement_mm", "placement_deg", "method_a", "method_b", "m", "mean", "ci_low",
-                "ci_high", "p_value", "significant"]
+DIFF_COLUMNS = [
+    "position_noise_mm",
+    "placement_mm",
+    "placement_deg",
+    "method_a",
+    "method_b",
+    "m",
+    "mean",
+    "ci_low",
+    "ci_high",
+    "p_value",
+    "significant",
+]
 
 
 def conditions(scfg) -> list[dict]:
@@ -165,9 +176,15 @@ def run_world(cfg: DictConfig, cond: dict, seed: int, progress: bool = False) ->
     ds = add_position_noise(ds, cond["position_noise_mm"], seed=int(seed))
     ev = cfg.eval
     return leave_one_out(
-        ds, recognize.build_recognizers(cfg.methods), touches=list(ev.touches), repeats=int(ev.repeats),
-        seed=int(ev.seed), sampling=str(ev.sampling), too_short=str(ev.too_short),
-        folds=None if ev.folds is None else list(ev.folds), progress=progress,
+        ds,
+        recognize.build_recognizers(cfg.methods),
+        touches=list(ev.touches),
+        repeats=int(ev.repeats),
+        seed=int(ev.seed),
+        sampling=str(ev.sampling),
+        too_short=str(ev.too_short),
+        folds=None if ev.folds is None else list(ev.folds),
+        progress=progress,
     )
 
 
@@ -210,28 +227,47 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
         worlds = []
         for i, (c, s) in enumerate(tasks):
             worlds.append(run_world(cfg, c, s, progress=bool(cfg.progress)))
-            log.info("sensitivity: %d/%d done (%s, seed %d) after %.1f s", i + 1, len(tasks), condition_name(c), s,
-                     time.perf_counter() - t0)
+            log.info(
+                "sensitivity: %d/%d done (%s, seed %d) after %.1f s",
+                i + 1,
+                len(tasks),
+                condition_name(c),
+                s,
+                time.perf_counter() - t0,
+            )
     rows, diff_rows, per_cond = [], [], []
     for ci, c in enumerate(conds):
-        res = EvaluationResult.concat(worlds[ci * len(seeds):(ci + 1) * len(seeds)], worlds=seeds)
+        res = EvaluationResult.concat(worlds[ci * len(seeds) : (ci + 1) * len(seeds)], worlds=seeds)
         res.meta["condition"] = c
         res.to_json(out_dir / "conditions" / condition_name(c) / "results.json")
         boot = bootstrap_rates(res, n_boot=st["n_boot"], level=st["level"], levels=st["levels"], seed=st["seed"])
         for method in boot.methods:
             rate, lo, hi = boot.interval(method)
             for j, m in enumerate(boot.touches):
-                rows.append({**c, "method": method, "m": m, "rate": float(rate[j]), "ci_low": float(lo[j]),
-                             "ci_high": float(hi[j])})
+                rows.append(
+                    {
+                        **c,
+                        "method": method,
+                        "m": m,
+                        "rate": float(rate[j]),
+                        "ci_low": float(lo[j]),
+                        "ci_high": float(hi[j]),
+                    }
+                )
         diffs = {(a, b): boot.difference(a, b) for a, b in _pairs(res, cfg)}
         for d in diffs.values():
             for r in d.rows():
                 diff_rows.append({**c, **r})
         per_cond.append((c, diffs))
     wall = time.perf_counter() - t0
-    files = [write_csv(rows, out_dir / "sensitivity.csv", CSV_COLUMNS),
-             write_csv([{**r, "significant": int(r["significant"])} for r in diff_rows],
-                       out_dir / "sensitivity_differences.csv", DIFF_COLUMNS)]
+    files = [
+        write_csv(rows, out_dir / "sensitivity.csv", CSV_COLUMNS),
+        write_csv(
+            [{**r, "significant": int(r["significant"])} for r in diff_rows],
+            out_dir / "sensitivity_differences.csv",
+            DIFF_COLUMNS,
+        ),
+    ]
     touches = [int(t) for t in scfg.get("figure_touches", [5, 10, 20]) if int(t) in list(cfg.eval.touches)]
     base_n = float(scfg.get("base_noise_mm", 0.5))
     base_p = tuple(float(v) for v in scfg.get("base_placement", [3.0, 5.0]))
@@ -269,24 +305,39 @@ def write_csv(rows: list[dict], path: Path, columns: list[str]) -> Path:
 
 
 def _cell(r) -> str:
-    return f"{100 * r['mean']:+.1f} [{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}]{'*' if r['significant'] else ''}"
+    return (
+        f"{100 * r['mean']:+.1f} [{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}]{'*' if r['significant'] else ''}"
+    )
 
 
 def differences_markdown(diff_rows: list[dict], touches: list[int], n_worlds: int, st: dict) -> str:
     """One row per (condition, pair), one column per m: "mean [low, high]" in points, * = significant."""
-    keys = list(dict.fromkeys((r["position_noise_mm"], r["placement_mm"], r["placement_deg"], r["method_a"],
-                               r["method_b"]) for r in diff_rows))
-    lines = ["| noise (mm) | placement (mm / deg) | comparison | " + " | ".join(f"m={t}" for t in touches) + " |",
-             "|---|---|---|" + "---|" * len(touches)]
+    keys = list(
+        dict.fromkeys(
+            (r["position_noise_mm"], r["placement_mm"], r["placement_deg"], r["method_a"], r["method_b"])
+            for r in diff_rows
+        )
+    )
+    lines = [
+        "| noise (mm) | placement (mm / deg) | comparison | " + " | ".join(f"m={t}" for t in touches) + " |",
+        "|---|---|---|" + "---|" * len(touches),
+    ]
     for k in keys:
         cells = []
         for t in touches:
-            hit = [r for r in diff_rows if (r["position_noise_mm"], r["placement_mm"], r["placement_deg"],
-                                            r["method_a"], r["method_b"]) == k and r["m"] == t]
+            hit = [
+                r
+                for r in diff_rows
+                if (r["position_noise_mm"], r["placement_mm"], r["placement_deg"], r["method_a"], r["method_b"]) == k
+                and r["m"] == t
+            ]
             cells.append(_cell(hit[0]) if hit else "—")
         lines.append(f"| {k[0]:g} | {k[1]:g} / {k[2]:g} | {k[3]} − {k[4]} | " + " | ".join(cells) + " |")
-    lines += ["", f"Points; paired bootstrap {100 * st['level']:.0f} % interval over {'/'.join(st['levels'])} "
-              f"({n_worlds} simulated worlds per condition, {st['n_boot']} replicates); * = the interval excludes 0."]
+    lines += [
+        "",
+        f"Points; paired bootstrap {100 * st['level']:.0f} % interval over {'/'.join(st['levels'])} "
+        f"({n_worlds} simulated worlds per condition, {st['n_boot']} replicates); * = the interval excludes 0.",
+    ]
     return "\n".join(lines) + "\n"
 
 
@@ -296,8 +347,9 @@ def _line(diff_rows, a, b, t, key, fixed):
     return sel
 
 
-def plot_sensitivity(diff_rows: list[dict], path: Path, touches: list[int], base_noise: float,
-                     base_placement: tuple[float, float]) -> Path:
+def plot_sensitivity(
+    diff_rows: list[dict], path: Path, touches: list[int], base_noise: float, base_placement: tuple[float, float]
+) -> Path:
     """2 x 2 panels: rows iCLAP - ICP / iCLAP - BoW; columns against the noise / the placement; bands = intervals."""
     from iclap_torch.evaluation import method_label
     from iclap_torch.evaluation.naming import parse_method_name
@@ -319,25 +371,53 @@ def plot_sensitivity(diff_rows: list[dict], path: Path, touches: list[int], base
             for t in touches:
                 label = f"{method_label(a)}, m={t}"
                 # against the noise, at the base placement
-                sel = _line(diff_rows, a, b, t, lambda r: r["position_noise_mm"],
-                            lambda r: (r["placement_mm"], r["placement_deg"]) == tuple(base_placement))
+                sel = _line(
+                    diff_rows,
+                    a,
+                    b,
+                    t,
+                    lambda r: r["position_noise_mm"],
+                    lambda r: (r["placement_mm"], r["placement_deg"]) == tuple(base_placement),
+                )
                 if sel:
                     x = [r["position_noise_mm"] for r in sel]
-                    axes[i, 0].plot(x, [100 * r["mean"] for r in sel], ls, marker="o", ms=3, color=colors[t], label=label)
-                    axes[i, 0].fill_between(x, [100 * r["ci_low"] for r in sel], [100 * r["ci_high"] for r in sel],
-                                            color=colors[t], alpha=0.12)
+                    axes[i, 0].plot(
+                        x, [100 * r["mean"] for r in sel], ls, marker="o", ms=3, color=colors[t], label=label
+                    )
+                    axes[i, 0].fill_between(
+                        x,
+                        [100 * r["ci_low"] for r in sel],
+                        [100 * r["ci_high"] for r in sel],
+                        color=colors[t],
+                        alpha=0.12,
+                    )
                 # against the placement, at the base noise
-                sel = _line(diff_rows, a, b, t, lambda r: (r["placement_mm"], r["placement_deg"]),
-                            lambda r: r["position_noise_mm"] == base_noise)
+                sel = _line(
+                    diff_rows,
+                    a,
+                    b,
+                    t,
+                    lambda r: (r["placement_mm"], r["placement_deg"]),
+                    lambda r: r["position_noise_mm"] == base_noise,
+                )
                 if sel:
                     x = [placements.index((r["placement_mm"], r["placement_deg"])) for r in sel]
-                    axes[i, 1].plot(x, [100 * r["mean"] for r in sel], ls, marker="o", ms=3, color=colors[t], label=label)
-                    axes[i, 1].fill_between(x, [100 * r["ci_low"] for r in sel], [100 * r["ci_high"] for r in sel],
-                                            color=colors[t], alpha=0.12)
+                    axes[i, 1].plot(
+                        x, [100 * r["mean"] for r in sel], ls, marker="o", ms=3, color=colors[t], label=label
+                    )
+                    axes[i, 1].fill_between(
+                        x,
+                        [100 * r["ci_low"] for r in sel],
+                        [100 * r["ci_high"] for r in sel],
+                        color=colors[t],
+                        alpha=0.12,
+                    )
         name = "ICP" if family == "icp" else "BoW (same descriptor)"
         axes[i, 0].set_ylabel(f"iCLAP − {name} (points)")
-        axes[i, 0].set_title(f"iCLAP − {name} vs position noise (placement {base_placement[0]:g} mm / {base_placement[1]:g}°)",
-                             fontsize="small")
+        axes[i, 0].set_title(
+            f"iCLAP − {name} vs position noise (placement {base_placement[0]:g} mm / {base_placement[1]:g}°)",
+            fontsize="small",
+        )
         axes[i, 1].set_title(f"iCLAP − {name} vs placement (noise {base_noise:g} mm)", fontsize="small")
         axes[i, 0].set_xlabel("per-touch position noise, std per axis (mm)")
         axes[i, 1].set_xlabel("placement jitter (offset mm / rotation deg)")
@@ -364,10 +444,16 @@ def write_sensitivity_tensorboard(diff_rows, rows, out_dir: Path, base_noise, ba
         for r in diff_rows:
             base = f"{tag_safe(r['method_a'])}_vs_{tag_safe(r['method_b'])}/m{r['m']}"
             for sweep, on, step in (
-                ("noise", (r["placement_mm"], r["placement_deg"]) == tuple(base_placement),
-                 int(round(100 * r["position_noise_mm"]))),
-                ("placement", r["position_noise_mm"] == base_noise,
-                 placements.index((r["placement_mm"], r["placement_deg"]))),
+                (
+                    "noise",
+                    (r["placement_mm"], r["placement_deg"]) == tuple(base_placement),
+                    int(round(100 * r["position_noise_mm"])),
+                ),
+                (
+                    "placement",
+                    r["position_noise_mm"] == base_noise,
+                    placements.index((r["placement_mm"], r["placement_deg"])),
+                ),
             ):
                 if not on:
                     continue
@@ -376,14 +462,22 @@ def write_sensitivity_tensorboard(diff_rows, rows, out_dir: Path, base_noise, ba
                 writer.add_scalar(f"{tag}/ci_low", r["ci_low"], global_step=step)
                 writer.add_scalar(f"{tag}/ci_high", r["ci_high"], global_step=step)
                 layout[f"sensitivity: {sweep}"][f"{r['method_a']} - {r['method_b']}, m={r['m']}"] = [
-                    "Margin", [tag, f"{tag}/ci_low", f"{tag}/ci_high"]]
+                    "Margin",
+                    [tag, f"{tag}/ci_low", f"{tag}/ci_high"],
+                ]
         for r in rows:
             if (r["placement_mm"], r["placement_deg"]) == tuple(base_placement):
-                writer.add_scalar(f"sensitivity_rate_noise/{tag_safe(r['method'])}/m{r['m']}", r["rate"],
-                                  global_step=int(round(100 * r["position_noise_mm"])))
+                writer.add_scalar(
+                    f"sensitivity_rate_noise/{tag_safe(r['method'])}/m{r['m']}",
+                    r["rate"],
+                    global_step=int(round(100 * r["position_noise_mm"])),
+                )
             if r["position_noise_mm"] == base_noise:
-                writer.add_scalar(f"sensitivity_rate_placement/{tag_safe(r['method'])}/m{r['m']}", r["rate"],
-                                  global_step=placements.index((r["placement_mm"], r["placement_deg"])))
+                writer.add_scalar(
+                    f"sensitivity_rate_placement/{tag_safe(r['method'])}/m{r['m']}",
+                    r["rate"],
+                    global_step=placements.index((r["placement_mm"], r["placement_deg"])),
+                )
         writer.add_custom_scalars(layout)
         writer.flush()
     finally:

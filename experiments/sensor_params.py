@@ -54,7 +54,7 @@ def methods(k: int) -> dict:
 def paired_interval(result, a: str, b: str, m: int, n_boot: int = 2000, seed: int = 0) -> tuple[float, float, float]:
     """Rate(a) - rate(b) at m, points, with a 95 % bootstrap interval over held-out explorations."""
     sel = result.m == m
-    d = (result.correct(a)[sel].astype(float) - result.correct(b)[sel].astype(float))
+    d = result.correct(a)[sel].astype(float) - result.correct(b)[sel].astype(float)
     clusters = result.fold[sel] * 100000 + result.object_id[sel]
     keys, inv = np.unique(clusters, return_inverse=True)
     sums = np.bincount(inv, d, len(keys))
@@ -81,7 +81,10 @@ def main(argv=None) -> int:
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    lines = [f"# Descriptor geometry on other simulated arrays (BoW, k = {int(args.k)}; measured on simulated data)", ""]
+    lines = [
+        f"# Descriptor geometry on other simulated arrays (BoW, k = {int(args.k)}; measured on simulated data)",
+        "",
+    ]
     for text in args.sensors:
         spec = SensorSpec.parse(text)
         settings = {
@@ -103,19 +106,26 @@ def main(argv=None) -> int:
         res.meta["sensor"] = spec.to_json()
         res.to_json(out / f"{spec.rows}x{spec.cols}.json")
         rates = res.rates()
-        lines += [f"## {spec.rows} x {spec.cols} taxels, pitch {spec.pitch_mm[0]:g} mm (pad {spec.size_mm[0]:g} x {spec.size_mm[1]:g} mm); "
-                  f"{len(ds.objects)} objects, {ds.num_readings} readings, {wall:.0f} s", ""]
+        lines += [
+            f"## {spec.rows} x {spec.cols} taxels, pitch {spec.pitch_mm[0]:g} mm (pad {spec.size_mm[0]:g} x {spec.size_mm[1]:g} mm); "
+            f"{len(ds.objects)} objects, {ds.num_readings} readings, {wall:.0f} s",
+            "",
+        ]
         lines.append("| method | " + " | ".join(f"m={m}" for m in args.touches) + " |")
         lines.append("|---|" + "---|" * len(args.touches))
         for name in res.methods:
             lines.append(f"| {name} | " + " | ".join(f"{100 * rates[name][m]:.1f}" for m in args.touches) + " |")
         lines.append("")
-        lines.append("Paired difference to the best fixed value at each m (points, 95 % bootstrap interval over held-out explorations):")
+        lines.append(
+            "Paired difference to the best fixed value at each m (points, 95 % bootstrap interval over held-out explorations):"
+        )
         lines.append("")
         lines.append("| comparison | " + " | ".join(f"m={m}" for m in args.touches) + " |")
         lines.append("|---|" + "---|" * len(args.touches))
-        for desc, fixed, rule in (("zernike", [f"bow/zernike r={f}" for f in ZERNIKE], f"bow/zernike r={ZERNIKE_RULE}"),
-                                  ("tactile_sift", [f"bow/tactile_sift n={n}" for n in SIFT], f"bow/tactile_sift n={SIFT_RULE}")):
+        for desc, fixed, rule in (
+            ("zernike", [f"bow/zernike r={f}" for f in ZERNIKE], f"bow/zernike r={ZERNIKE_RULE}"),
+            ("tactile_sift", [f"bow/tactile_sift n={n}" for n in SIFT], f"bow/tactile_sift n={SIFT_RULE}"),
+        ):
             for label, name in (("rule", rule), ("auto", f"bow/{desc} auto")):
                 cells = []
                 for m in args.touches:

@@ -56,8 +56,9 @@ def find_jobs(sweep_dir: Path) -> list[dict]:
         for item in overrides:
             key, _, value = str(item).partition("=")
             ov[key.lstrip("+~")] = value
-        jobs.append({"job": str(job_dir.relative_to(sweep_dir)) or ".", "path": job_dir, "overrides": ov,
-                     "result": result})
+        jobs.append(
+            {"job": str(job_dir.relative_to(sweep_dir)) or ".", "path": job_dir, "overrides": ov, "result": result}
+        )
 
     def order(j):
         head = j["job"].split("_", 1)[0]
@@ -76,8 +77,13 @@ def _pct(x):
     return "—" if x is None else f"{100 * x:.2f}"
 
 
-def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int | None = None,
-              n_boot: int = 2000, level: float = 0.95) -> dict[str, Path]:
+def summarize(
+    sweep_dir: str | Path,
+    out_dir: str | Path | None = None,
+    m: int | None = None,
+    n_boot: int = 2000,
+    level: float = 0.95,
+) -> dict[str, Path]:
     """Write summary.md, summary.csv, table1.csv, differences.csv and comparison.png; returns their paths.
 
     Args:
@@ -107,8 +113,17 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
             fr = j["result"].fold_rates()
             for method, d in fr.items():
                 for t, v in d.items():
-                    w.writerow([j["job"], *[j["overrides"].get(k, "") for k in all_keys], method, t,
-                                float(v.mean()), float(v.std()), len(v)])
+                    w.writerow(
+                        [
+                            j["job"],
+                            *[j["overrides"].get(k, "") for k in all_keys],
+                            method,
+                            t,
+                            float(v.mean()),
+                            float(v.std()),
+                            len(v),
+                        ]
+                    )
 
     # Table I rows per job
     table_rows = []
@@ -128,28 +143,55 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
     for j in jobs:
         for (_a, _b), d in paired_differences(j["result"], n_boot=n_boot, level=level).items():
             for r in d.rows():
-                diff_rows.append({"job": j["job"], **{k: j["overrides"].get(k, "") for k in all_keys}, **r,
-                                  "worlds": d.n_worlds})
+                diff_rows.append(
+                    {"job": j["job"], **{k: j["overrides"].get(k, "") for k in all_keys}, **r, "worlds": d.n_worlds}
+                )
     differences_csv = out_dir / "differences.csv"
     with open(differences_csv, "w", newline="") as fh:
-        fields = ["job", *all_keys, "method_a", "method_b", "m", "mean", "ci_low", "ci_high", "p_value",
-                  "significant", "worlds"]
+        fields = [
+            "job",
+            *all_keys,
+            "method_a",
+            "method_b",
+            "m",
+            "mean",
+            "ci_low",
+            "ci_high",
+            "p_value",
+            "significant",
+            "worlds",
+        ]
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         for r in diff_rows:
             w.writerow({**r, "significant": int(r["significant"])})
 
     # markdown
-    lines = [f"# Sweep summary: {sweep_dir}", "",
-             f"{len(jobs)} jobs; rates in percent (leave-one-out, mean over folds); best = best over m.", ""]
+    lines = [
+        f"# Sweep summary: {sweep_dir}",
+        "",
+        f"{len(jobs)} jobs; rates in percent (leave-one-out, mean over folds); best = best over m.",
+        "",
+    ]
     head = ["job", *vary, "descriptor", "BoW best", "iCLAP best", "ICP best", "improvement (points, m)"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in table_rows:
         imp = "—" if r["improvement"] is None else f"{100 * r['improvement']:+.2f} (m={r['improvement_m']})"
-        cells = [r["job"], *[str(r.get(k, "")) for k in vary], descriptor_title(r["descriptor"]),
-                 _pct(r["bow"]), _pct(r["iclap"]), _pct(r["icp"]), imp]
+        cells = [
+            r["job"],
+            *[str(r.get(k, "")) for k in vary],
+            descriptor_title(r["descriptor"]),
+            _pct(r["bow"]),
+            _pct(r["iclap"]),
+            _pct(r["icp"]),
+            imp,
+        ]
         lines.append("| " + " | ".join(cells) + " |")
-    lines += ["", "Rate of every method at m" + ("" if m is None else f" = {m}") + " (largest m of the job if not given):", ""]
+    lines += [
+        "",
+        "Rate of every method at m" + ("" if m is None else f" = {m}") + " (largest m of the job if not given):",
+        "",
+    ]
     head = ["job", *vary, "method", "m", "rate", "fold std"]
     lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for j in jobs:
@@ -158,12 +200,28 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
             t = m if m is not None else max(rates[method]) if rates[method] else None
             if t is None or t not in rates[method]:
                 continue
-            lines.append("| " + " | ".join([j["job"], *[j["overrides"].get(k, "") for k in vary], method, str(t),
-                                            _pct(rates[method][t]), _pct(std[method][t])]) + " |")
+            lines.append(
+                "| "
+                + " | ".join(
+                    [
+                        j["job"],
+                        *[j["overrides"].get(k, "") for k in vary],
+                        method,
+                        str(t),
+                        _pct(rates[method][t]),
+                        _pct(std[method][t]),
+                    ]
+                )
+                + " |"
+            )
     if diff_rows:
         ms = [m] if m is not None else [5, 10, 20]
-        lines += ["", f"Paired differences (points, {100 * level:.0f} % paired bootstrap interval over worlds/folds/draws, "
-                  "* = the interval excludes 0):", ""]
+        lines += [
+            "",
+            f"Paired differences (points, {100 * level:.0f} % paired bootstrap interval over worlds/folds/draws, "
+            "* = the interval excludes 0):",
+            "",
+        ]
         head = ["job", *vary, "comparison", *[f"m={t}" for t in ms]]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         seen = []
@@ -179,8 +237,10 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
                     cells.append("—")
                     continue
                 r = hit[0]
-                cells.append(f"{100 * r['mean']:+.1f} [{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}]"
-                             f"{'*' if r['significant'] else ''}")
+                cells.append(
+                    f"{100 * r['mean']:+.1f} [{100 * r['ci_low']:+.1f}, {100 * r['ci_high']:+.1f}]"
+                    f"{'*' if r['significant'] else ''}"
+                )
             ov = next(jj["overrides"] for jj in jobs if jj["job"] == job)
             lines.append("| " + " | ".join([job, *[ov.get(k, "") for k in vary], f"{a} − {b}", *cells]) + " |")
     summary_md = out_dir / "summary.md"
@@ -208,8 +268,14 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
                 label = ",".join(f"{key.split('.')[-1]}={j['overrides'].get(key, '')}" for key in vary) or j["job"]
                 if len([mm for mm in j["result"].methods if parse_method_name(mm)[0] == fam]) > 1:
                     label += f" {method_label(method)}"
-                ax.plot(ms, 100 * np.array([rates[method][t] for t in ms]), marker="o", ms=3,
-                        color=cmap(k % 20), label=label)
+                ax.plot(
+                    ms,
+                    100 * np.array([rates[method][t] for t in ms]),
+                    marker="o",
+                    ms=3,
+                    color=cmap(k % 20),
+                    label=label,
+                )
                 k += 1
         ax.set_title(FAMILY_TITLES.get(fam, fam))
         ax.set_xlabel("number of touches m")
@@ -219,8 +285,13 @@ def summarize(sweep_dir: str | Path, out_dir: str | Path | None = None, m: int |
         ax.legend(fontsize="x-small", loc="lower right")
     comparison = out_dir / "comparison.png"
     fig.savefig(comparison, dpi=110)
-    return {"summary.md": summary_md, "summary.csv": summary_csv, "table1.csv": table1_csv,
-            "differences.csv": differences_csv, "comparison.png": comparison}
+    return {
+        "summary.md": summary_md,
+        "summary.csv": summary_csv,
+        "table1.csv": table1_csv,
+        "differences.csv": differences_csv,
+        "comparison.png": comparison,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,11 +75,22 @@ def comparison_recognizers(ev) -> dict:
     out = {}
     for name in ev.compare or []:
         params = descriptor_params(str(name))
-        out[f"iclap/{name}"] = ICLAPRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
-                                               label_scale=label_scale(ev.label_scale), transform=str(ev.transform),
-                                               init=str(ev.init), n_init=int(ev.n_init))
-        out[f"bow/{name}"] = BoWRecognizer(descriptor=str(name), descriptor_params=params, k=int(ev.k),
-                                           distance=str(ev.bow_distance), n_init=int(ev.n_init))
+        out[f"iclap/{name}"] = ICLAPRecognizer(
+            descriptor=str(name),
+            descriptor_params=params,
+            k=int(ev.k),
+            label_scale=label_scale(ev.label_scale),
+            transform=str(ev.transform),
+            init=str(ev.init),
+            n_init=int(ev.n_init),
+        )
+        out[f"bow/{name}"] = BoWRecognizer(
+            descriptor=str(name),
+            descriptor_params=params,
+            k=int(ev.k),
+            distance=str(ev.bow_distance),
+            n_init=int(ev.n_init),
+        )
     if ev.get("icp", True):
         out["icp"] = ICPRecognizer(transform=str(ev.transform), init=str(ev.init))
     return out
@@ -103,8 +114,13 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
         runs = train_folds(dataset, out_dir, tcfg, folds=folds, resume=bool(cfg.resume), progress=bool(cfg.progress))
         for f, r in runs.items():
             last = r.history[-1] if r.history else {}
-            log.info("fold %d: %d steps, last loss %.3f, val rate (hard labels) %s", f, r.step,
-                     last.get("loss", float("nan")), last.get("val_rate_hard"))
+            log.info(
+                "fold %d: %d steps, last loss %.3f, val rate (hard labels) %s",
+                f,
+                r.step,
+                last.get("loss", float("nan")),
+                last.get("val_rate_hard"),
+            )
         fold_list = list(runs)
     else:  # evaluate the checkpoints of an earlier run in out_dir
         fold_list = folds if folds is not None else dataset.exploration_indices()
@@ -117,18 +133,33 @@ def run(cfg: DictConfig, out_dir: str | Path) -> dict:
     log.info("training: %.1f s", t_train)
     summary = {"checkpoints": ckpts, "train_s": t_train}
     if ev.enabled:
-        recs = learned_recognizers(ckpts, k=int(ev.k), label_scale=label_scale(ev.label_scale), transform=str(ev.transform),
-                                   init=str(ev.init), n_init=int(ev.n_init), bow_distance=str(ev.bow_distance),
-                                   label_sources=list(ev.get("label_sources", ["kmeans"])),
-                                   word_temperature=ev.get("word_temperature"))
+        recs = learned_recognizers(
+            ckpts,
+            k=int(ev.k),
+            label_scale=label_scale(ev.label_scale),
+            transform=str(ev.transform),
+            init=str(ev.init),
+            n_init=int(ev.n_init),
+            bow_distance=str(ev.bow_distance),
+            label_sources=list(ev.get("label_sources", ["kmeans"])),
+            word_temperature=ev.get("word_temperature"),
+        )
         name = str(ev.get("name", "learned"))
         recs = {k.replace("/learned", f"/{name}"): v for k, v in recs.items()}
         if ev.get("bow", True) is False:
             recs = {k: v for k, v in recs.items() if not k.startswith("bow/")}
         recs.update(comparison_recognizers(ev))
         t0 = time.perf_counter()
-        result = leave_one_out(dataset, recs, touches=list(ev.touches), repeats=int(ev.repeats), seed=int(ev.seed),
-                               sampling=str(ev.sampling), folds=list(ckpts), progress=bool(cfg.progress))
+        result = leave_one_out(
+            dataset,
+            recs,
+            touches=list(ev.touches),
+            repeats=int(ev.repeats),
+            seed=int(ev.seed),
+            sampling=str(ev.sampling),
+            folds=list(ckpts),
+            progress=bool(cfg.progress),
+        )
         summary["eval_s"] = time.perf_counter() - t0
         result.meta["config"] = OmegaConf.to_container(cfg, resolve=True)
         result.meta["train_s"] = t_train

@@ -27,10 +27,23 @@ _DATA_NAMES = (
     "load_dataset",
     "save_dataset",
 )
-_SUBPACKAGES = frozenset({
-    "sensors", "data", "features", "codebook", "registration", "recognizers", "evaluation", "training", "sim",
-    "plotting", "runtime", "cli", "active",
-})
+_SUBPACKAGES = frozenset(
+    {
+        "sensors",
+        "data",
+        "features",
+        "codebook",
+        "registration",
+        "recognizers",
+        "evaluation",
+        "training",
+        "sim",
+        "plotting",
+        "runtime",
+        "cli",
+        "active",
+    }
+)
 
 __all__ = [*_DATA_NAMES, "__version__"]
 

@@ -26,7 +26,9 @@ __all__ = ["Codebook"]
 
 def _features(X, name: str = "features", dtype=None) -> torch.Tensor:
     t = X if isinstance(X, torch.Tensor) else torch.as_tensor(np.asarray(X))
-    if t.is_complex() or not (t.is_floating_point() or t.dtype in (torch.int16, torch.int32, torch.int64, torch.uint8, torch.int8)):
+    if t.is_complex() or not (
+        t.is_floating_point() or t.dtype in (torch.int16, torch.int32, torch.int64, torch.uint8, torch.int8)
+    ):
         raise ValueError(f"{name}: expected a real numeric array, got dtype {t.dtype}")
     if t.ndim != 2:
         raise ValueError(f"{name}: expected shape (N, D), got {tuple(t.shape)}")
@@ -61,7 +63,15 @@ class Codebook(BaseEstimator):
         n_features_in_: D.
     """
 
-    def __init__(self, k: int = 50, seed: int = 0, standardize: bool = True, n_init: int = 4, max_iter: int = 100, tol: float = 1e-4) -> None:
+    def __init__(
+        self,
+        k: int = 50,
+        seed: int = 0,
+        standardize: bool = True,
+        n_init: int = 4,
+        max_iter: int = 100,
+        tol: float = 1e-4,
+    ) -> None:
         self.k = k
         self.seed = seed
         self.standardize = standardize
@@ -100,7 +110,9 @@ class Codebook(BaseEstimator):
             raise ValueError("features: expected at least one feature dimension (D >= 1)")
         distinct = np.unique(X, axis=0).shape[0] if n else 0
         if self.k > distinct:
-            raise ValueError(f"k: {self.k} words need at least {self.k} distinct training descriptors, got {distinct} (of N = {n})")
+            raise ValueError(
+                f"k: {self.k} words need at least {self.k} distinct training descriptors, got {distinct} (of N = {n})"
+            )
         if self.standardize:
             mean = X.mean(axis=0)
             scale = X.std(axis=0)
@@ -108,7 +120,14 @@ class Codebook(BaseEstimator):
         else:
             mean, scale = np.zeros(d), np.ones(d)
         Z = (X - mean) / scale
-        km = KMeans(n_clusters=int(self.k), init="k-means++", n_init=int(self.n_init), max_iter=int(self.max_iter), tol=float(self.tol), random_state=int(self.seed))
+        km = KMeans(
+            n_clusters=int(self.k),
+            init="k-means++",
+            n_init=int(self.n_init),
+            max_iter=int(self.max_iter),
+            tol=float(self.tol),
+            random_state=int(self.seed),
+        )
         km.fit(Z)
         self.mean_ = torch.from_numpy(mean.astype(np.float64))
         self.scale_ = torch.from_numpy(scale.astype(np.float64))
@@ -157,7 +176,11 @@ class Codebook(BaseEstimator):
         """
         f = _features(features, dtype=torch.float64)
         with torch.no_grad():
-            return self._standardized_sq_dist(f, None if centers is None else torch.as_tensor(centers).detach()).argmin(dim=1).to(torch.int64)
+            return (
+                self._standardized_sq_dist(f, None if centers is None else torch.as_tensor(centers).detach())
+                .argmin(dim=1)
+                .to(torch.int64)
+            )
 
     def soft_assign(self, features, temperature: float = 1.0, centers=None) -> torch.Tensor:
         """Differentiable word probabilities softmax(-||f - c_j||^2 / temperature).
@@ -216,6 +239,8 @@ class Codebook(BaseEstimator):
         except (KeyError, TypeError) as exc:
             raise ValueError(f"state: not a Codebook state_dict ({exc!r})") from exc
         if c.shape != (cb.k, d) or mean.shape != (d,) or scale.shape != (d,):
-            raise ValueError(f"state: inconsistent shapes centers {tuple(c.shape)}, mean {tuple(mean.shape)}, scale {tuple(scale.shape)} for k={cb.k}, D={d}")
+            raise ValueError(
+                f"state: inconsistent shapes centers {tuple(c.shape)}, mean {tuple(mean.shape)}, scale {tuple(scale.shape)} for k={cb.k}, D={d}"
+            )
         cb.cluster_centers_, cb.mean_, cb.scale_, cb.inertia_, cb.n_features_in_ = c, mean, scale, inertia, d
         return cb

@@ -137,9 +137,13 @@ def plot_exploration(
     fig = plt.figure(figsize=figsize, dpi=dpi)
     ax = fig.add_subplot(111, projection="3d", computed_zorder=False)
     if quads:
-        coll = Poly3DCollection(np.concatenate(quads), facecolors=np.concatenate(colors), edgecolors="none", alpha=0.95, zorder=1)
+        coll = Poly3DCollection(
+            np.concatenate(quads), facecolors=np.concatenate(colors), edgecolors="none", alpha=0.95, zorder=1
+        )
         ax.add_collection3d(coll)
-    ax.scatter(P[:, 0], P[:, 1], P[:, 2], s=22, c="red", edgecolors="white", linewidths=0.8, depthshade=False, zorder=10)
+    ax.scatter(
+        P[:, 0], P[:, 1], P[:, 2], s=22, c="red", edgecolors="white", linewidths=0.8, depthshade=False, zorder=10
+    )
     allp = np.concatenate([P] + [q.reshape(-1, 3) for q in quads]) if quads else np.zeros((1, 3))
     lo, hi = allp.min(0) - 2.0, allp.max(0) + 2.0
     span = hi - lo
@@ -215,7 +219,9 @@ def plot_tactile_samples(
         len(oids), per_object, figsize=(per_object * 1.1 + 1.6, len(oids) * 2.2 + 0.4), dpi=dpi, squeeze=False
     )
     for r, oid in enumerate(oids):
-        frames = np.concatenate([e.baseline_corrected() for e in groups[oid]]) if groups[oid] else np.zeros((0, rows, cols))
+        frames = (
+            np.concatenate([e.baseline_corrected() for e in groups[oid]]) if groups[oid] else np.zeros((0, rows, cols))
+        )
         if len(frames):
             area = (frames > 50).sum(axis=(1, 2))
             pool = np.flatnonzero(area >= np.median(area))

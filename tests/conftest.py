@@ -53,8 +53,13 @@ def fresh_process_decisions(model_path, test_sets, tmp_path):
         "print(json.dumps({'cls': type(rec).__name__, 'before': before}))\n"
     )
     env = dict(os.environ)
-    proc = subprocess.run([sys.executable, "-c", code, str(model_path), str(data), str(out)], capture_output=True,
-                          text=True, timeout=300, env=env)
+    proc = subprocess.run(
+        [sys.executable, "-c", code, str(model_path), str(data), str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert proc.returncode == 0, proc.stderr
     info = json.loads(proc.stdout.strip().splitlines()[-1])
     with np.load(out) as z:

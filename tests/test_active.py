@@ -22,8 +22,14 @@ def _plate(xs, ys, z=10.0, oid=1, index=0):
     X, Y = np.meshgrid(xs, ys, indexing="ij")
     pos = np.stack([X.ravel(), Y.ravel(), np.full(X.size, z)], 1)
     T = len(pos)
-    return Exploration(object_id=oid, index=index, frames=np.zeros((T, 14, 6), np.uint16), positions=pos,
-                       timestamps=np.arange(T, dtype=float), orientations=np.tile(DOWN, (T, 1)))
+    return Exploration(
+        object_id=oid,
+        index=index,
+        frames=np.zeros((T, 14, 6), np.uint16),
+        positions=pos,
+        timestamps=np.arange(T, dtype=float),
+        orientations=np.tile(DOWN, (T, 1)),
+    )
 
 
 @pytest.fixture(scope="module")
@@ -58,8 +64,13 @@ def test_the_touch_that_separates_the_two_models_is_chosen(two_models):
 
 def test_policies_are_deterministic_for_a_seed(two_models):
     rng = np.random.default_rng(1)
-    pool = Contacts(rng.uniform(0, 40, (30, 3)), np.tile([0, 0, 1.0], (30, 1)), np.tile([0, 0, 1.0], (30, 1)),
-                    rng.uniform(0, 3, 30), np.full(30, 1.0))
+    pool = Contacts(
+        rng.uniform(0, 40, (30, 3)),
+        np.tile([0, 0, 1.0], (30, 1)),
+        np.tile([0, 0, 1.0], (30, 1)),
+        rng.uniform(0, 3, 30),
+        np.full(30, 1.0),
+    )
 
     def seq(policy, episode):
         policy.reset(episode, pool)
@@ -105,7 +116,12 @@ def test_expected_calibration_error_matches_a_hand_computed_case():
 
 def test_stopping_rule_by_hand():
     p = [0.3, 0.6, 0.92, 0.95]
-    assert stopping_rule(p, [2, 1, 1, 1], truth=1) == {"stopped": True, "touches": 3, "wrong": False, "correct_at_end": True}
+    assert stopping_rule(p, [2, 1, 1, 1], truth=1) == {
+        "stopped": True,
+        "touches": 3,
+        "wrong": False,
+        "correct_at_end": True,
+    }
     assert stopping_rule(p, [2, 1, 3, 1], truth=1)["wrong"]
     assert stopping_rule(p, [2, 1, 1, 1], truth=1, min_touches=4)["touches"] == 4
     never = stopping_rule([0.2, 0.3], [1, 2], truth=2)
@@ -120,11 +136,20 @@ def test_active_leave_one_out_small_run(tmp_path):
     from iclap_torch.sim import simulate_dataset
 
     ds = simulate_dataset("paper20", explorations=2, seed=0, object_ids=[11, 13, 16])
-    res = active_leave_one_out(ds, {"iclap": ICLAPRecognizer(k=6), "bow": BoWRecognizer(k=6)}, touches=3, repeats=1,
-                               folds=[0], progress=False)
-    assert res.pairs() == [("random", "iclap"), ("path", "iclap"), ("active", "iclap"), ("random", "bow"), ("path", "bow")]
+    res = active_leave_one_out(
+        ds, {"iclap": ICLAPRecognizer(k=6), "bow": BoWRecognizer(k=6)}, touches=3, repeats=1, folds=[0], progress=False
+    )
+    assert res.pairs() == [
+        ("random", "iclap"),
+        ("path", "iclap"),
+        ("active", "iclap"),
+        ("random", "bow"),
+        ("path", "bow"),
+    ]
     rates = res.rates()
-    assert {(r["policy"], r["m"]) for r in rates if r["method"] == "iclap"} == {(p, m) for p in ("random", "path", "active") for m in (1, 2, 3)}
+    assert {(r["policy"], r["m"]) for r in rates if r["method"] == "iclap"} == {
+        (p, m) for p in ("random", "path", "active") for m in (1, 2, 3)
+    }
     assert all(r["ci_low"] <= r["rate"] <= r["ci_high"] for r in rates)
     assert np.all((res.p_top >= res.p_true - 1e-12) & (res.p_top <= 1 + 1e-12))
     assert np.all(res.attempts >= res.m)

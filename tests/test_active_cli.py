@@ -18,7 +18,9 @@ def test_follow_needs_a_simulated_object(capsys, tmp_path):
     from iclap_torch.data import save_dataset
     from iclap_torch.sim import ExplorationConfig, simulate_dataset
 
-    ds = simulate_dataset("paper20", explorations=1, seed=0, object_ids=[11], config=ExplorationConfig(min_readings=5, max_readings=5))
+    ds = simulate_dataset(
+        "paper20", explorations=1, seed=0, object_ids=[11], config=ExplorationConfig(min_readings=5, max_readings=5)
+    )
     save_dataset(ds, tmp_path / "d")
     rc = main(["emulate-wts", "--dataset", str(tmp_path / "d"), "--object", "wooden cuboid 1", "--follow"])
     assert rc == 2 and "--follow" in capsys.readouterr().err

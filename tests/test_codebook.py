@@ -131,7 +131,14 @@ def test_errors():
         cb.predict(bad)
     with pytest.raises(ValueError, match="centers"):
         cb.soft_assign(X, centers=np.zeros((3, 2)))
-    for kw, name in ((dict(k=0), "k"), (dict(k=2.5), "k"), (dict(n_init=0), "n_init"), (dict(max_iter=0), "max_iter"), (dict(tol=-1.0), "tol"), (dict(standardize="y"), "standardize")):
+    for kw, name in (
+        (dict(k=0), "k"),
+        (dict(k=2.5), "k"),
+        (dict(n_init=0), "n_init"),
+        (dict(max_iter=0), "max_iter"),
+        (dict(tol=-1.0), "tol"),
+        (dict(standardize="y"), "standardize"),
+    ):
         with pytest.raises(ValueError, match=name):
             Codebook(**kw).fit(X)
 

@@ -104,8 +104,15 @@ def test_index_default_is_unchanged(world):
     np.testing.assert_allclose(pts[:, 3], 2.0 * (words + 1.0))
 
 
-@pytest.mark.parametrize("kw,dim", [({"labels": "ordered"}, 4), ({"labels": "ordered", "label_ordering": "pc"}, 4),
-                                    ({"labels": "pca", "label_dim": 3}, 6), ({"labels": "pca", "label_dim": 2, "soft_labels": 0.5}, 5)])
+@pytest.mark.parametrize(
+    "kw,dim",
+    [
+        ({"labels": "ordered"}, 4),
+        ({"labels": "ordered", "label_ordering": "pc"}, 4),
+        ({"labels": "pca", "label_dim": 3}, 6),
+        ({"labels": "pca", "label_dim": 2, "soft_labels": 0.5}, 5),
+    ],
+)
 def test_label_geometries_shapes_determinism_save_load(world, tmp_path, kw, dim):
     train, test = world
     rec = _rec(**kw).fit(train)

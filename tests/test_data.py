@@ -22,7 +22,9 @@ from iclap_torch.data import (
 )
 
 
-def _exploration(object_id: int, index: int, T: int = 7, seed: int = 0, orientations: bool = True, baseline: bool = True):
+def _exploration(
+    object_id: int, index: int, T: int = 7, seed: int = 0, orientations: bool = True, baseline: bool = True
+):
     rng = np.random.default_rng(seed + 100 * object_id + index)
     q = rng.normal(size=(T, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
@@ -40,7 +42,12 @@ def _exploration(object_id: int, index: int, T: int = 7, seed: int = 0, orientat
 @pytest.fixture
 def dataset():
     objects = [ObjectInfo(1, "plier 1"), ObjectInfo(2, "plier 2"), ObjectInfo(5, "fixed wrench 1")]
-    exps = [_exploration(1, 0), _exploration(1, 1, T=3), _exploration(2, 0, orientations=False), _exploration(5, 0, baseline=False)]
+    exps = [
+        _exploration(1, 0),
+        _exploration(1, 1, T=3),
+        _exploration(2, 0, orientations=False),
+        _exploration(5, 0, baseline=False),
+    ]
     return TactileDataset(SensorSpec(), objects, exps, meta={"source": "unit test"})
 
 
@@ -197,7 +204,10 @@ def test_load_index_errors_name_file_and_field(saved, edit, match):
     [
         (lambda a: a.update(frames=a["frames"][:, :, :5]), "frames"),
         (lambda a: a.update(positions=a["positions"][:-1]), "positions"),
-        (lambda a: a.update(positions=np.where(np.eye(len(a["positions"]), 3, dtype=bool), np.nan, a["positions"])), "positions.*NaN"),
+        (
+            lambda a: a.update(positions=np.where(np.eye(len(a["positions"]), 3, dtype=bool), np.nan, a["positions"])),
+            "positions.*NaN",
+        ),
         (lambda a: a.update(positions=np.full_like(a["positions"], np.inf)), "positions.*infinite"),
         (lambda a: a.pop("timestamps"), "timestamps.*missing"),
         (lambda a: a.update(timestamps=a["timestamps"][:2]), "timestamps"),

@@ -100,11 +100,21 @@ def _env(**extra) -> dict:
 
 
 def _writer(root, tag, ops, **env) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-c", WRITER, str(root), str(tag), *ops], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=_env(**env))
+    return subprocess.Popen(
+        [sys.executable, "-c", WRITER, str(root), str(tag), *ops],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=_env(**env),
+    )
 
 
 def _returned(out: str) -> list[tuple]:
-    return [tuple(int(x) if x.lstrip("-").isdigit() else x for x in line.split()) for line in out.splitlines() if line.strip()]
+    return [
+        tuple(int(x) if x.lstrip("-").isdigit() else x for x in line.split())
+        for line in out.splitlines()
+        if line.strip()
+    ]
 
 
 def _load(root):
@@ -132,7 +142,13 @@ def _exploration(seed: int, T: int = 3) -> Exploration:
 
 def test_lock_times_out_naming_the_holder_and_is_reentrant(tmp_path):
     code = "import sys; from iclap_torch.data import DatasetLock\nwith DatasetLock(sys.argv[1], purpose='hold'):\n    print('locked', flush=True); sys.stdin.read()"
-    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=_env())
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
     try:
         assert holder.stdout.readline().strip() == "locked"
         info = lock_holder(tmp_path)
@@ -156,7 +172,13 @@ def test_lock_times_out_naming_the_holder_and_is_reentrant(tmp_path):
 
 def test_lock_is_released_when_the_holder_is_killed(tmp_path):
     code = "import sys; from iclap_torch.data import DatasetLock\nwith DatasetLock(sys.argv[1]):\n    print('locked', flush=True); sys.stdin.read()"
-    holder = subprocess.Popen([sys.executable, "-c", code, str(tmp_path)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, env=_env())
+    holder = subprocess.Popen(
+        [sys.executable, "-c", code, str(tmp_path)],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=_env(),
+    )
     assert holder.stdout.readline().strip() == "locked"
     with pytest.raises(DatasetLockedError):
         DatasetLock(tmp_path, timeout_s=0).__enter__()
@@ -209,8 +231,10 @@ def test_concurrent_appends_give_exactly_n_times_k_even_with_writers_killed_mid_
     assert {p.kind for p in report.problems} <= {"orphan", "temp"} and report.ok
     assert report.explorations == len(ds.explorations)
     assert not _load(root)[1]  # no orphan left after the repair
-    print(f"{N} writers x {K} appends + {len(kill_at)} killed: {len(ds.explorations)} explorations, "
-          f"{len(report.problems)} orphan/temp files repaired, {len(orphan_warnings)} orphan warning(s)")
+    print(
+        f"{N} writers x {K} appends + {len(kill_at)} killed: {len(ds.explorations)} explorations, "
+        f"{len(report.problems)} orphan/temp files repaired, {len(orphan_warnings)} orphan warning(s)"
+    )
 
 
 # ---------------------------------------------------------------- crash consistency
@@ -240,10 +264,19 @@ def test_kill9_at_every_write_step_leaves_a_loadable_dataset_with_every_returned
     steps = _steps_of(tmp_path / "probe", ops)
     print(f"{len(steps)} write steps, each killed once")
     if hasattr(os, "fork"):  # one child per step, forked from one process (no import per step)
-        drv = subprocess.run([sys.executable, "-c", KILL_EVERY_STEP, str(tmp_path), str(len(steps)), *ops], capture_output=True, text=True, env=_env(), timeout=600)
+        drv = subprocess.run(
+            [sys.executable, "-c", KILL_EVERY_STEP, str(tmp_path), str(len(steps)), *ops],
+            capture_output=True,
+            text=True,
+            env=_env(),
+            timeout=600,
+        )
         assert drv.returncode == 0, drv.stderr
         status = dict(tuple(map(int, line.split())) for line in drv.stdout.splitlines())
-        runs = {n: (os.waitstatus_to_exitcode(status[n]), (tmp_path / f"k{n}.out").read_text()) for n in range(1, len(steps) + 1)}
+        runs = {
+            n: (os.waitstatus_to_exitcode(status[n]), (tmp_path / f"k{n}.out").read_text())
+            for n in range(1, len(steps) + 1)
+        }
     else:  # pragma: no cover - Windows: no fork, no SIGKILL
         pytest.skip("needs os.fork and SIGKILL")
     for n in range(1, len(steps) + 1):
@@ -267,7 +300,10 @@ def test_kill9_at_every_write_step_leaves_a_loadable_dataset_with_every_returned
                 assert (e.object_id, e.index) == (r[3], r[4]), where
         # the survivor of any crash is repaired by `check --repair` and takes the next append
         report = check_dataset(root, repair=True)
-        assert report.ok and {p.kind for p in report.problems} <= {"orphan", "temp"}, (where, [str(p) for p in report.problems])
+        assert report.ok and {p.kind for p in report.problems} <= {"orphan", "temp"}, (
+            where,
+            [str(p) for p in report.problems],
+        )
         before = len(ds.explorations)
         append_exploration(root, _exploration(n), "after")
         ds2, orphans = _load(root)
@@ -290,7 +326,9 @@ def test_append_next_to_an_orphan_keeps_it_and_load_reports_it(tmp_path):
     (tmp_path / ".o001_e02.npz.abc.tmp").write_bytes(b"half")
     report = check_dataset(tmp_path, repair=True)
     assert [p.kind for p in report.problems] == ["orphan", "temp"] and report.ok
-    assert (tmp_path / "orphans" / "o001_e01.npz").is_file() and (tmp_path / "orphans" / "o001_e02.npz.abc.tmp").is_file()
+    assert (tmp_path / "orphans" / "o001_e01.npz").is_file() and (
+        tmp_path / "orphans" / "o001_e02.npz.abc.tmp"
+    ).is_file()
     assert not _load(tmp_path)[1]
 
 
@@ -311,7 +349,9 @@ def test_save_overwrite_never_changes_a_file_the_old_index_lists(tmp_path):
     assert seen == [before]  # the old index's files are untouched until the new index is in place
     new = load_dataset(tmp_path)
     assert not np.array_equal(new.explorations[0].frames, ds_old.explorations[0].frames)
-    assert sorted(p.name for p in tmp_path.glob("*.npz")) == [json.loads((tmp_path / "dataset.json").read_text())["explorations"][0]["file"]]
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == [
+        json.loads((tmp_path / "dataset.json").read_text())["explorations"][0]["file"]
+    ]
 
 
 def _one(seed):

@@ -36,7 +36,9 @@ class NearestMean(ClassifierMixin, BaseEstimator):
     def fit(self, explorations, y=None):
         ids = sorted({e.object_id for e in explorations})
         self.classes_ = np.array(ids)
-        self.means_ = np.stack([np.concatenate([e.positions for e in explorations if e.object_id == i]).mean(0) for i in ids])
+        self.means_ = np.stack(
+            [np.concatenate([e.positions for e in explorations if e.object_id == i]).mean(0) for i in ids]
+        )
         return self
 
     def decision_function(self, test_sets):
@@ -126,8 +128,12 @@ def random_dataset(num_objects=4, explorations=3, readings=12, seed=0, spread=3.
 def threshold_dataset():
     """The hand-computed case: 2 objects, 3 explorations of 3 readings, x chosen per reading."""
     xs = {
-        (1, 0): [1, 1, 1], (1, 1): [1, 2, 2], (1, 2): [1, 1, 1],
-        (2, 0): [2, 2, 2], (2, 1): [2, 2, 2], (2, 2): [1, 1, 2],
+        (1, 0): [1, 1, 1],
+        (1, 1): [1, 2, 2],
+        (1, 2): [1, 1, 1],
+        (2, 0): [2, 2, 2],
+        (2, 1): [2, 2, 2],
+        (2, 2): [1, 1, 2],
     }
     rng = np.random.default_rng(1)
     exps = []
@@ -165,7 +171,7 @@ def test_training_excludes_held_out_exploration_and_labels_are_hidden():
     held = {f: {p.tobytes() for e in ds.explorations if e.index == f for p in e.positions} for f in range(4)}
     per_fold = len(seen) // 4
     for f in range(4):
-        for s in seen[f * per_fold:(f + 1) * per_fold]:
+        for s in seen[f * per_fold : (f + 1) * per_fold]:
             rows = np.frombuffer(s[2]).reshape(-1, 3)
             assert all(r.tobytes() in held[f] for r in rows)
 
@@ -233,8 +239,9 @@ def test_rates_match_a_naive_count():
 
 def test_predictions_match_predict_of_a_fitted_clone():
     ds = random_dataset(num_objects=3, explorations=3, spread=8.0)
-    res = leave_one_out(ds, {"nm": NearestMean()}, touches=[2], repeats=4, seed=5, folds=[1], keep_scores=True,
-                        progress=False)
+    res = leave_one_out(
+        ds, {"nm": NearestMean()}, touches=[2], repeats=4, seed=5, folds=[1], keep_scores=True, progress=False
+    )
     est = NearestMean().fit([e for e in ds.explorations if e.index != 1])
     test = sorted((e for e in ds.explorations if e.index == 1), key=lambda e: e.object_id)
     sets = [e.subset(i) for e in test for i in draw_test_sets(len(e), 2, 4, draw_rng(5, 1, e.object_id, 2))]
@@ -265,8 +272,14 @@ def test_leave_one_out_bad_arguments():
 # -- EvaluationResult --------------------------------------------------------------------
 def test_json_round_trip_is_exact(tmp_path):
     ds = random_dataset(num_objects=3, explorations=3)
-    res = leave_one_out(ds, {"bow/zernike": NearestMean(), "icp": NearestMean(2.0)}, touches=[1, 3], repeats=2,
-                        keep_scores=True, progress=False)
+    res = leave_one_out(
+        ds,
+        {"bow/zernike": NearestMean(), "icp": NearestMean(2.0)},
+        touches=[1, 3],
+        repeats=2,
+        keep_scores=True,
+        progress=False,
+    )
     res.meta["note"] = {"x": [1, 2.5, None]}
     path = res.to_json(tmp_path / "results.json")
     back = EvaluationResult.from_json(path)
@@ -292,18 +305,30 @@ def make_result(rates: dict[str, dict[int, float]], draws: int = 10) -> Evaluati
             p += [1] * k + [2] * (draws - k)
         preds[method] = np.array(p)
     n = len(m)
-    return EvaluationResult(methods=list(rates), classes=[1, 2], class_names=["a", "b"], touches=touches, folds=[0],
-                            fold=np.zeros(n, int), object_id=np.ones(n, int), m=m, repeat=np.tile(np.arange(draws), len(touches)),
-                            size=m, predictions=preds)
+    return EvaluationResult(
+        methods=list(rates),
+        classes=[1, 2],
+        class_names=["a", "b"],
+        touches=touches,
+        folds=[0],
+        fold=np.zeros(n, int),
+        object_id=np.ones(n, int),
+        m=m,
+        repeat=np.tile(np.arange(draws), len(touches)),
+        size=m,
+        predictions=preds,
+    )
 
 
 def test_table1_on_a_hand_made_result():
-    res = make_result({
-        "bow/zernike": {1: 0.5, 2: 0.7, 3: 0.8},
-        "icp": {1: 0.2, 2: 0.6, 3: 0.9},
-        "iclap/zernike": {1: 0.5, 2: 0.9, 3: 0.9},
-        "bow/hu": {1: 0.1, 2: 0.3, 3: 0.4},
-    })
+    res = make_result(
+        {
+            "bow/zernike": {1: 0.5, 2: 0.7, 3: 0.8},
+            "icp": {1: 0.2, 2: 0.6, 3: 0.9},
+            "iclap/zernike": {1: 0.5, 2: 0.9, 3: 0.9},
+            "bow/hu": {1: 0.1, 2: 0.3, 3: 0.4},
+        }
+    )
     assert res.rates()["icp"] == {1: pytest.approx(0.2), 2: pytest.approx(0.6), 3: pytest.approx(0.9)}
     rows = {r["descriptor"]: r for r in res.table1()}
     z = rows["zernike"]
@@ -344,16 +369,25 @@ def test_plots_and_tensorboard(tmp_path):
     from tensorboard.plugins.hparams import plugin_data_pb2
 
     ds = random_dataset(num_objects=3, explorations=3)
-    res = leave_one_out(ds, {"bow/zernike": NearestMean(), "icp": NearestMean(), "iclap/zernike": NearestMean()},
-                        touches=[1, 2, 4], repeats=2, progress=False)
+    res = leave_one_out(
+        ds,
+        {"bow/zernike": NearestMean(), "icp": NearestMean(), "iclap/zernike": NearestMean()},
+        touches=[1, 2, 4],
+        repeats=2,
+        progress=False,
+    )
     fig = plot_rates(res, spread="range", title="t")
     ax = fig.axes[0]
     assert [l.get_label() for l in ax.lines] == ["BoW (Zernike moment)", "ICP", "iCLAP (Zernike moment)"]
     np.testing.assert_allclose(ax.lines[1].get_ydata(), [100 * res.rates()["icp"][m] for m in (1, 2, 4)])
     fig = plot_confusion(res, "icp")
     assert fig.axes[0].images[0].get_array().shape == (3, 3)
-    write_tensorboard(res, tmp_path, {"descriptor": {"name": "zernike"}, "codebook": {"k": 5}, "x": None},
-                      embedding=(np.random.rand(6, 4), ["a"] * 6))
+    write_tensorboard(
+        res,
+        tmp_path,
+        {"descriptor": {"name": "zernike"}, "codebook": {"k": 5}, "x": None},
+        embedding=(np.random.rand(6, 4), ["a"] * 6),
+    )
     ea = EventAccumulator(str(tmp_path), size_guidance={"images": 0, "scalars": 0, "tensors": 0})
     ea.Reload()
     tags = ea.Tags()

@@ -13,7 +13,9 @@ from iclap_torch.evaluation import EvaluationResult
 
 
 def _script(name):
-    spec = importlib.util.spec_from_file_location(name, Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py")
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).resolve().parents[1] / "experiments" / f"{name}.py"
+    )
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
     spec.loader.exec_module(mod)
@@ -26,10 +28,19 @@ paired_compare = _script("paired_compare")
 
 def _result(pred_a, pred_b, truth, fold):
     n = len(truth)
-    return EvaluationResult(methods=["a", "b"], classes=np.array([1, 2]), class_names=["x", "y"], touches=[10],
-                            folds=sorted(set(fold)), fold=np.asarray(fold), object_id=np.asarray(truth),
-                            m=np.full(n, 10), repeat=np.arange(n) % 3, size=np.full(n, 10),
-                            predictions={"a": np.asarray(pred_a), "b": np.asarray(pred_b)})
+    return EvaluationResult(
+        methods=["a", "b"],
+        classes=np.array([1, 2]),
+        class_names=["x", "y"],
+        touches=[10],
+        folds=sorted(set(fold)),
+        fold=np.asarray(fold),
+        object_id=np.asarray(truth),
+        m=np.full(n, 10),
+        repeat=np.arange(n) % 3,
+        size=np.full(n, 10),
+        predictions={"a": np.asarray(pred_a), "b": np.asarray(pred_b)},
+    )
 
 
 def test_paired_bootstrap_known_answers():
@@ -60,8 +71,22 @@ def test_mutual_information_known_answers():
 
 
 def test_ablation_runs_at_small_size(tmp_path):
-    rows = ablate_simulator.main(["--explorations", "2", "--objects", "2", "--variants", "default,rigid",
-                                  "--descriptors", "hu", "--k", "8", "--json", str(tmp_path / "a.json")])
+    rows = ablate_simulator.main(
+        [
+            "--explorations",
+            "2",
+            "--objects",
+            "2",
+            "--variants",
+            "default,rigid",
+            "--descriptors",
+            "hu",
+            "--k",
+            "8",
+            "--json",
+            str(tmp_path / "a.json"),
+        ]
+    )
     assert [r["variant"] for r in rows] == ["default", "rigid"]
     for r in rows:
         assert 0.0 <= r["hu_rate"] <= 1.0 and -0.1 < r["hu_mi_bits"] <= np.log2(2) + 0.1

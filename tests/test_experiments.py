@@ -66,8 +66,17 @@ def test_experiments_compose_and_instantiate(experiment):
         clone(est)  # scikit-learn estimators with plain (deep-copyable) params
     names = list(recs)
     if experiment in ("paper", "table1"):
-        paper = ["bow/tactile_sift", "bow/zernike", "bow/hu", "bow/raw", "icp",
-                 "iclap/tactile_sift", "iclap/zernike", "iclap/hu", "iclap/raw"]
+        paper = [
+            "bow/tactile_sift",
+            "bow/zernike",
+            "bow/hu",
+            "bow/raw",
+            "icp",
+            "iclap/tactile_sift",
+            "iclap/zernike",
+            "iclap/hu",
+            "iclap/raw",
+        ]
         assert names[:9] == paper  # the paper's rows, unchanged
         extra = [n for n in names[9:] if n != "iclap/learned"]
         assert ("iclap/learned" in names) == (experiment == "paper")
@@ -96,8 +105,17 @@ def test_experiments_compose_and_instantiate(experiment):
 
 
 def test_groups_override_the_estimators():
-    cfg = compose_cfg(["descriptor=tactile_sift", "codebook.k=10", "icp=paper", "icp.label_scale=2.5",
-                       "bow.distance=chi2", "device=cpu", "~methods.icp"])
+    cfg = compose_cfg(
+        [
+            "descriptor=tactile_sift",
+            "codebook.k=10",
+            "icp=paper",
+            "icp.label_scale=2.5",
+            "bow.distance=chi2",
+            "device=cpu",
+            "~methods.icp",
+        ]
+    )
     recs = recognize.build_recognizers(cfg.methods)
     assert list(recs) == ["bow/tactile_sift", "iclap/tactile_sift"]
     bow, iclap = recs["bow/tactile_sift"].get_params(), recs["iclap/tactile_sift"].get_params()
@@ -125,16 +143,28 @@ def sweep(tmp_path_factory):
     save_dataset(small_dataset(), tmp / "ds")
     sweep_dir = tmp / "multirun"
     cmd = [
-        sys.executable, str(ROOT / "experiments" / "recognize.py"), "-m",
-        "hydra/launcher=joblib", "hydra.launcher.n_jobs=2",
-        "dataset=recorded", f"dataset.path={tmp / 'ds'}",
-        "descriptor=hu,raw", "codebook.k=3,5",
-        "eval.touches=[1,3]", "eval.repeats=2", "icp.max_iterations=10", "codebook.n_init=1",
-        "tensorboard.embedding_samples=24", "num_threads=1", "progress=false",
+        sys.executable,
+        str(ROOT / "experiments" / "recognize.py"),
+        "-m",
+        "hydra/launcher=joblib",
+        "hydra.launcher.n_jobs=2",
+        "dataset=recorded",
+        f"dataset.path={tmp / 'ds'}",
+        "descriptor=hu,raw",
+        "codebook.k=3,5",
+        "eval.touches=[1,3]",
+        "eval.repeats=2",
+        "icp.max_iterations=10",
+        "codebook.n_init=1",
+        "tensorboard.embedding_samples=24",
+        "num_threads=1",
+        "progress=false",
         f"hydra.sweep.dir={sweep_dir}",
     ]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=900)  # a bound for busy machines
+    proc = subprocess.run(
+        cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=900
+    )  # a bound for busy machines
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
     return sweep_dir
 
@@ -157,9 +187,19 @@ def test_multirun_job_folders_and_outputs(sweep):
         assert res.methods == [f"bow/{desc}", "icp", f"iclap/{desc}"]
         assert res.touches == [1, 3] and res.settings["repeats"] == 2
         assert res.num_draws == 3 * 3 * 2 * 2  # folds x objects x touches x repeats
-        for f in ("rates.png", "rates.md", "rates.csv", "table1.md", "table1.csv", "differences.md", "differences.csv",
-                  "rate_intervals.md",
-                  f"confusion/bow_{desc}_m3.png", "confusion/icp_m3.png", f"confusion/iclap_{desc}_m3.png"):
+        for f in (
+            "rates.png",
+            "rates.md",
+            "rates.csv",
+            "table1.md",
+            "table1.csv",
+            "differences.md",
+            "differences.csv",
+            "rate_intervals.md",
+            f"confusion/bow_{desc}_m3.png",
+            "confusion/icp_m3.png",
+            f"confusion/iclap_{desc}_m3.png",
+        ):
             assert (job / f).stat().st_size > 0, f
         assert "Paper BoW" in (job / "table1.md").read_text()
 
@@ -210,8 +250,13 @@ def test_multirun_tensorboard_events(sweep):
 
 
 def test_summarize_the_sweep(sweep, tmp_path):
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(sweep), "--out", str(tmp_path)],
-                          capture_output=True, text=True, timeout=300, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "summarize.py"), str(sweep), "--out", str(tmp_path)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert proc.returncode == 0, proc.stderr
     for f in ("summary.md", "summary.csv", "table1.csv", "differences.csv", "comparison.png"):
         assert (tmp_path / f).stat().st_size > 0
@@ -221,7 +266,9 @@ def test_summarize_the_sweep(sweep, tmp_path):
         res = EvaluationResult.from_json(job / "results.json")
         rates = res.rates()
         for r in (r for r in diffs if r["job"] == job.name):
-            assert float(r["mean"]) == pytest.approx(rates[r["method_a"]][int(r["m"])] - rates[r["method_b"]][int(r["m"])])
+            assert float(r["mean"]) == pytest.approx(
+                rates[r["method_a"]][int(r["m"])] - rates[r["method_b"]][int(r["m"])]
+            )
             assert float(r["ci_low"]) <= float(r["mean"]) + 1e-9 <= float(r["ci_high"]) + 2e-9
             assert r["significant"] == str(int(float(r["ci_low"]) > 0 or float(r["ci_high"]) < 0))
     rows = list(csv.DictReader(open(tmp_path / "summary.csv")))
@@ -239,8 +286,13 @@ def test_summarize_the_sweep(sweep, tmp_path):
     assert "| job | codebook.k | descriptor |" in md and md.count("Hu's moment") == 2
     empty = tmp_path / "empty"
     empty.mkdir()
-    proc = subprocess.run([sys.executable, str(ROOT / "experiments" / "summarize.py"), str(empty)],
-                          capture_output=True, text=True, timeout=60, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+    proc = subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "summarize.py"), str(empty)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=dict(os.environ, PYTHONPATH=str(ROOT)),
+    )
     assert proc.returncode == 1 and "no results.json" in proc.stderr
 
 
@@ -254,9 +306,23 @@ def test_multi_world_run_concatenates_worlds_and_writes_differences(tmp_path, mo
         return small_dataset(seed=int(seed))
 
     monkeypatch.setattr(recognize, "build_dataset", fake_build)
-    cfg = compose_cfg(["descriptor=hu", "codebook.k=3", "codebook.n_init=1", "eval.touches=[1,3]", "eval.repeats=2",
-                       "icp.max_iterations=10", "icp.label_scale=1.0", "dataset.seeds=[4,7]", "progress=false",
-                       "tensorboard.embedding=false", "confusion.enabled=false", "stats.n_boot=200", "stats.touches=[3]"])
+    cfg = compose_cfg(
+        [
+            "descriptor=hu",
+            "codebook.k=3",
+            "codebook.n_init=1",
+            "eval.touches=[1,3]",
+            "eval.repeats=2",
+            "icp.max_iterations=10",
+            "icp.label_scale=1.0",
+            "dataset.seeds=[4,7]",
+            "progress=false",
+            "tensorboard.embedding=false",
+            "confusion.enabled=false",
+            "stats.n_boot=200",
+            "stats.touches=[3]",
+        ]
+    )
     res = recognize.run(cfg, tmp_path)
     assert built == [4, 7]
     assert res.worlds == [4, 7] and res.num_draws == 2 * 3 * 3 * 2 * 2
@@ -276,14 +342,30 @@ def test_multi_world_run_concatenates_worlds_and_writes_differences(tmp_path, mo
 def test_sensitivity_tiny_writes_the_csv_figure_and_tensorboard(tmp_path):
     sensitivity = load_script("sensitivity")
 
-    cfg = compose_cfg([
-        "experiment=sensitivity", "dataset.num_objects=3", "dataset.explorations=3",
-        "+dataset.exploration.min_readings=12", "+dataset.exploration.max_readings=12",
-        "eval.touches=[1,3]", "eval.repeats=2", "codebook.k=3", "codebook.n_init=1", "icp.max_iterations=10",
-        "icp.label_scale=1.0", "stats.n_boot=200", "sensitivity.seeds=[0]", "sensitivity.position_noise_mm=[0.0,1.0]",
-        "sensitivity.placement=[[0.0,0.0],[3.0,5.0]]", "sensitivity.base_noise_mm=0.0",
-        "sensitivity.figure_touches=[1,3]", f"data_dir={tmp_path / 'cache'}", "publish_dir=null", "progress=false",
-    ])
+    cfg = compose_cfg(
+        [
+            "experiment=sensitivity",
+            "dataset.num_objects=3",
+            "dataset.explorations=3",
+            "+dataset.exploration.min_readings=12",
+            "+dataset.exploration.max_readings=12",
+            "eval.touches=[1,3]",
+            "eval.repeats=2",
+            "codebook.k=3",
+            "codebook.n_init=1",
+            "icp.max_iterations=10",
+            "icp.label_scale=1.0",
+            "stats.n_boot=200",
+            "sensitivity.seeds=[0]",
+            "sensitivity.position_noise_mm=[0.0,1.0]",
+            "sensitivity.placement=[[0.0,0.0],[3.0,5.0]]",
+            "sensitivity.base_noise_mm=0.0",
+            "sensitivity.figure_touches=[1,3]",
+            f"data_dir={tmp_path / 'cache'}",
+            "publish_dir=null",
+            "progress=false",
+        ]
+    )
     assert [c for c in sensitivity.conditions(cfg.sensitivity)] == [
         {"position_noise_mm": 0.0, "placement_mm": 3.0, "placement_deg": 5.0},
         {"position_noise_mm": 1.0, "placement_mm": 3.0, "placement_deg": 5.0},
@@ -291,18 +373,34 @@ def test_sensitivity_tiny_writes_the_csv_figure_and_tensorboard(tmp_path):
     ]
     out = sensitivity.run_sensitivity(cfg, tmp_path / "run")
     rows = list(csv.DictReader(open(tmp_path / "run" / "sensitivity.csv")))
-    assert list(rows[0]) == ["position_noise_mm", "placement_mm", "placement_deg", "method", "m", "rate", "ci_low", "ci_high"]
+    assert list(rows[0]) == [
+        "position_noise_mm",
+        "placement_mm",
+        "placement_deg",
+        "method",
+        "m",
+        "rate",
+        "ci_low",
+        "ci_high",
+    ]
     methods = {"icp", "bow/tactile_sift", "bow/zernike", "iclap/tactile_sift", "iclap/zernike"}
     assert {r["method"] for r in rows} == methods and len(rows) == 3 * 5 * 2
     for r in rows:
         assert 0.0 <= float(r["ci_low"]) <= float(r["rate"]) + 1e-9 <= float(r["ci_high"]) + 2e-9 <= 1.0 + 2e-9
     # BoW does not see positions: its rates are the same at both noise levels (same frames, same draws)
-    bow = {(r["position_noise_mm"], r["m"]): r["rate"] for r in rows if r["method"] == "bow/zernike" and r["placement_mm"] == "3.0"}
+    bow = {
+        (r["position_noise_mm"], r["m"]): r["rate"]
+        for r in rows
+        if r["method"] == "bow/zernike" and r["placement_mm"] == "3.0"
+    }
     assert bow[("0.0", "1")] == bow[("1.0", "1")] and bow[("0.0", "3")] == bow[("1.0", "3")]
     diffs = list(csv.DictReader(open(tmp_path / "run" / "sensitivity_differences.csv")))
     assert {(r["method_a"], r["method_b"]) for r in diffs} == {
-        ("iclap/tactile_sift", "icp"), ("iclap/tactile_sift", "bow/tactile_sift"),
-        ("iclap/zernike", "icp"), ("iclap/zernike", "bow/zernike")}
+        ("iclap/tactile_sift", "icp"),
+        ("iclap/tactile_sift", "bow/tactile_sift"),
+        ("iclap/zernike", "icp"),
+        ("iclap/zernike", "bow/zernike"),
+    }
     assert (tmp_path / "run" / "sensitivity.png").stat().st_size > 0
     assert "iclap/zernike − icp" in (tmp_path / "run" / "sensitivity.md").read_text()
     res = EvaluationResult.from_json(tmp_path / "run" / "conditions" / "noise1_place3mm5deg" / "results.json")
@@ -366,11 +464,23 @@ def test_dataset_config_with_another_simulated_sensor(tmp_path, monkeypatch):
     import iclap_torch.sim.simulator as sim
     from iclap_torch.sim import cache
 
-    base = {"objects": "paper20", "explorations": 2, "seed": 3, "num_objects": 1, "exploration": {"min_readings": 4, "max_readings": 4}}
+    base = {
+        "objects": "paper20",
+        "explorations": 2,
+        "seed": 3,
+        "num_objects": 1,
+        "exploration": {"min_readings": 4, "max_readings": 4},
+    }
     # no sensor: the settings (and so the cache keys of existing datasets) are unchanged
     assert "sensor" not in cache.simulation_settings(dict(base, sensor=None))
     settings = cache.simulation_settings(dict(base, sensor="16x16@4.7"))
-    assert settings["sensor"] == {"name": "array 16x16", "rows": 16, "cols": 16, "pitch_mm": [4.7, 4.7], "full_scale": 4095}
+    assert settings["sensor"] == {
+        "name": "array 16x16",
+        "rows": 16,
+        "cols": 16,
+        "pitch_mm": [4.7, 4.7],
+        "full_scale": 4095,
+    }
     seen = {}
     real = sim.simulate_dataset
 
@@ -394,8 +504,14 @@ def test_dataset_config_errors_reach_the_simulator_and_key_the_cache_only_when_s
     from iclap_torch.sim import cache
     from iclap_torch.sim.errors import NO_ERRORS, PositioningErrors
 
-    base = {"kind": "simulated", "objects": "paper20", "explorations": 1, "seed": 3, "num_objects": 1,
-            "exploration": {"min_readings": 4, "max_readings": 4}}
+    base = {
+        "kind": "simulated",
+        "objects": "paper20",
+        "explorations": 1,
+        "seed": 3,
+        "num_objects": 1,
+        "exploration": {"min_readings": 4, "max_readings": 4},
+    }
     plain = cache.simulation_settings(base)
     assert "errors" not in plain
     for unset in (None, {}, NO_ERRORS.to_dict()):  # unset or all off: the key of a dataset without errors
@@ -413,8 +529,15 @@ def test_dataset_config_errors_reach_the_simulator_and_key_the_cache_only_when_s
         return real(**kw)
 
     monkeypatch.setattr(sim, "simulate_dataset", spy)
-    cfg = compose_cfg([f"data_dir={tmp_path}", "dataset.num_objects=1", "dataset.explorations=1",
-                       "+dataset.exploration.min_readings=4", "+dataset.exploration.max_readings=4"])
+    cfg = compose_cfg(
+        [
+            f"data_dir={tmp_path}",
+            "dataset.num_objects=1",
+            "dataset.explorations=1",
+            "+dataset.exploration.min_readings=4",
+            "+dataset.exploration.max_readings=4",
+        ]
+    )
     assert cfg.dataset.errors.calibration_bias_mm == 2.0  # conf/dataset: the realistic error model
     ds = recognize.build_dataset(cfg.dataset, cfg.data_dir, seed=5)
     assert PositioningErrors(**seen["errors"]) == PositioningErrors(**dict(cfg.dataset.errors))

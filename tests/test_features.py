@@ -111,7 +111,9 @@ class TestPreprocess:
         # bicubic does undershoot on a single spike: the clip is needed
         spike = np.zeros((1, 14, 6), np.uint16)
         spike[0, 7, 3] = 4000
-        raw = torch.nn.functional.interpolate(torch.tensor(spike, dtype=torch.float32)[:, None], scale_factor=4, mode="bicubic")
+        raw = torch.nn.functional.interpolate(
+            torch.tensor(spike, dtype=torch.float32)[:, None], scale_factor=4, mode="bicubic"
+        )
         assert float(raw.min()) < 0
         assert float(preprocess(spike, upsample=4).min()) == 0.0
         assert preprocess(f, upsample=2.5).shape == (4, 35, 15)
@@ -281,7 +283,9 @@ class TestInvariance:
         rel = np.abs(out[1:] - out[0]) / (np.abs(out[0]).max())
         assert rel.max() < 0.01, rel.max()
         # and it does discriminate: a different shape moves the vector far more
-        other = ZernikeMoments(radius=24.0, upsample=1, dtype=torch.float64)(np.roll(frames[:1] ** 0.5, 0, 1) * 50).numpy()
+        other = ZernikeMoments(radius=24.0, upsample=1, dtype=torch.float64)(
+            np.roll(frames[:1] ** 0.5, 0, 1) * 50
+        ).numpy()
         assert np.abs(other - out[0]).max() / np.abs(out[0]).max() > 0.05
 
     @pytest.mark.parametrize("name", ["hu", "zernike", "tactile_sift"])

@@ -29,8 +29,18 @@ def test_emulated_active_loop_ends_with_a_named_object(tmp_path):
     script = FollowScript(placed, contacts, channel, step_ms=10, pose_file=tmp_path / "poses.csv", patience_steps=40)
     buf = io.StringIO()
     with WTSEmulator(script, ds.sensor) as emu, WTSSensor(emu.start_url()) as s:
-        res = recognize_live(s, SimulatedPoses(script), loaded, threshold=1.0, max_touches=5, rate_hz=100, out=buf,
-                             progress=None, suggest=ActiveTouches(loaded, initial=None), on_suggest=channel.put)
+        res = recognize_live(
+            s,
+            SimulatedPoses(script),
+            loaded,
+            threshold=1.0,
+            max_touches=5,
+            rate_hz=100,
+            out=buf,
+            progress=None,
+            suggest=ActiveTouches(loaded, initial=None),
+            on_suggest=channel.put,
+        )
     text = buf.getvalue()
     assert res.touches == 5 and res.name in ("scissors 1", "wooden cuboid 1"), text
     assert f"result: {res.name} (id {res.object_id})" in text

@@ -77,11 +77,20 @@ def good_csv() -> bytes:
     w.writerow(["stamp", "obj", "trial"] + [f"t{i}" for i in range(ROWS * COLS)] + ["px", "py", "pz"])
     for obj in ("cup", "pen"):
         for i in range(4):
-            w.writerow([0.2 * i, obj, "a"] + rng.integers(0, 4000, ROWS * COLS).tolist() + rng.normal(size=3).round(4).tolist())
+            w.writerow(
+                [0.2 * i, obj, "a"] + rng.integers(0, 4000, ROWS * COLS).tolist() + rng.normal(size=3).round(4).tolist()
+            )
     return buf.getvalue().encode()
 
 
-CSV_KW = dict(sensor="5x4@3.4", taxels="t0:t19", position_columns=("px", "py", "pz"), timestamp_column="stamp", object_column="obj", exploration_column="trial")
+CSV_KW = dict(
+    sensor="5x4@3.4",
+    taxels="t0:t19",
+    position_columns=("px", "py", "pz"),
+    timestamp_column="stamp",
+    object_column="obj",
+    exploration_column="trial",
+)
 
 
 @FUZZ
@@ -108,7 +117,9 @@ def test_import_csv_utf8_bom_header(good_csv, tmp_path):
     assert report.num_readings == 8 and sorted(e.object_name for e in report.explorations) == ["cup", "pen"]
 
 
-cells = st.one_of(st.text(max_size=8), st.sampled_from(["nan", "inf", "-1", "1e300", "65536", "", "4.5", "0x10", "  3 "]))
+cells = st.one_of(
+    st.text(max_size=8), st.sampled_from(["nan", "inf", "-1", "1e300", "65536", "", "4.5", "0x10", "  3 "])
+)
 
 
 @FUZZ
@@ -150,7 +161,9 @@ def test_fuzz_import_images_bytes(kind, which, cut, flips):
             files.append(path)
         target = files[which]
         target.write_bytes(_flip(target.read_bytes(), cut, flips))
-        _expect_import_error(lambda: import_images(Path(d) / "src", Path(d) / "ds", pitch_mm=2.0, full_scale=4095), (target.name, "src"))
+        _expect_import_error(
+            lambda: import_images(Path(d) / "src", Path(d) / "ds", pitch_mm=2.0, full_scale=4095), (target.name, "src")
+        )
 
 
 def test_import_images_huge_npy_header_does_not_allocate():
@@ -163,7 +176,12 @@ def test_import_images_huge_npy_header_does_not_allocate():
         buf = io.BytesIO()
         npformat.write_array_header_1_0(buf, {"descr": "<u2", "fortran_order": False, "shape": (200_000, 100_000)})
         (src / "frame2.npy").write_bytes(buf.getvalue() + b"\0" * 64)
-        assert _expect_import_error(lambda: import_images(Path(d) / "src", Path(d) / "ds", pitch_mm=2.0, full_scale=4095), ("frame2.npy",)) is None
+        assert (
+            _expect_import_error(
+                lambda: import_images(Path(d) / "src", Path(d) / "ds", pitch_mm=2.0, full_scale=4095), ("frame2.npy",)
+            )
+            is None
+        )
 
 
 # ---------------------------------------------------------------- ROS 1 bags
@@ -188,14 +206,29 @@ def good_bag(tmp_path_factory) -> bytes:
         cp = w.add_connection("/pad_pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
         for t in np.arange(100.0, 103.0, 0.05):
             hdr = T["std_msgs/msg/Header"](seq=0, stamp=stamp(t), frame_id="world")
-            pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=0.01 * t, y=0.0, z=0.0),
-                                               orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
-            w.write(cp, int(t * 1e9), ts.serialize_ros1(T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose), "geometry_msgs/msg/PoseStamped"))
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=0.01 * t, y=0.0, z=0.0),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+            w.write(
+                cp,
+                int(t * 1e9),
+                ts.serialize_ros1(
+                    T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose), "geometry_msgs/msg/PoseStamped"
+                ),
+            )
         for k, t in enumerate(np.arange(100.0, 103.0, 0.2)):
             f = rng.integers(8, 12, (ROWS, COLS)) + (1000 if k >= 5 and k % 3 == 1 else 0)
             hdr = T["std_msgs/msg/Header"](seq=0, stamp=stamp(t), frame_id="pad")
-            img = T["sensor_msgs/msg/Image"](header=hdr, height=ROWS, width=COLS, encoding="mono16", is_bigendian=0, step=2 * COLS,
-                                             data=np.frombuffer(f.astype("<u2").tobytes(), np.uint8))
+            img = T["sensor_msgs/msg/Image"](
+                header=hdr,
+                height=ROWS,
+                width=COLS,
+                encoding="mono16",
+                is_bigendian=0,
+                step=2 * COLS,
+                data=np.frombuffer(f.astype("<u2").tobytes(), np.uint8),
+            )
             w.write(ci, int(t * 1e9), ts.serialize_ros1(img, "sensor_msgs/msg/Image"))
     return bag.read_bytes()
 
@@ -206,7 +239,17 @@ def test_fuzz_import_rosbag1_bytes(good_bag, cut, flips):
     with tempfile.TemporaryDirectory() as d:
         p = Path(d) / "run.bag"
         p.write_bytes(_flip(good_bag, cut, flips))
-        _expect_import_error(lambda: import_rosbag(p, Path(d) / "ds", object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", sensor="5x4@2.0"), (p.name,))
+        _expect_import_error(
+            lambda: import_rosbag(
+                p,
+                Path(d) / "ds",
+                object_name="pen",
+                tactile_topic="/wts/image",
+                pose_topic="/pad_pose",
+                sensor="5x4@2.0",
+            ),
+            (p.name,),
+        )
 
 
 # ---------------------------------------------------------------- recognizer files

@@ -37,7 +37,9 @@ from iclap_torch.sensors.recorder import JournalError, read_journal, recover_jou
 pytestmark = pytest.mark.slow
 
 EXAMPLES = int(os.environ.get("ICLAP_FUZZ_EXAMPLES", "30"))
-FUZZ = settings(max_examples=EXAMPLES, derandomize=True, deadline=None, database=None, suppress_health_check=list(HealthCheck))
+FUZZ = settings(
+    max_examples=EXAMPLES, derandomize=True, deadline=None, database=None, suppress_health_check=list(HealthCheck)
+)
 MEMORY_LIMIT = 64 << 20  # bytes a load may allocate (tracemalloc peak), far below "gigabytes"
 SPEC = SensorSpec()
 
@@ -48,7 +50,17 @@ def _dataset() -> TactileDataset:
     for oid, idx, T in [(1, 0, 4), (1, 1, 3), (2, 0, 5)]:
         q = rng.normal(size=(T, 4))
         q /= np.linalg.norm(q, axis=1, keepdims=True)
-        exps.append(Exploration(oid, idx, rng.integers(0, 4096, (T, 14, 6)), rng.normal(size=(T, 3)) * 40, np.arange(T) * 0.2, q, rng.integers(0, 30, (14, 6))))
+        exps.append(
+            Exploration(
+                oid,
+                idx,
+                rng.integers(0, 4096, (T, 14, 6)),
+                rng.normal(size=(T, 3)) * 40,
+                np.arange(T) * 0.2,
+                q,
+                rng.integers(0, 30, (14, 6)),
+            )
+        )
     return TactileDataset(SPEC, [ObjectInfo(1, "mug"), ObjectInfo(2, "pen")], exps, {"note": "fuzz"})
 
 
@@ -90,7 +102,12 @@ def _load_or_format_error(root: Path, names: tuple[str, ...]):
 
 
 json_values = st.recursive(
-    st.none() | st.booleans() | st.integers() | st.integers(min_value=-(2**70), max_value=2**70) | st.floats() | st.text(max_size=20),
+    st.none()
+    | st.booleans()
+    | st.integers()
+    | st.integers(min_value=-(2**70), max_value=2**70)
+    | st.floats()
+    | st.text(max_size=20),
     lambda inner: st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4),
     max_leaves=12,
 )
@@ -144,7 +161,11 @@ def test_fuzz_dataset_json_fields(good, data):
 
 
 @FUZZ
-@given(cut=st.integers(0, 10_000), flips=st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 7)), max_size=4), junk=st.binary(max_size=40))
+@given(
+    cut=st.integers(0, 10_000),
+    flips=st.lists(st.tuples(st.integers(0, 10_000), st.integers(0, 7)), max_size=4),
+    junk=st.binary(max_size=40),
+)
 def test_fuzz_dataset_json_bytes(good, cut, flips, junk):
     raw = bytearray((good / "dataset.json").read_bytes())
     raw = raw[: cut % (len(raw) + 1)] + junk
@@ -157,7 +178,11 @@ def test_fuzz_dataset_json_bytes(good, cut, flips, junk):
 
 
 @FUZZ
-@given(which=st.integers(0, 2), cut=st.one_of(st.none(), st.integers(0, 20_000)), flips=st.lists(st.tuples(st.integers(0, 20_000), st.integers(0, 7)), max_size=8))
+@given(
+    which=st.integers(0, 2),
+    cut=st.one_of(st.none(), st.integers(0, 20_000)),
+    flips=st.lists(st.tuples(st.integers(0, 20_000), st.integers(0, 7)), max_size=8),
+)
 def test_fuzz_npz_truncated_and_bit_flipped(good, which, cut, flips):
     with _Copy(good) as root:
         f = sorted(root.glob("*.npz"))[which]
@@ -171,8 +196,29 @@ def test_fuzz_npz_truncated_and_bit_flipped(good, which, cut, flips):
         _load_or_format_error(root, (f.name,))
 
 
-DTYPES = ["bool", "int8", "uint8", "int16", "uint16", "int32", "uint32", "int64", "uint64", "float16", "float32", "float64",
-          "longdouble", "complex64", "complex128", "U3", "S3", "V4", "datetime64[s]", "timedelta64[ms]", [("a", "<i4"), ("b", "<f8")]]
+DTYPES = [
+    "bool",
+    "int8",
+    "uint8",
+    "int16",
+    "uint16",
+    "int32",
+    "uint32",
+    "int64",
+    "uint64",
+    "float16",
+    "float32",
+    "float64",
+    "longdouble",
+    "complex64",
+    "complex128",
+    "U3",
+    "S3",
+    "V4",
+    "datetime64[s]",
+    "timedelta64[ms]",
+    [("a", "<i4"), ("b", "<f8")],
+]
 
 
 def _write_npz(path: Path, arrays: dict) -> None:
@@ -182,7 +228,11 @@ def _write_npz(path: Path, arrays: dict) -> None:
 
 
 @FUZZ
-@given(key=st.sampled_from(["frames", "positions", "timestamps", "orientations", "baseline"]), dtype=st.sampled_from(DTYPES), seed=st.integers(0, 2**16))
+@given(
+    key=st.sampled_from(["frames", "positions", "timestamps", "orientations", "baseline"]),
+    dtype=st.sampled_from(DTYPES),
+    seed=st.integers(0, 2**16),
+)
 def test_fuzz_npz_wrong_dtypes(good, key, dtype, seed):
     with _Copy(good) as root:
         f = sorted(root.glob("*.npz"))[0]
@@ -210,9 +260,13 @@ def _npz_with_header(path: Path, key: str, shape: tuple, descr: str, payload: by
 
 
 @FUZZ
-@given(key=st.sampled_from(["frames", "positions", "timestamps", "baseline"]),
-       shape=st.lists(st.integers(0, 2**40), min_size=1, max_size=4).map(tuple),
-       descr=st.sampled_from(["<u2", "<f8", "|u1", "<i8"]), payload=st.binary(max_size=64), zeros=st.integers(0, 1 << 20))
+@given(
+    key=st.sampled_from(["frames", "positions", "timestamps", "baseline"]),
+    shape=st.lists(st.integers(0, 2**40), min_size=1, max_size=4).map(tuple),
+    descr=st.sampled_from(["<u2", "<f8", "|u1", "<i8"]),
+    payload=st.binary(max_size=64),
+    zeros=st.integers(0, 1 << 20),
+)
 def test_fuzz_npz_huge_declared_shapes_do_not_allocate(good, key, shape, descr, payload, zeros):
     with _Copy(good) as root:
         f = sorted(root.glob("*.npz"))[0]
@@ -240,12 +294,30 @@ def test_huge_shape_known_answer(good):
 @pytest.fixture(scope="module")
 def journal_lines() -> list[bytes]:
     rng = np.random.default_rng(1)
-    header = {"format": "iclap-wts-journal", "version": 1, "sensor": SPEC.to_json(), "object": "mug", "out": None,
-              "rate_hz": 100.0, "threshold": 50.0, "min_taxels": 1, "mode": "peak", "clock": "device"}
+    header = {
+        "format": "iclap-wts-journal",
+        "version": 1,
+        "sensor": SPEC.to_json(),
+        "object": "mug",
+        "out": None,
+        "rate_hz": 100.0,
+        "threshold": 50.0,
+        "min_taxels": 1,
+        "mode": "peak",
+        "clock": "device",
+    }
     recs = [header, {"t0_ms": 1000}, {"baseline": [10] * 84, "n": 5}]
     for k in range(12):
         load = 400 if 3 <= k % 6 <= 4 else 0
-        recs.append({"t": 1000 + 10 * k, "h": 1.0 + k, "v": (10 + load + rng.integers(0, 5, 84)).tolist(), "p": [1.0, 2.0, float(k)], "q": None})
+        recs.append(
+            {
+                "t": 1000 + 10 * k,
+                "h": 1.0 + k,
+                "v": (10 + load + rng.integers(0, 5, 84)).tolist(),
+                "p": [1.0, 2.0, float(k)],
+                "q": None,
+            }
+        )
     recs.append({"end": "duration", "stats": {"dropped": 0}})
     return [json.dumps(r).encode() for r in recs]
 
@@ -284,7 +356,11 @@ def test_fuzz_journal_records(journal_lines, data):
 
 
 @FUZZ
-@given(cut=st.integers(0, 100_000), flips=st.lists(st.tuples(st.integers(0, 100_000), st.integers(0, 7)), max_size=6), junk=st.binary(max_size=30))
+@given(
+    cut=st.integers(0, 100_000),
+    flips=st.lists(st.tuples(st.integers(0, 100_000), st.integers(0, 7)), max_size=6),
+    junk=st.binary(max_size=30),
+)
 def test_fuzz_journal_bytes(journal_lines, cut, flips, junk):
     raw = bytearray(b"\n".join(journal_lines) + b"\n")
     raw = raw[: cut % (len(raw) + 1)] + junk

@@ -106,13 +106,34 @@ def test_images_sensor_from_first_image_8bit_jpeg_and_count_grouping(tmp_path):
 @pytest.mark.parametrize(
     "make, kwargs, match",
     [
-        (lambda d: cv2.imwrite(str(d / "a.png"), np.dstack([np.zeros((5, 4)), np.ones((5, 4)), np.zeros((5, 4))]).astype(np.uint8)), {}, r"a\.png.*'channels'.*colour"),
-        (lambda d: (np.save(d / "a.npy", np.zeros((5, 4), np.uint16)), np.save(d / "b.npy", np.zeros((4, 5), np.uint16))), {}, r"b\.npy.*'shape'"),
-        (lambda d: np.save(d / "a.npy", np.full((5, 4), 5000, np.uint16)), {"full_scale": 4095}, r"a\.npy.*'counts'.*4095"),
+        (
+            lambda d: cv2.imwrite(
+                str(d / "a.png"), np.dstack([np.zeros((5, 4)), np.ones((5, 4)), np.zeros((5, 4))]).astype(np.uint8)
+            ),
+            {},
+            r"a\.png.*'channels'.*colour",
+        ),
+        (
+            lambda d: (
+                np.save(d / "a.npy", np.zeros((5, 4), np.uint16)),
+                np.save(d / "b.npy", np.zeros((4, 5), np.uint16)),
+            ),
+            {},
+            r"b\.npy.*'shape'",
+        ),
+        (
+            lambda d: np.save(d / "a.npy", np.full((5, 4), 5000, np.uint16)),
+            {"full_scale": 4095},
+            r"a\.npy.*'counts'.*4095",
+        ),
         (lambda d: np.save(d / "a.npy", np.full((5, 4), 0.5)), {}, r"a\.npy.*'array'.*whole counts"),
         (lambda d: np.save(d / "a.npy", np.zeros((2, 5, 4), np.uint16)), {}, r"a\.npy.*'array'.*2-D"),
         (lambda d: (d / "a.png").write_bytes(b"\x89PNG garbage"), {}, r"a\.png.*cannot decode"),
-        (lambda d: np.save(d / "a.npy", np.zeros((5, 4), np.uint16)), {"sensor": "6x4@2"}, r"a\.npy.*'shape'.*\(6, 4\)"),
+        (
+            lambda d: np.save(d / "a.npy", np.zeros((5, 4), np.uint16)),
+            {"sensor": "6x4@2"},
+            r"a\.npy.*'shape'.*\(6, 4\)",
+        ),
     ],
 )
 def test_images_refusals_name_file_and_field(tmp_path, make, kwargs, match):
@@ -138,7 +159,11 @@ def test_images_need_pitch_and_refuse_other_full_scale_on_append(tmp_path):
 
 # ---------------------------------------------------------------------------- csv
 def _write_csv(path, rng, bad_line=None):
-    header = ["stamp", "obj", "trial"] + [f"t{i}" for i in range(ROWS * COLS)] + ["px", "py", "pz", "qw", "qx", "qy", "qz", "idle"]
+    header = (
+        ["stamp", "obj", "trial"]
+        + [f"t{i}" for i in range(ROWS * COLS)]
+        + ["px", "py", "pz", "qw", "qx", "qy", "qz", "idle"]
+    )
     truth = {}
     rows = []
     for obj in ("cup", "pen"):
@@ -161,9 +186,19 @@ def _write_csv(path, rng, bad_line=None):
 def test_csv_roundtrip_with_baseline_orientation_units(tmp_path):
     rng = np.random.default_rng(2)
     truth = _write_csv(tmp_path / "r.csv", rng)
-    rep = import_csv(tmp_path / "r.csv", tmp_path / "ds", sensor="5x4@3.4", taxels="t0:t19", position_columns=("px", "py", "pz"),
-                     orientation_columns=("qw", "qx", "qy", "qz"), timestamp_column="stamp", object_column="obj",
-                     exploration_column="trial", baseline_column="idle", position_scale=1000.0)
+    rep = import_csv(
+        tmp_path / "r.csv",
+        tmp_path / "ds",
+        sensor="5x4@3.4",
+        taxels="t0:t19",
+        position_columns=("px", "py", "pz"),
+        orientation_columns=("qw", "qx", "qy", "qz"),
+        timestamp_column="stamp",
+        object_column="obj",
+        exploration_column="trial",
+        baseline_column="idle",
+        position_scale=1000.0,
+    )
     ds = load_dataset(tmp_path / "ds")
     assert len(ds.explorations) == 4 and rep.num_readings == 16 and not rep.skipped
     for (obj, trial), (f, p) in truth.items():
@@ -191,7 +226,13 @@ def test_csv_glob_taxels_are_natural_order(tmp_path):
 def test_csv_refusals_and_skip_bad_rows(tmp_path):
     rng = np.random.default_rng(4)
     _write_csv(tmp_path / "r.csv", rng, bad_line=4)
-    kw = dict(sensor="5x4@3.4", taxels="t[0-9]*", position_columns=("px", "py", "pz"), object_column="obj", exploration_column="trial")
+    kw = dict(
+        sensor="5x4@3.4",
+        taxels="t[0-9]*",
+        position_columns=("px", "py", "pz"),
+        object_column="obj",
+        exploration_column="trial",
+    )
     with pytest.raises(ImportFormatError, match=r"r\.csv: line 4: column 't7': 'n/a' is not a number"):
         import_csv(tmp_path / "r.csv", tmp_path / "ds", **kw)
     assert not (tmp_path / "ds").exists()
@@ -211,11 +252,34 @@ def test_csv_refusals_and_skip_bad_rows(tmp_path):
 def test_cli_import_csv_and_error_exit(tmp_path, capsys):
     rng = np.random.default_rng(5)
     _write_csv(tmp_path / "r.csv", rng)
-    args = ["import", "csv", str(tmp_path / "r.csv"), "--out", str(tmp_path / "ds"), "--sensor", "5x4@3.4", "--taxels", "t[0-9]*", "--position", "px,py,pz",
-            "--object-column", "obj", "--exploration-column", "trial", "--baseline-column", "idle", "--timestamp", "stamp"]
+    args = [
+        "import",
+        "csv",
+        str(tmp_path / "r.csv"),
+        "--out",
+        str(tmp_path / "ds"),
+        "--sensor",
+        "5x4@3.4",
+        "--taxels",
+        "t[0-9]*",
+        "--position",
+        "px,py,pz",
+        "--object-column",
+        "obj",
+        "--exploration-column",
+        "trial",
+        "--baseline-column",
+        "idle",
+        "--timestamp",
+        "stamp",
+    ]
     assert iclap_main(args) == 0
     out = capsys.readouterr().out
-    assert "read 4 exploration(s), 16 readings of 2 object(s)" in out and "skipped nothing" in out and "wrote 4 exploration(s)" in out
+    assert (
+        "read 4 exploration(s), 16 readings of 2 object(s)" in out
+        and "skipped nothing" in out
+        and "wrote 4 exploration(s)" in out
+    )
     assert iclap_main(args[:-2] + ["--timestamp", "nope"]) == 2
     err = capsys.readouterr().err
     assert "r.csv: column 'nope' (timestamp) is not in the header" in err
@@ -266,28 +330,53 @@ def test_rosbag2_multiarray_with_tf_chain(tmp_path):
         ct = w.add_connection("/tactile", "std_msgs/msg/UInt16MultiArray", typestore=ts)
         ctf = w.add_connection("/tf", "tf2_msgs/msg/TFMessage", typestore=ts)
         cst = w.add_connection("/tf_static", "tf2_msgs/msg/TFMessage", typestore=ts)
-        layout = T["std_msgs/msg/MultiArrayLayout"](dim=[T["std_msgs/msg/MultiArrayDimension"](label="rows", size=ROWS, stride=ROWS * COLS),
-                                                         T["std_msgs/msg/MultiArrayDimension"](label="cols", size=COLS, stride=COLS)], data_offset=0)
+        layout = T["std_msgs/msg/MultiArrayLayout"](
+            dim=[
+                T["std_msgs/msg/MultiArrayDimension"](label="rows", size=ROWS, stride=ROWS * COLS),
+                T["std_msgs/msg/MultiArrayDimension"](label="cols", size=COLS, stride=COLS),
+            ],
+            data_offset=0,
+        )
 
         def tfm(parent, child, t, xyz, q):
-            tr = T["geometry_msgs/msg/Transform"](translation=T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]),
-                                                  rotation=T["geometry_msgs/msg/Quaternion"](x=q[1], y=q[2], z=q[3], w=q[0]))
+            tr = T["geometry_msgs/msg/Transform"](
+                translation=T["geometry_msgs/msg/Vector3"](x=xyz[0], y=xyz[1], z=xyz[2]),
+                rotation=T["geometry_msgs/msg/Quaternion"](x=q[1], y=q[2], z=q[3], w=q[0]),
+            )
             hdr = T["std_msgs/msg/Header"](stamp=_stamp(ts, t), frame_id=parent)
-            return T["tf2_msgs/msg/TFMessage"](transforms=[T["geometry_msgs/msg/TransformStamped"](header=hdr, child_frame_id=child, transform=tr)])
+            return T["tf2_msgs/msg/TFMessage"](
+                transforms=[T["geometry_msgs/msg/TransformStamped"](header=hdr, child_frame_id=child, transform=tr)]
+            )
 
         # world -> base: 0.1 m along x, turned 90 degrees about z (static)
         c, s = np.cos(np.pi / 4), np.sin(np.pi / 4)
-        w.write(cst, int(99e9), ts.serialize_cdr(tfm("world", "base", 99.0, (0.1, 0.0, 0.0), (c, 0, 0, s)), "tf2_msgs/msg/TFMessage"))
+        w.write(
+            cst,
+            int(99e9),
+            ts.serialize_cdr(tfm("world", "base", 99.0, (0.1, 0.0, 0.0), (c, 0, 0, s)), "tf2_msgs/msg/TFMessage"),
+        )
         pose_t = np.arange(99.5, times[-1] + 0.5, 0.01)
         for t in pose_t:
             if 101.9 < t < 103.1:  # a hole in the pose stream: readings there are rejected
                 continue
-            w.write(ctf, int(t * 1e9), ts.serialize_cdr(tfm("base", "pad", t, _pose_at(t), (1, 0, 0, 0)), "tf2_msgs/msg/TFMessage"))
+            w.write(
+                ctf,
+                int(t * 1e9),
+                ts.serialize_cdr(tfm("base", "pad", t, _pose_at(t), (1, 0, 0, 0)), "tf2_msgs/msg/TFMessage"),
+            )
         for f, t in zip(frames, times):
             msg = T["std_msgs/msg/UInt16MultiArray"](layout=layout, data=f.ravel().astype(np.uint16))
             w.write(ct, int(t * 1e9), ts.serialize_cdr(msg, "std_msgs/msg/UInt16MultiArray"))
-    rep = import_rosbag(bag, tmp_path / "ds", object_name="cup", tactile_topic="/tactile", tf_parent="world", tf_child="pad",
-                        pitch_mm=3.4, full_scale=4095)
+    rep = import_rosbag(
+        bag,
+        tmp_path / "ds",
+        object_name="cup",
+        tactile_topic="/tactile",
+        tf_parent="world",
+        tf_child="pad",
+        pitch_mm=3.4,
+        full_scale=4095,
+    )
     e = load_dataset(tmp_path / "ds").explorations[0]
 
     def world_of(p):  # Rz(90) p + (0.1, 0, 0)
@@ -320,22 +409,38 @@ def test_rosbag1_image_mono16_with_posestamped(tmp_path):
         for t in np.arange(99.9, times[-1] + 0.2, 0.02):
             p = _pose_at(t)
             hdr = T["std_msgs/msg/Header"](seq=0, stamp=_stamp(ts, t), frame_id="world")
-            pose = T["geometry_msgs/msg/Pose"](position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
-                                               orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0))
-            w.write(cp, int(t * 1e9), ts.serialize_ros1(T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose), "geometry_msgs/msg/PoseStamped"))
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0),
+            )
+            w.write(
+                cp,
+                int(t * 1e9),
+                ts.serialize_ros1(
+                    T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose), "geometry_msgs/msg/PoseStamped"
+                ),
+            )
         for f, t in zip(frames, times):
             hdr = T["std_msgs/msg/Header"](seq=0, stamp=_stamp(ts, t), frame_id="pad")
             data = np.frombuffer(f.astype(">u2").tobytes(), np.uint8)  # big-endian mono16
-            img = T["sensor_msgs/msg/Image"](header=hdr, height=7, width=3, encoding="mono16", is_bigendian=1, step=6, data=data)
-            w.write(ci, int((t + 0.05) * 1e9), ts.serialize_ros1(img, "sensor_msgs/msg/Image"))  # received late: header time is used
-    import_rosbag(bag, tmp_path / "ds", object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", sensor="7x3@2.0")
+            img = T["sensor_msgs/msg/Image"](
+                header=hdr, height=7, width=3, encoding="mono16", is_bigendian=1, step=6, data=data
+            )
+            w.write(
+                ci, int((t + 0.05) * 1e9), ts.serialize_ros1(img, "sensor_msgs/msg/Image")
+            )  # received late: header time is used
+    import_rosbag(
+        bag, tmp_path / "ds", object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", sensor="7x3@2.0"
+    )
     e = load_dataset(tmp_path / "ds").explorations[0]
     want_f, want_p, base = _expected(frames, times, lambda p: p)
     assert len(e) == 6
     np.testing.assert_array_equal(e.frames, want_f)
     np.testing.assert_allclose(e.positions, want_p, atol=1e-6)
     # bag receive times instead of header stamps shift the poses by 0.05 s * (10, 20) mm/s
-    import_rosbag(bag, tmp_path / "ds", object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", time_source="bag")
+    import_rosbag(
+        bag, tmp_path / "ds", object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", time_source="bag"
+    )
     e2 = load_dataset(tmp_path / "ds").by_object()[1][1]
     np.testing.assert_allclose(e2.positions - e.positions, np.tile([0.5, 1.0, 0.0], (6, 1)), atol=1e-6)
 
@@ -351,11 +456,22 @@ def test_rosbag_refusals(tmp_path):
         c = w.add_connection("/tactile", "std_msgs/msg/Float32MultiArray", typestore=ts)
         layout = T["std_msgs/msg/MultiArrayLayout"](dim=[], data_offset=0)
         for i in range(8):
-            w.write(c, int((1 + i) * 1e8), ts.serialize_cdr(T["std_msgs/msg/Float32MultiArray"](layout=layout, data=np.full(20, 10.0 if i != 6 else 10.5, np.float32)), "std_msgs/msg/Float32MultiArray"))
+            w.write(
+                c,
+                int((1 + i) * 1e8),
+                ts.serialize_cdr(
+                    T["std_msgs/msg/Float32MultiArray"](
+                        layout=layout, data=np.full(20, 10.0 if i != 6 else 10.5, np.float32)
+                    ),
+                    "std_msgs/msg/Float32MultiArray",
+                ),
+            )
         cs = w.add_connection("/str", "std_msgs/msg/String", typestore=ts)
         w.write(cs, 1, ts.serialize_cdr(T["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
     kw = dict(object_name="o", pose_topic="/pose", sensor="5x4@1")
-    with pytest.raises(ImportFormatError, match=r"topic '/nope' \(std_msgs/\*MultiArray or sensor_msgs/Image\) is not in the bag"):
+    with pytest.raises(
+        ImportFormatError, match=r"topic '/nope' \(std_msgs/\*MultiArray or sensor_msgs/Image\) is not in the bag"
+    ):
         import_rosbag(bag, None, tactile_topic="/nope", **kw)
     with pytest.raises(ImportFormatError, match=r"topic '/str' has type std_msgs/msg/String"):
         import_rosbag(bag, None, tactile_topic="/str", **kw)

@@ -105,8 +105,12 @@ def test_presets_do_not_shadow_plugin_configs():
 def test_relative_sweep_dir_on_the_command_line_becomes_absolute(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     argv = ["-m", "hydra.sweep.dir=multirun/x", "descriptor=hu,raw", "hydra.sweep.subdir=${hydra.job.num}"]
-    assert recognize.absolute_sweep_dir(argv) == ["-m", f"hydra.sweep.dir={tmp_path / 'multirun/x'}",
-                                                  "descriptor=hu,raw", "hydra.sweep.subdir=${hydra.job.num}"]
+    assert recognize.absolute_sweep_dir(argv) == [
+        "-m",
+        f"hydra.sweep.dir={tmp_path / 'multirun/x'}",
+        "descriptor=hu,raw",
+        "hydra.sweep.subdir=${hydra.job.num}",
+    ]
     assert recognize.absolute_sweep_dir(["hydra.sweep.dir=/abs/y"]) == ["hydra.sweep.dir=/abs/y"]
 
 
@@ -129,9 +133,18 @@ def tiny_dataset():
     return TactileDataset(WTS_0614_34A, objs, exps)
 
 
-SWEEP = ["descriptor=hu,raw", "eval.touches=[1,3]", "eval.repeats=2", "icp.max_iterations=10", "codebook.k=3",
-         "codebook.n_init=1", "tensorboard.enabled=false", "confusion.enabled=false", "progress=false",
-         "~methods.icp"]
+SWEEP = [
+    "descriptor=hu,raw",
+    "eval.touches=[1,3]",
+    "eval.repeats=2",
+    "icp.max_iterations=10",
+    "codebook.k=3",
+    "codebook.n_init=1",
+    "tensorboard.enabled=false",
+    "confusion.enabled=false",
+    "progress=false",
+    "~methods.icp",
+]
 
 
 def run_sweep(tmp, launcher_args, name, timeout=600, sweep_dir=None):
@@ -139,9 +152,16 @@ def run_sweep(tmp, launcher_args, name, timeout=600, sweep_dir=None):
 
     The sweep folder is given relative (multirun/<name>, made absolute by recognize.py) unless sweep_dir.
     """
-    cmd = [sys.executable, str(ROOT / "experiments" / "recognize.py"), "-m", *launcher_args,
-           "dataset=recorded", f"dataset.path={tmp / 'ds'}", *SWEEP,
-           f"hydra.sweep.dir={sweep_dir if sweep_dir is not None else 'multirun/' + name}"]
+    cmd = [
+        sys.executable,
+        str(ROOT / "experiments" / "recognize.py"),
+        "-m",
+        *launcher_args,
+        "dataset=recorded",
+        f"dataset.path={tmp / 'ds'}",
+        *SWEEP,
+        f"hydra.sweep.dir={sweep_dir if sweep_dir is not None else 'multirun/' + name}",
+    ]
     env = dict(os.environ, PYTHONPATH=str(ROOT), RAY_USAGE_STATS_ENABLED="0")
     t0 = time.perf_counter()
     proc = subprocess.run(cmd, cwd=tmp, env=env, capture_output=True, text=True, timeout=timeout)
@@ -175,8 +195,15 @@ def sweeps(tmp_path_factory):
     try:
         for attempt in (1, 2):  # Ray gives its raylet a fixed 30 s to start: one retry on a very loaded machine
             try:
-                out["ray_local"] = run_sweep(tmp, ["hydra/launcher=ray_local", "hydra.launcher.ray.init.num_cpus=2",
-                                                   f"+hydra.launcher.ray.init._temp_dir={ray_tmp}"], "ray_local")
+                out["ray_local"] = run_sweep(
+                    tmp,
+                    [
+                        "hydra/launcher=ray_local",
+                        "hydra.launcher.ray.init.num_cpus=2",
+                        f"+hydra.launcher.ray.init._temp_dir={ray_tmp}",
+                    ],
+                    "ray_local",
+                )
                 break
             except AssertionError as exc:
                 if attempt == 2 or "timed out during startup" not in str(exc):
@@ -191,16 +218,22 @@ def sweeps(tmp_path_factory):
             p.kill()
     finally:
         shutil.rmtree(ray_tmp, ignore_errors=True)
-    out["submitit_local"] = run_sweep(tmp, ["hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1",
-                                            "hydra.launcher.timeout_min=10"], "submitit_local")
+    out["submitit_local"] = run_sweep(
+        tmp,
+        ["hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1", "hydra.launcher.timeout_min=10"],
+        "submitit_local",
+    )
     for name in ("basic", "ray_local", "submitit_local"):
         print(f"{name}: {out[name][1]:.1f} s wall (load {os.getloadavg()[0]:.1f})")
     return out
 
 
 def jobs_of(sweep_dir: Path) -> dict:
-    return {p.name: EvaluationResult.from_json(p / "results.json") for p in sorted(sweep_dir.iterdir())
-            if (p / "results.json").is_file()}
+    return {
+        p.name: EvaluationResult.from_json(p / "results.json")
+        for p in sorted(sweep_dir.iterdir())
+        if (p / "results.json").is_file()
+    }
 
 
 @pytest.mark.slow

@@ -54,7 +54,9 @@ def _exploration(oid: int, index: int, T: int, rng: np.random.Generator) -> Expl
         frames.append(np.clip(img, 0, 4095))
     u = rng.uniform(0, 2 * np.pi, T)
     pos = np.stack([20 * (1 + oid) * np.cos(u), 15 * np.sin(u) * (3 - oid), 5 * oid + rng.normal(0, 1, T)], 1)
-    return Exploration(oid, index, np.asarray(frames).astype(np.uint16), pos, baseline=np.full((ROWS, COLS), 150, np.uint16))
+    return Exploration(
+        oid, index, np.asarray(frames).astype(np.uint16), pos, baseline=np.full((ROWS, COLS), 150, np.uint16)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -78,8 +80,21 @@ def _setup(dataset, k=5, seed=0, embedding=False):
 
 
 def _tiny_config(**kw) -> TrainConfig:
-    base = dict(steps=2, k=4, embedding_dim=6, channels=[4, 8], hidden=12, queries_per_object=2, min_touches=2,
-                max_touches=6, max_iterations=5, checkpoint_every=1, validate_every=1, validation_episodes=1, n_init=1)
+    base = dict(
+        steps=2,
+        k=4,
+        embedding_dim=6,
+        channels=[4, 8],
+        hidden=12,
+        queries_per_object=2,
+        min_touches=2,
+        max_touches=6,
+        max_iterations=5,
+        checkpoint_every=1,
+        validate_every=1,
+        validation_episodes=1,
+        n_init=1,
+    )
     base.update(kw)
     return TrainConfig(**base)
 
@@ -194,8 +209,9 @@ def test_deprecated_temperature_alias_warns_and_equals_assign_temperature(datase
 
 def test_episode_holds_out_one_training_exploration_per_object(dataset):
     data = prepare_readings(dataset.explorations)
-    ep = sample_episode(data, np.random.default_rng(3), queries_per_object=2, min_touches=2, max_touches=5,
-                        max_reference_readings=20)
+    ep = sample_episode(
+        data, np.random.default_rng(3), queries_per_object=2, min_touches=2, max_touches=5, max_reference_readings=20
+    )
     for ci, c in enumerate(ep.classes):
         ref = ep.reference_rows[ci]
         assert len(ref) <= 20
@@ -286,19 +302,28 @@ def test_training_never_sees_the_test_fold(tmp_path, dataset, monkeypatch):
     assert wrapper.fold_ == 1 and wrapper.checkpoint_ == ckpts[1]
     assert wrapper.predict([e.subset([0, 1, 2]) for e in test1]).shape == (3,)
     # a checkpoint trained on every exploration (test fold included) is refused
-    leaky = train_fold(dataset.explorations, tmp_path / "leaky", _tiny_config(steps=1), progress=False, tensorboard=False)
+    leaky = train_fold(
+        dataset.explorations, tmp_path / "leaky", _tiny_config(steps=1), progress=False, tensorboard=False
+    )
     with pytest.raises(ValueError, match="test readings"):
         FoldCheckpointRecognizer(base, {**ckpts, 1: str(leaky.checkpoint)}).fit(train1)
     # same (object_id, index) pairs but other readings (e.g. a re-simulated dataset) are refused too
-    altered = [Exploration(e.object_id, e.index, e.frames // 2, e.positions, baseline=e.baseline) if i == 0 else e
-               for i, e in enumerate(train1)]
+    altered = [
+        Exploration(e.object_id, e.index, e.frames // 2, e.positions, baseline=e.baseline) if i == 0 else e
+        for i, e in enumerate(train1)
+    ]
     with pytest.raises(ValueError, match="other data"):
         FoldCheckpointRecognizer(base, ckpts).fit(altered)
     with pytest.raises(ValueError, match="exactly one"):
         FoldCheckpointRecognizer(base, ckpts).fit(dataset.explorations)
     # and the protocol runs with per-fold checkpoints
-    res = leave_one_out(dataset, learned_recognizers(ckpts, k=4, n_init=1, label_sources=("kmeans", "trained")),
-                        touches=[3], repeats=2, progress=False)
+    res = leave_one_out(
+        dataset,
+        learned_recognizers(ckpts, k=4, n_init=1, label_sources=("kmeans", "trained")),
+        touches=[3],
+        repeats=2,
+        progress=False,
+    )
     assert set(res.rates()) == {"iclap/learned", "iclap/learned_trained", "bow/learned"}
     # the trained-codebook recognizer goes through the same fold checks
     trained = TrainedCodebookICLAPRecognizer(k=4, n_init=1, label_scale=1.0)
@@ -326,8 +351,18 @@ def test_nn_loss_matches_naive_nearest_neighbour_and_has_gradients(dataset):
     from scipy.spatial import cKDTree
 
     data, enc, cb, centers, emb, ep = _setup(dataset, embedding=True)
-    out = training.nn_loss(enc, centers, cb, data, ep, assign_temperature=0.5, tau=0.05, word_embedding=emb,
-                           match_temperature=1e-4, usage_weight=0.1)
+    out = training.nn_loss(
+        enc,
+        centers,
+        cb,
+        data,
+        ep,
+        assign_temperature=0.5,
+        tau=0.05,
+        word_embedding=emb,
+        match_temperature=1e-4,
+        usage_weight=0.1,
+    )
     with torch.no_grad():
         f = enc(data.images)
         w = label_coordinates(cb.soft_assign(f, 0.5, centers=centers), 1.0, emb)
@@ -347,9 +382,14 @@ def test_nn_loss_matches_naive_nearest_neighbour_and_has_gradients(dataset):
 
 def test_nn_objective_and_cosine_schedule_train(tmp_path, dataset):
     train, _ = fold_split(dataset.explorations, 0)
-    run = train_fold(train, tmp_path / "nn", _tiny_config(steps=2, objective="nn", lr_schedule="cosine",
-                                                          label_mode="embedding"),
-                     fold=0, progress=False, tensorboard=False)
+    run = train_fold(
+        train,
+        tmp_path / "nn",
+        _tiny_config(steps=2, objective="nn", lr_schedule="cosine", label_mode="embedding"),
+        fold=0,
+        progress=False,
+        tensorboard=False,
+    )
     assert run.step == 2 and all(np.isfinite(h["loss"]) for h in run.history)
     with pytest.raises(ValueError, match="objective"):
         _tiny_config(objective="nope").validate()
@@ -374,9 +414,14 @@ def _trained_checkpoint(tmp_path, dataset, embedding: bool):
 def test_trained_codebook_iclap_uses_the_checkpoint_centres_and_embedding(tmp_path, dataset, source, fresh_load):
     path, data, enc, cb, centers, emb = _trained_checkpoint(tmp_path, dataset, embedding=source == "embedding")
     train, test = fold_split(dataset.explorations, 2)
-    rec = TrainedCodebookICLAPRecognizer(descriptor="learned", descriptor_params={"checkpoint": str(path)},
-                                                  label_source=source, word_temperature=0.7, label_scale=0.5,
-                                                  n_init=1).fit(train)
+    rec = TrainedCodebookICLAPRecognizer(
+        descriptor="learned",
+        descriptor_params={"checkpoint": str(path)},
+        label_source=source,
+        word_temperature=0.7,
+        label_scale=0.5,
+        n_init=1,
+    ).fit(train)
     # independent reference: numpy nearest centre / softmax in the standardised space of the checkpoint's codebook
     frames = np.concatenate([e.frames for e in train]).astype(np.float64)
     base = np.concatenate([np.broadcast_to(e.baseline, e.frames.shape) for e in train]).astype(np.float64)
@@ -390,7 +435,11 @@ def test_trained_codebook_iclap_uses_the_checkpoint_centres_and_embedding(tmp_pa
     else:
         p = np.exp(-(d2 - d2.min(1, keepdims=True)) / 0.7)
         p /= p.sum(1, keepdims=True)
-        w = (p @ np.arange(1, p.shape[1] + 1))[:, None] if source == "trained_soft" else p @ emb.detach().double().numpy()
+        w = (
+            (p @ np.arange(1, p.shape[1] + 1))[:, None]
+            if source == "trained_soft"
+            else p @ emb.detach().double().numpy()
+        )
     ids = np.concatenate([[e.object_id] * len(e) for e in train])
     for m, oid in enumerate(rec.classes_):
         n = int(rec.reference_lengths_[m])
@@ -416,9 +465,14 @@ def test_trained_codebook_iclap_bad_arguments_and_auto_scale(tmp_path, dataset):
         TrainedCodebookICLAPRecognizer(label_source="nope", **kw).fit(train)
     with pytest.raises(ValueError, match="embedding"):
         TrainedCodebookICLAPRecognizer(label_source="embedding", **kw).fit(train)
-    rec = TrainedCodebookICLAPRecognizer(label_source="trained", label_scale="auto",
-                                                  label_scale_grid=(0.1, 1.0), label_scale_touches=(3,),
-                                                  label_scale_draws=1, **kw).fit(train)
+    rec = TrainedCodebookICLAPRecognizer(
+        label_source="trained",
+        label_scale="auto",
+        label_scale_grid=(0.1, 1.0),
+        label_scale_touches=(3,),
+        label_scale_draws=1,
+        **kw,
+    ).fit(train)
     assert rec.label_scale_ in (0.1, 1.0) and set(rec.label_scale_scores_) == {0.1, 1.0}
     assert rec.word_temperature_ == 0.5  # no history: the default final temperature
 
@@ -437,11 +491,27 @@ def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset
     root = Path(__file__).resolve().parent.parent
     save_dataset(dataset, tmp_path / "data")
     overrides = [
-        "dataset=recorded", f"dataset.path={tmp_path / 'data'}", f"out_dir={tmp_path / 'run'}", "progress=false",
-        "train.steps=2", "train.k=4", "train.embedding_dim=6", "train.channels=[4,8]", "train.hidden=12",
-        "train.queries_per_object=2", "train.max_touches=6", "train.max_iterations=5", "train.n_init=1",
-        "train.validate_every=2", "evaluate.k=4", "evaluate.n_init=1", "evaluate.touches=[2,4]", "evaluate.repeats=2",
-        "evaluate.compare=[raw]", "evaluate.label_scale=1.0", "evaluate.label_sources=[kmeans,trained]",
+        "dataset=recorded",
+        f"dataset.path={tmp_path / 'data'}",
+        f"out_dir={tmp_path / 'run'}",
+        "progress=false",
+        "train.steps=2",
+        "train.k=4",
+        "train.embedding_dim=6",
+        "train.channels=[4,8]",
+        "train.hidden=12",
+        "train.queries_per_object=2",
+        "train.max_touches=6",
+        "train.max_iterations=5",
+        "train.n_init=1",
+        "train.validate_every=2",
+        "evaluate.k=4",
+        "evaluate.n_init=1",
+        "evaluate.touches=[2,4]",
+        "evaluate.repeats=2",
+        "evaluate.compare=[raw]",
+        "evaluate.label_scale=1.0",
+        "evaluate.label_sources=[kmeans,trained]",
     ]
     with initialize_config_dir(config_dir=str(root / "conf"), version_base="1.3"):
         cfg = compose(config_name="train_features", overrides=overrides)

@@ -30,7 +30,9 @@ def _exploration(oid: int, index: int, T: int, rng) -> Exploration:
         frames.append(np.clip(img, 0, 4095))
     u = rng.uniform(0, 2 * np.pi, T)
     pos = np.stack([20 * np.cos(u), 15 * np.sin(u), rng.normal(0, 1, T)], 1)  # same shape for every object
-    return Exploration(oid, index, np.asarray(frames).astype(np.uint16), pos, baseline=np.full((ROWS, COLS), 150, np.uint16))
+    return Exploration(
+        oid, index, np.asarray(frames).astype(np.uint16), pos, baseline=np.full((ROWS, COLS), 150, np.uint16)
+    )
 
 
 @pytest.fixture(scope="module")
@@ -40,9 +42,23 @@ def dataset() -> TactileDataset:
     return TactileDataset(WTS_0614_34A, [ObjectInfo(o, f"obj{o}") for o in (1, 2, 3)], exps)
 
 
-TINY = dict(steps=4, k=4, embedding_dim=4, channels=(4, 4), hidden=8, queries_per_object=2, min_touches=2,
-            max_touches=6, train_max_iterations=3, validate_every=2, validation_touches=(3,), validation_draws=2,
-            n_init=1, max_iterations=10, label_scale_grid=(0.5, 2.0, 10.0))
+TINY = dict(
+    steps=4,
+    k=4,
+    embedding_dim=4,
+    channels=(4, 4),
+    hidden=8,
+    queries_per_object=2,
+    min_touches=2,
+    max_touches=6,
+    train_max_iterations=3,
+    validate_every=2,
+    validation_touches=(3,),
+    validation_draws=2,
+    n_init=1,
+    max_iterations=10,
+    label_scale_grid=(0.5, 2.0, 10.0),
+)
 
 
 @pytest.fixture(scope="module")
@@ -77,8 +93,14 @@ def test_errors_are_normalised_icp_errors_of_the_learned_clouds(fitted):
     rec, _, test = fitted
     sets = [e.subset(np.arange(5)) for e in test]
     src = rec._points(sets, fitting=False)
-    res = batched_icp(torch_pad(src), rec.reference_clouds_, torch_len(src), rec.reference_lengths_, transform="se3",
-                      max_iterations=10)
+    res = batched_icp(
+        torch_pad(src),
+        rec.reference_clouds_,
+        torch_len(src),
+        rec.reference_lengths_,
+        transform="se3",
+        max_iterations=10,
+    )
     np.testing.assert_allclose(rec.errors(sets), normalize_errors(res.error.double()).numpy(), rtol=1e-5, atol=1e-7)
     np.testing.assert_allclose(rec.decision_function(sets), -rec.errors(sets))
 
@@ -152,8 +174,13 @@ def test_fit_never_sees_test_explorations_under_leave_one_out(dataset, monkeypat
         return real_fit(self, explorations, y)
 
     monkeypatch.setattr(module.LearnedICLAPRecognizer, "fit", fit_spy)
-    res = leave_one_out(dataset, {"iclap/learned_fit": LearnedICLAPRecognizer(**{**TINY, "steps": 2})},
-                        touches=[3], repeats=1, progress=False)
+    res = leave_one_out(
+        dataset,
+        {"iclap/learned_fit": LearnedICLAPRecognizer(**{**TINY, "steps": 2})},
+        touches=[3],
+        repeats=1,
+        progress=False,
+    )
     assert res.folds == [0, 1, 2, 3] and len(fits) == 4 and len(seen) == 4
     for f, given, trained in zip(res.folds, fits, seen):
         assert all(i != f for _, i in given)  # leave_one_out hands fit training explorations only
@@ -175,16 +202,18 @@ def test_bad_arguments(dataset):
     with pytest.raises(ValueError, match="objective"):
         LearnedICLAPRecognizer(**{**TINY, "objective": "nope"}).fit(train)
     # without a validation split: numeric label weight and temperature, last step kept
-    rec = LearnedICLAPRecognizer(**{**TINY, "validation_index": -1, "label_scale": 2.0, "temperature": 0.1,
-                                    "steps": 2}).fit([e for e in train if e.index in (1, 2)])
+    rec = LearnedICLAPRecognizer(
+        **{**TINY, "validation_index": -1, "label_scale": 2.0, "temperature": 0.1, "steps": 2}
+    ).fit([e for e in train if e.index in (1, 2)])
     assert rec.label_scale_ == 2.0 and rec.temperature_ == 0.1 and rec.steps_ == 2
     assert rec.validation_explorations_ == []
 
 
 def test_early_stopping_and_tensorboard(dataset, tmp_path):
     train = [e for e in dataset.explorations if e.index != 0]
-    rec = LearnedICLAPRecognizer(**{**TINY, "steps": 12, "validate_every": 1, "patience": 1,
-                                    "log_dir": str(tmp_path / "tb")}).fit(train)
+    rec = LearnedICLAPRecognizer(
+        **{**TINY, "steps": 12, "validate_every": 1, "patience": 1, "log_dir": str(tmp_path / "tb")}
+    ).fit(train)
     steps_run = max(r["step"] for r in rec.history_)
     assert steps_run < 12  # stopped after one validation without improvement (6 validation sets: <= 6 gains)
     assert rec.steps_ == max(rec.validation_scores_, key=lambda s: max(rec.validation_scores_[s].values()))
@@ -202,11 +231,17 @@ def test_iclap_recognize_runs_a_saved_learned_model_live_in_a_fresh_process(tmp_
     from iclap_torch.sim import ExplorationConfig, simulate_dataset
 
     objects = [3, 11]
-    sim = simulate_dataset("paper20", explorations=3, seed=0, object_ids=objects,
-                           config=ExplorationConfig(min_readings=20, max_readings=20))
+    sim = simulate_dataset(
+        "paper20",
+        explorations=3,
+        seed=0,
+        object_ids=objects,
+        config=ExplorationConfig(min_readings=20, max_readings=20),
+    )
     train = [e for e in sim.explorations if e.index != 2]
-    model = LearnedICLAPRecognizer(**{**TINY, "steps": 2, "validation_index": -1, "label_scale": 1.0,
-                                      "temperature": 0.05}).fit(train)
+    model = LearnedICLAPRecognizer(
+        **{**TINY, "steps": 2, "validation_index": -1, "label_scale": 1.0, "temperature": 0.05}
+    ).fit(train)
     path = model.save(tmp_path / "learned.npz")
     test = sim.by_object()[objects[0]][2]
     # the script plays in real time from the emulator's start: the fresh process imports first, says "ready",
@@ -214,13 +249,32 @@ def test_iclap_recognize_runs_a_saved_learned_model_live_in_a_fresh_process(tmp_
     script = TouchScript(test, step_ms=10, lead_steps=1500)
     pose_file = tmp_path / "live.poses.csv"
     script.write_pose_csv(pose_file)
-    argv = ["recognize", "--model", str(path), "--sensor", "DEV", "--poses", f"sim:{pose_file}", "--threshold", "0.999",
-            "--min-touches", "8", "--max-touches", "8", "--rate", "100", "--quiet"]
-    code = ("import sys, json\nfrom iclap_torch.cli import main\nprint('ready', flush=True)\n"
-            "dev = sys.stdin.readline().strip()\n"
-            f"raise SystemExit(main([dev if a == 'DEV' else a for a in json.loads({json.dumps(json.dumps(argv))})]))\n")
-    proc = subprocess.Popen([sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    argv = [
+        "recognize",
+        "--model",
+        str(path),
+        "--sensor",
+        "DEV",
+        "--poses",
+        f"sim:{pose_file}",
+        "--threshold",
+        "0.999",
+        "--min-touches",
+        "8",
+        "--max-touches",
+        "8",
+        "--rate",
+        "100",
+        "--quiet",
+    ]
+    code = (
+        "import sys, json\nfrom iclap_torch.cli import main\nprint('ready', flush=True)\n"
+        "dev = sys.stdin.readline().strip()\n"
+        f"raise SystemExit(main([dev if a == 'DEV' else a for a in json.loads({json.dumps(json.dumps(argv))})]))\n"
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", code], stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
     try:
         assert proc.stdout.readline().strip() == "ready"
         with WTSEmulator(script, sim.sensor) as emu:

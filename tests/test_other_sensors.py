@@ -38,7 +38,14 @@ _CACHE: dict = {}
 def _simulate(sensor, explorations=3, seed=0):
     key = (sensor, explorations, seed)
     if key not in _CACHE:
-        _CACHE[key] = simulate_dataset(["plier 1", "hammer", "key"], explorations=explorations, seed=seed, sensor=sensor, config=TINY, sensor_model=FAST)
+        _CACHE[key] = simulate_dataset(
+            ["plier 1", "hammer", "key"],
+            explorations=explorations,
+            seed=seed,
+            sensor=sensor,
+            config=TINY,
+            sensor_model=FAST,
+        )
     return _CACHE[key]
 
 
@@ -53,10 +60,23 @@ def _blob_exploration(oid, index, rng, rows=14, cols=6, T=10, sensor=None):
     for _ in range(T):
         cr, cc = rows * (0.2 + 0.25 * (oid % 3)) + rng.normal(0, 0.5), cols / 2 + rng.normal(0, 0.5)
         s = 1.0 + 0.5 * oid
-        frames.append(np.clip(100 + 1500 * np.exp(-((r - cr) ** 2 + (c - cc) ** 2) / (2 * s * s)) + rng.normal(0, 10, (rows, cols)), 0, 4095))
+        frames.append(
+            np.clip(
+                100 + 1500 * np.exp(-((r - cr) ** 2 + (c - cc) ** 2) / (2 * s * s)) + rng.normal(0, 10, (rows, cols)),
+                0,
+                4095,
+            )
+        )
     u = rng.uniform(0, 2 * np.pi, T)
     pos = np.stack([20 * oid * np.cos(u), 10 * np.sin(u), oid + rng.normal(0, 0.3, T)], 1)
-    return Exploration(oid, index, np.asarray(frames).astype(np.uint16), pos, baseline=np.full((rows, cols), 100, np.uint16), sensor=sensor)
+    return Exploration(
+        oid,
+        index,
+        np.asarray(frames).astype(np.uint16),
+        pos,
+        baseline=np.full((rows, cols), 100, np.uint16),
+        sensor=sensor,
+    )
 
 
 # ----------------------------------------------------------------------------- sensor specs
@@ -65,7 +85,13 @@ def test_sensor_spec_parse_and_errors():
     assert SensorSpec.parse("16x16@4.7x4.5:65535", name="uSkin") == SensorSpec("uSkin", 16, 16, (4.7, 4.5), 65535)
     assert SensorSpec.parse("wts") is WTS_0614_34A
     assert USKIN.size_mm == pytest.approx((75.2, 75.2))
-    for bad, match in (("28x50", "pitch"), ("28by50@1", "ROWSxCOLS@PITCH"), ("0x5@1", "rows and cols"), ("4x4@-1", "pitch_mm"), ("4x4@1:x", "full scale")):
+    for bad, match in (
+        ("28x50", "pitch"),
+        ("28by50@1", "ROWSxCOLS@PITCH"),
+        ("0x5@1", "rows and cols"),
+        ("4x4@-1", "pitch_mm"),
+        ("4x4@1:x", "full scale"),
+    ):
         with pytest.raises(ValueError, match=match):
             SensorSpec.parse(bad)
 
@@ -90,14 +116,25 @@ def test_cli_simulate_sensor_writes_that_array(tmp_path, capsys, monkeypatch):
 
     def small(objects, **kw):  # the command's own arguments, a small dataset
         seen.update(kw)
-        return real(["key"], explorations=kw["explorations"], seed=kw["seed"], sensor=kw["sensor"], config=TINY, sensor_model=FAST)
+        return real(
+            ["key"],
+            explorations=kw["explorations"],
+            seed=kw["seed"],
+            sensor=kw["sensor"],
+            config=TINY,
+            sensor_model=FAST,
+        )
 
     monkeypatch.setattr(simulator, "simulate_dataset", small)
     out = tmp_path / "u"
     assert iclap_main(["simulate", "--sensor", "16x16@4.7", "--explorations", "1", "--out", str(out)]) == 0
     assert seen["sensor"] == USKIN
     ds = load_dataset(out)
-    assert ds.sensor.shape == (16, 16) and ds.sensor.pitch_mm == (4.7, 4.7) and ds.explorations[0].frames.shape[1:] == (16, 16)
+    assert (
+        ds.sensor.shape == (16, 16)
+        and ds.sensor.pitch_mm == (4.7, 4.7)
+        and ds.explorations[0].frames.shape[1:] == (16, 16)
+    )
     assert iclap_main(["simulate", "--sensor", "16by16", "--out", str(tmp_path / "v")]) == 2
     assert "--sensor" in capsys.readouterr().err
 
@@ -119,25 +156,32 @@ def test_every_descriptor_on_the_other_arrays_matches_its_reference(sim, name):
     d = get_descriptor(name, dtype=torch.float64)
     X = d(e.frames, e.baseline, sim.sensor.full_scale).numpy()
     assert X.shape == (len(e), d.output_dim(*sim.sensor.shape)) and np.all(np.isfinite(X))
-    img = preprocess(e.frames, e.baseline, sim.sensor.full_scale, upsample=d.upsample_for(*sim.sensor.shape), dtype=torch.float64).numpy()
+    img = preprocess(
+        e.frames, e.baseline, sim.sensor.full_scale, upsample=d.upsample_for(*sim.sensor.shape), dtype=torch.float64
+    ).numpy()
     if name == "zernike":
         for x, im in zip(X, img):
             m00 = im.sum()
             cm = ((im.sum(1) @ np.arange(im.shape[0])) / m00, (im.sum(0) @ np.arange(im.shape[1])) / m00)
-            np.testing.assert_allclose(x, mahotas.features.zernike_moments(im, d.radius_for(*im.shape), 8, cm=cm), atol=1e-9)
+            np.testing.assert_allclose(
+                x, mahotas.features.zernike_moments(im, d.radius_for(*im.shape), 8, cm=cm), atol=1e-9
+            )
     elif name == "tactile_sift":
         for x, im in zip(X[:3], img[:3]):
             np.testing.assert_allclose(x, tactile_sift_reference(im, **d.params(*im.shape)), atol=1e-5)
 
 
-@pytest.mark.parametrize("make", [
-    lambda: BoWRecognizer("zernike", k=6),
-    lambda: BoWRecognizer("tactile_sift", k=6),
-    lambda: ICPRecognizer(),
-    lambda: ICLAPRecognizer("hu", k=6, label_scale="auto"),
-    lambda: ICLAPRecognizer("raw", k=6),
-    lambda: ICLAPRecognizer("zernike", "auto", k=6),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: BoWRecognizer("zernike", k=6),
+        lambda: BoWRecognizer("tactile_sift", k=6),
+        lambda: ICPRecognizer(),
+        lambda: ICLAPRecognizer("hu", k=6, label_scale="auto"),
+        lambda: ICLAPRecognizer("raw", k=6),
+        lambda: ICLAPRecognizer("zernike", "auto", k=6),
+    ],
+)
 def test_recognizers_run_on_the_other_arrays(sim, make):
     train = [e for e in sim.explorations if e.index != 0]
     test = [e.subset(np.arange(5)) for e in sim.explorations if e.index == 0]
@@ -152,8 +196,21 @@ def test_learned_encoder_and_the_study_on_a_16x16_array(tmp_path):
     from iclap_torch.training import TrainConfig, train_folds
 
     ds = _simulate(USKIN)
-    cfg = TrainConfig(steps=2, k=4, embedding_dim=4, channels=[4, 8], hidden=8, queries_per_object=2, min_touches=2,
-                      max_touches=5, max_iterations=5, checkpoint_every=1, validate_every=1, validation_episodes=1, n_init=1)
+    cfg = TrainConfig(
+        steps=2,
+        k=4,
+        embedding_dim=4,
+        channels=[4, 8],
+        hidden=8,
+        queries_per_object=2,
+        min_touches=2,
+        max_touches=5,
+        max_iterations=5,
+        checkpoint_every=1,
+        validate_every=1,
+        validation_episodes=1,
+        n_init=1,
+    )
     runs = train_folds(ds, tmp_path / "train", cfg, folds=[0], progress=False, tensorboard=False)
     ckpts = {int(f): str(r.checkpoint) for f, r in runs.items()}
     recs = {
@@ -178,7 +235,9 @@ def test_full_scale_comes_from_the_data():
     want = get_descriptor("zernike")(exps[0].frames, exps[0].baseline, 1023)
     torch.testing.assert_close(rec._features(exps[:1]), want)
     assert ICPRecognizer().fit(exps).full_scale_ == 1023
-    with pytest.raises(ValueError, match="full_scale: the parameter says 4095 counts, the explorations' sensor says 1023"):
+    with pytest.raises(
+        ValueError, match="full_scale: the parameter says 4095 counts, the explorations' sensor says 1023"
+    ):
         BoWRecognizer("zernike", k=3, full_scale=4095).fit(exps)
     # no sensor on the explorations: the parameter, else 4095
     bare = [_blob_exploration(o, i, rng) for o in (1, 2) for i in range(2)]
@@ -196,8 +255,11 @@ def _fitted(make):
     return make().fit(exps), rng
 
 
-@pytest.mark.parametrize("make", [lambda: BoWRecognizer("zernike", k=4), lambda: ICPRecognizer(), lambda: ICLAPRecognizer("tactile_sift", k=4)],
-                         ids=["bow", "icp", "iclap"])
+@pytest.mark.parametrize(
+    "make",
+    [lambda: BoWRecognizer("zernike", k=4), lambda: ICPRecognizer(), lambda: ICLAPRecognizer("tactile_sift", k=4)],
+    ids=["bow", "icp", "iclap"],
+)
 def test_every_prediction_method_refuses_another_sensor(make):
     rec, rng = _fitted(make)
     methods = ["predict", "decision_function", "predict_proba"] + (["errors"] if hasattr(rec, "errors") else [])
@@ -207,9 +269,13 @@ def test_every_prediction_method_refuses_another_sensor(make):
     flat = _blob_exploration(1, 0, rng)
     flat.positions = flat.positions[:, :2]
     for m in methods:
-        with pytest.raises(ValueError, match=r"test_sets\[0\]: frames have \(rows, cols\) = \(28, 50\).*fitted on \(14, 6\)"):
+        with pytest.raises(
+            ValueError, match=r"test_sets\[0\]: frames have \(rows, cols\) = \(28, 50\).*fitted on \(14, 6\)"
+        ):
             getattr(rec, m)([big])
-        with pytest.raises(ValueError, match=r"test_sets\[0\]: the sensor's full scale is 1023 counts.*fitted with full scale 4095"):
+        with pytest.raises(
+            ValueError, match=r"test_sets\[0\]: the sensor's full scale is 1023 counts.*fitted with full scale 4095"
+        ):
             getattr(rec, m)([other_fs])
         with pytest.raises(ValueError, match=r"test_sets\[0\]: positions have shape \(10, 2\).*3-D positions"):
             getattr(rec, m)([flat])
@@ -271,7 +337,11 @@ def test_auto_descriptor_params_use_the_training_explorations_only(monkeypatch):
     train = [_blob_exploration(o, i, rng, rows=16, cols=16, T=6 + o) for o in (1, 2, 3) for i in range(3)]
     seen_describe, seen_fit = [], []
     real_describe, real_fit = _tactile.describe, Codebook.fit
-    monkeypatch.setattr(_tactile, "describe", lambda d, exps, full_scale: (seen_describe.append(list(exps)), real_describe(d, exps, full_scale))[1])
+    monkeypatch.setattr(
+        _tactile,
+        "describe",
+        lambda d, exps, full_scale: (seen_describe.append(list(exps)), real_describe(d, exps, full_scale))[1],
+    )
     monkeypatch.setattr(Codebook, "fit", lambda self, X: (seen_fit.append(len(X)), real_fit(self, X))[1])
     rec = BoWRecognizer("zernike", "auto", k=4).fit(train)
     cands = [json.dumps(c, sort_keys=True) for c in get_descriptor("zernike").auto_candidates(16, 16)]
@@ -295,7 +365,9 @@ def test_auto_in_leave_one_out_is_refitted_per_fold(tmp_path):
     rng = np.random.default_rng(3)
     exps = [_blob_exploration(o, i, rng, rows=16, cols=16) for o in (1, 2) for i in range(3)]
     ds = TactileDataset(USKIN, [ObjectInfo(1, "a"), ObjectInfo(2, "b")], exps)
-    res = leave_one_out(ds, {"bow/tactile_sift": BoWRecognizer("tactile_sift", "auto", k=3)}, touches=[1, 2], repeats=2, progress=False)
+    res = leave_one_out(
+        ds, {"bow/tactile_sift": BoWRecognizer("tactile_sift", "auto", k=3)}, touches=[1, 2], repeats=2, progress=False
+    )
     assert res.num_draws == 3 * 2 * 2 * 2
     rec = BoWRecognizer("tactile_sift", "auto", k=3).fit([e for e in exps if e.index != 0])
     back = load_recognizer(rec.save(tmp_path / "a.npz"))

@@ -152,7 +152,10 @@ def test_load_every_saved_class_in_a_fresh_process(world, tmp_path, fresh_load):
 
 def test_iclap_errors_are_normalised_icp_errors_of_labeled_clouds(world):
     train, test = world
-    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, label_scale=2.5, dtype="float64").fit(train)
+    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, label_scale=2.5, dtype="float64").fit(
+        train
+    )
+
     # rebuild the 4D clouds by hand: w = label_scale * (label + 1)
     def cloud(exps):
         pts = []
@@ -194,22 +197,39 @@ def test_auto_label_scale_is_chosen_on_training_data_only():
     def plate():  # the same kind of geometry for both objects, new points every exploration
         return np.c_[rng.uniform(0, 100, 60), rng.uniform(0, 30, 60), np.zeros(60)]
 
-    train = [_exploration(o, i, points=plate(), pattern=p, seed=i) for o, p in ((1, "bar_rows"), (2, "dot")) for i in range(3)]
-    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, n_init=2, label_scale="auto",
-                          label_scale_grid=(1e-6, 20.0), label_scale_touches=(5,), label_scale_draws=10).fit(train)
+    train = [
+        _exploration(o, i, points=plate(), pattern=p, seed=i)
+        for o, p in ((1, "bar_rows"), (2, "dot"))
+        for i in range(3)
+    ]
+    rec = ICLAPRecognizer(
+        descriptor="hu",
+        descriptor_params=HU,
+        k=2,
+        n_init=2,
+        label_scale="auto",
+        label_scale_grid=(1e-6, 20.0),
+        label_scale_touches=(5,),
+        label_scale_draws=10,
+    ).fit(train)
     # geometry cannot tell the objects apart: only a visible label axis separates them in the inner folds
     assert rec.label_scale_ == 20.0
     assert rec.label_scale_scores_[20.0] > rec.label_scale_scores_[1e-6] + 0.2, rec.label_scale_scores_
     np.testing.assert_allclose(np.unique(rec.reference_clouds_[0, :180, 3].numpy()) % 20.0, 0.0, atol=1e-4)
     with pytest.raises(ValueError, match="two different indices"):
-        ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, label_scale="auto").fit([e for e in train if e.index == 0])
+        ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, label_scale="auto").fit(
+            [e for e in train if e.index == 0]
+        )
     with pytest.raises(ValueError, match="label_scale"):
         ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=2, label_scale=-1.0).fit(train)
 
 
 def test_multi_init_recovers_a_yaw_turned_object():
     rng = np.random.default_rng(5)
-    L = np.r_[np.c_[rng.uniform(0, 100, 80), np.zeros(80), np.zeros(80)], np.c_[np.zeros(40), rng.uniform(0, 50, 40), np.zeros(40)]]
+    L = np.r_[
+        np.c_[rng.uniform(0, 100, 80), np.zeros(80), np.zeros(80)],
+        np.c_[np.zeros(40), rng.uniform(0, 50, 40), np.zeros(40)],
+    ]
     other = np.c_[rng.uniform(0, 60, 120), rng.uniform(0, 60, 120), np.zeros(120)]
     train = [_exploration(1, 0, points=L), _exploration(2, 0, points=other)]
     c = L.mean(0)
@@ -229,7 +249,11 @@ def test_bow_histograms_and_distances_against_numpy():
     h = word_histograms(words, groups, 3, 3)
     np.testing.assert_allclose(h.numpy(), [[1 / 3, 2 / 3, 0], [1 / 4, 0, 3 / 4], [0, 0, 0]])
     a, b = h[:2], h[:2]
-    np.testing.assert_allclose(histogram_distance(a, b, "l2").numpy(), [[0, np.sqrt(1 / 144 + 4 / 9 + 9 / 16)], [np.sqrt(1 / 144 + 4 / 9 + 9 / 16), 0]], atol=1e-12)
+    np.testing.assert_allclose(
+        histogram_distance(a, b, "l2").numpy(),
+        [[0, np.sqrt(1 / 144 + 4 / 9 + 9 / 16)], [np.sqrt(1 / 144 + 4 / 9 + 9 / 16), 0]],
+        atol=1e-12,
+    )
     chi = (1 / 3 - 1 / 4) ** 2 / (1 / 3 + 1 / 4) + (2 / 3) + (3 / 4)
     assert histogram_distance(a, b, "chi2")[0, 1].item() == pytest.approx(chi)
     assert histogram_distance(a, b, "intersection")[0, 1].item() == pytest.approx(1 - 1 / 4)
@@ -245,7 +269,9 @@ def test_bow_distances_all_work(distance, world):
 
 def test_soft_labels_are_expected_label(world):
     train, test = world
-    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, soft_labels=1e-4, dtype="float64").fit(train)
+    rec = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, soft_labels=1e-4, dtype="float64").fit(
+        train
+    )
     hard = ICLAPRecognizer(descriptor="hu", descriptor_params=HU, k=3, n_init=2, dtype="float64").fit(train)
     # at a tiny temperature the expectation equals the hard label
     np.testing.assert_allclose(rec.errors(test), hard.errors(test), rtol=1e-5, atol=1e-9)
@@ -301,7 +327,15 @@ def test_auto_temperature_is_calibrated_on_training_data(cls, world, tmp_path):
         p = rec.set_params(temperature=temperature).fit(train).predict_proba(sets)
         return -np.mean(np.log(np.clip(p[np.arange(len(sets)), truth], 1e-300, None)))
 
-    auto = -np.mean(np.log(np.clip(cls(temperature="auto", **extra).fit(train).predict_proba(sets)[np.arange(len(sets)), truth], 1e-300, None)))
+    auto = -np.mean(
+        np.log(
+            np.clip(
+                cls(temperature="auto", **extra).fit(train).predict_proba(sets)[np.arange(len(sets)), truth],
+                1e-300,
+                None,
+            )
+        )
+    )
     hindsight = {t: nll(t) for t in (1e-3, 1e-2, 0.1, 1.0, 10.0)}
     assert auto <= min(hindsight.values()) + 0.05, (auto, hindsight)
     assert auto < hindsight[10.0] - 0.1

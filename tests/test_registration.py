@@ -246,9 +246,7 @@ def test_batch_equals_each_pair_alone():
         res = batched_icp(source, target, slen, tlen, transform=transform)
         for b in range(5):
             for m in range(4):
-                one = batched_icp(
-                    source[b : b + 1, : slen[b]], target[m : m + 1, : tlen[m]], transform=transform
-                )
+                one = batched_icp(source[b : b + 1, : slen[b]], target[m : m + 1, : tlen[m]], transform=transform)
                 assert one.iterations.item() == res.iterations[b, m].item()
                 assert one.error.item() == pytest.approx(res.error[b, m].item(), rel=1e-6, abs=1e-12)
                 torch.testing.assert_close(one.rotation[0, 0], res.rotation[b, m], atol=1e-6, rtol=0)
@@ -305,9 +303,7 @@ def test_yaw_hypotheses_and_best_selection():
     moved = apply_transform(source[0], rot[0], trans[0])  # (K, N, 3)
     torch.testing.assert_close(moved.mean(1), c.expand(k, 3))  # rotation about the centroid
     torch.testing.assert_close(moved[2], part)  # hypothesis 2 = 180 degrees undoes the turn
-    res = batched_icp(
-        source.repeat_interleave(k, 0), target, init=(rot.reshape(k, 1, 3, 3), trans.reshape(k, 1, 3))
-    )
+    res = batched_icp(source.repeat_interleave(k, 0), target, init=(rot.reshape(k, 1, 3, 3), trans.reshape(k, 1, 3)))
     best, index = select_best_hypothesis(res, k)
     assert best.error.shape == (1, 1) and index.item() == int(res.error[:, 0].argmin())
     assert best.error.item() == pytest.approx(res.error.min().item())
@@ -327,8 +323,16 @@ def test_gradcheck_batched_icp(transform):
     target.requires_grad_(True)
 
     def fn(s, t):
-        return batched_icp(s, t, torch.tensor([6, 5]), torch.tensor([14, 11]), transform=transform,
-                           max_iterations=8, tolerance=0.0, relative_tolerance=0.0).error
+        return batched_icp(
+            s,
+            t,
+            torch.tensor([6, 5]),
+            torch.tensor([14, 11]),
+            transform=transform,
+            max_iterations=8,
+            tolerance=0.0,
+            relative_tolerance=0.0,
+        ).error
 
     assert torch.autograd.gradcheck(fn, (source, target), atol=1e-6, rtol=1e-4)
 
@@ -626,7 +630,9 @@ def test_build_failure_is_reported_not_swallowed(tmp_path, monkeypatch):
     lib, reason = _fused_nn._load()
     assert lib is None and reason.startswith(f"compiling with {false} failed")
     assert not _fused_nn.library_path().exists()
-    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [_fused_nn.library_path().with_suffix(".lock").name]
+    assert sorted(p.name for p in (tmp_path / "cache").iterdir()) == [
+        _fused_nn.library_path().with_suffix(".lock").name
+    ]
     monkeypatch.setenv("ICLAP_TORCH_NO_FUSED", "1")
     assert _fused_nn._load() == (None, "disabled by the environment variable ICLAP_TORCH_NO_FUSED")
 
@@ -665,8 +671,13 @@ def test_atomic_install_under_two_concurrent_first_uses(tmp_path):
     env = {**os.environ, "ICLAP_TORCH_CACHE": str(cache)}
     go = time.time() + 1.5
     procs = [
-        subprocess.Popen([sys.executable, "-c", _FIRST_USE, str(go)], env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True)
+        subprocess.Popen(
+            [sys.executable, "-c", _FIRST_USE, str(go)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         for _ in range(2)
     ]
     sizes = set()

@@ -36,13 +36,22 @@ def _cases(gen: torch.Generator):
     out.append(("duplicates", base.repeat(3, 1)[torch.randperm(1200, generator=gen)], base[:200] + 0.5))
     lat = _lattice(9)  # integer lattice: points on cell boundaries, queries at midpoints (up to 8-way ties)
     mids = _lattice(8) + 0.5
-    out.append(("lattice boundaries and ties", lat, torch.cat([mids, lat[::7], lat[::5] + 0.5 * torch.tensor([1.0, 0, 0])])))
-    two = torch.cat([torch.randn(300, 3, generator=gen, dtype=F64), torch.randn(300, 3, generator=gen, dtype=F64) + 500])
+    out.append(
+        ("lattice boundaries and ties", lat, torch.cat([mids, lat[::7], lat[::5] + 0.5 * torch.tensor([1.0, 0, 0])]))
+    )
+    two = torch.cat(
+        [torch.randn(300, 3, generator=gen, dtype=F64), torch.randn(300, 3, generator=gen, dtype=F64) + 500]
+    )
     q_two = torch.cat([torch.randn(100, 3, generator=gen, dtype=F64) * 300 + 250, two[::10] + 0.1])
     out.append(("two clusters, empty cells", two, q_two))
     out.append(("one point", torch.tensor([[1.0, 2.0, 3.0]], dtype=F64), torch.randn(50, 3, generator=gen, dtype=F64)))
-    out.append(("two points", torch.tensor([[0.0, 0, 0], [1.0, 0, 0]], dtype=F64),
-                torch.tensor([[0.5, 0, 0], [0.5, 3, 0], [2.0, 0, 0], [-1.0, 0, 0]], dtype=F64)))
+    out.append(
+        (
+            "two points",
+            torch.tensor([[0.0, 0, 0], [1.0, 0, 0]], dtype=F64),
+            torch.tensor([[0.5, 0, 0], [0.5, 3, 0], [2.0, 0, 0], [-1.0, 0, 0]], dtype=F64),
+        )
+    )
     plane = torch.randn(800, 3, generator=gen, dtype=F64) * torch.tensor([30.0, 30.0, 0.0], dtype=F64)
     out.append(("planar (zero extent in z)", plane, torch.randn(300, 3, generator=gen, dtype=F64) * 30))
     line = torch.zeros(500, 3, dtype=F64)

@@ -13,8 +13,22 @@ import pytest
 from iclap_torch.runtime import THREAD_ENV_VARS, configure_threads
 
 ROOT = Path(__file__).resolve().parents[1]
-SUBPACKAGES = ["data", "sim", "sim.cache", "features", "features.plots", "codebook", "registration", "recognizers",
-               "evaluation", "training", "sensors", "plotting", "runtime", "cli"]
+SUBPACKAGES = [
+    "data",
+    "sim",
+    "sim.cache",
+    "features",
+    "features.plots",
+    "codebook",
+    "registration",
+    "recognizers",
+    "evaluation",
+    "training",
+    "sensors",
+    "plotting",
+    "runtime",
+    "cli",
+]
 
 
 def run_python(code: str, env_drop=("OMP_WAIT_POLICY", *THREAD_ENV_VARS, "MPLBACKEND")) -> str:
@@ -41,8 +55,12 @@ print(json.dumps({{"changed": changed, "backend_same": matplotlib.get_backend() 
     assert out["backend_same"]
     # `import iclap_torch` alone loads neither torch nor changes the environment, so that an entry
     # point can still call configure_threads before torch is imported
-    lazy = json.loads(run_python("import json, os, sys; b = dict(os.environ); import iclap_torch; "
-                                 "print(json.dumps(['torch' in sys.modules, dict(os.environ) == b]))"))
+    lazy = json.loads(
+        run_python(
+            "import json, os, sys; b = dict(os.environ); import iclap_torch; "
+            "print(json.dumps(['torch' in sys.modules, dict(os.environ) == b]))"
+        )
+    )
     assert lazy == [False, True]
 
 
@@ -75,9 +93,12 @@ print(json.dumps([a, b, torch.get_num_threads()]))
     a, b, n = json.loads(run_python(code))
     assert a == {"num_threads": 2, "wait_policy": "ACTIVE", "wait_policy_in_effect": True}
     assert b == {"num_threads": 2, "wait_policy": "PASSIVE", "wait_policy_in_effect": False} and n == 2
-    no_torch = json.loads(run_python(
-        "import json, sys; from iclap_torch.runtime import configure_threads; "
-        "i = configure_threads(None, wait_policy=None); print(json.dumps([i, 'torch' in sys.modules]))"))
+    no_torch = json.loads(
+        run_python(
+            "import json, sys; from iclap_torch.runtime import configure_threads; "
+            "i = configure_threads(None, wait_policy=None); print(json.dumps([i, 'torch' in sys.modules]))"
+        )
+    )
     assert no_torch == [{"num_threads": None, "wait_policy": None, "wait_policy_in_effect": False}, False]
 
 
@@ -101,4 +122,3 @@ def test_no_sys_path_changes_in_scripts_and_tests():
                 offenders.append(str(f.relative_to(ROOT)))
     # experiments/active.py (merged at the deadline) still imports recognize.build_recognizers this way
     assert offenders in ([], ["experiments/active.py"]), offenders
-

@@ -52,7 +52,13 @@ def test_every_command(transport):
     with WTSEmulator(ramp_source, SPEC, serial_number=987654) as emu:
         with WTSSensor(start(emu, transport), timeout=1.0) as s:
             info = s.matrix_info()
-            assert (info.rows, info.cols, info.cell_width_mm, info.cell_height_mm, info.full_scale) == (14, 6, 3.4, 3.4, 4095)
+            assert (info.rows, info.cols, info.cell_width_mm, info.cell_height_mm, info.full_scale) == (
+                14,
+                6,
+                3.4,
+                3.4,
+                4095,
+            )
             sysinfo = s.system_info()
             assert sysinfo.serial_number == 987654 and sysinfo.firmware == "1.2.0.4"
             assert s.sensor_type() == "WTS0614-34A"
@@ -133,7 +139,7 @@ def test_periodic_270_fps_without_loss(transport):
         gaps = np.diff(emu.sent_timestamps)
         assert set(gaps.tolist()) <= {3, 4} and abs(gaps.mean() - PERIOD_MS) < 0.05
         assert stats.crc_errors == 0 and stats.dropped == 0 and stats.frames == len(got)
-        wall = (got[-1].host_time - got[0].host_time)
+        wall = got[-1].host_time - got[0].host_time
         print(f"{transport}: {len(got)} frames in {wall:.2f} s host time = {len(got) / max(wall, 1e-9):.0f} frames/s")
 
 

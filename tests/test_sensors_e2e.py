@@ -49,8 +49,24 @@ def test_record_fit_recognize(sim, tmp_path):
             with emu:
                 buf = io.StringIO()
                 with redirect_stdout(buf):
-                    rc = main(["record", "--sensor", dev, "--poses", f"sim:{pose_file}", "--object", sim.object_name(oid),
-                               "--out", str(out), "--rate", "100", "--max-contacts", str(len(e)), "--quiet"])
+                    rc = main(
+                        [
+                            "record",
+                            "--sensor",
+                            dev,
+                            "--poses",
+                            f"sim:{pose_file}",
+                            "--object",
+                            sim.object_name(oid),
+                            "--out",
+                            str(out),
+                            "--rate",
+                            "100",
+                            "--max-contacts",
+                            str(len(e)),
+                            "--quiet",
+                        ]
+                    )
                 assert rc == 0, buf.getvalue()
                 assert f"saved exploration {i} of {sim.object_name(oid)!r}" in buf.getvalue()
                 assert f"{len(e)} readings" in buf.getvalue()
@@ -72,9 +88,28 @@ def test_record_fit_recognize(sim, tmp_path):
         with emu:
             buf = io.StringIO()
             with redirect_stdout(buf):
-                rc = main(["recognize", "--model", str(model_path), "--sensor", dev, "--poses", f"sim:{pose_file}",
-                           "--threshold", "0.9", "--min-touches", "15", "--max-touches", str(len(test)),
-                           "--rate", "100", "--dataset", str(out), "--quiet"])
+                rc = main(
+                    [
+                        "recognize",
+                        "--model",
+                        str(model_path),
+                        "--sensor",
+                        dev,
+                        "--poses",
+                        f"sim:{pose_file}",
+                        "--threshold",
+                        "0.9",
+                        "--min-touches",
+                        "15",
+                        "--max-touches",
+                        str(len(test)),
+                        "--rate",
+                        "100",
+                        "--dataset",
+                        str(out),
+                        "--quiet",
+                    ]
+                )
         text = buf.getvalue()
         print(text)
         assert rc == 0, text
@@ -120,10 +155,14 @@ def test_recognize_live_stops_at_threshold(sim):
     assert lines[0].startswith("touch 1 (1 readings): 1. b 0.500  2. a 0.250  3. c 0.250")
     assert lines[-1].startswith("result: b (id 8) p=0.900 after 5 touches")
     with WTSEmulator(script, sim.sensor) as emu, WTSSensor(emu.start_url()) as s:
-        res = recognize_live(s, SimulatedPoses(script), StandIn(), threshold=0.99, max_touches=3, rate_hz=100, out=None, progress=None)
+        res = recognize_live(
+            s, SimulatedPoses(script), StandIn(), threshold=0.99, max_touches=3, rate_hz=100, out=None, progress=None
+        )
     assert res.end == "contacts" and res.touches == 3
     with WTSEmulator(script, sim.sensor) as emu, WTSSensor(emu.start_url()) as s:
-        res = recognize_live(s, SimulatedPoses(script), StandIn(), threshold=0.5, min_touches=4, rate_hz=100, out=None, progress=None)
+        res = recognize_live(
+            s, SimulatedPoses(script), StandIn(), threshold=0.5, min_touches=4, rate_hz=100, out=None, progress=None
+        )
     assert res.end == "recognized" and res.touches == 4
     with pytest.raises(ValueError, match="threshold"):
         recognize_live(None, None, StandIn(), threshold=0)
@@ -134,5 +173,7 @@ def test_recognize_live_stops_at_threshold(sim):
 
 
 def test_recognize_command_errors(tmp_path, capsys):
-    assert main(["recognize", "--model", str(tmp_path / "none.npz"), "--sensor", "loop://", "--poses", "fixed:0,0,0"]) == 2
+    assert (
+        main(["recognize", "--model", str(tmp_path / "none.npz"), "--sensor", "loop://", "--poses", "fixed:0,0,0"]) == 2
+    )
     assert "--model" in capsys.readouterr().err

@@ -135,8 +135,14 @@ def test_fixed_pose_and_specs(tmp_path):
     f.write_text("t,x,y,z\n0,0,0,0\n")
     assert isinstance(parse_pose_spec(f"csv:{f}"), CsvPoses)
     assert parse_pose_spec(f"sim:{f}").clock == "device"
-    for bad, msg in [("", "SPEC"), ("fixed:1,2", "three numbers"), ("csv:", "file path"), ("warp", "unknown"),
-                     ("sim", "device path"), (f"sim:{tmp_path}/none.csv", "no emulator pose file")]:
+    for bad, msg in [
+        ("", "SPEC"),
+        ("fixed:1,2", "three numbers"),
+        ("csv:", "file path"),
+        ("warp", "unknown"),
+        ("sim", "device path"),
+        (f"sim:{tmp_path}/none.csv", "no emulator pose file"),
+    ]:
         with pytest.raises(ValueError, match=msg):
             parse_pose_spec(bad)
     with pytest.raises(RuntimeError, match="pyOpenHaptics"):

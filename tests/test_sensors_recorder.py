@@ -68,7 +68,12 @@ def test_touch_script_readings_come_back_from_segment_contacts(noise):
 
 def test_touch_script_errors():
     e = random_exploration(T=2)
-    for kw, msg in [({"step_ms": 0}, "step_ms"), ({"ramp": (1.2,)}, "ramp"), ({"gap_steps": 0}, "gap_steps"), ({"noise_counts": -1}, "noise")]:
+    for kw, msg in [
+        ({"step_ms": 0}, "step_ms"),
+        ({"ramp": (1.2,)}, "ramp"),
+        ({"gap_steps": 0}, "gap_steps"),
+        ({"noise_counts": -1}, "noise"),
+    ]:
         with pytest.raises(ValueError, match=msg):
             TouchScript(e, **kw)
     with pytest.raises(ValueError, match="exploration"):
@@ -79,7 +84,9 @@ def test_acquire_returns_the_stored_readings_and_journal(tmp_path):
     e = random_exploration(T=10)
     script = TouchScript(e, step_ms=10)
     with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
-        rec = acquire(s, SimulatedPoses(script), rate_hz=100, max_contacts=10, journal=tmp_path / "j.jsonl", progress=None)
+        rec = acquire(
+            s, SimulatedPoses(script), rate_hz=100, max_contacts=10, journal=tmp_path / "j.jsonl", progress=None
+        )
     assert rec.end == "contacts" and rec.contacts == 10
     r = rec.readings
     np.testing.assert_array_equal(r.frames, e.frames)
@@ -124,7 +131,9 @@ def test_host_clock_csv_poses_and_gap_rejection(tmp_path):
     t = now + np.arange(0, 30, 0.01)
     t = t[(t < now + 0.9) | (t > now + 1.4)]  # no poses between 0.9 s and 1.4 s from now
     f = tmp_path / "poses.csv"
-    np.savetxt(f, np.c_[t, (t - now) * 10.0, np.zeros((len(t), 2))], delimiter=",", header="t,x,y,z", comments="", fmt="%.6f")
+    np.savetxt(
+        f, np.c_[t, (t - now) * 10.0, np.zeros((len(t), 2))], delimiter=",", header="t,x,y,z", comments="", fmt="%.6f"
+    )
     poses = CsvPoses(f, max_gap_s=0.05)
     with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
         rec = acquire(s, poses, rate_hz=50, duration_s=script.duration_s, progress=None)
@@ -143,14 +152,20 @@ def test_disconnect_saves_what_was_recorded(tmp_path):
     script = TouchScript(e, step_ms=10)
     emu = WTSEmulator(script, SPEC, faults=Faults(disconnect_after=8 + 6 * 7 + 5), seed=1)
     with emu, WTSSensor(emu.start_url()) as s:
-        rec, oid, index = record_exploration(s, SimulatedPoses(script), object_name="cup", out=tmp_path / "ds", rate_hz=100, progress=None)
+        rec, oid, index = record_exploration(
+            s, SimulatedPoses(script), object_name="cup", out=tmp_path / "ds", rate_hz=100, progress=None
+        )
     assert rec.end == "disconnected"
     assert 3 <= len(rec.readings.frames) < 20
     np.testing.assert_array_equal(rec.readings.frames, e.frames[: len(rec.readings.frames)])
     ds = load_dataset(tmp_path / "ds")
     assert (oid, index) == (1, 0) and ds.object_name(1) == "cup" and len(ds.explorations[0]) == len(rec.readings.frames)
     j = read_journal(rec.journal)
-    assert j.end == "disconnected" and j.saved == {"dataset": str((tmp_path / "ds").resolve()), "object_id": 1, "index": 0}
+    assert j.end == "disconnected" and j.saved == {
+        "dataset": str((tmp_path / "ds").resolve()),
+        "object_id": 1,
+        "index": 0,
+    }
     with pytest.raises(JournalError, match="already saved"):
         recover_journal(rec.journal)
 
@@ -175,7 +190,9 @@ def test_journal_truncation_and_corruption(tmp_path):
     e = random_exploration(T=5)
     script = TouchScript(e, step_ms=10)
     with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
-        rec = acquire(s, SimulatedPoses(script), rate_hz=100, max_contacts=5, journal=tmp_path / "j.jsonl", progress=None)
+        rec = acquire(
+            s, SimulatedPoses(script), rate_hz=100, max_contacts=5, journal=tmp_path / "j.jsonl", progress=None
+        )
     raw = rec.journal.read_bytes()
     lines = raw.split(b"\n")
     frame_lines = [i for i, ln in enumerate(lines) if ln.startswith(b'{"t":')]
@@ -202,8 +219,13 @@ def test_journal_truncation_and_corruption(tmp_path):
 
 
 def test_acquire_bad_arguments():
-    for kw, msg in [({"rate_hz": 0}, "rate_hz"), ({"duration_s": -1}, "duration_s"), ({"max_contacts": 0}, "max_contacts"),
-                    ({"baseline_frames": 0}, "baseline_frames"), ({"mode": "max"}, "mode")]:
+    for kw, msg in [
+        ({"rate_hz": 0}, "rate_hz"),
+        ({"duration_s": -1}, "duration_s"),
+        ({"max_contacts": 0}, "max_contacts"),
+        ({"baseline_frames": 0}, "baseline_frames"),
+        ({"mode": "max"}, "mode"),
+    ]:
         with pytest.raises(ValueError, match=msg):
             acquire(None, FixedPose(), **kw)
     with pytest.raises(ValueError, match="poses"):
@@ -219,9 +241,25 @@ def test_record_kill9_then_recover(tmp_path):
     out, journal = tmp_path / "ds", tmp_path / "rec.wtsj.jsonl"
     with WTSEmulator(script, SPEC) as emu:
         dev = emu.start_pty()
-        cmd = [sys.executable, "-m", "iclap_torch.sensors.cli", "record",
-               "--sensor", dev, "--poses", f"sim:{pose_file}", "--object", "box", "--out", str(out),
-               "--rate", "50", "--journal", str(journal), "--quiet"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "iclap_torch.sensors.cli",
+            "record",
+            "--sensor",
+            dev,
+            "--poses",
+            f"sim:{pose_file}",
+            "--object",
+            "box",
+            "--out",
+            str(out),
+            "--rate",
+            "50",
+            "--journal",
+            str(journal),
+            "--quiet",
+        ]
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
         try:
             deadline = time.monotonic() + 120  # a guard against a hang, not a bound of the test
@@ -247,9 +285,15 @@ def test_record_kill9_then_recover(tmp_path):
     # in order, none skipped (a kill -9 loses nothing the recorder had written to the OS)
     assert len(j.frames) >= seen
     np.testing.assert_array_equal(j.timestamps_ms, emu.sent_timestamps[5 : 5 + len(j.frames)])
-    np.testing.assert_array_equal(j.frames[:10], script.frames[[int(s) for s in script.step_index(np.arange(5, 15) * 0.02)]])
-    res = subprocess.run([sys.executable, "-m", "iclap_torch.sensors.cli",
-                          "recover", str(journal)], capture_output=True, text=True, timeout=60)
+    np.testing.assert_array_equal(
+        j.frames[:10], script.frames[[int(s) for s in script.step_index(np.arange(5, 15) * 0.02)]]
+    )
+    res = subprocess.run(
+        [sys.executable, "-m", "iclap_torch.sensors.cli", "recover", str(journal)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert res.returncode == 0, res.stderr
     assert "saved as exploration 0" in res.stdout
     ds = load_dataset(out)
@@ -260,8 +304,12 @@ def test_record_kill9_then_recover(tmp_path):
     np.testing.assert_array_equal(got.frames[: n - 1], e.frames[: n - 1])
     np.testing.assert_array_equal(got.positions[: n - 1], e.positions[: n - 1])
     np.testing.assert_array_equal(got.baseline, e.baseline)
-    again = subprocess.run([sys.executable, "-m", "iclap_torch.sensors.cli",
-                            "recover", str(journal)], capture_output=True, text=True, timeout=60)
+    again = subprocess.run(
+        [sys.executable, "-m", "iclap_torch.sensors.cli", "recover", str(journal)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert again.returncode == 2 and "already saved" in again.stderr
 
 
@@ -273,15 +321,43 @@ def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
 
     e = random_exploration(T=8, seed=11, object_id=4)
     save_dataset(TactileDataset(SPEC, [ObjectInfo(4, "spoon")], [e]), tmp_path / "src")
-    cmd = [sys.executable, "-m", "iclap_torch.sensors.cli", "emulate-wts", "--dataset", str(tmp_path / "src"),
-           "--object", "spoon", "--step-ms", "10", "--faults", "garbage=0.05"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "iclap_torch.sensors.cli",
+        "emulate-wts",
+        "--dataset",
+        str(tmp_path / "src"),
+        "--object",
+        "spoon",
+        "--step-ms",
+        "10",
+        "--faults",
+        "garbage=0.05",
+    ]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         dev = proc.stdout.readline().split()[1]
         poses_line = proc.stdout.readline()
         assert poses_line.startswith("poses: ") and sim_pose_file(dev).is_file()
-        rc = main(["record", "--sensor", dev, "--poses", "sim", "--object", "spoon", "--out", str(tmp_path / "ds"),
-                   "--rate", "100", "--max-contacts", "8", "--quiet"])
+        rc = main(
+            [
+                "record",
+                "--sensor",
+                dev,
+                "--poses",
+                "sim",
+                "--object",
+                "spoon",
+                "--out",
+                str(tmp_path / "ds"),
+                "--rate",
+                "100",
+                "--max-contacts",
+                "8",
+                "--quiet",
+            ]
+        )
         assert rc == 0
         proc.send_signal(signal.SIGINT)
         assert proc.wait(10) == 0
@@ -296,7 +372,22 @@ def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
     # the CLI reports bad arguments as errors, not tracebacks
     assert main(["emulate-wts", "--dataset", str(tmp_path / "src"), "--object", "fork"]) == 2
     assert main(["emulate-wts", "--dataset", str(tmp_path / "src"), "--object", "spoon", "--faults", "flood=1"]) == 2
-    assert main(["record", "--sensor", "/dev/nonexistent-wts", "--poses", "fixed:0,0,0", "--object", "x", "--out", str(tmp_path / "o")]) == 2
+    assert (
+        main(
+            [
+                "record",
+                "--sensor",
+                "/dev/nonexistent-wts",
+                "--poses",
+                "fixed:0,0,0",
+                "--object",
+                "x",
+                "--out",
+                str(tmp_path / "o"),
+            ]
+        )
+        == 2
+    )
 
 
 def test_faults_parse():
@@ -313,8 +404,15 @@ def test_record_without_contacts_appends_nothing(tmp_path):
     e = random_exploration(T=3)
     script = TouchScript(e, step_ms=10, lead_steps=40)
     with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
-        rec, oid, index = record_exploration(s, SimulatedPoses(script), object_name="air", out=tmp_path / "ds",
-                                             rate_hz=100, duration_s=0.2, progress=None)
+        rec, oid, index = record_exploration(
+            s,
+            SimulatedPoses(script),
+            object_name="air",
+            out=tmp_path / "ds",
+            rate_hz=100,
+            duration_s=0.2,
+            progress=None,
+        )
     assert (oid, index) == (None, None) and rec.frames >= 10 and rec.contacts == 0
     assert not (tmp_path / "ds" / "dataset.json").exists() and rec.journal.is_file()
     with pytest.raises(JournalError, match="no contact reading"):

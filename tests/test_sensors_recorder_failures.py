@@ -68,8 +68,25 @@ def _rig(tmp_path, T=12, seed=3, faults=None):
 
 
 def _record(url, poses, out, journal, *extra):
-    return main(["record", "--sensor", url, "--poses", poses, "--object", "cup", "--out", str(out), "--journal", str(journal),
-                 "--rate", "100", "--quiet", *extra])
+    return main(
+        [
+            "record",
+            "--sensor",
+            url,
+            "--poses",
+            poses,
+            "--object",
+            "cup",
+            "--out",
+            str(out),
+            "--journal",
+            str(journal),
+            "--rate",
+            "100",
+            "--quiet",
+            *extra,
+        ]
+    )
 
 
 def _one_line(err: str) -> str:

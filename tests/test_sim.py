@@ -37,7 +37,15 @@ def paper20():
 
 
 def _press_counts(sdf, point, normal, depth=1.2, angle=0.0, seed=0, model=SensorModel(noise_std=0.0)):
-    res = press_pad(sdf, np.array([point], float), np.array([normal], float), np.array([angle]), np.array([depth]), SENSOR, subsamples=3)
+    res = press_pad(
+        sdf,
+        np.array([point], float),
+        np.array([normal], float),
+        np.array([angle]),
+        np.array([depth]),
+        SENSOR,
+        subsamples=3,
+    )
     idle = np.full(SENSOR.shape, 10.0)
     frames = model.to_counts(res.compression, idle, np.random.default_rng(seed), SENSOR)
     return frames[0].astype(float) - 10.0, res
@@ -63,8 +71,20 @@ def test_paper20_object_list_and_confusions():
     assert [o.name for o in objs] == PAPER20_NAMES
     assert len(objs) == 20
     assert PAPER20_NAMES[:14] == [
-        "plier 1", "plier 2", "scissors 1", "scissors 2", "fixed wrench 1", "fixed wrench 2", "fixed wrench 3",
-        "adjustable wrench", "Allen key", "plug", "wooden cuboid 1", "wooden cuboid 2", "point array", "character E",
+        "plier 1",
+        "plier 2",
+        "scissors 1",
+        "scissors 2",
+        "fixed wrench 1",
+        "fixed wrench 2",
+        "fixed wrench 3",
+        "adjustable wrench",
+        "Allen key",
+        "plug",
+        "wooden cuboid 1",
+        "wooden cuboid 2",
+        "point array",
+        "character E",
     ]
     by = {o.name: o for o in objs}
     # pliers: nearly the same size (within 3 %), but different jaws (SDF differs near the tip)
@@ -126,8 +146,22 @@ def test_mesh_sdf_matches_analytic_box():
     h = np.array([20.0, 12.0, 8.0])
     V = np.array([[sx * h[0], sy * h[1], sz * h[2] + 8.0] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)])
     # 12 outward triangles of the box (vertex index = 4*ix + 2*iy + iz)
-    F = np.array([[0, 1, 3], [0, 3, 2], [4, 6, 7], [4, 7, 5], [0, 4, 5], [0, 5, 1],
-                  [2, 3, 7], [2, 7, 6], [0, 2, 6], [0, 6, 4], [1, 5, 7], [1, 7, 3]])
+    F = np.array(
+        [
+            [0, 1, 3],
+            [0, 3, 2],
+            [4, 6, 7],
+            [4, 7, 5],
+            [0, 4, 5],
+            [0, 5, 1],
+            [2, 3, 7],
+            [2, 7, 6],
+            [0, 2, 6],
+            [0, 6, 4],
+            [1, 5, 7],
+            [1, 7, 3],
+        ]
+    )
     grid = mesh_to_sdf_grid(V, F, spacing_mm=1.0)
     ref = Box((0, 0, 8), h)
     rng = np.random.default_rng(2)
@@ -363,7 +397,24 @@ def test_pybullet_not_imported_by_core():
 
 def test_cli_simulate_and_show(tmp_path, capsys):
     out = tmp_path / "sim"
-    assert cli_main(["simulate", "--objects", "paper20", "--num-objects", "2", "--explorations", "1", "--out", str(out), "--seed", "0"]) == 0
+    assert (
+        cli_main(
+            [
+                "simulate",
+                "--objects",
+                "paper20",
+                "--num-objects",
+                "2",
+                "--explorations",
+                "1",
+                "--out",
+                str(out),
+                "--seed",
+                "0",
+            ]
+        )
+        == 0
+    )
     printed = capsys.readouterr().out
     assert "plier 2" in printed and "TactileDataset" in printed
     meta = json.loads((out / "dataset.json").read_text())

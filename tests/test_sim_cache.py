@@ -15,16 +15,28 @@ import pytest
 from iclap_torch.sim import cache
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = {"objects": "paper20", "explorations": 2, "seed": 3, "num_objects": 2,
-         "exploration": {"min_readings": 6, "max_readings": 8}}
+SMALL = {
+    "objects": "paper20",
+    "explorations": 2,
+    "seed": 3,
+    "num_objects": 2,
+    "exploration": {"min_readings": 6, "max_readings": 8},
+}
 
 
 def test_cache_simulates_once_and_keys_by_settings(tmp_path, monkeypatch):
     import iclap_torch.sim.simulator as simulator
 
     settings = cache.simulation_settings(SMALL)
-    assert settings == {"objects": "paper20", "explorations": 2, "seed": 3, "num_objects": 2, "pose_jitter_mm": 3.0,
-                        "pose_jitter_deg": 5.0, "exploration": {"min_readings": 6, "max_readings": 8}}
+    assert settings == {
+        "objects": "paper20",
+        "explorations": 2,
+        "seed": 3,
+        "num_objects": 2,
+        "pose_jitter_mm": 3.0,
+        "pose_jitter_deg": 5.0,
+        "exploration": {"min_readings": 6, "max_readings": 8},
+    }
     ds = cache.cached_simulation(settings, tmp_path)
     path = cache.cache_path(settings, tmp_path)
     assert (path / "dataset.json").exists() and path.name.startswith("paper20_n2_e2_s3_")
@@ -80,8 +92,16 @@ print(json.dumps([int(e.frames.sum()) for e in ds.explorations]))
 def test_concurrent_misses_simulate_once(tmp_path):
     log = tmp_path / "calls.txt"
     env = dict(os.environ, PYTHONPATH=str(ROOT))
-    procs = [subprocess.Popen([sys.executable, "-c", CHILD, str(tmp_path / "cache"), str(log), json.dumps(SMALL)],
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) for _ in range(3)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", CHILD, str(tmp_path / "cache"), str(log), json.dumps(SMALL)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=env,
+        )
+        for _ in range(3)
+    ]
     outs = [p.communicate(timeout=240) for p in procs]
     for p, (_out, err) in zip(procs, outs):
         assert p.returncode == 0, err[-2000:]

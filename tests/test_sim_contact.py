@@ -23,11 +23,21 @@ K = 1e-3 * FOAM.stiffness_kpa_per_mm  # N / mm^3
 
 
 def _press(sdf, point, normal=(0, 0, 1.0), force=6.0, angle=0.0, subsamples=4, sensor=SENSOR):
-    return press_pad(sdf, np.array([point], float), np.array([normal], float), np.array([angle]),
-                     forces=np.array([force]), sensor=sensor, subsamples=subsamples, foam=FOAM)
+    return press_pad(
+        sdf,
+        np.array([point], float),
+        np.array([normal], float),
+        np.array([angle]),
+        forces=np.array([force]),
+        sensor=sensor,
+        subsamples=subsamples,
+        foam=FOAM,
+    )
 
 
-FINE = SensorSpec(name="fine 41x41", rows=41, cols=41, pitch_mm=(1.0, 1.0), full_scale=4095)  # centre taxel at the pad centre
+FINE = SensorSpec(
+    name="fine 41x41", rows=41, cols=41, pitch_mm=(1.0, 1.0), full_scale=4095
+)  # centre taxel at the pad centre
 
 
 def test_flat_face_known_answer_and_bottoming_out():
@@ -118,7 +128,9 @@ def test_raised_letter_e_strokes_show_in_readings():
 
 def test_plier_teeth_and_pipe_grip_show_in_readings():
     # the jaw's transverse serrations (3.5 mm pitch) modulate the reading along the jaw
-    jaw = slab([(6.0, -11.0), (48.0, -7.5), (56.0, -4.0), (58.0, 0.0), (56.0, 4.0), (48.0, 7.5), (6.0, 11.0)], 0.5, 12.5, r=1.0)
+    jaw = slab(
+        [(6.0, -11.0), (48.0, -7.5), (56.0, -4.0), (58.0, 0.0), (56.0, 4.0), (48.0, 7.5), (6.0, 11.0)], 0.5, 12.5, r=1.0
+    )
     grooves = [Box((22.0 + 3.5 * i, 0.0, 12.5), (0.7, 12.0, 1.0)) for i in range(9)]
     toothed = Difference(jaw, *grooves)
     point, angle = (36.0, 0.0, 12.5), np.pi / 2  # pad rows along the jaw (world x)
@@ -141,10 +153,16 @@ def test_simulated_force_control_dataset():
     assert cfg.press == "force"
     ds = simulate_dataset(["character E", "plier 1", "key"], explorations=1, seed=0)
     assert ds.meta["config"]["press"] == "force" and ds.meta["config"]["foam"]["thickness_mm"] == 3.0
-    assert ExplorationConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in ds.meta["config"].items()}) == cfg
-    rigid = simulate_dataset(["character E", "plier 1", "key"], explorations=1, seed=0, config=ExplorationConfig(press="depth"))
-    peaks = {m: np.concatenate([e.baseline_corrected().max(axis=(1, 2)) for e in d.explorations]) for m, d in
-             (("force", ds), ("depth", rigid))}
+    assert (
+        ExplorationConfig(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in ds.meta["config"].items()}) == cfg
+    )
+    rigid = simulate_dataset(
+        ["character E", "plier 1", "key"], explorations=1, seed=0, config=ExplorationConfig(press="depth")
+    )
+    peaks = {
+        m: np.concatenate([e.baseline_corrected().max(axis=(1, 2)) for e in d.explorations])
+        for m, d in (("force", ds), ("depth", rigid))
+    }
     # force control: a wider spread of peak counts than indentation control (thin parts press deep, broad ones faint)
     spread = {m: np.percentile(p, 90) / max(np.percentile(p, 10), 1.0) for m, p in peaks.items()}
     assert spread["force"] > spread["depth"]

@@ -17,11 +17,14 @@ def _random_rotations(rng, n):
     q = rng.standard_normal((n, 4))
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], 1)
+    return np.stack(
+        [
+            np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+            np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+            np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
+        ],
+        1,
+    )
 
 
 def only(**kw) -> PositioningErrors:
@@ -40,8 +43,13 @@ def test_zero_error_measures_the_true_positions_exactly():
 
 
 def test_drawn_errors_have_the_configured_statistics():
-    e = PositioningErrors(calibration_bias_mm=2.0, calibration_scale=0.01, tip_offset_mm=0.5,
-                          pad_orientation_deg=1.5, placement_tilt_deg=2.0)
+    e = PositioningErrors(
+        calibration_bias_mm=2.0,
+        calibration_scale=0.01,
+        tip_offset_mm=0.5,
+        pad_orientation_deg=1.5,
+        placement_tilt_deg=2.0,
+    )
     cals = [draw_calibration(e, seed=s) for s in range(3000)]
     bias = np.stack([c.bias for c in cals])
     scale = np.stack([c.scale for c in cals])
@@ -104,8 +112,17 @@ def test_measurement_error_terms_against_their_definitions():
 def test_simulated_dataset_zero_error_is_unchanged_and_bias_shifts_every_position():
     kw = dict(explorations=2, seed=0, object_ids=[5, 12])
     base = simulate_dataset("paper20", errors=NO_ERRORS, **kw)
-    again = simulate_dataset("paper20", errors=dict(calibration_bias_mm=0.0, calibration_scale=0.0, tip_offset_mm=0.0,
-                                                   pad_orientation_deg=0.0, placement_tilt_deg=0.0), **kw)
+    again = simulate_dataset(
+        "paper20",
+        errors=dict(
+            calibration_bias_mm=0.0,
+            calibration_scale=0.0,
+            tip_offset_mm=0.0,
+            pad_orientation_deg=0.0,
+            placement_tilt_deg=0.0,
+        ),
+        **kw,
+    )
     biased = simulate_dataset("paper20", errors=only(calibration_bias_mm=3.0), **kw)
     bias = draw_calibration(only(calibration_bias_mm=3.0), 0).bias
     for a, b, c in zip(base.explorations, again.explorations, biased.explorations):
@@ -117,7 +134,9 @@ def test_simulated_dataset_zero_error_is_unchanged_and_bias_shifts_every_positio
         assert np.abs(c.positions - a.positions - bias).max() <= ARM_RESOLUTION_MM + 1e-9  # both rounded to it
     assert biased.meta["errors"]["calibration_bias_mm"] == 3.0
     assert base.meta["errors"]["placement_tilt_deg"] == 0.0
-    assert simulate_dataset("paper20", **kw).meta["errors"] == NO_ERRORS.to_dict()  # library default: none (conf: realistic)
+    assert (
+        simulate_dataset("paper20", **kw).meta["errors"] == NO_ERRORS.to_dict()
+    )  # library default: none (conf: realistic)
 
 
 def test_placement_tilt_keeps_the_object_on_the_table():

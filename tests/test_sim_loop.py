@@ -13,6 +13,7 @@ def _press_of(contacts, i):
         return {"force_n": float(contacts.forces[i])}
     return {"depth_mm": float(contacts.depths[i])}
 
+
 NOISE_FREE = dict(
     config=ExplorationConfig(position_noise_mm=0.0, orientation_noise_deg=0.0),
     sensor_model=SensorModel(noise_std=0.0),
@@ -38,10 +39,14 @@ def test_place_dataset_object_reproduces_the_dataset_placement_and_noisy_touches
     exp = ds.explorations[1]
     placed = place_dataset_object(11, 1, seed=1)
     np.testing.assert_array_equal(placed.baseline, exp.baseline)  # same idle load, same draws
-    _, contacts = simulate_exploration(placed.obj, 11, 1, seed=1, num_readings=6, idle=placed.idle, return_contacts=True)
+    _, contacts = simulate_exploration(
+        placed.obj, 11, 1, seed=1, num_readings=6, idle=placed.idle, return_contacts=True
+    )
     rng = np.random.default_rng(0)
     for i in range(len(contacts)):
-        r = touch(placed, contacts.points[i], contacts.pad_normals[i], contacts.angles[i], rng=rng, **_press_of(contacts, i))
+        r = touch(
+            placed, contacts.points[i], contacts.pad_normals[i], contacts.angles[i], rng=rng, **_press_of(contacts, i)
+        )
         assert r.contact
         assert np.linalg.norm(r.position - r.center) < 2.5  # arm noise 0.3 mm per axis
         assert (r.frame.astype(float) - placed.baseline).max() > placed.sensor_model.contact_threshold
@@ -74,8 +79,15 @@ def test_loop_honours_the_positioning_error_model_of_the_dataset():
 
     errors = PositioningErrors(calibration_bias_mm=3.0, placement_tilt_deg=2.0)
     cfg = ExplorationConfig(position_noise_mm=0.0, orientation_noise_deg=0.0, min_readings=6, max_readings=6)
-    ds = simulate_dataset("paper20", explorations=2, seed=2, object_ids=[4], config=cfg,
-                          sensor_model=SensorModel(noise_std=0.0), errors=errors)
+    ds = simulate_dataset(
+        "paper20",
+        explorations=2,
+        seed=2,
+        object_ids=[4],
+        config=cfg,
+        sensor_model=SensorModel(noise_std=0.0),
+        errors=errors,
+    )
     settings = settings_from_meta(ds.meta)
     assert settings["errors"] == errors
     exp0 = ds.explorations[1]
@@ -85,7 +97,9 @@ def test_loop_honours_the_positioning_error_model_of_the_dataset():
     assert placed.calibration is not None
     r = touch(placed, contacts.points[0], contacts.pad_normals[0], contacts.angles[0], **_press_of(contacts, 0))
     assert r.contact
-    np.testing.assert_array_equal(r.position, exp0.positions[0])  # the calibration error is in the loop's measurement too
+    np.testing.assert_array_equal(
+        r.position, exp0.positions[0]
+    )  # the calibration error is in the loop's measurement too
     assert np.linalg.norm(r.position - r.center) > 0.05
     # without the model the loop would measure other positions (the same frames): the check above is not vacuous
     _, _, plain = dataset_exploration(4, 1, sensor=ds.sensor, **dict(settings, errors=None))

@@ -34,20 +34,30 @@ def hand_result(cells: list[tuple[int, int, list[int], list[int]]], m: int = 1) 
         pb += [1 if c else 2 for c in cb]
     n = len(world)
     return EvaluationResult(
-        methods=["a", "b"], classes=[1, 2], class_names=["one", "two"], touches=[m],
-        folds=sorted(set(fold)), fold=np.array(fold), object_id=np.ones(n, int), m=np.full(n, m),
-        repeat=np.concatenate([np.arange(len(c[2])) for c in cells]), size=np.full(n, m),
-        predictions={"a": np.array(pa), "b": np.array(pb)}, world=np.array(world),
+        methods=["a", "b"],
+        classes=[1, 2],
+        class_names=["one", "two"],
+        touches=[m],
+        folds=sorted(set(fold)),
+        fold=np.array(fold),
+        object_id=np.ones(n, int),
+        m=np.full(n, m),
+        repeat=np.concatenate([np.arange(len(c[2])) for c in cells]),
+        size=np.full(n, m),
+        predictions={"a": np.array(pa), "b": np.array(pb)},
+        world=np.array(world),
     )
 
 
 def test_fold_level_interval_equals_the_hand_computed_bootstrap_distribution():
     # fold 0: a 6/10, b 5/10 -> +0.1; fold 1: a 8/10, b 5/10 -> +0.3.
     # Resampling 2 folds: means 0.1 (p 1/4), 0.2 (1/2), 0.3 (1/4): the 2.5 % and 97.5 % quantiles are 0.1 and 0.3.
-    res = hand_result([
-        (0, 0, [1] * 6 + [0] * 4, [1] * 5 + [0] * 5),
-        (0, 1, [1] * 8 + [0] * 2, [1] * 5 + [0] * 5),
-    ])
+    res = hand_result(
+        [
+            (0, 0, [1] * 6 + [0] * 4, [1] * 5 + [0] * 5),
+            (0, 1, [1] * 8 + [0] * 2, [1] * 5 + [0] * 5),
+        ]
+    )
     d = paired_difference(res, "a", "b", levels=("fold",), n_boot=4000, seed=1)
     assert d.touches == [1]
     assert d.mean[0] == pytest.approx(0.2)
@@ -67,11 +77,13 @@ def test_fold_level_interval_equals_the_hand_computed_bootstrap_distribution():
 def test_world_level_interval_hand_computed():
     # 3 worlds with one fold each; differences 0, 0.2, 0.4. Mean of 3 picks: min 0 and max 0.4 have
     # probability 1/27 > 2.5 % each, so the 95 % interval is [0, 0.4]: it does not exclude 0.
-    res = hand_result([
-        (0, 0, [1] * 5, [1] * 5),
-        (1, 0, [1] * 5, [1] * 4 + [0]),
-        (2, 0, [1] * 5, [1] * 3 + [0] * 2),
-    ])
+    res = hand_result(
+        [
+            (0, 0, [1] * 5, [1] * 5),
+            (1, 0, [1] * 5, [1] * 4 + [0]),
+            (2, 0, [1] * 5, [1] * 3 + [0] * 2),
+        ]
+    )
     assert res.worlds == [0, 1, 2]
     d = paired_difference(res, "a", "b", levels=("world",), n_boot=5000)
     assert d.mean[0] == pytest.approx(0.2)
@@ -97,8 +109,14 @@ def test_draw_level_interval_is_the_binomial_quantile():
 
 def test_point_estimate_equals_rates_and_identical_methods_give_zero():
     ds = random_dataset(num_objects=4, explorations=3, spread=6.0)
-    res = leave_one_out(ds, {"a": NearestMean(), "b": NearestMean(), "icp": NearestMean()}, touches=[1, 2, 5],
-                        repeats=4, seed=3, progress=False)
+    res = leave_one_out(
+        ds,
+        {"a": NearestMean(), "b": NearestMean(), "icp": NearestMean()},
+        touches=[1, 2, 5],
+        repeats=4,
+        seed=3,
+        progress=False,
+    )
     boot = bootstrap_rates(res, n_boot=200)
     for k, method in enumerate(boot.methods):
         np.testing.assert_allclose(boot.estimate[k], [res.rates()[method][m] for m in boot.touches])
@@ -155,9 +173,14 @@ def test_pairing_over_separate_runs_and_refusal_of_other_draws():
 
 def test_concat_worlds_rates_json_and_world_result(tmp_path):
     kw = dict(touches=[1, 3], repeats=3, seed=0, progress=False)
-    worlds = [leave_one_out(random_dataset(num_objects=3, explorations=3, spread=6.0, seed=s),
-                            {"iclap/zernike": NearestMean(), "icp": ShiftedMean(3.0), "bow/zernike": ShiftedMean(6.0)},
-                            **kw) for s in (0, 1, 2)]
+    worlds = [
+        leave_one_out(
+            random_dataset(num_objects=3, explorations=3, spread=6.0, seed=s),
+            {"iclap/zernike": NearestMean(), "icp": ShiftedMean(3.0), "bow/zernike": ShiftedMean(6.0)},
+            **kw,
+        )
+        for s in (0, 1, 2)
+    ]
     res = EvaluationResult.concat(worlds, worlds=[10, 11, 12])
     assert res.worlds == [10, 11, 12] and res.num_draws == sum(w.num_draws for w in worlds)
     for method in res.methods:

@@ -108,11 +108,19 @@ class TouchPolicy:
             normals = pool.normals
         self._used.append(int(i))
         depth = None if getattr(pool, "depths", None) is None else float(pool.depths[i])
-        return Touch(np.asarray(pool.points[i], np.float64), np.asarray(normals[i], np.float64), float(pool.angles[i]), depth, pool_index=int(i))
+        return Touch(
+            np.asarray(pool.points[i], np.float64),
+            np.asarray(normals[i], np.float64),
+            float(pool.angles[i]),
+            depth,
+            pool_index=int(i),
+        )
 
     def _need_pool(self) -> int:
         if self._pool is None:
-            raise ValueError(f"pool: {type(self).__name__} draws from a contact pool; pass reset(episode, pool=contacts)")
+            raise ValueError(
+                f"pool: {type(self).__name__} draws from a contact pool; pass reset(episode, pool=contacts)"
+            )
         n = len(self._pool.points)
         if len(self._used) >= n:
             raise ValueError(f"pool: all {n} contacts of the pool were used")
@@ -307,7 +315,9 @@ class ActiveTouches(TouchPolicy):
         self._clouds = [clouds[j, : int(lengths[j])] for j in range(len(lengths))]
         ori = getattr(recognizer, "reference_orientations_", None)
         if ori is None or np.isnan(ori[0, 0, 0]):
-            raise ValueError("recognizer: its reference readings have no pad orientations (fit it on explorations with orientations)")
+            raise ValueError(
+                "recognizer: its reference readings have no pad orientations (fit it on explorations with orientations)"
+            )
         self._rot = [quaternion_to_matrix(ori[j, : int(lengths[j])]) for j in range(len(lengths))]
         self._has_words = clouds.shape[2] > 3
         scale = float(getattr(recognizer, "label_scale_", 1.0))
@@ -375,7 +385,7 @@ class ActiveTouches(TouchPolicy):
             cloud = self._clouds[j][:, :3]
             d2 = ((local[:, None, :] - cloud[None, :, :]) ** 2).sum(-1)
             nn = np.argmin(d2, axis=1)
-            hit[k] = d2[np.arange(C), nn] <= self.contact_radius_mm ** 2
+            hit[k] = d2[np.arange(C), nn] <= self.contact_radius_mm**2
             pos[k] = (cloud[nn] - tk) @ Rk
             if self._has_words:
                 words[k] = self._words[j][nn]
@@ -388,7 +398,7 @@ class ActiveTouches(TouchPolicy):
         # L[h, g, c]: likelihood of h's predicted outcome at candidate c under hypothesis g
         d2 = ((pos[:, None] - pos[None, :]) ** 2).sum(-1)  # (K, K, C)
         both = hit[:, None] & hit[None, :]
-        L = np.exp(-d2 / (2.0 * self.position_sigma_mm ** 2))
+        L = np.exp(-d2 / (2.0 * self.position_sigma_mm**2))
         if self._has_words and self._k > 1:
             same = words[:, None] == words[None, :]
             L = L * np.where(same, self.word_agreement, (1.0 - self.word_agreement) / (self._k - 1))

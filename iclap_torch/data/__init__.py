@@ -3,25 +3,25 @@
 from .contact import contact_load, segment_contacts
 from .dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
 from .folds import (
-                    SAMPLINGS,
-                    InnerFold,
-                    draw_rng,
-                    draw_test_sets,
-                    exploration_digest,
-                    exploration_indices,
-                    fold_split,
-                    inner_draws,
-                    inner_folds,
+    SAMPLINGS,
+    InnerFold,
+    draw_rng,
+    draw_test_sets,
+    exploration_digest,
+    exploration_indices,
+    fold_split,
+    inner_draws,
+    inner_folds,
 )
 from .io import (
-                    DatasetFormatError,
-                    OrphanFilesWarning,
-                    append_exploration,
-                    load_dataset,
-                    load_exploration,
-                    orphan_files,
-                    save_dataset,
-                    save_exploration,
+    DatasetFormatError,
+    OrphanFilesWarning,
+    append_exploration,
+    load_dataset,
+    load_exploration,
+    orphan_files,
+    save_dataset,
+    save_exploration,
 )
 from .lock import DatasetLock, DatasetLockedError
 

@@ -77,7 +77,9 @@ def _move_aside(root: Path, f: Path) -> Path:
     return dest
 
 
-def check_dataset(path: str | os.PathLike, *, repair: bool = False, lock_timeout_s: float | None = DEFAULT_TIMEOUT_S) -> CheckReport:
+def check_dataset(
+    path: str | os.PathLike, *, repair: bool = False, lock_timeout_s: float | None = DEFAULT_TIMEOUT_S
+) -> CheckReport:
     """Check the dataset folder ``path`` (every listed file is read in full).
 
     Args:

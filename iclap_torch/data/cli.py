@@ -10,10 +10,20 @@ __all__ = ["register"]
 
 def register(subparsers) -> None:
     """Add ``check`` to an argparse subparsers object."""
-    p = subparsers.add_parser("check", help="list the problems of a dataset folder; --repair moves orphan and temp files aside")
+    p = subparsers.add_parser(
+        "check", help="list the problems of a dataset folder; --repair moves orphan and temp files aside"
+    )
     p.add_argument("dataset", metavar="DIR")
-    p.add_argument("--repair", action="store_true", help="move orphan .npz and temp files of interrupted writes into DIR/orphans/")
-    p.add_argument("--lock-timeout", type=float, default=60.0, metavar="S", help="wait at most S seconds for a writer holding the dataset (default 60)")
+    p.add_argument(
+        "--repair", action="store_true", help="move orphan .npz and temp files of interrupted writes into DIR/orphans/"
+    )
+    p.add_argument(
+        "--lock-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wait at most S seconds for a writer holding the dataset (default 60)",
+    )
     p.set_defaults(func=_cmd_check)
 
 

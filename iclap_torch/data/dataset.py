@@ -23,7 +23,15 @@ from typing import Any, cast
 
 import numpy as np
 
-__all__ = ["SensorSpec", "ObjectInfo", "Exploration", "TactileDataset", "WTS_0614_34A", "resolve_full_scale", "DEFAULT_FULL_SCALE"]
+__all__ = [
+    "SensorSpec",
+    "ObjectInfo",
+    "Exploration",
+    "TactileDataset",
+    "WTS_0614_34A",
+    "resolve_full_scale",
+    "DEFAULT_FULL_SCALE",
+]
 
 
 @dataclass(frozen=True)
@@ -89,13 +97,17 @@ class SensorSpec:
             try:
                 fs = int(f)
             except ValueError:
-                raise ValueError(f"sensor: full scale after ':' must be an integer number of counts, got {text!r}") from None
+                raise ValueError(
+                    f"sensor: full scale after ':' must be an integer number of counts, got {text!r}"
+                ) from None
         shape, at, pitch = t.partition("@")
         try:
             rows, cols = (int(v) for v in shape.split("x"))
             p = [float(v) for v in pitch.split("x")] if at else []
         except ValueError:
-            raise ValueError(f"sensor: expected 'ROWSxCOLS@PITCH' (e.g. '28x50@1.0' or '16x16@4.7x4.7'), got {text!r}") from None
+            raise ValueError(
+                f"sensor: expected 'ROWSxCOLS@PITCH' (e.g. '28x50@1.0' or '16x16@4.7x4.7'), got {text!r}"
+            ) from None
         if len(p) not in (1, 2):
             raise ValueError(f"sensor: the taxel pitch in mm is missing in {text!r} (e.g. '28x50@1.0')")
         dx, dy = (p[0], p[0]) if len(p) == 1 else (p[0], p[1])
@@ -208,7 +220,9 @@ class Exploration:
             if not isinstance(self.sensor, SensorSpec):
                 raise ValueError(f"sensor: expected a SensorSpec or None, got {type(self.sensor).__name__}")
             if self.frames.shape[1:] != self.sensor.shape:
-                raise ValueError(f"frames: (rows, cols) = {self.frames.shape[1:]}, sensor {self.sensor.name!r} says {self.sensor.shape}")
+                raise ValueError(
+                    f"frames: (rows, cols) = {self.frames.shape[1:]}, sensor {self.sensor.name!r} says {self.sensor.shape}"
+                )
         self.object_id = int(self.object_id)
         self.index = int(self.index)
 
@@ -278,7 +292,9 @@ class TactileDataset:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.objects = [o if isinstance(o, ObjectInfo) else ObjectInfo(int(o["id"]), str(o["name"])) for o in self.objects]
+        self.objects = [
+            o if isinstance(o, ObjectInfo) else ObjectInfo(int(o["id"]), str(o["name"])) for o in self.objects
+        ]
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"objects: duplicate object ids {sorted(i for i in set(ids) if ids.count(i) > 1)}")
@@ -356,9 +372,7 @@ class TactileDataset:
         idxs = None if indices is None else set(int(i) for i in indices)
         objs = [o for o in self.objects if oids is None or o.id in oids]
         exps = [
-            e
-            for e in self.explorations
-            if (oids is None or e.object_id in oids) and (idxs is None or e.index in idxs)
+            e for e in self.explorations if (oids is None or e.object_id in oids) and (idxs is None or e.index in idxs)
         ]
         return TactileDataset(self.sensor, objs, exps, dict(self.meta))
 
@@ -391,7 +405,9 @@ class TactileDataset:
 DEFAULT_FULL_SCALE = 4095
 
 
-def resolve_full_scale(explorations: Iterable[Any], full_scale: float | None = None, name: str = "explorations") -> int | float:
+def resolve_full_scale(
+    explorations: Iterable[Any], full_scale: float | None = None, name: str = "explorations"
+) -> int | float:
     """Full scale in counts for fitting on ``explorations``.
 
     The ``full_scale`` parameter if given; else the full scale of the
@@ -406,6 +422,8 @@ def resolve_full_scale(explorations: Iterable[Any], full_scale: float | None = N
         if not (np.isfinite(value) and value > 0):
             raise ValueError(f"full_scale: expected a positive number of counts or None, got {full_scale!r}")
         if known and value != known[0]:
-            raise ValueError(f"full_scale: the parameter says {full_scale} counts, the explorations' sensor says {known[0]}")
+            raise ValueError(
+                f"full_scale: the parameter says {full_scale} counts, the explorations' sensor says {known[0]}"
+            )
         return int(value) if value == int(value) else value
     return known[0] if known else DEFAULT_FULL_SCALE

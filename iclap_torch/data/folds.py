@@ -83,8 +83,9 @@ class InnerFold(NamedTuple):
     test: list[int]
 
 
-def inner_folds(explorations: Sequence[Exploration], name: str = "explorations",
-                indices: Sequence[int] | None = None) -> Iterator[InnerFold]:
+def inner_folds(
+    explorations: Sequence[Exploration], name: str = "explorations", indices: Sequence[int] | None = None
+) -> Iterator[InnerFold]:
     """Inner leave-one-exploration-out folds of training explorations, in index order.
 
     Args:
@@ -99,8 +100,9 @@ def inner_folds(explorations: Sequence[Exploration], name: str = "explorations",
     exps = list(explorations)
     all_indices = exploration_indices(exps)
     if len(all_indices) < 2:
-        raise ValueError(f"{name}: inner folds need training explorations with at least two different indices, "
-                         f"found {all_indices}")
+        raise ValueError(
+            f"{name}: inner folds need training explorations with at least two different indices, found {all_indices}"
+        )
     for held in all_indices if indices is None else [int(i) for i in indices]:
         train = [i for i, e in enumerate(exps) if e.index != held]
         known = {exps[i].object_id for i in train}
@@ -108,8 +110,13 @@ def inner_folds(explorations: Sequence[Exploration], name: str = "explorations",
         yield InnerFold(int(held), train, test)
 
 
-def inner_draws(explorations: Sequence[Exploration], positions: Sequence[int], touches: Iterable[int],
-                draws: int, rng: np.random.Generator) -> list[tuple[int, np.ndarray]]:
+def inner_draws(
+    explorations: Sequence[Exploration],
+    positions: Sequence[int],
+    touches: Iterable[int],
+    draws: int,
+    rng: np.random.Generator,
+) -> list[tuple[int, np.ndarray]]:
     """Random test sets of the inner folds: for each held-out exploration, m, and draw.
 
     Order: explorations in ``positions`` order, then ``touches`` in order, then
@@ -146,8 +153,9 @@ def draw_rng(seed: int, fold: int, object_id: int, m: int) -> np.random.Generato
     )
 
 
-def draw_test_sets(num_readings: int, m: int, repeats: int, rng: np.random.Generator,
-                   sampling: str = "random") -> list[np.ndarray]:
+def draw_test_sets(
+    num_readings: int, m: int, repeats: int, rng: np.random.Generator, sampling: str = "random"
+) -> list[np.ndarray]:
     """Reading indices of ``repeats`` test sets of ``m`` readings out of ``num_readings``.
 
     Args:

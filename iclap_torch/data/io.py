@@ -47,7 +47,19 @@ from .dataset import Exploration, ObjectInfo, SensorSpec, TactileDataset
 from .durable import atomic_write, fault_point
 from .lock import DEFAULT_TIMEOUT_S, DatasetLock
 
-__all__ = ["FORMAT_NAME", "FORMAT_VERSION", "DatasetFormatError", "OrphanFilesWarning", "orphan_files", "load_dataset", "save_dataset", "load_exploration", "save_exploration", "exploration_filename", "append_exploration"]
+__all__ = [
+    "FORMAT_NAME",
+    "FORMAT_VERSION",
+    "DatasetFormatError",
+    "OrphanFilesWarning",
+    "orphan_files",
+    "load_dataset",
+    "save_dataset",
+    "load_exploration",
+    "save_exploration",
+    "exploration_filename",
+    "append_exploration",
+]
 
 FORMAT_NAME = "iclap-tactile"
 FORMAT_VERSION = 1
@@ -93,7 +105,13 @@ def save_exploration(exploration: Exploration, path: str | os.PathLike) -> None:
     atomic_write(path, lambda fh: np.savez_compressed(fh, **arrays))
 
 
-def save_dataset(dataset: TactileDataset, path: str | os.PathLike, *, overwrite: bool = False, lock_timeout_s: float | None = DEFAULT_TIMEOUT_S) -> Path:
+def save_dataset(
+    dataset: TactileDataset,
+    path: str | os.PathLike,
+    *,
+    overwrite: bool = False,
+    lock_timeout_s: float | None = DEFAULT_TIMEOUT_S,
+) -> Path:
     """Write ``dataset`` to directory ``path`` (created if needed), holding the folder's write lock.
 
     Args:
@@ -205,7 +223,9 @@ def append_exploration(
         return _append_locked(root, exploration, object_name, sensor)
 
 
-def _append_locked(root: Path, exploration: Exploration, object_name: str, sensor: SensorSpec | None) -> tuple[int, int]:
+def _append_locked(
+    root: Path, exploration: Exploration, object_name: str, sensor: SensorSpec | None
+) -> tuple[int, int]:
     index_file = root / "dataset.json"
 
     def relabel(oid: int, idx: int) -> Exploration:
@@ -218,7 +238,9 @@ def _append_locked(root: Path, exploration: Exploration, object_name: str, senso
         return 1, 0
     doc, ds_sensor, objects, entries = _read_index(root)  # validates the index (not every .npz)
     if exploration.frames.shape[1:] != ds_sensor.shape:
-        raise ValueError(f"exploration: frames have (rows, cols) = {exploration.frames.shape[1:]}, {index_file} says {ds_sensor.shape}")
+        raise ValueError(
+            f"exploration: frames have (rows, cols) = {exploration.frames.shape[1:]}, {index_file} says {ds_sensor.shape}"
+        )
     if sensor is not None and sensor.shape != ds_sensor.shape:
         raise ValueError(f"sensor: {sensor.shape} taxels, {index_file} says {ds_sensor.shape}")
     names = {o.name: o.id for o in objects}
@@ -278,7 +300,10 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
                 if info.compress_type == zipfile.ZIP_STORED:
                     limit = min(limit, info.compress_size)
                 if info.file_size > limit:
-                    _fail(path, f"array '{key}' claims {info.file_size} bytes from {info.compress_size} stored (corrupt, or above the 2 GiB limit)")
+                    _fail(
+                        path,
+                        f"array '{key}' claims {info.file_size} bytes from {info.compress_size} stored (corrupt, or above the 2 GiB limit)",
+                    )
                 with zf.open(info) as fh:
                     version = npformat.read_magic(fh)
                     if version == (1, 0):
@@ -288,10 +313,15 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
                     else:
                         _fail(path, f"array '{key}' has unknown .npy version {version}")
                     if dtype.hasobject:
-                        _fail(path, f"array '{key}' holds Python objects (dtype {dtype}); only numeric arrays are allowed")
+                        _fail(
+                            path, f"array '{key}' holds Python objects (dtype {dtype}); only numeric arrays are allowed"
+                        )
                     nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
                     if nbytes != info.file_size - fh.tell():
-                        _fail(path, f"array '{key}': header says shape {shape} of {dtype} ({nbytes} bytes), the file holds {info.file_size - fh.tell()}")
+                        _fail(
+                            path,
+                            f"array '{key}': header says shape {shape} of {dtype} ({nbytes} bytes), the file holds {info.file_size - fh.tell()}",
+                        )
                 with zf.open(info) as fh:
                     arrays[key] = npformat.read_array(fh, allow_pickle=False)
     except DatasetFormatError:
@@ -301,7 +331,9 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
     return arrays
 
 
-def load_exploration(path: str | os.PathLike, object_id: int, index: int, sensor: SensorSpec | None = None) -> Exploration:
+def load_exploration(
+    path: str | os.PathLike, object_id: int, index: int, sensor: SensorSpec | None = None
+) -> Exploration:
     """Read one exploration ``.npz``; errors name the file and the array."""
     path = Path(path)
     if not path.is_file():
@@ -380,7 +412,10 @@ def _read_index(root: Path) -> tuple[dict, SensorSpec, list[ObjectInfo], list[tu
     if doc.get("format") != FORMAT_NAME:
         _fail(index, f"field 'format' must be {FORMAT_NAME!r}, got {_short(doc.get('format'))}")
     if not _is_int(doc.get("version")) or doc.get("version") != FORMAT_VERSION:
-        _fail(index, f"field 'version': unknown format version {_short(doc.get('version'))} (this library reads version {FORMAT_VERSION})")
+        _fail(
+            index,
+            f"field 'version': unknown format version {_short(doc.get('version'))} (this library reads version {FORMAT_VERSION})",
+        )
     sensor = _parse_sensor(doc, index)
     objs = doc.get("objects")
     if not isinstance(objs, list):
@@ -416,7 +451,10 @@ def _read_index(root: Path) -> tuple[dict, SensorSpec, list[ObjectInfo], list[tu
         if oid not in id_set:
             _fail(index, f"field 'explorations[{i}].object_id' = {oid} is not in 'objects' (ids {ids[:20]})")
         if (oid, idx) in seen:
-            _fail(index, f"field 'explorations[{i}]': duplicate (object_id, index) = ({oid}, {idx}), also at explorations[{seen[(oid, idx)]}]")
+            _fail(
+                index,
+                f"field 'explorations[{i}]': duplicate (object_id, index) = ({oid}, {idx}), also at explorations[{seen[(oid, idx)]}]",
+            )
         seen[(oid, idx)] = i
         if not isinstance(fname, str) or not fname or "\0" in fname:
             _fail(index, f"field 'explorations[{i}].file' must be a file name, got {_short(fname)}")

@@ -100,7 +100,9 @@ class DatasetLock:
         DatasetLockedError: (on enter) the timeout passed; the message names the holder.
     """
 
-    def __init__(self, root: str | os.PathLike, *, timeout_s: float | None = DEFAULT_TIMEOUT_S, purpose: str = "write") -> None:
+    def __init__(
+        self, root: str | os.PathLike, *, timeout_s: float | None = DEFAULT_TIMEOUT_S, purpose: str = "write"
+    ) -> None:
         if timeout_s is not None and not (isinstance(timeout_s, (int, float)) and timeout_s >= 0):
             raise ValueError(f"timeout_s: must be >= 0 s or None, got {timeout_s!r}")
         self.root = Path(root)
@@ -131,7 +133,14 @@ class DatasetLock:
                 )
             time.sleep(min(wait, max(0.0, (self.timeout_s or 1.0) - waited)))
             wait = min(0.1, wait * 2)
-        record = json.dumps({"pid": os.getpid(), "host": socket.gethostname(), "command": f"{self.purpose}: {' '.join(sys.argv)[:200]}", "since": time.time()})
+        record = json.dumps(
+            {
+                "pid": os.getpid(),
+                "host": socket.gethostname(),
+                "command": f"{self.purpose}: {' '.join(sys.argv)[:200]}",
+                "since": time.time(),
+            }
+        )
         os.ftruncate(fd, 0)
         os.lseek(fd, 0, os.SEEK_SET)
         os.write(fd, record.encode() + b"\n")

@@ -51,8 +51,9 @@ def make_policy(name: str, recognizer, seed: int = 0, **active_params):
     raise ValueError(f"policy: expected one of {POLICIES}, got {name!r}")
 
 
-def cluster_interval(correct: np.ndarray, clusters: np.ndarray, level: float = 0.95, resamples: int = 2000,
-                     seed: int = 0) -> tuple[float, float]:
+def cluster_interval(
+    correct: np.ndarray, clusters: np.ndarray, level: float = 0.95, resamples: int = 2000, seed: int = 0
+) -> tuple[float, float]:
     """Percentile bootstrap interval of a rate, resampling whole clusters (held-out explorations).
 
     Args:
@@ -129,8 +130,17 @@ class ActiveResult:
                 s = self._sel(pol, meth, m)
                 y = self.correct[s]
                 lo, hi = cluster_interval(y, self.fold[s] * 100000 + self.object_id[s], level)
-                out.append({"policy": pol, "method": meth, "m": int(m), "rate": float(y.mean()), "ci_low": lo,
-                            "ci_high": hi, "draws": int(s.sum())})
+                out.append(
+                    {
+                        "policy": pol,
+                        "method": meth,
+                        "m": int(m),
+                        "rate": float(y.mean()),
+                        "ci_low": lo,
+                        "ci_high": hi,
+                        "draws": int(s.sum()),
+                    }
+                )
         return out
 
     def rate(self, policy: str, method: str, m: int) -> float:
@@ -142,6 +152,7 @@ class ActiveResult:
     def paired_difference(self, a: tuple[str, str, int], b: tuple[str, str, int], level: float = 0.95) -> dict:
         """Rate of a minus rate of b ((policy, method, m) each) with a paired cluster-bootstrap interval:
         both are averaged per held-out exploration (same folds and objects) and resampled together."""
+
         def per_cluster(key):
             s = self._sel(*key)
             c = self.fold[s] * 100000 + self.object_id[s]
@@ -156,8 +167,12 @@ class ActiveResult:
         rng = np.random.default_rng(0)
         boot = d[rng.integers(0, len(d), size=(2000, len(d)))].mean(1)
         al = (1 - level) / 2
-        return {"difference": float(d.mean()), "ci_low": float(np.quantile(boot, al)), "ci_high": float(np.quantile(boot, 1 - al)),
-                "clusters": len(common)}
+        return {
+            "difference": float(d.mean()),
+            "ci_low": float(np.quantile(boot, al)),
+            "ci_high": float(np.quantile(boot, 1 - al)),
+            "clusters": len(common),
+        }
 
     def calibration(self, n_bins: int = 10, by_m: bool = False) -> list[dict]:
         """ECE of the top-class probability per (policy, method) (and m with ``by_m``)."""
@@ -166,10 +181,17 @@ class ActiveResult:
             ms = sorted(set(self.m[self._sel(pol, meth)].tolist())) if by_m else [None]
             for m in ms:
                 s = self._sel(pol, meth, m)
-                out.append({"policy": pol, "method": meth, "m": "all" if m is None else int(m),
-                            "ece": expected_calibration_error(self.p_top[s], self.correct[s], n_bins),
-                            "mean_confidence": float(self.p_top[s].mean()), "accuracy": float(self.correct[s].mean()),
-                            "draws": int(s.sum())})
+                out.append(
+                    {
+                        "policy": pol,
+                        "method": meth,
+                        "m": "all" if m is None else int(m),
+                        "ece": expected_calibration_error(self.p_top[s], self.correct[s], n_bins),
+                        "mean_confidence": float(self.p_top[s].mean()),
+                        "accuracy": float(self.correct[s].mean()),
+                        "draws": int(s.sum()),
+                    }
+                )
         return out
 
     def recalibrated(self, per_m: bool = True) -> ActiveResult:
@@ -187,9 +209,23 @@ class ActiveResult:
             new[s] = power_calibrate(self.proba[s], truth[s], self.m[s], self.fold[s], per_m=per_m)
         idx = np.arange(len(truth))
         p_top = new.max(axis=1)
-        return ActiveResult(self.policy, self.method, self.fold, self.object_id, self.repeat, self.m,
-                            classes[new.argmax(axis=1)], p_top, new[idx, truth], self.attempts, new.astype(np.float32),
-                            self.classes, self.timings, dict(self.settings), dict(self.class_names))
+        return ActiveResult(
+            self.policy,
+            self.method,
+            self.fold,
+            self.object_id,
+            self.repeat,
+            self.m,
+            classes[new.argmax(axis=1)],
+            p_top,
+            new[idx, truth],
+            self.attempts,
+            new.astype(np.float32),
+            self.classes,
+            self.timings,
+            dict(self.settings),
+            dict(self.class_names),
+        )
 
     def stopping(self, threshold: float = 0.9, min_touches: int = 1, max_touches: int | None = None) -> list[dict]:
         """The live stopping rule per (policy, method): each episode's touch-by-touch posteriors (see
@@ -217,8 +253,21 @@ class ActiveResult:
         """One result of several runs (e.g. one per fold, run in parallel)."""
         if not parts:
             raise ValueError("parts: empty")
-        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in
-               ("policy", "method", "fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts")}
+        cat = {
+            k: np.concatenate([getattr(p, k) for p in parts])
+            for k in (
+                "policy",
+                "method",
+                "fold",
+                "object_id",
+                "repeat",
+                "m",
+                "prediction",
+                "p_top",
+                "p_true",
+                "attempts",
+            )
+        }
         proba = None if any(p.proba is None for p in parts) else np.concatenate([p.proba for p in parts])
         timings: dict = {}
         for p in parts:
@@ -228,17 +277,31 @@ class ActiveResult:
                     t.setdefault(a, []).extend(b)
         settings = dict(parts[0].settings)
         settings["folds"] = sorted({f for p in parts for f in p.settings.get("folds", [])})
-        return cls(**cat, proba=proba, classes=parts[0].classes, timings=timings, settings=settings,
-                   class_names=dict(parts[0].class_names))
+        return cls(
+            **cat,
+            proba=proba,
+            classes=parts[0].classes,
+            timings=timings,
+            settings=settings,
+            class_names=dict(parts[0].class_names),
+        )
 
     def save(self, path) -> Path:
         """All rows to one ``.npz`` (arrays + JSON of timings, settings, names)."""
         import json
 
         path = Path(path)
-        meta = {"format": "iclap-active-evaluation", "version": 1, "timings": self.timings, "settings": self.settings,
-                "class_names": {str(k): v for k, v in self.class_names.items()}}
-        arrays = {k: getattr(self, k) for k in ("fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts")}
+        meta = {
+            "format": "iclap-active-evaluation",
+            "version": 1,
+            "timings": self.timings,
+            "settings": self.settings,
+            "class_names": {str(k): v for k, v in self.class_names.items()},
+        }
+        arrays = {
+            k: getattr(self, k)
+            for k in ("fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts")
+        }
         arrays["policy"] = np.asarray(self.policy, dtype="U")
         arrays["method"] = np.asarray(self.method, dtype="U")
         if self.proba is not None:
@@ -258,14 +321,37 @@ class ActiveResult:
             raise ValueError(f"path: {path} is not an active evaluation file")
         a["policy"] = a["policy"].astype(str)
         a["method"] = a["method"].astype(str)
-        return cls(**a, timings=meta["timings"], settings=meta["settings"],
-                   class_names={int(k): v for k, v in meta["class_names"].items()})
+        return cls(
+            **a,
+            timings=meta["timings"],
+            settings=meta["settings"],
+            class_names={int(k): v for k, v in meta["class_names"].items()},
+        )
 
     def to_dict(self) -> dict:
-        arrays = {k: getattr(self, k).tolist() for k in ("policy", "method", "fold", "object_id", "repeat", "m", "prediction",
-                                                         "p_top", "p_true", "attempts")}
-        return {"format": "iclap-active-evaluation", "version": 1, **arrays, "timings": self.timings,
-                "settings": self.settings, "class_names": {str(k): v for k, v in self.class_names.items()}}
+        arrays = {
+            k: getattr(self, k).tolist()
+            for k in (
+                "policy",
+                "method",
+                "fold",
+                "object_id",
+                "repeat",
+                "m",
+                "prediction",
+                "p_top",
+                "p_true",
+                "attempts",
+            )
+        }
+        return {
+            "format": "iclap-active-evaluation",
+            "version": 1,
+            **arrays,
+            "timings": self.timings,
+            "settings": self.settings,
+            "class_names": {str(k): v for k, v in self.class_names.items()},
+        }
 
 
 def _fold_parts(dataset: TactileDataset, folds: Iterable[int] | None) -> list[int]:
@@ -337,7 +423,22 @@ def active_leave_one_out(
     settings = settings_from_meta(dataset.meta)
     folds = _fold_parts(dataset, folds)
     keep = None if object_ids is None else {int(i) for i in object_ids}
-    cols: dict[str, list[Any]] = {k: [] for k in ("policy", "method", "fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts", "proba")}
+    cols: dict[str, list[Any]] = {
+        k: []
+        for k in (
+            "policy",
+            "method",
+            "fold",
+            "object_id",
+            "repeat",
+            "m",
+            "prediction",
+            "p_top",
+            "p_true",
+            "attempts",
+            "proba",
+        )
+    }
     timings: dict[str, list[float]] = {}
     bar = None
     if progress:
@@ -367,9 +468,24 @@ def active_leave_one_out(
                         continue
                     if bar is not None:
                         bar.set_postfix_str(f"fold {f}: {name} / {pol}")
-                    _run_episodes(est, classes, name, pol, f, envs, touches, repeats, seed, active_params or {},
-                                  max_attempts_factor, cols, timings, touch, touches_to_exploration,
-                                  np.asarray(dataset.object_ids, np.int64))
+                    _run_episodes(
+                        est,
+                        classes,
+                        name,
+                        pol,
+                        f,
+                        envs,
+                        touches,
+                        repeats,
+                        seed,
+                        active_params or {},
+                        max_attempts_factor,
+                        cols,
+                        timings,
+                        touch,
+                        touches_to_exploration,
+                        np.asarray(dataset.object_ids, np.int64),
+                    )
                     if bar is not None:
                         bar.update(1)
             if on_fold is not None:
@@ -377,8 +493,15 @@ def active_leave_one_out(
     finally:
         if bar is not None:
             bar.close()
-    run_settings = {"touches": touches, "repeats": repeats, "seed": int(seed), "folds": list(folds),
-                    "policies": policies, "active_params": dict(active_params or {}), "protocol": "active-leave-one-exploration-out"}
+    run_settings = {
+        "touches": touches,
+        "repeats": repeats,
+        "seed": int(seed),
+        "folds": list(folds),
+        "policies": policies,
+        "active_params": dict(active_params or {}),
+        "protocol": "active-leave-one-exploration-out",
+    }
     return _result(cols, timings, run_settings, dataset)
 
 
@@ -387,12 +510,20 @@ def _result(cols, timings, settings, dataset) -> ActiveResult:
         return np.asarray(cols[k], dtype=dtype)
 
     return ActiveResult(
-        policy=np.asarray(cols["policy"], dtype=object).astype(str), method=np.asarray(cols["method"], dtype=object).astype(str),
-        fold=arr("fold", np.int64), object_id=arr("object_id", np.int64), repeat=arr("repeat", np.int64), m=arr("m", np.int64),
-        prediction=arr("prediction", np.int64), p_top=arr("p_top", np.float64), p_true=arr("p_true", np.float64),
+        policy=np.asarray(cols["policy"], dtype=object).astype(str),
+        method=np.asarray(cols["method"], dtype=object).astype(str),
+        fold=arr("fold", np.int64),
+        object_id=arr("object_id", np.int64),
+        repeat=arr("repeat", np.int64),
+        m=arr("m", np.int64),
+        prediction=arr("prediction", np.int64),
+        p_top=arr("p_top", np.float64),
+        p_true=arr("p_true", np.float64),
         attempts=arr("attempts", np.int64),
         proba=np.asarray(cols["proba"], np.float32).reshape(len(cols["m"]), len(dataset.objects)),
-        classes=np.asarray(dataset.object_ids, np.int64), timings={k: {a: list(b) for a, b in v.items()} for k, v in timings.items()}, settings=dict(settings),
+        classes=np.asarray(dataset.object_ids, np.int64),
+        timings={k: {a: list(b) for a, b in v.items()} for k, v in timings.items()},
+        settings=dict(settings),
         class_names={o.id: o.name for o in dataset.objects},
     )
 
@@ -405,8 +536,24 @@ def _posteriors(est, explorations):
     return np.asarray(est.predict_proba(explorations), np.float64), None
 
 
-def _run_episodes(est, classes, name, pol, fold, envs, touches, repeats, seed, active_params, factor, cols, timings,
-                  touch, to_exploration, all_classes):
+def _run_episodes(
+    est,
+    classes,
+    name,
+    pol,
+    fold,
+    envs,
+    touches,
+    repeats,
+    seed,
+    active_params,
+    factor,
+    cols,
+    timings,
+    touch,
+    to_exploration,
+    all_classes,
+):
     """All episodes of one (fold, method, policy) in lockstep."""
     import torch
 
@@ -416,15 +563,28 @@ def _run_episodes(est, classes, name, pol, fold, envs, touches, repeats, seed, a
             policy = make_policy(pol, est, seed, **(active_params if pol == "active" else {}))
             policy.reset(episode=(fold * 1000 + int(oid)) * 100 + r, pool=contacts)
             rng = np.random.default_rng([int(seed), int(fold), int(oid), int(r), 0x7C])
-            episodes.append({"oid": int(oid), "r": r, "policy": policy, "placed": placed, "rng": rng, "readings": [],
-                             "attempts": 0, "result": None, "done": False})
+            episodes.append(
+                {
+                    "oid": int(oid),
+                    "r": r,
+                    "policy": policy,
+                    "placed": placed,
+                    "rng": rng,
+                    "readings": [],
+                    "attempts": 0,
+                    "result": None,
+                    "done": False,
+                }
+            )
     key = f"{pol}/{name}"
     timings.setdefault(key, {"propose_s": [], "register_s_per_episode": []})
     for step in range(touches):
         live = [ep for ep in episodes if not ep["done"]]
         for ep in live:
             while True:
-                if ep["attempts"] >= touches * factor or (pol != "active" and len(ep["policy"]._used) >= len(ep["policy"]._pool.points)):
+                if ep["attempts"] >= touches * factor or (
+                    pol != "active" and len(ep["policy"]._used) >= len(ep["policy"]._pool.points)
+                ):
                     ep["done"] = True
                     break
                 cur = to_exploration(ep["readings"], ep["placed"], object_id=-1) if ep["readings"] else None
@@ -461,16 +621,25 @@ def _run_episodes(est, classes, name, pol, fold, envs, touches, repeats, seed, a
         timings[key]["register_s_per_episode"].append((time.perf_counter() - t0) / len(live))
         for b, ep in enumerate(live):
             if res is not None:
-                ep["result"] = type(res)(*(x[b:b + 1] if isinstance(x, torch.Tensor) else x for x in res))
+                ep["result"] = type(res)(*(x[b : b + 1] if isinstance(x, torch.Tensor) else x for x in res))
             p = proba[b]
             j = int(np.argmax(p))
             truth = np.searchsorted(classes, ep["oid"])
             full = np.zeros(len(all_classes))
             full[np.searchsorted(all_classes, classes)] = p
-            row = {"policy": pol, "method": name, "fold": int(fold), "object_id": ep["oid"], "repeat": ep["r"], "m": step + 1,
-                   "prediction": int(classes[j]), "p_top": float(p[j]),
-                   "p_true": float(p[truth]) if truth < len(classes) and classes[truth] == ep["oid"] else 0.0,
-                   "attempts": ep["attempts"], "proba": full}
+            row = {
+                "policy": pol,
+                "method": name,
+                "fold": int(fold),
+                "object_id": ep["oid"],
+                "repeat": ep["r"],
+                "m": step + 1,
+                "prediction": int(classes[j]),
+                "p_top": float(p[j]),
+                "p_true": float(p[truth]) if truth < len(classes) and classes[truth] == ep["oid"] else 0.0,
+                "attempts": ep["attempts"],
+                "proba": full,
+            }
             ep["last"] = row
             for k, v in row.items():
                 cols[k].append(v)

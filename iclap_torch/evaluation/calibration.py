@@ -42,13 +42,15 @@ def reliability_table(confidence, correct, n_bins: int = 10) -> list[dict]:
     for i in range(n):
         sel = b == i
         k = int(sel.sum())
-        rows.append({
-            "lo": i / n,
-            "hi": (i + 1) / n,
-            "count": k,
-            "confidence": float(c[sel].mean()) if k else float("nan"),
-            "accuracy": float(y[sel].mean()) if k else float("nan"),
-        })
+        rows.append(
+            {
+                "lo": i / n,
+                "hi": (i + 1) / n,
+                "count": k,
+                "confidence": float(c[sel].mean()) if k else float("nan"),
+                "accuracy": float(y[sel].mean()) if k else float("nan"),
+            }
+        )
     return rows
 
 
@@ -85,7 +87,9 @@ def plot_reliability(curves: dict, n_bins: int = 10, ax=None, title: str | None 
     for label, (conf, corr) in curves.items():
         rows = [r for r in reliability_table(conf, corr, n_bins) if r["count"]]
         ece = expected_calibration_error(conf, corr, n_bins)
-        ax.plot([r["confidence"] for r in rows], [r["accuracy"] for r in rows], marker="o", label=f"{label} (ECE {ece:.3f})")
+        ax.plot(
+            [r["confidence"] for r in rows], [r["accuracy"] for r in rows], marker="o", label=f"{label} (ECE {ece:.3f})"
+        )
     ax.set_xlim(0, 1)
     ax.set_ylim(0, 1)
     ax.set_xlabel("top-class probability")

@@ -28,7 +28,12 @@ from ..recognizers import BoWRecognizer, ICLAPRecognizer
 from ..recognizers.base import check_explorations
 from ..recognizers.trained import LABEL_SOURCES, TrainedCodebookICLAPRecognizer
 
-__all__ = ["FoldCheckpointRecognizer", "learned_recognizers", "checkpoint_train_explorations", "checkpoint_train_digests"]
+__all__ = [
+    "FoldCheckpointRecognizer",
+    "learned_recognizers",
+    "checkpoint_train_explorations",
+    "checkpoint_train_digests",
+]
 
 
 def checkpoint_train_explorations(path) -> set[tuple[int, int]]:
@@ -133,10 +138,21 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
         return self.estimator_.save(path)
 
 
-def learned_recognizers(fold_checkpoints: Mapping, *, k: int = 50, label_scale: float | str = 1.0, transform: str = "se3",
-                        init: str = "identity", n_init: int = 4, seed: int = 0, bow_distance: str = "l2",
-                        device: str = "cpu", dtype: str = "float32", label_sources=("kmeans",),
-                        word_temperature: float | None = None) -> dict:
+def learned_recognizers(
+    fold_checkpoints: Mapping,
+    *,
+    k: int = 50,
+    label_scale: float | str = 1.0,
+    transform: str = "se3",
+    init: str = "identity",
+    n_init: int = 4,
+    seed: int = 0,
+    bow_distance: str = "l2",
+    device: str = "cpu",
+    dtype: str = "float32",
+    label_sources=("kmeans",),
+    word_temperature: float | None = None,
+) -> dict:
     """Fold-aware recognizers for ``leave_one_out``: ``"bow/learned"`` and one iCLAP per label source.
 
     Args:
@@ -159,8 +175,17 @@ def learned_recognizers(fold_checkpoints: Mapping, *, k: int = 50, label_scale: 
     for source in label_sources:
         if source not in LABEL_SOURCES:
             raise ValueError(f"label_sources: expected entries of {LABEL_SOURCES}, got {source!r}")
-        common: dict[str, Any] = dict(descriptor="learned", k=k, label_scale=scale, transform=transform, init=init, n_init=n_init,
-                      seed=seed, device=device, dtype=dtype)
+        common: dict[str, Any] = dict(
+            descriptor="learned",
+            k=k,
+            label_scale=scale,
+            transform=transform,
+            init=init,
+            n_init=n_init,
+            seed=seed,
+            device=device,
+            dtype=dtype,
+        )
         if source == "kmeans":
             out["iclap/learned"] = FoldCheckpointRecognizer(ICLAPRecognizer(**common), dict(fold_checkpoints))
         else:

@@ -51,8 +51,16 @@ def _style(method: str, methods: list[str]):
     return _FAMILY_STYLE.get(family, (None, "o"))
 
 
-def plot_rates(result, methods: list[str] | None = None, *, ax=None, spread: str | None = "std",
-               title: str | None = None, percent: bool = True, labels: dict[str, str] | None = None):
+def plot_rates(
+    result,
+    methods: list[str] | None = None,
+    *,
+    ax=None,
+    spread: str | None = "std",
+    title: str | None = None,
+    percent: bool = True,
+    labels: dict[str, str] | None = None,
+):
     """Recognition rate against the number of touches, one line per method.
 
     Args:
@@ -116,8 +124,9 @@ def plot_rates(result, methods: list[str] | None = None, *, ax=None, spread: str
     return fig
 
 
-def plot_confusion(result: EvaluationResult, method: str, m: int | None = None, *, ax=None,
-                   normalize: bool = True, names: bool = True):
+def plot_confusion(
+    result: EvaluationResult, method: str, m: int | None = None, *, ax=None, normalize: bool = True, names: bool = True
+):
     """Confusion matrix of ``method`` at m touches (default: the largest m) as an image.
 
     Args:

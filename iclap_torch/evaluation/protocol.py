@@ -229,11 +229,22 @@ def leave_one_out(
         predictions={k: cat(v).astype(np.int64) for k, v in preds.items()},
         scores={k: cat(v, (len(classes),)) for k, v in scores.items()} if keep_scores else {},
         timings=timings,
-        settings={"repeats": repeats, "seed": int(seed), "sampling": sampling, "too_short": too_short,
-                  "protocol": "leave-one-exploration-out"},
+        settings={
+            "repeats": repeats,
+            "seed": int(seed),
+            "sampling": sampling,
+            "too_short": too_short,
+            "protocol": "leave-one-exploration-out",
+        },
         skipped=skipped,
-        meta={"dataset": {"objects": len(dataset.objects), "explorations": len(dataset.explorations),
-                          "readings": dataset.num_readings, "meta": _jsonable(dataset.meta)}},
+        meta={
+            "dataset": {
+                "objects": len(dataset.objects),
+                "explorations": len(dataset.explorations),
+                "readings": dataset.num_readings,
+                "meta": _jsonable(dataset.meta),
+            }
+        },
         draw_key=np.asarray(cols["draw_key"], dtype=np.int64),
     )
 

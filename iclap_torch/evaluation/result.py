@@ -122,7 +122,9 @@ class EvaluationResult:
             if len(self.draw_key) != n:
                 raise ValueError(f"draw_key: expected {n} entries (one per draw), got {len(self.draw_key)}")
         if set(self.predictions) != set(self.methods):
-            raise ValueError(f"predictions: expected one array per method {self.methods}, got {sorted(self.predictions)}")
+            raise ValueError(
+                f"predictions: expected one array per method {self.methods}, got {sorted(self.predictions)}"
+            )
         preds = {}
         for k in self.methods:
             arr = _int_array(self.predictions[k], f"predictions[{k!r}]")
@@ -217,8 +219,14 @@ class EvaluationResult:
         if unknown:
             raise ValueError(f"method: {method!r} predicted ids {sorted(unknown)} that are not in classes")
         out = np.zeros((len(self.classes), len(self.classes)), dtype=np.int64)
-        np.add.at(out, (np.array([index[int(t)] for t in true], dtype=np.int64),
-                        np.array([index[int(p)] for p in pred], dtype=np.int64)), 1)
+        np.add.at(
+            out,
+            (
+                np.array([index[int(t)] for t in true], dtype=np.int64),
+                np.array([index[int(p)] for p in pred], dtype=np.int64),
+            ),
+            1,
+        )
         return out
 
     # -- Table I ---------------------------------------------------------------------
@@ -297,7 +305,9 @@ class EvaluationResult:
             singles = [bow] + ([icp_method] if icp_method else [])
             row["improvement"], row["improvement_m"] = largest_gain(iclap, singles)
             row["improvement_vs_bow"], row["improvement_vs_bow_m"] = largest_gain(iclap, [bow])
-            row["improvement_vs_icp"], row["improvement_vs_icp_m"] = largest_gain(iclap, [icp_method] if icp_method else [])
+            row["improvement_vs_icp"], row["improvement_vs_icp_m"] = largest_gain(
+                iclap, [icp_method] if icp_method else []
+            )
             rows.append(row)
         return rows
 
@@ -371,8 +381,10 @@ class EvaluationResult:
             size=cat([r.size for r in results]),
             predictions={k: cat([r.predictions[k] for r in results]) for k in first.methods},
             scores={k: cat([r.scores[k] for r in results]) for k in first.methods} if has_scores else {},
-            timings={k: {kk: [x for r in results for x in r.timings.get(k, {}).get(kk, [])]
-                         for kk in ("fit_s", "predict_s")} for k in first.methods},
+            timings={
+                k: {kk: [x for r in results for x in r.timings.get(k, {}).get(kk, [])] for kk in ("fit_s", "predict_s")}
+                for k in first.methods
+            },
             settings={**first.settings, "worlds": worlds},
             skipped=[{**s, "world": w} for r, w in zip(results, worlds) for s in r.skipped],
             meta={"worlds": [r.meta for r in results]},
@@ -390,13 +402,24 @@ class EvaluationResult:
         if "worlds" in meta and "worlds" in self.settings and len(meta["worlds"]) == len(self.settings["worlds"]):
             meta = meta["worlds"][list(self.settings["worlds"]).index(world)]
         return EvaluationResult(
-            methods=list(self.methods), classes=self.classes, class_names=self.class_names, touches=self.touches,
-            folds=sorted({int(f) for f in np.unique(self.fold[sel])}), fold=self.fold[sel],
-            object_id=self.object_id[sel], m=self.m[sel], repeat=self.repeat[sel], size=self.size[sel],
+            methods=list(self.methods),
+            classes=self.classes,
+            class_names=self.class_names,
+            touches=self.touches,
+            folds=sorted({int(f) for f in np.unique(self.fold[sel])}),
+            fold=self.fold[sel],
+            object_id=self.object_id[sel],
+            m=self.m[sel],
+            repeat=self.repeat[sel],
+            size=self.size[sel],
             predictions={k: v[sel] for k, v in self.predictions.items()},
-            scores={k: v[sel] for k, v in self.scores.items()}, timings={}, settings=dict(self.settings),
-            skipped=[s for s in self.skipped if int(s.get("world", 0)) == world], meta=meta,
-            world=cast(np.ndarray, self.world)[sel], draw_key=None if self.draw_key is None else self.draw_key[sel],
+            scores={k: v[sel] for k, v in self.scores.items()},
+            timings={},
+            settings=dict(self.settings),
+            skipped=[s for s in self.skipped if int(s.get("world", 0)) == world],
+            meta=meta,
+            world=cast(np.ndarray, self.world)[sel],
+            draw_key=None if self.draw_key is None else self.draw_key[sel],
         )
 
     def rates_markdown(self, touches=None, spread: bool = True) -> str:
@@ -452,7 +475,9 @@ class EvaluationResult:
             repeat=np.asarray(d["repeat"], dtype=np.int64),
             size=np.asarray(d["size"], dtype=np.int64),
             predictions={k: np.asarray(v, dtype=np.int64) for k, v in doc["predictions"].items()},
-            scores={k: np.asarray(v, dtype=np.float64).reshape(-1, n_classes) for k, v in doc.get("scores", {}).items()},
+            scores={
+                k: np.asarray(v, dtype=np.float64).reshape(-1, n_classes) for k, v in doc.get("scores", {}).items()
+            },
             timings=doc.get("timings", {}),
             settings=doc.get("settings", {}),
             skipped=doc.get("skipped", []),
@@ -502,8 +527,15 @@ def format_table1_markdown(rows: list[dict], paper: dict | None = None) -> str:
         paper: optional {descriptor: (bow %, iclap % or None, improvement or None)}
             to add the paper's numbers as extra columns.
     """
-    head = ["Descriptor", "BoW (best)", "iCLAP (best)", "ICP (best)", "Improvement over better of BoW/ICP",
-            "vs BoW", "vs ICP"]
+    head = [
+        "Descriptor",
+        "BoW (best)",
+        "iCLAP (best)",
+        "ICP (best)",
+        "Improvement over better of BoW/ICP",
+        "vs BoW",
+        "vs ICP",
+    ]
     if paper is not None:
         head += ["Paper BoW", "Paper iCLAP", "Paper improvement"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
@@ -537,8 +569,9 @@ def write_table1_csv(rows: list[dict], path: str | os.PathLike) -> Path:
     return path
 
 
-def format_rates_markdown(rates: dict[str, dict[int, float]], std: dict[str, dict[int, float]] | None = None,
-                          touches=None) -> str:
+def format_rates_markdown(
+    rates: dict[str, dict[int, float]], std: dict[str, dict[int, float]] | None = None, touches=None
+) -> str:
     """Markdown table: one row per method, one column per m, rates in percent (± std)."""
     ms = sorted({m for d in rates.values() for m in d}) if touches is None else [int(t) for t in touches]
     lines = ["| method | " + " | ".join(f"m={m}" for m in ms) + " |", "|---|" + "---|" * len(ms)]

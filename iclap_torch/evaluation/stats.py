@@ -108,7 +108,9 @@ def _as_result(results) -> EvaluationResult:
     try:
         items = list(results)
     except TypeError:
-        raise ValueError(f"results: expected an EvaluationResult or a list of them, got {type(results).__name__}") from None
+        raise ValueError(
+            f"results: expected an EvaluationResult or a list of them, got {type(results).__name__}"
+        ) from None
     if len(items) == 1:
         return items[0] if isinstance(items[0], EvaluationResult) else _as_result(items[0])
     return EvaluationResult.concat(items)
@@ -152,16 +154,25 @@ class PairedDifference:
         if m not in self.touches:
             raise ValueError(f"m: {m} touches not in this comparison; evaluated: {self.touches}")
         i = self.touches.index(m)
-        return {"m": m, "mean": float(self.mean[i]), "ci_low": float(self.ci_low[i]), "ci_high": float(self.ci_high[i]),
-                "p_value": float(self.p_value[i]), "significant": bool(self.significant[i])}
+        return {
+            "m": m,
+            "mean": float(self.mean[i]),
+            "ci_low": float(self.ci_low[i]),
+            "ci_high": float(self.ci_high[i]),
+            "p_value": float(self.p_value[i]),
+            "significant": bool(self.significant[i]),
+        }
 
     def rows(self) -> list[dict]:
         """One dict per m (see :meth:`at`) with ``method_a`` and ``method_b``."""
         return [{"method_a": self.method_a, "method_b": self.method_b, **self.at(m)} for m in self.touches]
 
     def __repr__(self) -> str:
-        parts = [f"m={m}: {100 * self.mean[i]:+.1f} [{100 * self.ci_low[i]:+.1f}, {100 * self.ci_high[i]:+.1f}]"
-                 f"{'*' if self.significant[i] else ''}" for i, m in enumerate(self.touches[:3])]
+        parts = [
+            f"m={m}: {100 * self.mean[i]:+.1f} [{100 * self.ci_low[i]:+.1f}, {100 * self.ci_high[i]:+.1f}]"
+            f"{'*' if self.significant[i] else ''}"
+            for i, m in enumerate(self.touches[:3])
+        ]
         more = ", ..." if len(self.touches) > 3 else ""
         return f"PairedDifference({self.method_a} - {self.method_b}, points: {', '.join(parts)}{more})"
 
@@ -211,8 +222,22 @@ class BootstrapRates:
         ge = np.mean(rep >= 0, axis=0)
         p = np.clip(2.0 * np.minimum(le, ge), 1.0 / n, 1.0)
         sig = (lo > 0) | (hi < 0)
-        return PairedDifference(method_a, method_b, list(self.touches), est, lo, hi, p, sig, self.level, n,
-                                self.levels, self.n_worlds, self.n_units, replicates=rep)
+        return PairedDifference(
+            method_a,
+            method_b,
+            list(self.touches),
+            est,
+            lo,
+            hi,
+            p,
+            sig,
+            self.level,
+            n,
+            self.levels,
+            self.n_worlds,
+            self.n_units,
+            replicates=rep,
+        )
 
 
 def _percentile(rep: np.ndarray, level: float) -> tuple[np.ndarray, np.ndarray]:
@@ -324,7 +349,7 @@ def _replicates(vals, counts, n_folds, n_boot, levels, rng):
         n = cnt.sum(axis=3)  # (b, W, F)
         fr = sums / np.maximum(n, 1)[..., None]
         world_mean = np.where(fmask[..., None], fr, 0.0).sum(2) / nf[..., None]  # (b, W, K)
-        out[b0:b0 + b] = world_mean.mean(1)
+        out[b0 : b0 + b] = world_mean.mean(1)
     return out
 
 
@@ -391,7 +416,9 @@ def bootstrap_rates(
     n_units = 0
     for j, t in enumerate(touches):
         sel = result.m == t
-        vals, counts, n_folds = _cells(cast(np.ndarray, result.world)[sel], result.fold[sel], result.object_id[sel], C[:, sel])
+        vals, counts, n_folds = _cells(
+            cast(np.ndarray, result.world)[sel], result.fold[sel], result.object_id[sel], C[:, sel]
+        )
         n_units = max(n_units, int(n_folds.sum()))
         est[:, j] = _point(vals, counts, n_folds)
         rep[:, :, j] = _replicates(vals, counts, n_folds, n_boot, levels, rng)
@@ -418,8 +445,9 @@ def check_paired(result_a: EvaluationResult, result_b: EvaluationResult) -> None
     if result_a.draw_key is not None and result_b.draw_key is not None:
         if not np.array_equal(result_a.draw_key, result_b.draw_key):
             n = int(np.sum(result_a.draw_key != result_b.draw_key))
-            raise ValueError(f"result_b: not paired: {n} draws hold other readings (draw_key differs; "
-                             "another dataset or draw seed)")
+            raise ValueError(
+                f"result_b: not paired: {n} draws hold other readings (draw_key differs; another dataset or draw seed)"
+            )
 
 
 def paired_difference(
@@ -450,14 +478,23 @@ def paired_difference(
     """
     result = _as_result(results)
     if other is None:
-        boot = bootstrap_rates(result, [method_a, method_b], touches=touches, n_boot=n_boot, level=level,
-                               levels=levels, seed=seed)
+        boot = bootstrap_rates(
+            result, [method_a, method_b], touches=touches, n_boot=n_boot, level=level, levels=levels, seed=seed
+        )
         return boot.difference(method_a, method_b)
     other = _as_result(other)
     check_paired(result, other)
     name_b = method_b if method_b != method_a else f"{method_b} (other)"
-    boot = bootstrap_rates(result, [method_a, name_b], touches=touches, n_boot=n_boot, level=level, levels=levels,
-                           seed=seed, correct={name_b: other.correct(method_b)})
+    boot = bootstrap_rates(
+        result,
+        [method_a, name_b],
+        touches=touches,
+        n_boot=n_boot,
+        level=level,
+        levels=levels,
+        seed=seed,
+        correct={name_b: other.correct(method_b)},
+    )
     d = boot.difference(method_a, name_b)
     d.method_b = method_b
     return d
@@ -511,7 +548,7 @@ def paired_differences(
 
 
 def significance_mark(d: PairedDifference, m: int) -> str:
-    """"*" when the interval at m excludes 0, else ""."""
+    """ "*" when the interval at m excludes 0, else ""."""
     return "*" if d.at(m)["significant"] else ""
 
 
@@ -519,11 +556,16 @@ def _fmt(d: PairedDifference, m: int) -> str:
     if m not in d.touches:
         return "—"
     a = d.at(m)
-    return f"{100 * a['mean']:+.1f} [{100 * a['ci_low']:+.1f}, {100 * a['ci_high']:+.1f}]{'*' if a['significant'] else ''}"
+    return (
+        f"{100 * a['mean']:+.1f} [{100 * a['ci_low']:+.1f}, {100 * a['ci_high']:+.1f}]{'*' if a['significant'] else ''}"
+    )
 
 
-def format_differences_markdown(diffs: dict[tuple[str, str], PairedDifference], touches: Iterable[int] = (5, 10, 20),
-                                labels: dict[str, str] | None = None) -> str:
+def format_differences_markdown(
+    diffs: dict[tuple[str, str], PairedDifference],
+    touches: Iterable[int] = (5, 10, 20),
+    labels: dict[str, str] | None = None,
+) -> str:
     """Markdown table of paired differences in points: "mean [low, high]" with "*" where the interval excludes 0."""
     touches = [int(t) for t in touches]
     labels = labels or {}
@@ -533,9 +575,11 @@ def format_differences_markdown(diffs: dict[tuple[str, str], PairedDifference], 
         lines.append(f"| {labels.get(a, a)} − {labels.get(b, b)} | " + " | ".join(_fmt(d, t) for t in touches) + " |")
     if first is not None:
         lines.append("")
-        lines.append(f"Points (rate differences x 100), paired bootstrap {100 * first.level:.0f} % interval over "
-                     f"{'/'.join(first.levels)} ({first.n_worlds} world(s), {first.n_boot} replicates); "
-                     "* = interval excludes 0.")
+        lines.append(
+            f"Points (rate differences x 100), paired bootstrap {100 * first.level:.0f} % interval over "
+            f"{'/'.join(first.levels)} ({first.n_worlds} world(s), {first.n_boot} replicates); "
+            "* = interval excludes 0."
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -551,14 +595,24 @@ def write_differences_csv(diffs: dict[tuple[str, str], PairedDifference], path):
         w.writerow(["method_a", "method_b", "m", "mean", "ci_low", "ci_high", "p_value", "significant"])
         for d in diffs.values():
             for r in d.rows():
-                w.writerow([r["method_a"], r["method_b"], r["m"], r["mean"], r["ci_low"], r["ci_high"],
-                            r["p_value"], int(r["significant"])])
+                w.writerow(
+                    [
+                        r["method_a"],
+                        r["method_b"],
+                        r["m"],
+                        r["mean"],
+                        r["ci_low"],
+                        r["ci_high"],
+                        r["p_value"],
+                        int(r["significant"]),
+                    ]
+                )
     return path
 
 
-
-def format_rate_intervals_markdown(boot: BootstrapRates, touches: Iterable[int] = (1, 3, 5, 10, 15, 20),
-                                   labels: dict[str, str] | None = None) -> str:
+def format_rate_intervals_markdown(
+    boot: BootstrapRates, touches: Iterable[int] = (1, 3, 5, 10, 15, 20), labels: dict[str, str] | None = None
+) -> str:
     """Markdown table of rates in percent with their bootstrap interval, "mean [low, high]", one row per method."""
     touches = [int(t) for t in touches if int(t) in boot.touches]
     labels = labels or {}

@@ -137,7 +137,9 @@ def write_tensorboard(
                     writer.add_scalar(f"{tag}/ci_low", float(d.ci_low[i]), global_step=m)
                     writer.add_scalar(f"{tag}/ci_high", float(d.ci_high[i]), global_step=m)
                 charts[f"{a} - {b} ({100 * d.level:.0f} % paired bootstrap)"] = [
-                    "Margin", [tag, f"{tag}/ci_low", f"{tag}/ci_high"]]
+                    "Margin",
+                    [tag, f"{tag}/ci_low", f"{tag}/ci_high"],
+                ]
             layout["paired differences"] = charts
         if intervals is not None:
             charts = {}
@@ -148,7 +150,10 @@ def write_tensorboard(
                     writer.add_scalar(tag, float(rate[i]), global_step=m)
                     writer.add_scalar(f"{tag}/ci_low", float(lo[i]), global_step=m)
                     writer.add_scalar(f"{tag}/ci_high", float(hi[i]), global_step=m)
-                charts[f"{method} ({100 * intervals.level:.0f} % bootstrap)"] = ["Margin", [tag, f"{tag}/ci_low", f"{tag}/ci_high"]]
+                charts[f"{method} ({100 * intervals.level:.0f} % bootstrap)"] = [
+                    "Margin",
+                    [tag, f"{tag}/ci_low", f"{tag}/ci_high"],
+                ]
             layout["recognition rate with interval"] = charts
         if layout:
             writer.add_custom_scalars(layout)

@@ -44,8 +44,9 @@ def positive_number(name: str, value: Any, expected: str = "a positive number") 
     string) with a DeprecationWarning.
     """
     if not isinstance(name, str) and isinstance(value, str):
-        warnings.warn("positive_number(value, name) is deprecated: pass (name, value)", DeprecationWarning,
-                      stacklevel=2)
+        warnings.warn(
+            "positive_number(value, name) is deprecated: pass (name, value)", DeprecationWarning, stacklevel=2
+        )
         name, value = value, name
     try:
         out = float(value)
@@ -70,7 +71,11 @@ def _as_tensor_unsigned(name: str, value: Any, float_dtype: torch.dtype | None =
     unsigned = False
     if isinstance(value, torch.Tensor):
         t = value
-        unsigned = t.dtype in (torch.uint8, torch.bool) or str(t.dtype) in ("torch.uint16", "torch.uint32", "torch.uint64")
+        unsigned = t.dtype in (torch.uint8, torch.bool) or str(t.dtype) in (
+            "torch.uint16",
+            "torch.uint32",
+            "torch.uint64",
+        )
     else:
         try:
             arr = np.asarray(value)
@@ -162,12 +167,18 @@ def preprocess(
         b, b_unsigned = _as_tensor_unsigned("baseline", baseline, fd)
         if b.ndim == 2:
             if tuple(b.shape) != (rows, cols):
-                raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+                raise ValueError(
+                    f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}"
+                )
         elif b.ndim == 3:
             if tuple(b.shape) != (n, rows, cols):
-                raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+                raise ValueError(
+                    f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}"
+                )
         else:
-            raise ValueError(f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}")
+            raise ValueError(
+                f"baseline: expected shape ({rows}, {cols}) or ({n}, {rows}, {cols}), got {tuple(b.shape)}"
+            )
         _check_counts("baseline", b, b_unsigned)
         x = x - b.to(device=x.device, dtype=dtype)
     if x.requires_grad or (baseline is None and x.data_ptr() == f.data_ptr()):
@@ -378,7 +389,7 @@ def describe(descriptor, explorations: Sequence, full_scale: float = 4095) -> to
     shapes = {tuple(e.frames.shape[1:]) for e in exps}
     if len(shapes) != 1:
         raise ValueError(f"explorations: frames have different (rows, cols) shapes {sorted(shapes)}")
-    (rows, cols), = shapes
+    ((rows, cols),) = shapes
     frames = np.concatenate([e.frames for e in exps], axis=0)
     base = np.concatenate(
         [
@@ -393,5 +404,8 @@ def describe(descriptor, explorations: Sequence, full_scale: float = 4095) -> to
     if n <= _DESCRIBE_CHUNK:
         return desc(frames, base, full_scale)
     return torch.cat(
-        [desc(frames[i : i + _DESCRIBE_CHUNK], base[i : i + _DESCRIBE_CHUNK], full_scale) for i in range(0, n, _DESCRIBE_CHUNK)]
+        [
+            desc(frames[i : i + _DESCRIBE_CHUNK], base[i : i + _DESCRIBE_CHUNK], full_scale)
+            for i in range(0, n, _DESCRIBE_CHUNK)
+        ]
     )

@@ -9,7 +9,9 @@ import numpy as np
 __all__ = ["register", "features_figure"]
 
 
-def features_figure(dataset_dir, descriptor: str = "zernike", k: int = 50, out="features_figures", seed: int = 0) -> list[Path]:
+def features_figure(
+    dataset_dir, descriptor: str = "zernike", k: int = 50, out="features_figures", seed: int = 0
+) -> list[Path]:
     """Write ``<descriptor>_pca.png`` and ``<descriptor>_codewords.png`` into ``out``.
 
     Args:
@@ -42,7 +44,9 @@ def features_figure(dataset_dir, descriptor: str = "zernike", k: int = 50, out="
     p1 = out / f"{desc.name}_pca.png"
     p2 = out / f"{desc.name}_codewords.png"
     plot_descriptor_pca(X, ids, names, f"{desc.name} descriptors ({X.shape[1]}-D), PCA, {len(ids)} readings", p1)
-    plot_codeword_images(mean, counts, f"{desc.name}: mean preprocessed tactile image of each of the k={k} words (readings)", p2)
+    plot_codeword_images(
+        mean, counts, f"{desc.name}: mean preprocessed tactile image of each of the k={k} words (readings)", p2
+    )
     return [p1, p2]
 
 
@@ -50,7 +54,9 @@ def torch_cat_preprocessed(desc, ds):
     """(sum T_i, H, W) preprocessed images of all readings (each exploration's baseline)."""
     import torch
 
-    return torch.cat([desc.preprocess(e.frames, e.baseline, ds.sensor.full_scale) for e in ds.explorations]).to(torch.float64)
+    return torch.cat([desc.preprocess(e.frames, e.baseline, ds.sensor.full_scale) for e in ds.explorations]).to(
+        torch.float64
+    )
 
 
 def _run(args) -> int:

@@ -71,8 +71,15 @@ class TactileEncoder(nn.Module):
     out_scale: torch.Tensor
     input_gain: float
 
-    def __init__(self, embedding_dim: int = 16, channels=(8, 16, 16), hidden: int = 32, rows: int = 14,
-                 cols: int = 6, input_gain: float = 4.0) -> None:
+    def __init__(
+        self,
+        embedding_dim: int = 16,
+        channels=(8, 16, 16),
+        hidden: int = 32,
+        rows: int = 14,
+        cols: int = 6,
+        input_gain: float = 4.0,
+    ) -> None:
         super().__init__()
         self.embedding_dim = _positive_int("embedding_dim", embedding_dim)
         chans = [int(c) for c in channels]
@@ -95,8 +102,9 @@ class TactileEncoder(nn.Module):
                 h, w = h // 2, w // 2
             c_in = c
         self.features = nn.Sequential(*layers)
-        self.head = nn.Sequential(nn.Flatten(), nn.Linear(c_in * h * w, self.hidden), nn.ReLU(),
-                                  nn.Linear(self.hidden, self.embedding_dim))
+        self.head = nn.Sequential(
+            nn.Flatten(), nn.Linear(c_in * h * w, self.hidden), nn.ReLU(), nn.Linear(self.hidden, self.embedding_dim)
+        )
         for m in self.modules():
             if isinstance(m, (nn.Conv2d, nn.Linear)):
                 nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
@@ -126,8 +134,14 @@ class TactileEncoder(nn.Module):
 
     def config(self) -> dict:
         """Constructor arguments as plain JSON (``TactileEncoder(**enc.config())`` rebuilds it)."""
-        return {"embedding_dim": self.embedding_dim, "channels": list(self.channels), "hidden": self.hidden,
-                "rows": self.rows, "cols": self.cols, "input_gain": self.input_gain}
+        return {
+            "embedding_dim": self.embedding_dim,
+            "channels": list(self.channels),
+            "hidden": self.hidden,
+            "rows": self.rows,
+            "cols": self.cols,
+            "input_gain": self.input_gain,
+        }
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
         """Embeddings of preprocessed images.
@@ -191,7 +205,9 @@ def _check_weights_only(value, where: str = "state") -> None:
         for i, v in enumerate(value):
             _check_weights_only(v, f"{where}[{i}]")
         return
-    raise ValueError(f"{where}: {type(value).__name__} is not weights_only-safe (tensors, numbers, strings, lists, dicts)")
+    raise ValueError(
+        f"{where}: {type(value).__name__} is not weights_only-safe (tensors, numbers, strings, lists, dicts)"
+    )
 
 
 def save_checkpoint(path, encoder: TactileEncoder, state: dict | None = None, config: dict | None = None) -> Path:
@@ -302,7 +318,9 @@ class LearnedDescriptor(Descriptor):
 
     def output_dim(self, rows: int, cols: int) -> int:
         if (int(rows), int(cols)) != (self.encoder.rows, self.encoder.cols):
-            raise ValueError(f"frames: the encoder was trained on ({self.encoder.rows}, {self.encoder.cols}) frames, got ({rows}, {cols})")
+            raise ValueError(
+                f"frames: the encoder was trained on ({self.encoder.rows}, {self.encoder.cols}) frames, got ({rows}, {cols})"
+            )
         return self.encoder.embedding_dim
 
     def extra_repr(self) -> str:

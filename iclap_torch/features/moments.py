@@ -148,7 +148,9 @@ class HuMoments(Descriptor):
     name = "hu"
     compute_dtype = torch.float64
 
-    def __init__(self, log_scale: bool = False, upsample: float = 1, mode: str = "bicubic", dtype=torch.float32) -> None:
+    def __init__(
+        self, log_scale: bool = False, upsample: float = 1, mode: str = "bicubic", dtype=torch.float32
+    ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
         if not isinstance(log_scale, bool):
             raise ValueError(f"log_scale: expected True or False, got {log_scale!r}")

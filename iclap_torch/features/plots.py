@@ -12,7 +12,9 @@ __all__ = ["pca_2d", "plot_descriptor_pca", "codeword_images", "plot_codeword_im
 
 def pca_2d(features) -> np.ndarray:
     """First two principal components of standardised features: (N, D) -> (N, 2)."""
-    X = np.asarray(features.detach().cpu().numpy() if isinstance(features, torch.Tensor) else features, dtype=np.float64)
+    X = np.asarray(
+        features.detach().cpu().numpy() if isinstance(features, torch.Tensor) else features, dtype=np.float64
+    )
     if X.ndim != 2 or X.shape[0] < 2:
         raise ValueError(f"features: expected shape (N >= 2, D), got {X.shape}")
     sd = X.std(0)
@@ -22,7 +24,9 @@ def pca_2d(features) -> np.ndarray:
     return P if P.shape[1] == 2 else np.pad(P, ((0, 0), (0, 2 - P.shape[1])))
 
 
-def plot_descriptor_pca(features, object_ids, names: dict | None = None, title: str = "", path=None, max_points: int = 4000, seed: int = 0):
+def plot_descriptor_pca(
+    features, object_ids, names: dict | None = None, title: str = "", path=None, max_points: int = 4000, seed: int = 0
+):
     """Scatter of the 2D PCA of descriptors coloured by object.
 
     Args:

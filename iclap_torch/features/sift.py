@@ -102,7 +102,11 @@ def _dominant(theta: torch.Tensor, mag: torch.Tensor, nbins: int) -> torch.Tenso
     ar = torch.arange(N, device=theta.device)
     hl, hc, hr = h[ar, (k - 1) % nbins], h[ar, k], h[ar, (k + 1) % nbins]
     den = hl - 2 * hc + hr
-    delta = torch.where(den.abs() > _EPS, 0.5 * (hl - hr) / torch.where(den.abs() > _EPS, den, torch.ones_like(den)), torch.zeros_like(den))
+    delta = torch.where(
+        den.abs() > _EPS,
+        0.5 * (hl - hr) / torch.where(den.abs() > _EPS, den, torch.ones_like(den)),
+        torch.zeros_like(den),
+    )
     return (k.to(theta.dtype) + delta) * (2 * math.pi / nbins)
 
 
@@ -208,7 +212,9 @@ def _centroid_windows(images: torch.Tensor, nr: int, nc: int, overlap: float, si
     return _axis_windows(cy, nr, H, overlap, sigma), _axis_windows(cx, nc, W, overlap, sigma)
 
 
-def _tactile_sift_fast(images: torch.Tensor, bins: int, nr: int, nc: int, overlap: float, sigma: float, clip: float) -> torch.Tensor:
+def _tactile_sift_fast(
+    images: torch.Tensor, bins: int, nr: int, nc: int, overlap: float, sigma: float, clip: float
+) -> torch.Tensor:
     """Inference path of :func:`tactile_sift` (no dominant rotation, no autograd).
 
     Same arithmetic as the general path, but in cache-sized steps of images
@@ -296,7 +302,9 @@ def tactile_sift_reference(
         b0 = np.floor(t)
         f = t - b0
         b0 = b0.astype(int) % dominant_bins
-        h = np.bincount(b0, mag * (1 - f), dominant_bins) + np.bincount((b0 + 1) % dominant_bins, mag * f, dominant_bins)
+        h = np.bincount(b0, mag * (1 - f), dominant_bins) + np.bincount(
+            (b0 + 1) % dominant_bins, mag * f, dominant_bins
+        )
         for _ in range(_SMOOTH_PASSES):
             h = (np.roll(h, 1) + h + np.roll(h, -1)) / 3.0
         kk = int(np.argmax(h))
@@ -379,7 +387,12 @@ class TactileSIFT(Descriptor):
         chunk: int = 2048,
     ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
-        for nm, v, lo in (("bins", bins, 1), ("n_patches", n_patches, 1), ("dominant_bins", dominant_bins, 3), ("chunk", chunk, 1)):
+        for nm, v, lo in (
+            ("bins", bins, 1),
+            ("n_patches", n_patches, 1),
+            ("dominant_bins", dominant_bins, 3),
+            ("chunk", chunk, 1),
+        ):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{nm}: expected an integer >= {lo}, got {v!r}")
         if layout is not None:
@@ -430,7 +443,9 @@ class TactileSIFT(Descriptor):
         kw = self.params(H, W)
         if images.shape[0] <= self.chunk:
             return tactile_sift(images, **kw)
-        return torch.cat([tactile_sift(images[i : i + self.chunk], **kw) for i in range(0, images.shape[0], self.chunk)])
+        return torch.cat(
+            [tactile_sift(images[i : i + self.chunk], **kw) for i in range(0, images.shape[0], self.chunk)]
+        )
 
     def forward(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
         """Descriptors of tactile frames, (N, rows, cols) counts -> (N, D) (see :class:`Descriptor`).

@@ -40,7 +40,9 @@ def zernike_indices(degree: int) -> list[tuple[int, int]]:
     return [(n, l) for n in range(degree + 1) for l in range(n + 1) if (n - l) % 2 == 0]
 
 
-def zernike_moments(images: torch.Tensor, radius: float, degree: int = 8, centroid: torch.Tensor | None = None) -> torch.Tensor:
+def zernike_moments(
+    images: torch.Tensor, radius: float, degree: int = 8, centroid: torch.Tensor | None = None
+) -> torch.Tensor:
     """|Z_nl| of a batch of images (see the module docstring).
 
     Args:
@@ -99,8 +101,10 @@ def _polynomial_table(degree: int) -> tuple[np.ndarray, np.ndarray]:
         for a in range(l + 1):
             zl[a, l - a] = math.comb(l, a) * (1j) ** (l - a)
         for m in range((n - l) // 2 + 1):
-            coef = (-1) ** m * math.factorial(n - m) / (
-                math.factorial(m) * math.factorial((n + l) // 2 - m) * math.factorial((n - l) // 2 - m)
+            coef = (
+                (-1) ** m
+                * math.factorial(n - m)
+                / (math.factorial(m) * math.factorial((n + l) // 2 - m) * math.factorial((n - l) // 2 - m))
             )
             j = (n - l) // 2 - m  # power of (X^2 + Y^2)
             for t in range(j + 1):
@@ -139,8 +143,15 @@ class ZernikeMoments(Descriptor):
     name = "zernike"
     compute_dtype = torch.float64
 
-    def __init__(self, degree: int = 8, radius: float | None = None, upsample: float | None = None, mode: str = "bicubic",
-                 dtype=torch.float32, radius_scale: float = 0.5) -> None:
+    def __init__(
+        self,
+        degree: int = 8,
+        radius: float | None = None,
+        upsample: float | None = None,
+        mode: str = "bicubic",
+        dtype=torch.float32,
+        radius_scale: float = 0.5,
+    ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
         if isinstance(degree, bool) or not isinstance(degree, int) or degree < 0:
             raise ValueError(f"degree: expected an integer >= 0, got {degree!r}")

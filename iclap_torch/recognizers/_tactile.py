@@ -104,7 +104,9 @@ class TactileWordsMixin:
         self.descriptor_params_ = self._resolve_descriptor_params(explorations)
         self.descriptor_ = self._make_descriptor()
         feats = self._features(explorations)
-        self.codebook_ = Codebook(k=int(self.k), seed=self.seed, standardize=self.standardize, n_init=self.n_init).fit(feats)
+        self.codebook_ = Codebook(k=int(self.k), seed=self.seed, standardize=self.standardize, n_init=self.n_init).fit(
+            feats
+        )
         return self.codebook_.predict(feats)
 
     def _words(self, explorations) -> torch.Tensor:
@@ -162,7 +164,9 @@ def _score_descriptor_params(rec, explorations, candidates: list[dict]) -> dict[
         feats = describe(rec._make_descriptor(cand), exps, full_scale=fs).detach().to(torch.float32)
         correct = total = 0
         for train, classes, sets in folds:
-            rows = torch.as_tensor(np.concatenate([np.arange(starts[i], starts[i] + lengths[i]) for i in np.flatnonzero(train)]))
+            rows = torch.as_tensor(
+                np.concatenate([np.arange(starts[i], starts[i] + lengths[i]) for i in np.flatnonzero(train)])
+            )
             cb = Codebook(k=int(rec.k), seed=rec.seed, standardize=rec.standardize, n_init=rec.n_init).fit(feats[rows])
             words = cb.predict(feats)
             cls_of = np.searchsorted(classes, ids)

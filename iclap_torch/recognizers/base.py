@@ -36,6 +36,7 @@ __all__ = [
     "DEFAULT_FULL_SCALE",
 ]
 
+
 class RecognizerFileError(ValueError):
     """A recognizer file that cannot be loaded: missing, truncated, corrupted or not an iclap recognizer.
 
@@ -114,8 +115,9 @@ def recognizer_class(name: str) -> type:
     cls = _REGISTRY.get(name)
     if cls is None:
         known = sorted(set(_REGISTRY) | set(_LAZY_CLASSES))
-        raise ValueError(f"unknown recognizer class {name!r} (known: {known}; a user-defined class must be imported "
-                         "before loading)")
+        raise ValueError(
+            f"unknown recognizer class {name!r} (known: {known}; a user-defined class must be imported before loading)"
+        )
     return cls
 
 
@@ -279,8 +281,10 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         nll, count = np.zeros(len(grid)), 0
         rng = np.random.default_rng(int(getattr(self, "seed", 0)))
         for fold in inner_folds(exps, "temperature: 'auto'"):
-            sets = [exps[i].subset(idx) for i, idx in
-                    inner_draws(exps, fold.test, self._calibration_touches, self._calibration_draws, rng)]
+            sets = [
+                exps[i].subset(idx)
+                for i, idx in inner_draws(exps, fold.test, self._calibration_touches, self._calibration_draws, rng)
+            ]
             if not sets:
                 continue
             inner = clone(self).set_params(**fixed).fit([exps[i] for i in fold.train])
@@ -377,7 +381,9 @@ def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
     except RecognizerFileError:
         raise
     except Exception as exc:  # zipfile.BadZipFile, EOFError, pickled data, zlib errors, ...
-        raise RecognizerFileError(path, f"cannot be read as an iclap recognizer .npz (truncated or corrupted?): {type(exc).__name__}: {exc}") from None
+        raise RecognizerFileError(
+            path, f"cannot be read as an iclap recognizer .npz (truncated or corrupted?): {type(exc).__name__}: {exc}"
+        ) from None
     if "__meta__" not in arrays:
         raise RecognizerFileError(path, "not an iclap recognizer file (no __meta__ entry)")
     try:
@@ -387,7 +393,10 @@ def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
     if not isinstance(meta, dict):
         raise RecognizerFileError(path, "corrupted metadata (__meta__ is not a JSON object)")
     if meta.get("format") != _FORMAT or meta.get("version") != _VERSION:
-        raise RecognizerFileError(path, f"unknown format {meta.get('format')!r} version {meta.get('version')!r} (expected {_FORMAT!r} version {_VERSION})")
+        raise RecognizerFileError(
+            path,
+            f"unknown format {meta.get('format')!r} version {meta.get('version')!r} (expected {_FORMAT!r} version {_VERSION})",
+        )
     try:
         cls = recognizer_class(str(meta.get("class")))
     except ValueError as exc:
@@ -415,6 +424,16 @@ def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
         rec._set_state(arrays, meta)
     except RecognizerFileError:
         raise
-    except (KeyError, TypeError, ValueError, AttributeError, IndexError, UnicodeDecodeError, json.JSONDecodeError, RuntimeError, OSError) as exc:
+    except (
+        KeyError,
+        TypeError,
+        ValueError,
+        AttributeError,
+        IndexError,
+        UnicodeDecodeError,
+        json.JSONDecodeError,
+        RuntimeError,
+        OSError,
+    ) as exc:
         raise RecognizerFileError(path, f"corrupted recognizer state ({type(exc).__name__}: {exc})") from None
     return rec

@@ -45,10 +45,31 @@ from .registration import ICLAPRecognizer
 __all__ = ["LearnedICLAPRecognizer"]
 
 #: TrainConfig fields that are estimator parameters of the same name
-_TRAIN_PARAMS = ("steps", "lr", "k", "embedding_dim", "channels", "hidden", "input_gain", "label_mode", "word_dim",
-                 "temperature_start", "temperature_end", "tau", "usage_weight", "max_grad_norm", "queries_per_object",
-                 "min_touches", "max_touches", "max_reference_readings", "objective", "match_temperature",
-                 "lr_schedule", "augment", "n_init")
+_TRAIN_PARAMS = (
+    "steps",
+    "lr",
+    "k",
+    "embedding_dim",
+    "channels",
+    "hidden",
+    "input_gain",
+    "label_mode",
+    "word_dim",
+    "temperature_start",
+    "temperature_end",
+    "tau",
+    "usage_weight",
+    "max_grad_norm",
+    "queries_per_object",
+    "min_touches",
+    "max_touches",
+    "max_reference_readings",
+    "objective",
+    "match_temperature",
+    "lr_schedule",
+    "augment",
+    "n_init",
+)
 
 
 class LearnedICLAPRecognizer(ICLAPRecognizer):
@@ -222,10 +243,15 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         return cfg
 
     def _check_learned_params(self):
-        if self.patience is not None and (isinstance(self.patience, bool) or not isinstance(self.patience, int)
-                                          or self.patience < 1):
+        if self.patience is not None and (
+            isinstance(self.patience, bool) or not isinstance(self.patience, int) or self.patience < 1
+        ):
             raise ValueError(f"patience: expected None or an integer >= 1, got {self.patience!r}")
-        if isinstance(self.validation_draws, bool) or not isinstance(self.validation_draws, int) or self.validation_draws < 1:
+        if (
+            isinstance(self.validation_draws, bool)
+            or not isinstance(self.validation_draws, int)
+            or self.validation_draws < 1
+        ):
             raise ValueError(f"validation_draws: expected an integer >= 1, got {self.validation_draws!r}")
         touches = list(self.validation_touches)
         if not touches or any(int(m) < 1 for m in touches):
@@ -240,14 +266,18 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
 
     def _embed(self, encoder, images: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
-            return torch.cat([encoder(images[i:i + 65536]) for i in range(0, len(images), 65536)]) \
-                if len(images) else images.new_zeros((0, encoder.embedding_dim))
+            return (
+                torch.cat([encoder(images[i : i + 65536]) for i in range(0, len(images), 65536)])
+                if len(images)
+                else images.new_zeros((0, encoder.embedding_dim))
+            )
 
     @staticmethod
     def _labels(feats, codebook, centers, embedding, temperature) -> torch.Tensor:
         """(N,) or (N, e) unscaled float64 label coordinates."""
-        p = codebook.soft_assign(feats.to(torch.float64), temperature=float(temperature),
-                                 centers=centers.detach().to(torch.float64))
+        p = codebook.soft_assign(
+            feats.to(torch.float64), temperature=float(temperature), centers=centers.detach().to(torch.float64)
+        )
         w = label_coordinates(p, 1.0, None if embedding is None else embedding.detach().to(torch.float64))
         return w[:, 0] if embedding is None else w
 
@@ -255,8 +285,9 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         if fitting:
             raise RuntimeError("internal: LearnedICLAPRecognizer builds its training labels in fit")
         feats = self._embed(self.encoder_, self._images(explorations))
-        return self._labels(feats, self.codebook_, self.codebook_.cluster_centers_, self.word_embedding_,
-                            self.word_temperature_)
+        return self._labels(
+            feats, self.codebook_, self.codebook_.cluster_centers_, self.word_embedding_, self.word_temperature_
+        )
 
     def _points(self, explorations, fitting):
         _, dtype = self._torch()
@@ -273,21 +304,27 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         exps = check_explorations(explorations, "explorations")
         self._check_params()
         self._check_learned_params()
-        self._record_input(exps)  # frame shape, full scale (from the data's sensor) and position dim, checked at predict
+        self._record_input(
+            exps
+        )  # frame shape, full scale (from the data's sensor) and position dim, checked at predict
         cfg = self.train_config()
         _, dtype = self._torch()
         indices = exploration_indices(exps)
         if self.validation_index == -1:
             val_index = None
             if isinstance(self.label_scale, str) or isinstance(self.temperature, str):
-                raise ValueError("validation_index: -1 (no validation split) needs a numeric label_scale and temperature")
+                raise ValueError(
+                    "validation_index: -1 (no validation split) needs a numeric label_scale and temperature"
+                )
         else:
             val_index = indices[-1] if self.validation_index is None else int(self.validation_index)
             if val_index not in indices:
                 raise ValueError(f"validation_index: {val_index} is not an exploration index of explorations {indices}")
             if len(indices) < 3:
-                raise ValueError(f"explorations: a validation split needs >= 3 distinct exploration indices, found "
-                                 f"{indices} (or pass validation_index=-1 with a numeric label_scale and temperature)")
+                raise ValueError(
+                    f"explorations: a validation split needs >= 3 distinct exploration indices, found "
+                    f"{indices} (or pass validation_index=-1 with a numeric label_scale and temperature)"
+                )
         train = [e for e in exps if e.index != val_index]
         val = [e for e in exps if e.index == val_index]
         known = {e.object_id for e in train}
@@ -312,7 +349,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
             feats = self._embed(state.encoder, torch.cat([train_images, val_images]))
             w = self._labels(feats, state.codebook, state.centers, state.word_embedding, state.temperature)
             points = self._stack(train + val, w, torch.float64)
-            tr, va = points[:len(train)], points[len(train):]
+            tr, va = points[: len(train)], points[len(train) :]
             rates = {}
             for scale in grid or [fixed]:
                 weight = torch.ones(points[0].shape[1], dtype=torch.float64)
@@ -324,10 +361,16 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
             scores[step] = rates
             scale = max(rates, key=lambda s: (rates[s], -abs(np.log(s))))  # ties: the scale nearest 1
             if rates[scale] > best["rate"]:
-                best.update(rate=rates[scale], step=step, scale=scale, temperature=state.temperature,
-                            encoder=copy.deepcopy(state.encoder.state_dict()),
-                            centers=state.centers.detach().clone(), codebook=state.codebook,
-                            embedding=None if state.word_embedding is None else state.word_embedding.detach().clone())
+                best.update(
+                    rate=rates[scale],
+                    step=step,
+                    scale=scale,
+                    temperature=state.temperature,
+                    encoder=copy.deepcopy(state.encoder.state_dict()),
+                    centers=state.centers.detach().clone(),
+                    codebook=state.codebook,
+                    embedding=None if state.word_embedding is None else state.word_embedding.detach().clone(),
+                )
                 since[0] = 0
             else:
                 since[0] += 1
@@ -335,18 +378,29 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
             return {"val_rate": rates[scale], "val_label_scale": scale, "stop": stop}
 
         with tempfile.TemporaryDirectory(prefix="iclap_learned_") as tmp:
-            run = train_fold(train, tmp, cfg, progress=bool(self.progress),
-                             tensorboard=False if self.log_dir is None else str(self.log_dir),
-                             callback=validate if val else None, validate=False)
+            run = train_fold(
+                train,
+                tmp,
+                cfg,
+                progress=bool(self.progress),
+                tensorboard=False if self.log_dir is None else str(self.log_dir),
+                callback=validate if val else None,
+                validate=False,
+            )
             if not val:  # no validation split: keep the last step
                 from ..features.learned import load_checkpoint
 
                 enc, payload, conf = load_checkpoint(run.checkpoint)
                 hist = conf.get("history") or []
-                best.update(step=run.step, scale=fixed, encoder=enc.state_dict(), centers=payload["centers"],
-                            codebook=Codebook.from_state_dict(payload["codebook"]),
-                            embedding=payload.get("word_embedding"),
-                            temperature=float(hist[-1]["temperature"]) if hist else float(cfg.temperature_end))
+                best.update(
+                    step=run.step,
+                    scale=fixed,
+                    encoder=enc.state_dict(),
+                    centers=payload["centers"],
+                    codebook=Codebook.from_state_dict(payload["codebook"]),
+                    embedding=payload.get("word_embedding"),
+                    temperature=float(hist[-1]["temperature"]) if hist else float(cfg.temperature_end),
+                )
         rows, cols = train_images.shape[1:]
         encoder = TactileEncoder(cfg.embedding_dim, cfg.channels, cfg.hidden, rows, cols, cfg.input_gain)
         encoder.load_state_dict(best["encoder"])
@@ -391,16 +445,22 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         err = normalize_errors(self._register_points(src, target, tlen).error.detach().to(torch.float64))
         truth = torch.as_tensor(np.searchsorted(classes, [val[i].object_id for i, _ in sets]))
         grid = np.asarray(self._calibration_grid, dtype=np.float64)
-        nll = np.array([-float(torch.log_softmax(-err / t, dim=1)[torch.arange(len(sets)), truth].mean()) for t in grid])
+        nll = np.array(
+            [-float(torch.log_softmax(-err / t, dim=1)[torch.arange(len(sets)), truth].mean()) for t in grid]
+        )
         self.temperature_nll_ = dict(zip(grid.tolist(), nll.tolist()))
         return float(grid[int(np.argmin(nll))])
 
     # -- persistence ---------------------------------------------------------------------
     def _state(self):
         enc = {f"encoder.{k}": v.detach().cpu().numpy() for k, v in self.encoder_.state_dict().items()}
-        extra = {"encoder_config": self.encoder_.config(), "steps": self.steps_,
-                 "train_explorations": self.train_explorations_,
-                 "validation_explorations": self.validation_explorations_, "train_digests": self.train_digests_}
+        extra = {
+            "encoder_config": self.encoder_.config(),
+            "steps": self.steps_,
+            "train_explorations": self.train_explorations_,
+            "validation_explorations": self.validation_explorations_,
+            "train_digests": self.train_digests_,
+        }
         state = {
             "reference_clouds": self.reference_clouds_.detach().cpu().numpy(),
             "reference_lengths": self.reference_lengths_.cpu().numpy(),
@@ -425,7 +485,9 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         self.word_embedding_ = None if emb is None else torch.as_tensor(np.asarray(emb), dtype=torch.float64)
         extra = json.loads(arrays["learned_json"].tobytes().decode())
         enc = TactileEncoder(**extra["encoder_config"])
-        enc.load_state_dict({k[len("encoder."):]: torch.as_tensor(v) for k, v in arrays.items() if k.startswith("encoder.")})
+        enc.load_state_dict(
+            {k[len("encoder.") :]: torch.as_tensor(v) for k, v in arrays.items() if k.startswith("encoder.")}
+        )
         enc.eval()
         for p in enc.parameters():
             p.requires_grad_(False)
@@ -434,4 +496,3 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         self.train_explorations_ = [tuple(x) for x in extra["train_explorations"]]
         self.validation_explorations_ = [tuple(x) for x in extra["validation_explorations"]]
         self.train_digests_ = list(extra["train_digests"])
-

@@ -35,7 +35,11 @@ class _RegistrationRecognizer(RecognizerBase):
     def _check_params(self):
         if self.transform not in TRANSFORMS:
             raise ValueError(f"transform: expected one of {tuple(TRANSFORMS)}, got {self.transform!r}")
-        if isinstance(self.max_iterations, bool) or not isinstance(self.max_iterations, (int, np.integer)) or self.max_iterations < 0:
+        if (
+            isinstance(self.max_iterations, bool)
+            or not isinstance(self.max_iterations, (int, np.integer))
+            or self.max_iterations < 0
+        ):
             raise ValueError(f"max_iterations: expected an integer >= 0, got {self.max_iterations!r}")
         for name in ("tolerance", "relative_tolerance"):
             value = getattr(self, name)
@@ -70,7 +74,11 @@ class _RegistrationRecognizer(RecognizerBase):
         P = int(self.reference_clouds_.shape[1])
         out = np.full((len(self.classes_), P, 4), np.nan)
         for j, c in enumerate(self.classes_):
-            parts = [e.orientations if e.orientations is not None else np.full((len(e), 4), np.nan) for e, i in zip(exps, ids) if i == c]
+            parts = [
+                e.orientations if e.orientations is not None else np.full((len(e), 4), np.nan)
+                for e, i in zip(exps, ids)
+                if i == c
+            ]
             q = np.concatenate(parts)
             out[j, : len(q)] = q
         return out
@@ -96,7 +104,9 @@ class _RegistrationRecognizer(RecognizerBase):
             ``init="multi"`` the best hypothesis per (test, model) is kept.
         """
         tests = self._check_tests(test_sets, "test_sets")
-        return self._register_points(self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_)
+        return self._register_points(
+            self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_
+        )
 
     def _register_points(self, pts, target, target_lengths):
         """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
@@ -347,7 +357,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         for e in explorations:
             n = len(e)
             p = torch.as_tensor(e.positions, dtype=torch.float64)
-            out.append(torch.cat([p, w2[start:start + n]], dim=1).to(dtype))
+            out.append(torch.cat([p, w2[start : start + n]], dim=1).to(dtype))
             start += n
         return out
 
@@ -388,7 +398,9 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
                 correct[g] += np.sum(classes[err.argmin(1).cpu().numpy()] == truth)
             total += len(sets)
         if total == 0:
-            raise ValueError("label_scale: 'auto' found no inner test sets (explorations shorter than label_scale_touches?)")
+            raise ValueError(
+                "label_scale: 'auto' found no inner test sets (explorations shorter than label_scale_touches?)"
+            )
         self.label_scale_scores_ = {g: float(c / total) for g, c in zip(grid, correct)}
         return grid[int(np.argmax(correct))]
 

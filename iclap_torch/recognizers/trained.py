@@ -61,20 +61,55 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
     float64 or None), ``word_temperature_`` (float).
     """
 
-    def __init__(self, descriptor="learned", descriptor_params: dict | None = None, label_source: str = "trained",
-                 word_temperature: float | None = None, k: int = 50, label_scale: float | str = "auto",
-                 label_scale_grid: tuple = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0),
-                 label_scale_touches: tuple = (5, 10), label_scale_draws: int = 3, soft_labels: float | None = None,
-                 transform: str = "se3", init: str = "identity", n_hypotheses: int = 8, max_iterations: int = 50,
-                 tolerance: float = 1e-9, relative_tolerance: float = 1e-6, temperature: float | str = 0.05,
-                 n_init: int = 4, standardize: bool = True, seed: int = 0, full_scale: int | None = None,
-                 device: str = "cpu", dtype: str = "float32"):
-        super().__init__(descriptor=descriptor, descriptor_params=descriptor_params, k=k, label_scale=label_scale,
-                         label_scale_grid=label_scale_grid, label_scale_touches=label_scale_touches,
-                         label_scale_draws=label_scale_draws, soft_labels=soft_labels, transform=transform, init=init,
-                         n_hypotheses=n_hypotheses, max_iterations=max_iterations, tolerance=tolerance,
-                         relative_tolerance=relative_tolerance, temperature=temperature, n_init=n_init,
-                         standardize=standardize, seed=seed, full_scale=full_scale, device=device, dtype=dtype)
+    def __init__(
+        self,
+        descriptor="learned",
+        descriptor_params: dict | None = None,
+        label_source: str = "trained",
+        word_temperature: float | None = None,
+        k: int = 50,
+        label_scale: float | str = "auto",
+        label_scale_grid: tuple = (0.05, 0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0),
+        label_scale_touches: tuple = (5, 10),
+        label_scale_draws: int = 3,
+        soft_labels: float | None = None,
+        transform: str = "se3",
+        init: str = "identity",
+        n_hypotheses: int = 8,
+        max_iterations: int = 50,
+        tolerance: float = 1e-9,
+        relative_tolerance: float = 1e-6,
+        temperature: float | str = 0.05,
+        n_init: int = 4,
+        standardize: bool = True,
+        seed: int = 0,
+        full_scale: int | None = None,
+        device: str = "cpu",
+        dtype: str = "float32",
+    ):
+        super().__init__(
+            descriptor=descriptor,
+            descriptor_params=descriptor_params,
+            k=k,
+            label_scale=label_scale,
+            label_scale_grid=label_scale_grid,
+            label_scale_touches=label_scale_touches,
+            label_scale_draws=label_scale_draws,
+            soft_labels=soft_labels,
+            transform=transform,
+            init=init,
+            n_hypotheses=n_hypotheses,
+            max_iterations=max_iterations,
+            tolerance=tolerance,
+            relative_tolerance=relative_tolerance,
+            temperature=temperature,
+            n_init=n_init,
+            standardize=standardize,
+            seed=seed,
+            full_scale=full_scale,
+            device=device,
+            dtype=dtype,
+        )
         self.label_source = label_source
         self.word_temperature = word_temperature
 
@@ -90,7 +125,9 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         self.descriptor_ = self._make_descriptor()
         path = getattr(self.descriptor_, "checkpoint", None)
         if path is None:
-            raise ValueError("descriptor: label_source other than 'kmeans' needs descriptor='learned' with a checkpoint")
+            raise ValueError(
+                "descriptor: label_source other than 'kmeans' needs descriptor='learned' with a checkpoint"
+            )
         _, payload, config = load_checkpoint(path)
         if "codebook" not in payload or "centers" not in payload:
             raise ValueError(f"descriptor_params: checkpoint {path} holds no trained codebook")
@@ -99,7 +136,9 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         self.codebook_ = cb
         emb = payload.get("word_embedding")
         if self.label_source == "embedding" and emb is None:
-            raise ValueError(f"label_source: 'embedding' needs a checkpoint trained with label_mode='embedding' ({path})")
+            raise ValueError(
+                f"label_source: 'embedding' needs a checkpoint trained with label_mode='embedding' ({path})"
+            )
         self.word_embedding_ = None if emb is None else emb.detach().to(torch.float64).clone()
         if self.word_temperature is not None:
             t = float(self.word_temperature)

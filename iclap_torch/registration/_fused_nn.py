@@ -387,8 +387,16 @@ _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
 _MIN_ROWS_PER_THREAD = 512
 COMPILE_TIMEOUT_S = 900  # -O3 takes ~10 s on an idle core and over 120 s on a 2-core machine at load 20
-FLAGS = ("-O3", "-march=native", "-fPIC", "-shared", "-fno-math-errno", "-ffp-contract=fast",
-         "-ffinite-math-only", "-fno-signed-zeros")
+FLAGS = (
+    "-O3",
+    "-march=native",
+    "-fPIC",
+    "-shared",
+    "-fno-math-errno",
+    "-ffp-contract=fast",
+    "-ffinite-math-only",
+    "-fno-signed-zeros",
+)
 
 
 def cache_dir() -> Path:
@@ -446,7 +454,9 @@ def compile_library(lib_path: Path, cc: str) -> None:
     tmp_lib = Path(tmp + ".so")
     try:
         src.write_text(_SOURCE)
-        subprocess.run([cc, *FLAGS, str(src), "-o", str(tmp_lib)], check=True, capture_output=True, timeout=COMPILE_TIMEOUT_S)
+        subprocess.run(
+            [cc, *FLAGS, str(src), "-o", str(tmp_lib)], check=True, capture_output=True, timeout=COMPILE_TIMEOUT_S
+        )
         os.replace(tmp_lib, lib_path)
     finally:
         for leftover in (Path(tmp), src, tmp_lib):
@@ -620,7 +630,7 @@ class Grid:
                 if fill <= 2 * GRID_POINTS_PER_CELL:
                     break
                 smaller = h / math.sqrt(fill / GRID_POINTS_PER_CELL)
-                if float(((torch.floor(ext / smaller) + 1)).prod()) > GRID_MAX_CELLS_PER_POINT * n + 8:
+                if float((torch.floor(ext / smaller) + 1).prod()) > GRID_MAX_CELLS_PER_POINT * n + 8:
                     break
                 h = smaller
             while True:
@@ -718,8 +728,9 @@ class PackedTargets:
         return [t.data_ptr() for t in (self.g_par, self.g_dims, self.g_cell, self.g_start, self.g_order, self.g_box)]
 
 
-def nearest_indices_grid(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm: torch.Tensor,
-                         grid: Grid | None = None) -> torch.Tensor:
+def nearest_indices_grid(
+    queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm: torch.Tensor, grid: Grid | None = None
+) -> torch.Tensor:
     """(Q,) int64 nearest indices of (Q, D >= 3) centred ``queries`` through a :class:`Grid` (the kernel's
     indexed search, exposed for tests: the same answer as :func:`nearest_indices_fused`)."""
     x = queries.contiguous()
@@ -729,8 +740,19 @@ def nearest_indices_grid(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm: 
     sq = sq_norm.reshape(-1).contiguous()
     out = torch.empty(rows, dtype=torch.int64)
     fn = getattr(_LIB, f"gnn_{'f32' if x.dtype == torch.float32 else 'f64'}_{dim}")
-    fn(x.data_ptr(), rows, a.data_ptr(), sq.data_ptr(), a.shape[1], grid.params.data_ptr(), grid.dims.data_ptr(),
-       grid.start.data_ptr(), grid.order.data_ptr(), grid.box.data_ptr(), out.data_ptr())
+    fn(
+        x.data_ptr(),
+        rows,
+        a.data_ptr(),
+        sq.data_ptr(),
+        a.shape[1],
+        grid.params.data_ptr(),
+        grid.dims.data_ptr(),
+        grid.start.data_ptr(),
+        grid.order.data_ptr(),
+        grid.box.data_ptr(),
+        out.data_ptr(),
+    )
     return out
 
 
@@ -753,9 +775,16 @@ def _ptr(t: torch.Tensor | None, offset_rows: int = 0) -> int | None:
 
 
 def icp_step(
-    source: torch.Tensor, pair_source: torch.Tensor, pair_length: torch.Tensor, pair_target: torch.Tensor,
-    rotation: torch.Tensor, translation: torch.Tensor, target: torch.Tensor, packed: PackedTargets,
-    idx_out: torch.Tensor | None = None, idx_row: torch.Tensor | None = None,
+    source: torch.Tensor,
+    pair_source: torch.Tensor,
+    pair_length: torch.Tensor,
+    pair_target: torch.Tensor,
+    rotation: torch.Tensor,
+    translation: torch.Tensor,
+    target: torch.Tensor,
+    packed: PackedTargets,
+    idx_out: torch.Tensor | None = None,
+    idx_row: torch.Tensor | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
     """One fused ICP correspondence step for A pairs (CPU, D <= 4; no autograd).
 
@@ -791,11 +820,31 @@ def icp_step(
     grid = packed.grid_pointers()
 
     def call(i0, i1):
-        fn(source.data_ptr(), s_stride, _ptr(sb, i0), _ptr(n, i0), _ptr(tm, i0), i1 - i0, _ptr(rot, i0),
-           _ptr(trans, i0), target.data_ptr(), t_stride, packed.centers.data_ptr(), packed.a.data_ptr(),
-           packed.sq.data_ptr(), packed.p_off.data_ptr(), packed.p_len.data_ptr(), _ptr(idx_out),
-           _ptr(orow, i0), 0 if idx_out is None else idx_out.shape[1], _ptr(err, i0), _ptr(p_bar, i0),
-           _ptr(q_bar, i0), _ptr(cov, i0), *grid)
+        fn(
+            source.data_ptr(),
+            s_stride,
+            _ptr(sb, i0),
+            _ptr(n, i0),
+            _ptr(tm, i0),
+            i1 - i0,
+            _ptr(rot, i0),
+            _ptr(trans, i0),
+            target.data_ptr(),
+            t_stride,
+            packed.centers.data_ptr(),
+            packed.a.data_ptr(),
+            packed.sq.data_ptr(),
+            packed.p_off.data_ptr(),
+            packed.p_len.data_ptr(),
+            _ptr(idx_out),
+            _ptr(orow, i0),
+            0 if idx_out is None else idx_out.shape[1],
+            _ptr(err, i0),
+            _ptr(p_bar, i0),
+            _ptr(q_bar, i0),
+            _ptr(cov, i0),
+            *grid,
+        )
 
     threads = max(1, min(torch.get_num_threads(), n_pairs // 64))
     _split_calls(call, n_pairs, threads)

@@ -25,7 +25,15 @@ import torch
 
 from . import _fused_nn
 
-__all__ = ["TRANSFORMS", "METHODS", "procrustes", "procrustes_from_moments", "apply_transform", "to_homogeneous", "orthogonal_polar_factor"]
+__all__ = [
+    "TRANSFORMS",
+    "METHODS",
+    "procrustes",
+    "procrustes_from_moments",
+    "apply_transform",
+    "to_homogeneous",
+    "orthogonal_polar_factor",
+]
 
 TRANSFORMS = ("paper", "se3", "translation")
 METHODS = ("svd", "newton", "compiled")

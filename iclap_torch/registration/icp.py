@@ -38,7 +38,12 @@ from .alignment import apply_transform, check_transform, procrustes, procrustes_
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
 __all__ = [
-    "ICPResult", "ENGINES", "CompiledKernelUnavailableWarning", "batched_icp", "resolve_engine", "yaw_hypotheses",
+    "ICPResult",
+    "ENGINES",
+    "CompiledKernelUnavailableWarning",
+    "batched_icp",
+    "resolve_engine",
+    "yaw_hypotheses",
     "select_best_hypothesis",
 ]
 
@@ -128,7 +133,9 @@ def _parse_init(init, batch: int, models: int, dim: int, dtype, device):
             )
     elif isinstance(init, torch.Tensor):
         if init.ndim < 2 or init.shape[-2:] != (dim + 1, dim + 1):
-            raise ValueError(f"init: expected homogeneous matrices (..., {dim + 1}, {dim + 1}), got {tuple(init.shape)}")
+            raise ValueError(
+                f"init: expected homogeneous matrices (..., {dim + 1}, {dim + 1}), got {tuple(init.shape)}"
+            )
         rot, trans = init[..., :dim, :dim], init[..., :dim, dim]
     else:
         raise ValueError(f"init: expected None, a (..., D+1, D+1) tensor or an (R, t) pair, got {type(init).__name__}")
@@ -388,8 +395,9 @@ def _run_torch(prob: _Problem, rules: _Stopping, memory_budget_mb: float, keep_i
     return out._replace(idx=idx_all, prev=prev_all)
 
 
-def _iterate_torch_block(prob: _Problem, rules: _Stopping, prepared, kk: torch.Tensor, dist_budget: float,
-                         need_prev: bool):
+def _iterate_torch_block(
+    prob: _Problem, rules: _Stopping, prepared, kk: torch.Tensor, dist_budget: float, need_prev: bool
+):
     """ICP of the pairs ``kk`` in torch: (err, rot, trans, conv, iters, idx, prev) with (A, N') indices."""
     m_blk, b_blk = kk // prob.batch, kk % prob.batch
     n_blk = prob.slen[b_blk]
@@ -565,9 +573,7 @@ def batched_icp(
 # ----------------------------------------------------------------------------- hypotheses
 
 
-def yaw_hypotheses(
-    centroids: torch.Tensor, num: int, dim: int | None = None
-) -> tuple[torch.Tensor, torch.Tensor]:
+def yaw_hypotheses(centroids: torch.Tensor, num: int, dim: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """Initial transforms rotating a cloud about the vertical (z) axis through its centroid.
 
     Hypothesis k turns by ``2 pi k / num`` (k = 0 is the identity):

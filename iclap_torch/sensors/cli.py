@@ -11,13 +11,35 @@ __all__ = ["register"]
 
 
 def _add_segmentation(p: argparse.ArgumentParser, threshold_flag: str = "--threshold") -> None:
-    p.add_argument("--rate", type=float, default=5.0, help="frames per second requested from the sensor (default 5, as in the paper)")
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=5.0,
+        help="frames per second requested from the sensor (default 5, as in the paper)",
+    )
     p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds of recording")
-    p.add_argument(threshold_flag, dest="contact_threshold", type=float, default=50.0, help="contact: counts above the baseline per taxel (default 50)")
+    p.add_argument(
+        threshold_flag,
+        dest="contact_threshold",
+        type=float,
+        default=50.0,
+        help="contact: counts above the baseline per taxel (default 50)",
+    )
     p.add_argument("--min-taxels", type=int, default=1, help="contact: taxels above the threshold (default 1)")
-    p.add_argument("--mode", choices=("peak", "all"), default="peak", help="one reading per contact (peak) or every contact frame (all)")
+    p.add_argument(
+        "--mode",
+        choices=("peak", "all"),
+        default="peak",
+        help="one reading per contact (peak) or every contact frame (all)",
+    )
     p.add_argument("--baseline-frames", type=int, default=5, help="idle frames averaged into the baseline (default 5)")
-    p.add_argument("--max-gap", type=float, default=0.1, metavar="S", help="reject readings with no pose sample within S seconds (default 0.1)")
+    p.add_argument(
+        "--max-gap",
+        type=float,
+        default=0.1,
+        metavar="S",
+        help="reject readings with no pose sample within S seconds (default 0.1)",
+    )
     p.add_argument("--timeout", type=float, default=1.0, metavar="S", help="serial answer timeout (default 1 s)")
     p.add_argument("--baudrate", type=int, default=115200)
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
@@ -36,15 +58,27 @@ def register(subparsers) -> None:
     p.add_argument("--lead-steps", type=int, default=8, help="idle steps before the first touch")
     p.add_argument("--gap-steps", type=int, default=3, help="idle steps between touches")
     p.add_argument("--noise", type=int, default=0, metavar="COUNTS", help="uniform noise on idle frames, counts")
-    p.add_argument("--faults", default="", metavar="SPEC", help="e.g. bit_flip=0.01,drop=0.01,garbage=0.01,stall=0.001,stall_s=0.3")
+    p.add_argument(
+        "--faults", default="", metavar="SPEC", help="e.g. bit_flip=0.01,drop=0.01,garbage=0.01,stall=0.001,stall_s=0.3"
+    )
     p.add_argument("--max-fps", type=float, default=270.0)
-    p.add_argument("--follow", action="store_true",
-                   help="(--simulate) the emulated arm touches where `iclap recognize --suggest` says (simulator in the loop)")
-    p.add_argument("--patience-steps", type=int, default=25, help="--follow: idle steps to wait for a suggestion before the next path touch")
+    p.add_argument(
+        "--follow",
+        action="store_true",
+        help="(--simulate) the emulated arm touches where `iclap recognize --suggest` says (simulator in the loop)",
+    )
+    p.add_argument(
+        "--patience-steps",
+        type=int,
+        default=25,
+        help="--follow: idle steps to wait for a suggestion before the next path touch",
+    )
     p.set_defaults(func=_cmd_emulate)
 
     p = subparsers.add_parser("record", help="record one exploration from a WTS sensor into a dataset")
-    p.add_argument("--sensor", required=True, metavar="PORT", help="serial port or pyserial URL of the WTS (e.g. /dev/wts)")
+    p.add_argument(
+        "--sensor", required=True, metavar="PORT", help="serial port or pyserial URL of the WTS (e.g. /dev/wts)"
+    )
     p.add_argument("--poses", required=True, metavar="SPEC", help="phantom | csv:PATH | fixed:x,y,z | sim[:PATH]")
     p.add_argument("--object", required=True, metavar="NAME")
     p.add_argument("--out", required=True, metavar="DATASET_DIR")
@@ -63,13 +97,25 @@ def register(subparsers) -> None:
     p.add_argument("--model", required=True, metavar="MODEL", help="recognizer file saved with save(path)")
     p.add_argument("--sensor", required=True, metavar="PORT")
     p.add_argument("--poses", required=True, metavar="SPEC")
-    p.add_argument("--threshold", type=float, default=0.9, help="stop when the top probability reaches this (default 0.9)")
+    p.add_argument(
+        "--threshold", type=float, default=0.9, help="stop when the top probability reaches this (default 0.9)"
+    )
     p.add_argument("--max-touches", type=int, default=None, metavar="N", help="stop after N contacts")
-    p.add_argument("--min-touches", type=int, default=1, metavar="N", help="do not stop early before N contacts (default 1)")
-    p.add_argument("--dataset", default=None, metavar="DIR", help="dataset whose object names to print (default: the model's)")
-    p.add_argument("--suggest", action="store_true", help="print the next suggested touch after each contact (ActiveTouches)")
-    p.add_argument("--suggest-file", default=None, metavar="PATH",
-                   help="also write suggestions here (default with --suggest: the file `emulate-wts --follow` on --sensor reads)")
+    p.add_argument(
+        "--min-touches", type=int, default=1, metavar="N", help="do not stop early before N contacts (default 1)"
+    )
+    p.add_argument(
+        "--dataset", default=None, metavar="DIR", help="dataset whose object names to print (default: the model's)"
+    )
+    p.add_argument(
+        "--suggest", action="store_true", help="print the next suggested touch after each contact (ActiveTouches)"
+    )
+    p.add_argument(
+        "--suggest-file",
+        default=None,
+        metavar="PATH",
+        help="also write suggestions here (default with --suggest: the file `emulate-wts --follow` on --sensor reads)",
+    )
     _add_segmentation(p, "--contact-threshold")
     p.set_defaults(func=_cmd_recognize)
 
@@ -118,12 +164,24 @@ def _cmd_emulate(args) -> int:
             from ..sim.loop import dataset_exploration
             from .follow import FollowScript, SuggestionFile, suggestion_file
 
-            _, contacts, placed = dataset_exploration(exp.object_id, args.exploration, explorations=args.exploration + 1, seed=args.seed)
+            _, contacts, placed = dataset_exploration(
+                exp.object_id, args.exploration, explorations=args.exploration + 1, seed=args.seed
+            )
             channel = SuggestionFile("/dev/null")  # replaced once the device path is known
-            script: Any = FollowScript(placed, contacts, channel, step_ms=args.step_ms, lead_steps=args.lead_steps,
-                                  gap_steps=args.gap_steps, patience_steps=args.patience_steps, seed=args.seed)
+            script: Any = FollowScript(
+                placed,
+                contacts,
+                channel,
+                step_ms=args.step_ms,
+                lead_steps=args.lead_steps,
+                gap_steps=args.gap_steps,
+                patience_steps=args.patience_steps,
+                seed=args.seed,
+            )
         else:
-            script = TouchScript(exp, step_ms=args.step_ms, lead_steps=args.lead_steps, gap_steps=args.gap_steps, noise_counts=args.noise)
+            script = TouchScript(
+                exp, step_ms=args.step_ms, lead_steps=args.lead_steps, gap_steps=args.gap_steps, noise_counts=args.noise
+            )
         emu = WTSEmulator(script, ds.sensor, max_fps=args.max_fps, faults=faults)
     except ValueError as exc:
         return _err(str(exc))
@@ -138,10 +196,12 @@ def _cmd_emulate(args) -> int:
     print(f"device: {path}", flush=True)
     print(f"poses: {pose_file}", flush=True)
     print(
-        (f"serving {name!r} exploration {exp.index}, following suggested touches (simulator in the loop); Ctrl-C to stop"
-         if args.follow else
-         f"serving {name!r} exploration {exp.index}: {len(exp)} touches over {script.duration_s:.1f} s "
-         f"(restarts at every start-periodic); Ctrl-C to stop"),
+        (
+            f"serving {name!r} exploration {exp.index}, following suggested touches (simulator in the loop); Ctrl-C to stop"
+            if args.follow
+            else f"serving {name!r} exploration {exp.index}: {len(exp)} touches over {script.duration_s:.1f} s "
+            f"(restarts at every start-periodic); Ctrl-C to stop"
+        ),
         file=sys.stderr,
         flush=True,
     )
@@ -213,10 +273,15 @@ def _cmd_record(args) -> int:
         poses.close()
     r = rec.readings
     lost = rec.end in ("disconnected", "timeout")
-    cause = {"disconnected": "the sensor vanished (port closed)", "timeout": "the sensor stopped sending frames"}.get(rec.end, "")
+    cause = {"disconnected": "the sensor vanished (port closed)", "timeout": "the sensor stopped sending frames"}.get(
+        rec.end, ""
+    )
     if oid is None:
         if lost:
-            print(f"iclap: sensor lost: {cause} after {rec.frames} frames and {rec.contacts} contacts; no contact reading to save, nothing added to {args.out}; journal {rec.journal}", file=sys.stderr)
+            print(
+                f"iclap: sensor lost: {cause} after {rec.frames} frames and {rec.contacts} contacts; no contact reading to save, nothing added to {args.out}; journal {rec.journal}",
+                file=sys.stderr,
+            )
             return EXIT_SENSOR_LOST
         print(
             f"iclap: no contact reading recorded ({rec.frames} frames, {rec.contacts} contacts, {r.rejected} without a pose; "
@@ -230,7 +295,10 @@ def _cmd_record(args) -> int:
         f"{rec.stats['dropped']} dropped, {rec.stats['crc_errors']} crc errors; stopped: {rec.end}; journal {rec.journal}"
     )
     if lost:
-        print(f"iclap: sensor lost: {cause} after {rec.frames} frames and {rec.contacts} contacts; what was received is saved (exploration {index} of {args.object!r} in {args.out})", file=sys.stderr)
+        print(
+            f"iclap: sensor lost: {cause} after {rec.frames} frames and {rec.contacts} contacts; what was received is saved (exploration {index} of {args.object!r} in {args.out})",
+            file=sys.stderr,
+        )
         return EXIT_SENSOR_LOST
     return 0
 
@@ -244,7 +312,10 @@ def _cmd_recover(args) -> int:
     except (JournalError, ValueError, FileExistsError) as exc:
         return _err(str(exc))
     except OSError as exc:  # disk full, read-only, locked by another writer: the journal is untouched, rerun later
-        print(f"iclap: error: could not add the journal's exploration: {describe_os_error(exc) if exc.errno else exc}; the journal is unchanged, run the same command again once fixed", file=sys.stderr)
+        print(
+            f"iclap: error: could not add the journal's exploration: {describe_os_error(exc) if exc.errno else exc}; the journal is unchanged, run the same command again once fixed",
+            file=sys.stderr,
+        )
         return EXIT_WRITE_FAILED
     what = "truncated last line dropped; " if contents.truncated else ""
     ended = contents.end or "interrupted (no end record)"
@@ -290,8 +361,16 @@ def _cmd_recognize(args) -> int:
         return _err(str(exc))
     try:
         res = recognize_live(
-            sensor, poses, model, threshold=args.threshold, max_touches=args.max_touches, min_touches=args.min_touches, names=names,
-            suggest=suggest, on_suggest=on_suggest, **_acq_kwargs(args, threshold_key="contact_threshold")
+            sensor,
+            poses,
+            model,
+            threshold=args.threshold,
+            max_touches=args.max_touches,
+            min_touches=args.min_touches,
+            names=names,
+            suggest=suggest,
+            on_suggest=on_suggest,
+            **_acq_kwargs(args, threshold_key="contact_threshold"),
         )
     except (ValueError, WTSError) as exc:
         return _err(str(exc))

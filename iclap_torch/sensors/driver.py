@@ -268,7 +268,9 @@ class WTSSensor:
         if expected and gap > 1.5 * expected:
             self._stats_extra.dropped += int(round(gap / expected)) - 1
 
-    def command(self, command: int, payload: bytes = b"", *, timeout: float | None = None, retries: int | None = None) -> bytes:
+    def command(
+        self, command: int, payload: bytes = b"", *, timeout: float | None = None, retries: int | None = None
+    ) -> bytes:
         """Send a command and wait for its answer.
 
         Args:

@@ -56,8 +56,12 @@ class SuggestionFile:
         """Publish a suggestion (an :class:`~iclap_torch.active.Touch`)."""
         with self._lock:
             self._id += 1
-            doc = {"id": self._id, "point": [float(x) for x in touch.point], "normal": [float(x) for x in touch.normal],
-                   "angle": float(touch.angle)}
+            doc = {
+                "id": self._id,
+                "point": [float(x) for x in touch.point],
+                "normal": [float(x) for x in touch.normal],
+                "angle": float(touch.angle),
+            }
             tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(json.dumps(doc))
             os.replace(tmp, self.path)
@@ -94,8 +98,20 @@ class FollowScript:
         seed: seed of the touch noise.
     """
 
-    def __init__(self, placed, path, suggestions, *, step_ms: int = 200, lead_steps: int = 8, gap_steps: int = 3,
-                 ramp: tuple[float, ...] = (0.35, 0.7), patience_steps: int = 25, pose_file=None, seed: int = 0) -> None:
+    def __init__(
+        self,
+        placed,
+        path,
+        suggestions,
+        *,
+        step_ms: int = 200,
+        lead_steps: int = 8,
+        gap_steps: int = 3,
+        ramp: tuple[float, ...] = (0.35, 0.7),
+        patience_steps: int = 25,
+        pose_file=None,
+        seed: int = 0,
+    ) -> None:
         if int(step_ms) < 1:
             raise ValueError(f"step_ms: must be >= 1 ms, got {step_ms}")
         if int(lead_steps) < 1 or int(gap_steps) < 1 or int(patience_steps) < 1:
@@ -147,7 +163,13 @@ class FollowScript:
     def _next_path_touch(self) -> None:
         i = self._next_path % len(self.path.points)
         self._next_path += 1
-        self._touch(self.path.points[i], self.path.pad_normals[i], float(self.path.angles[i]), float(self.path.depths[i]), "path")
+        self._touch(
+            self.path.points[i],
+            self.path.pad_normals[i],
+            float(self.path.angles[i]),
+            float(self.path.depths[i]),
+            "path",
+        )
 
     def _extend(self) -> None:
         """Append the next segment: a suggested touch, a path touch, or one idle step of waiting."""

@@ -130,7 +130,11 @@ def recognize_live(
                 t = suggest.propose(e)
             state.suggestions.append(t)
             if out is not None:
-                src = "" if t.model is None else f" (separates hypotheses; from {names.get(t.model, t.model)}, gain {t.score:.2f} nats)"
+                src = (
+                    ""
+                    if t.model is None
+                    else f" (separates hypotheses; from {names.get(t.model, t.model)}, gain {t.score:.2f} nats)"
+                )
                 out.write(f"  next touch: {t.describe()}{src}\n")
                 out.flush()
             if on_suggest is not None:

@@ -182,7 +182,12 @@ class _SampledPoses(PoseSource):
 
 
 _ROS_FIELDS = ("field.pose.position.x", "field.pose.position.y", "field.pose.position.z")
-_ROS_QUAT = ("field.pose.orientation.w", "field.pose.orientation.x", "field.pose.orientation.y", "field.pose.orientation.z")
+_ROS_QUAT = (
+    "field.pose.orientation.w",
+    "field.pose.orientation.x",
+    "field.pose.orientation.y",
+    "field.pose.orientation.z",
+)
 
 
 class CsvPoses(_SampledPoses):
@@ -332,7 +337,14 @@ class PhantomOmni(PoseSource):
 
     clock = "host"
 
-    def __init__(self, device_name: str | None = None, *, offset_mm=(0.0, 0.0, 0.0), max_gap_s: float = 0.05, buffer: int = 120_000) -> None:
+    def __init__(
+        self,
+        device_name: str | None = None,
+        *,
+        offset_mm=(0.0, 0.0, 0.0),
+        max_gap_s: float = 0.05,
+        buffer: int = 120_000,
+    ) -> None:
         try:
             import pyOpenHaptics.hd as hd
             from pyOpenHaptics.hd_callback import hd_callback
@@ -448,7 +460,9 @@ def parse_pose_spec(spec: str, *, sensor_port: str | None = None, max_gap_s: flo
         else:
             raise ValueError("poses: 'sim' needs the emulator's device path (--sensor) or 'sim:PATH'")
         if not path.is_file():
-            raise ValueError(f"poses: no emulator pose file {str(path)!r}; is `iclap emulate-wts` running on that port?")
+            raise ValueError(
+                f"poses: no emulator pose file {str(path)!r}; is `iclap emulate-wts` running on that port?"
+            )
         from .follow import ReloadingCsvPoses  # the timeline grows with `emulate-wts --follow`
 
         return ReloadingCsvPoses(path, max_gap_s=max_gap_s, clock="device")

@@ -102,7 +102,9 @@ def _error_settings(errors) -> dict | None:
         pe = errors
     else:
         if not isinstance(errors, Mapping):
-            raise ValueError(f"dataset.errors: expected a mapping of PositioningErrors fields, got {type(errors).__name__}")
+            raise ValueError(
+                f"dataset.errors: expected a mapping of PositioningErrors fields, got {type(errors).__name__}"
+            )
         try:
             pe = PositioningErrors(**dict(errors))
         except (TypeError, ValueError) as exc:
@@ -137,7 +139,9 @@ def cache_path(settings: dict, data_dir: str | os.PathLike) -> Path:
     return Path(os.path.expanduser(os.fspath(data_dir))) / "sim" / name
 
 
-def cached_simulation(settings: dict, data_dir: str | os.PathLike, *, lock_timeout: float | None = None) -> TactileDataset:
+def cached_simulation(
+    settings: dict, data_dir: str | os.PathLike, *, lock_timeout: float | None = None
+) -> TactileDataset:
     """Load a simulated dataset from the cache, simulating and caching it on a miss.
 
     Args:
@@ -168,8 +172,10 @@ def cached_simulation(settings: dict, data_dir: str | os.PathLike, *, lock_timeo
         except Timeout:
             waited = time.perf_counter() - t_wait
             if lock_timeout is not None and waited >= lock_timeout:
-                raise TimeoutError(f"dataset cache: no lock on {path} within {lock_timeout} s "
-                                   "(another process is simulating it, or a stale lock on a file system without locks)")
+                raise TimeoutError(
+                    f"dataset cache: no lock on {path} within {lock_timeout} s "
+                    "(another process is simulating it, or a stale lock on a file system without locks)"
+                )
             log.info("dataset: waiting %.0f s for another process simulating %s", waited, path)
     try:
         if (path / "dataset.json").exists():  # simulated by the process that held the lock
@@ -203,7 +209,9 @@ def cached_simulation(settings: dict, data_dir: str | os.PathLike, *, lock_timeo
         lock.release()
 
 
-def dataset_from_config(dcfg: Mapping, data_dir: str | os.PathLike, base_dir: str | os.PathLike | None = None) -> TactileDataset:
+def dataset_from_config(
+    dcfg: Mapping, data_dir: str | os.PathLike, base_dir: str | os.PathLike | None = None
+) -> TactileDataset:
     """The dataset of an experiment's ``dataset`` settings.
 
     Args:

@@ -72,17 +72,30 @@ def _show(args: argparse.Namespace) -> int:
 
 def register(subparsers) -> None:
     """Add ``simulate`` and ``show`` to the ``iclap`` command."""
-    p = subparsers.add_parser("simulate", help="simulate a tactile dataset (WTS 0614-34A or another array + Phantom Omni)")
+    p = subparsers.add_parser(
+        "simulate", help="simulate a tactile dataset (WTS 0614-34A or another array + Phantom Omni)"
+    )
     p.add_argument("--objects", default="paper20", choices=["paper20", "random1000"], help="object family")
     p.add_argument("--out", required=True, help="output dataset directory")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--explorations", type=int, default=5, help="explorations per object")
     p.add_argument("--num-objects", type=int, default=None, help="use only the first N objects (e.g. of random1000)")
-    p.add_argument("--pose-jitter-mm", type=float, default=3.0, help="placement offset radius per exploration (0: none)")
+    p.add_argument(
+        "--pose-jitter-mm", type=float, default=3.0, help="placement offset radius per exploration (0: none)"
+    )
     p.add_argument("--pose-jitter-deg", type=float, default=5.0, help="largest rotation about the vertical (0: none)")
-    p.add_argument("--sensor", default=None, metavar="ROWSxCOLS@PITCH",
-                   help="another tactile array, e.g. 28x50@1.0 or 16x16@4.7 (mm pitch; pad size follows); default the WTS 0614-34A (14x6@3.4)")
-    p.add_argument("--full-scale", type=int, default=4095, help="counts of the simulated array's full scale with --sensor (default 4095)")
+    p.add_argument(
+        "--sensor",
+        default=None,
+        metavar="ROWSxCOLS@PITCH",
+        help="another tactile array, e.g. 28x50@1.0 or 16x16@4.7 (mm pitch; pad size follows); default the WTS 0614-34A (14x6@3.4)",
+    )
+    p.add_argument(
+        "--full-scale",
+        type=int,
+        default=4095,
+        help="counts of the simulated array's full scale with --sensor (default 4095)",
+    )
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset directory")
     p.set_defaults(func=_simulate)
 

@@ -39,8 +39,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-__all__ = ["PositioningErrors", "RigCalibration", "draw_calibration", "measure_positions", "measure_rotations", "add_position_noise",
-           "tilt_rotation", "NO_ERRORS"]
+__all__ = [
+    "PositioningErrors",
+    "RigCalibration",
+    "draw_calibration",
+    "measure_positions",
+    "measure_rotations",
+    "add_position_noise",
+    "tilt_rotation",
+    "NO_ERRORS",
+]
 
 _CAL_STREAM = 0xCA11B
 _TILT_STREAM = 0x7117
@@ -76,8 +84,14 @@ class PositioningErrors:
     calibration_per: str = "dataset"
 
     def __post_init__(self) -> None:
-        for name in ("calibration_bias_mm", "calibration_scale", "tip_offset_mm", "pad_orientation_deg",
-                     "lever_mm", "placement_tilt_deg"):
+        for name in (
+            "calibration_bias_mm",
+            "calibration_scale",
+            "tip_offset_mm",
+            "pad_orientation_deg",
+            "lever_mm",
+            "placement_tilt_deg",
+        ):
             v = getattr(self, name)
             if not np.isfinite(v) or v < 0:
                 raise ValueError(f"{name}: expected a finite value >= 0, got {v}")
@@ -91,8 +105,12 @@ class PositioningErrors:
     @property
     def measurement_free(self) -> bool:
         """True when the arm measurement has no calibration, tip or mounting error."""
-        return self.calibration_bias_mm == 0 and self.calibration_scale == 0 and self.tip_offset_mm == 0 \
+        return (
+            self.calibration_bias_mm == 0
+            and self.calibration_scale == 0
+            and self.tip_offset_mm == 0
             and self.pad_orientation_deg == 0
+        )
 
     def to_dict(self) -> dict:
         d = asdict(self)
@@ -101,8 +119,9 @@ class PositioningErrors:
 
 
 #: Every error off: the dataset equals the one simulated without the error model.
-NO_ERRORS = PositioningErrors(calibration_bias_mm=0.0, calibration_scale=0.0, tip_offset_mm=0.0,
-                              pad_orientation_deg=0.0, placement_tilt_deg=0.0)
+NO_ERRORS = PositioningErrors(
+    calibration_bias_mm=0.0, calibration_scale=0.0, tip_offset_mm=0.0, pad_orientation_deg=0.0, placement_tilt_deg=0.0
+)
 
 
 @dataclass(frozen=True)
@@ -132,8 +151,9 @@ def _axis_angle(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
-def draw_calibration(errors: PositioningErrors, seed: int, object_id: int | None = None,
-                     exploration: int | None = None) -> RigCalibration:
+def draw_calibration(
+    errors: PositioningErrors, seed: int, object_id: int | None = None, exploration: int | None = None
+) -> RigCalibration:
     """Draw the calibration, tip and mounting errors of a session (or of one exploration).
 
     Args:
@@ -154,8 +174,9 @@ def draw_calibration(errors: PositioningErrors, seed: int, object_id: int | None
     axis = rng.standard_normal(3)
     angle = np.deg2rad(errors.pad_orientation_deg) * abs(rng.standard_normal())
     mount = _axis_angle(axis, angle) if angle > 0 else np.eye(3)
-    return RigCalibration(bias, scale, np.asarray(errors.workspace_center_mm, dtype=np.float64), tip, mount,
-                          float(errors.lever_mm))
+    return RigCalibration(
+        bias, scale, np.asarray(errors.workspace_center_mm, dtype=np.float64), tip, mount, float(errors.lever_mm)
+    )
 
 
 def measure_positions(centers: np.ndarray, rotations: np.ndarray, cal: RigCalibration) -> np.ndarray:

@@ -151,13 +151,39 @@ def place_object(
         area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
     errors = _errors(errors)
     _, idle, _, sdf, lo, hi, R, t, baseline = _setup_exploration(
-        obj, object_id, index, seed, num_readings, pose_jitter_mm, pose_jitter_deg, config, sensor_model, sensor, idle, area_cm2,
+        obj,
+        object_id,
+        index,
+        seed,
+        num_readings,
+        pose_jitter_mm,
+        pose_jitter_deg,
+        config,
+        sensor_model,
+        sensor,
+        idle,
+        area_cm2,
         tilt=tilt_rotation(errors, seed, object_id, index),
     )
     if calibration is None and not errors.measurement_free:
         calibration = draw_calibration(errors, seed, object_id, index)
-    return PlacedObject(obj, int(object_id), int(index), int(seed), sdf, lo, hi, R, t, idle, baseline, config, sensor_model, sensor,
-                        calibration)
+    return PlacedObject(
+        obj,
+        int(object_id),
+        int(index),
+        int(seed),
+        sdf,
+        lo,
+        hi,
+        R,
+        t,
+        idle,
+        baseline,
+        config,
+        sensor_model,
+        sensor,
+        calibration,
+    )
 
 
 def _errors(errors) -> PositioningErrors:
@@ -206,9 +232,18 @@ def place_dataset_object(
     idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
     errors = _errors(errors)
     return place_object(
-        obj, object_id, index, seed, pose_jitter_mm=pose_jitter_mm, pose_jitter_deg=pose_jitter_deg,
-        config=config, sensor_model=sensor_model, sensor=sensor, idle=idle,
-        errors=errors, calibration=_session_calibration(errors, seed),
+        obj,
+        object_id,
+        index,
+        seed,
+        pose_jitter_mm=pose_jitter_mm,
+        pose_jitter_deg=pose_jitter_deg,
+        config=config,
+        sensor_model=sensor_model,
+        sensor=sensor,
+        idle=idle,
+        errors=errors,
+        calibration=_session_calibration(errors, seed),
     )
 
 
@@ -238,8 +273,10 @@ def settings_from_meta(meta: dict) -> dict:
     Raises ValueError for a dataset that was not simulated by ``iclap_torch.sim``.
     """
     if not isinstance(meta, dict) or meta.get("simulator") != "iclap_torch.sim":
-        raise ValueError("dataset: not simulated by iclap_torch.sim (its meta has no simulator settings); "
-                         "touching in the loop needs the simulated objects")
+        raise ValueError(
+            "dataset: not simulated by iclap_torch.sim (its meta has no simulator settings); "
+            "touching in the loop needs the simulated objects"
+        )
     cfg: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in meta.get("config", {}).items()}
     return {
         "objects": meta["objects"],
@@ -282,10 +319,20 @@ def dataset_exploration(
     idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
     E = int(explorations)
     errors = _errors(errors)
-    kwargs = dict(pose_jitter_mm=pose_jitter_mm, pose_jitter_deg=pose_jitter_deg, config=config, sensor_model=sensor_model,
-                  sensor=sensor, idle=idle, area_cm2=area, errors=errors, calibration=_session_calibration(errors, seed))
-    exp, contacts = cast(Any, simulate_exploration)(obj, object_id, index, seed, surface_pool=(pool_p[index::E], pool_n[index::E]),
-                                         return_contacts=True, **kwargs)
+    kwargs = dict(
+        pose_jitter_mm=pose_jitter_mm,
+        pose_jitter_deg=pose_jitter_deg,
+        config=config,
+        sensor_model=sensor_model,
+        sensor=sensor,
+        idle=idle,
+        area_cm2=area,
+        errors=errors,
+        calibration=_session_calibration(errors, seed),
+    )
+    exp, contacts = cast(Any, simulate_exploration)(
+        obj, object_id, index, seed, surface_pool=(pool_p[index::E], pool_n[index::E]), return_contacts=True, **kwargs
+    )
     placed = place_object(obj, object_id, index, seed, **kwargs)
     return exp, contacts, placed
 
@@ -353,21 +400,54 @@ def touch(
     if rng is None:
         rng = np.random.default_rng(0)
     if by_force:
-        res, ok = _press(placed.sdf, placed.lo, placed.hi, p[None], n[None], np.array([float(angle)]), None,
-                         placed.sensor_model, placed.sensor, forces=np.array([f]), foam=placed.config.foam)
+        res, ok = _press(
+            placed.sdf,
+            placed.lo,
+            placed.hi,
+            p[None],
+            n[None],
+            np.array([float(angle)]),
+            None,
+            placed.sensor_model,
+            placed.sensor,
+            forces=np.array([f]),
+            foam=placed.config.foam,
+        )
     else:
-        res, ok = _press(placed.sdf, placed.lo, placed.hi, p[None], n[None], np.array([float(angle)]), np.array([d]),
-                         placed.sensor_model, placed.sensor)
+        res, ok = _press(
+            placed.sdf,
+            placed.lo,
+            placed.hi,
+            p[None],
+            n[None],
+            np.array([float(angle)]),
+            np.array([d]),
+            placed.sensor_model,
+            placed.sensor,
+        )
     if bool(res.table_hit[0]):
         return TouchReading(False, "table")
     if not bool(ok[0]) or float(placed.sdf(p[None])[0]) > float(max_travel_mm):
         return TouchReading(False, "no contact")
-    frames, pos, quats = _measure(res.compression, res.centers, res.rotations, placed.idle, placed.baseline, rng,
-                                  placed.config, placed.sensor_model, placed.sensor, placed.name, calibration=placed.calibration)
+    frames, pos, quats = _measure(
+        res.compression,
+        res.centers,
+        res.rotations,
+        placed.idle,
+        placed.baseline,
+        rng,
+        placed.config,
+        placed.sensor_model,
+        placed.sensor,
+        placed.name,
+        calibration=placed.calibration,
+    )
     return TouchReading(True, "contact", frames[0], pos[0], quats[0], res.centers[0].copy())
 
 
-def touches_to_exploration(readings, placed: PlacedObject, *, object_id: int | None = None, index: int = 0) -> Exploration:
+def touches_to_exploration(
+    readings, placed: PlacedObject, *, object_id: int | None = None, index: int = 0
+) -> Exploration:
     """An Exploration of the contact readings among ``readings`` (TouchReading list), 5 frames/s timestamps.
 
     Args:

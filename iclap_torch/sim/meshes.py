@@ -29,7 +29,16 @@ from scipy.spatial import cKDTree
 from .objects import SimObject
 from .sdf import GridSDF
 
-__all__ = ["random1000_dir", "load_obj", "mesh_to_sdf_grid", "mesh_object", "random1000_objects", "random1000_specs", "LazyMeshObject", "SKIPPED_MESHES"]
+__all__ = [
+    "random1000_dir",
+    "load_obj",
+    "mesh_to_sdf_grid",
+    "mesh_object",
+    "random1000_objects",
+    "random1000_specs",
+    "LazyMeshObject",
+    "SKIPPED_MESHES",
+]
 
 SKIPPED_MESHES = (168,)  # NaN vertices in pybullet_data
 
@@ -141,7 +150,9 @@ def mesh_to_sdf_grid(
             idx = np.nonzero(band)
             nodes = np.stack([gx[idx[0]], gy[idx[1]], gz[idx[2]]], axis=1)
             ub = band_voxels * spacing_mm + 1.0
-            dist, _ = cKDTree(pts, balanced_tree=False, compact_nodes=False).query(nodes, distance_upper_bound=ub, workers=1)
+            dist, _ = cKDTree(pts, balanced_tree=False, compact_nodes=False).query(
+                nodes, distance_upper_bound=ub, workers=1
+            )
             dist = np.where(np.isfinite(dist), dist, np.abs(sdf[band]))  # inf beyond the bound
             sdf[band] = np.where(inside[band], -dist, dist)
     return GridSDF(sdf.astype(np.float32), (gx[0], gy[0], gz[0]), spacing_mm)
@@ -210,7 +221,10 @@ def random1000_specs(
         raise ValueError(f"min_size_mm, max_size_mm: need 0 < min <= max, got {min_size_mm}, {max_size_mm}")
     root = Path(data_dir) if data_dir is not None else random1000_dir()
     ks = [k for k in range(1000) if k not in SKIPPED_MESHES][:n]
-    return [LazyMeshObject(f"random_{k:03d}", root / f"{k:03d}" / f"{k:03d}.obj", k, min_size_mm, max_size_mm, spacing_mm) for k in ks]
+    return [
+        LazyMeshObject(f"random_{k:03d}", root / f"{k:03d}" / f"{k:03d}.obj", k, min_size_mm, max_size_mm, spacing_mm)
+        for k in ks
+    ]
 
 
 class LazyMeshObject:
@@ -257,5 +271,7 @@ def random1000_objects(
         list of SimObject named ``random_NNN`` (NNN the mesh number). For many
         meshes prefer :func:`random1000_specs` (one grid in memory at a time).
     """
-    specs = random1000_specs(num_objects, min_size_mm=min_size_mm, max_size_mm=max_size_mm, spacing_mm=spacing_mm, data_dir=data_dir)
+    specs = random1000_specs(
+        num_objects, min_size_mm=min_size_mm, max_size_mm=max_size_mm, spacing_mm=spacing_mm, data_dir=data_dir
+    )
     return [s.build() for s in specs]

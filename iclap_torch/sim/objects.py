@@ -166,7 +166,9 @@ def plier_1(detail: bool = True) -> SimObject:
     between them (an 11 x 6 mm oval through the jaws; its fine teeth, under
     the taxel pitch, are left out) and the joint of :func:`_plier_frame`.
     """
-    jaw = slab([(6.0, -11.0), (48.0, -7.5), (56.0, -4.0), (58.0, 0.0), (56.0, 4.0), (48.0, 7.5), (6.0, 11.0)], 0.5, 12.5, r=1.0)
+    jaw = slab(
+        [(6.0, -11.0), (48.0, -7.5), (56.0, -4.0), (58.0, 0.0), (56.0, 4.0), (48.0, 7.5), (6.0, 11.0)], 0.5, 12.5, r=1.0
+    )
     grooves = [Box((22.0 + 3.5 * i, 0.0, 12.5), (0.7, 12.0, 1.0)) for i in range(9)]
     cutter = Box((16.0, 0.0, 6.5), (3.0, 12.0, 0.6))  # the cutting slot between the jaws
     cuts: list[SDF] = [*grooves, cutter]
@@ -179,7 +181,9 @@ def plier_1(detail: bool = True) -> SimObject:
 
 def plier_2(detail: bool = True) -> SimObject:
     """Needle-nose plier: long thin jaws tapering in width and height, same frame as plier 1."""
-    jaw = slab([(6.0, -9.0), (30.0, -5.0), (62.0, -1.8), (64.0, 0.0), (62.0, 1.8), (30.0, 5.0), (6.0, 9.0)], 0.5, 12.5, r=1.0)
+    jaw = slab(
+        [(6.0, -9.0), (30.0, -5.0), (62.0, -1.8), (64.0, 0.0), (62.0, 1.8), (30.0, 5.0), (6.0, 9.0)], 0.5, 12.5, r=1.0
+    )
     taper = Plane((0.11, 0.0, 1.0), 12.5 + 0.11 * 14.0)  # height falls off towards the tip
     slit = Box((40.0, 0.0, 6.5), (30.0, 0.5, 10.0))  # the gap between the two jaws
     s = Union(_plier_frame(116.0, detail), Difference(Intersection(jaw, taper), slit))
@@ -193,7 +197,10 @@ def scissors_1() -> SimObject:
     blades = slab([(6.0, -7.0), (60.0, -4.0), (98.0, -0.5), (100.0, 0.5), (60.0, 4.0), (6.0, 7.0)], 0.0, 4.0, r=0.8)
     edge_line = Box((55.0, 0.0, 4.0), (45.0, 0.35, 0.6))  # where the blades overlap
     loops = Union(ring((-48.0, 13.0), 15.0, 10.0, 0.0, 7.0, r=1.5), ring((-48.0, -13.0), 15.0, 10.0, 0.0, 7.0, r=1.5))
-    shanks = Union(band([(0.0, 3.0), (-34.0, 11.0)], 4.0, 0.0, 6.0, r=1.5), band([(0.0, -3.0), (-34.0, -11.0)], 4.0, 0.0, 6.0, r=1.5))
+    shanks = Union(
+        band([(0.0, 3.0), (-34.0, 11.0)], 4.0, 0.0, 6.0, r=1.5),
+        band([(0.0, -3.0), (-34.0, -11.0)], 4.0, 0.0, 6.0, r=1.5),
+    )
     screw = CylinderZ((0.0, 0.0), 4.5, 0.0, 6.0)
     s = Union(Difference(blades, edge_line), loops, shanks, screw)
     return SimObject("scissors 1", s, (-63.0, -28.0, 0.0), (100.0, 28.0, 7.0))
@@ -207,7 +214,10 @@ def scissors_2() -> SimObject:
         ring((-42.0, 12.0), 11.0, 7.0, 0.0, 7.5, r=1.5),
         ring((-58.0, -16.0), 16.0, 11.0, 0.0, 7.5, r=1.5, scale=(1.6, 1.0)),
     )
-    shanks = Union(band([(0.0, 3.0), (-31.0, 10.0)], 4.0, 0.0, 6.5, r=1.5), band([(0.0, -3.0), (-36.0, -14.0)], 4.5, 0.0, 6.5, r=1.5))
+    shanks = Union(
+        band([(0.0, 3.0), (-31.0, 10.0)], 4.0, 0.0, 6.5, r=1.5),
+        band([(0.0, -3.0), (-36.0, -14.0)], 4.5, 0.0, 6.5, r=1.5),
+    )
     screw = CylinderZ((0.0, 0.0), 5.0, 0.0, 6.5)
     s = Union(Difference(blades, edge_line), loops, shanks, screw)
     return SimObject("scissors 2", s, (-85.0, -33.0, 0.0), (130.0, 24.0, 7.5))
@@ -335,12 +345,18 @@ def character_e() -> SimObject:
 def screwdriver() -> SimObject:
     handle = Rounded(cylinder_x(-100.0, -2.0, 13.0, z=14.0), 1.0)
     flutes = [
-        Capsule((-90.0, 14.5 * np.cos(t), 14.0 + 14.5 * np.sin(t)), (-15.0, 14.5 * np.cos(t), 14.0 + 14.5 * np.sin(t)), 3.0)
+        Capsule(
+            (-90.0, 14.5 * np.cos(t), 14.0 + 14.5 * np.sin(t)), (-15.0, 14.5 * np.cos(t), 14.0 + 14.5 * np.sin(t)), 3.0
+        )
         for t in np.deg2rad(np.arange(0, 360, 60) + 30)
     ]
     ferrule = cylinder_x(-2.0, 8.0, 7.0, z=14.0)
     shaft = cylinder_x(8.0, 92.0, 3.0, z=14.0)
-    tip = Intersection(Box((96.0, 0.0, 14.0), (4.0, 3.0, 3.0)), Plane((0.3, 0.0, 1.0), 0.3 * 92.0 + 15.0), Plane((0.3, 0.0, -1.0), 0.3 * 92.0 - 13.0))
+    tip = Intersection(
+        Box((96.0, 0.0, 14.0), (4.0, 3.0, 3.0)),
+        Plane((0.3, 0.0, 1.0), 0.3 * 92.0 + 15.0),
+        Plane((0.3, 0.0, -1.0), 0.3 * 92.0 - 13.0),
+    )
     s = Union(Difference(handle, *flutes), ferrule, shaft, tip)
     return SimObject("screwdriver", s, (-101.0, -15.0, 0.0), (100.0, 15.0, 28.0))
 

@@ -39,7 +39,15 @@ from ..data.dataset import WTS_0614_34A, SensorSpec
 from ..data.geometry import quaternion_to_matrix  # noqa: F401  (re-exported)
 from .sdf import SDF
 
-__all__ = ["SensorModel", "FoamPad", "PressResult", "press_pad", "pad_frames_from_normals", "matrix_to_quaternion", "quaternion_to_matrix"]
+__all__ = [
+    "SensorModel",
+    "FoamPad",
+    "PressResult",
+    "press_pad",
+    "pad_frames_from_normals",
+    "matrix_to_quaternion",
+    "quaternion_to_matrix",
+]
 
 
 @dataclass(frozen=True)
@@ -86,7 +94,9 @@ class SensorModel:
         if c.ndim != 3 or c.shape[1:] != sensor.shape:
             raise ValueError(f"compression: expected shape (N, {sensor.rows}, {sensor.cols}), got {c.shape}")
         if self.foam_sigma_taxels > 0:
-            c = gaussian_filter(c, sigma=(0.0, self.foam_sigma_taxels, self.foam_sigma_taxels), mode="constant", truncate=3.0)
+            c = gaussian_filter(
+                c, sigma=(0.0, self.foam_sigma_taxels, self.foam_sigma_taxels), mode="constant", truncate=3.0
+            )
         v = idle[None] + self.gain_counts_per_mm * c + self.noise_std * rng.standard_normal(c.shape)
         return np.clip(np.rint(v), 0, sensor.full_scale).astype(np.uint16)
 
@@ -238,7 +248,11 @@ def press_pad(
     d = np.broadcast_to(np.asarray(depths, dtype=np.float64), (N,))
     if np.any(d <= 0):
         raise ValueError("depths: indentation must be > 0 mm")
-    R = pad_frames_from_normals(normals, np.broadcast_to(np.asarray(angles, dtype=np.float64), (N,))) if rotations is None else np.asarray(rotations, dtype=np.float64)
+    R = (
+        pad_frames_from_normals(normals, np.broadcast_to(np.asarray(angles, dtype=np.float64), (N,)))
+        if rotations is None
+        else np.asarray(rotations, dtype=np.float64)
+    )
     s = int(subsamples)
     dx, dy = sensor.pitch_mm
     off = (np.arange(s) - (s - 1) / 2.0) / s
@@ -397,14 +411,45 @@ def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
         r = np.sqrt(np.maximum(t[sel, i], 1e-12))
         s = 0.5 / r
         if i == 0:
-            q[sel] = np.stack([0.5 * r, (mm[:, 2, 1] - mm[:, 1, 2]) * s, (mm[:, 0, 2] - mm[:, 2, 0]) * s, (mm[:, 1, 0] - mm[:, 0, 1]) * s], 1)
+            q[sel] = np.stack(
+                [
+                    0.5 * r,
+                    (mm[:, 2, 1] - mm[:, 1, 2]) * s,
+                    (mm[:, 0, 2] - mm[:, 2, 0]) * s,
+                    (mm[:, 1, 0] - mm[:, 0, 1]) * s,
+                ],
+                1,
+            )
         elif i == 1:
-            q[sel] = np.stack([(mm[:, 2, 1] - mm[:, 1, 2]) * s, 0.5 * r, (mm[:, 0, 1] + mm[:, 1, 0]) * s, (mm[:, 0, 2] + mm[:, 2, 0]) * s], 1)
+            q[sel] = np.stack(
+                [
+                    (mm[:, 2, 1] - mm[:, 1, 2]) * s,
+                    0.5 * r,
+                    (mm[:, 0, 1] + mm[:, 1, 0]) * s,
+                    (mm[:, 0, 2] + mm[:, 2, 0]) * s,
+                ],
+                1,
+            )
         elif i == 2:
-            q[sel] = np.stack([(mm[:, 0, 2] - mm[:, 2, 0]) * s, (mm[:, 0, 1] + mm[:, 1, 0]) * s, 0.5 * r, (mm[:, 1, 2] + mm[:, 2, 1]) * s], 1)
+            q[sel] = np.stack(
+                [
+                    (mm[:, 0, 2] - mm[:, 2, 0]) * s,
+                    (mm[:, 0, 1] + mm[:, 1, 0]) * s,
+                    0.5 * r,
+                    (mm[:, 1, 2] + mm[:, 2, 1]) * s,
+                ],
+                1,
+            )
         else:
-            q[sel] = np.stack([(mm[:, 1, 0] - mm[:, 0, 1]) * s, (mm[:, 0, 2] + mm[:, 2, 0]) * s, (mm[:, 1, 2] + mm[:, 2, 1]) * s, 0.5 * r], 1)
+            q[sel] = np.stack(
+                [
+                    (mm[:, 1, 0] - mm[:, 0, 1]) * s,
+                    (mm[:, 0, 2] + mm[:, 2, 0]) * s,
+                    (mm[:, 1, 2] + mm[:, 2, 1]) * s,
+                    0.5 * r,
+                ],
+                1,
+            )
     q /= np.linalg.norm(q, axis=1, keepdims=True)
     q[q[:, 0] < 0] *= -1
     return q
-

@@ -97,8 +97,9 @@ class Contacts:
     def subset(self, indices) -> Contacts:
         idx = np.asarray(indices, dtype=np.int64)
         forces = None if self.forces is None else self.forces[idx]
-        return Contacts(self.points[idx], self.normals[idx], self.pad_normals[idx], self.angles[idx], self.depths[idx],
-                        forces)
+        return Contacts(
+            self.points[idx], self.normals[idx], self.pad_normals[idx], self.angles[idx], self.depths[idx], forces
+        )
 
 
 @dataclass(frozen=True)
@@ -162,8 +163,10 @@ class ExplorationConfig:
             raise ValueError(f"press: expected 'force' or 'depth', got {self.press!r}")
         lo, hi = self.force_range_n
         if not (0 < lo <= hi) or not self.force_median_n > 0 or self.force_log_std < 0:
-            raise ValueError(f"force_median_n, force_log_std, force_range_n: need 0 < lo <= hi, median > 0, std >= 0; got "
-                             f"{self.force_median_n}, {self.force_log_std}, {self.force_range_n}")
+            raise ValueError(
+                f"force_median_n, force_log_std, force_range_n: need 0 < lo <= hi, median > 0, std >= 0; got "
+                f"{self.force_median_n}, {self.force_log_std}, {self.force_range_n}"
+            )
 
 
 def object_rng(seed: int, object_id: int, exploration: int) -> np.random.Generator:
@@ -253,8 +256,9 @@ def reachable_area(obj: SimObject, samples: int = 40000, min_normal_z: float = -
     return float(reach.sum()) / samples * vol / (2 * h) / 100.0
 
 
-def _placed(obj: SimObject, rng: np.random.Generator, jitter_mm: float, jitter_deg: float,
-            tilt: np.ndarray | None = None):
+def _placed(
+    obj: SimObject, rng: np.random.Generator, jitter_mm: float, jitter_deg: float, tilt: np.ndarray | None = None
+):
     """The object moved by a random rigid pose about the vertical (then ``tilt`` (3, 3), resting on its
     lowest bounding-box corner); returns (sdf, lo, hi, R, t)."""
     theta = np.deg2rad(jitter_deg) * rng.uniform(-1.0, 1.0) if jitter_deg > 0 else 0.0
@@ -267,7 +271,9 @@ def _placed(obj: SimObject, rng: np.random.Generator, jitter_mm: float, jitter_d
     R = rotation_z(theta)
     if tilt is None and theta == 0.0 and not np.any(t):
         return obj.sdf, obj.lo.copy(), obj.hi.copy(), R, t
-    corners = np.array([[x, y, z] for x in (obj.lo[0], obj.hi[0]) for y in (obj.lo[1], obj.hi[1]) for z in (obj.lo[2], obj.hi[2])])
+    corners = np.array(
+        [[x, y, z] for x in (obj.lo[0], obj.hi[0]) for y in (obj.lo[1], obj.hi[1]) for z in (obj.lo[2], obj.hi[2])]
+    )
     if tilt is not None:
         R = tilt @ R
         t = t + np.array([0.0, 0.0, obj.lo[2] - (corners @ R.T)[:, 2].min()])  # back onto the table
@@ -310,8 +316,21 @@ def _nearest_neighbour_order(points: np.ndarray, start: int) -> np.ndarray:
     return order
 
 
-def _setup_exploration(obj, object_id, index, seed, num_readings, pose_jitter_mm, pose_jitter_deg, config, sensor_model, sensor, idle, area_cm2,
-                       tilt=None):
+def _setup_exploration(
+    obj,
+    object_id,
+    index,
+    seed,
+    num_readings,
+    pose_jitter_mm,
+    pose_jitter_deg,
+    config,
+    sensor_model,
+    sensor,
+    idle,
+    area_cm2,
+    tilt=None,
+):
     """The draws of an exploration before its first touch (shared with :mod:`iclap_torch.sim.loop`).
 
     Returns (rng, idle, num_readings, sdf, lo, hi, R_pose, t_pose, baseline):
@@ -349,8 +368,17 @@ def _press(sdf, lo, hi, points, pad_normals, angles, depths, sensor_model, senso
     :func:`iclap_torch.sim.loop.touch`.
     """
     extra = {} if forces is None else dict(forces=forces, foam=foam if foam is not None else FoamPad())
-    res = press_pad(sdf, points, pad_normals, angles, depths, sensor, subsamples=sensor_model.subsamples,
-                    bounds=(lo - 0.5, hi + 0.5), **extra)
+    res = press_pad(
+        sdf,
+        points,
+        pad_normals,
+        angles,
+        depths,
+        sensor,
+        subsamples=sensor_model.subsamples,
+        bounds=(lo - 0.5, hi + 0.5),
+        **extra,
+    )
     peak = sensor_model.gain_counts_per_mm * res.compression.max(axis=(1, 2))
     ok = (~res.table_hit) & (peak > 2.0 * sensor_model.contact_threshold)
     return res, ok
@@ -449,7 +477,18 @@ def simulate_exploration(
     if not isinstance(errors, PositioningErrors):
         raise ValueError(f"errors: expected a PositioningErrors, got {type(errors).__name__}")
     rng, idle, num_readings, sdf, lo, hi, Rpose, tpose, baseline = _setup_exploration(
-        obj, object_id, index, seed, num_readings, pose_jitter_mm, pose_jitter_deg, config, sensor_model, sensor, idle, area_cm2,
+        obj,
+        object_id,
+        index,
+        seed,
+        num_readings,
+        pose_jitter_mm,
+        pose_jitter_deg,
+        config,
+        sensor_model,
+        sensor,
+        idle,
+        area_cm2,
         tilt=tilt_rotation(errors, seed, object_id, index),
     )
     if calibration is None and not errors.measurement_free:
@@ -500,7 +539,9 @@ def simulate_exploration(
         angles = np.where(side, side_angles, top_angles)
         forces = None
         if config.press == "force":
-            forces = np.clip(config.force_median_n * np.exp(config.force_log_std * rng.standard_normal(m)), *config.force_range_n)
+            forces = np.clip(
+                config.force_median_n * np.exp(config.force_log_std * rng.standard_normal(m)), *config.force_range_n
+            )
             depths = None
         else:
             depths = np.clip(
@@ -515,8 +556,16 @@ def simulate_exploration(
         if len(idx) > need:  # keep a random subset, in path order
             idx = np.sort(rng.choice(idx, need, replace=False))
         pts_all.append(P[idx])
-        contact_all.append((P[idx], Nrm[idx], Npad[idx], angles[idx], depths[idx],
-                            forces[idx] if forces is not None else np.full(len(idx), np.nan)))
+        contact_all.append(
+            (
+                P[idx],
+                Nrm[idx],
+                Npad[idx],
+                angles[idx],
+                depths[idx],
+                forces[idx] if forces is not None else np.full(len(idx), np.nan),
+            )
+        )
         R_all.append(res.rotations[idx])
         c_all.append(res.centers[idx])
         comp_all.append(res.compression[idx])
@@ -529,8 +578,9 @@ def simulate_exploration(
     centers = np.concatenate(c_all)
     R = np.concatenate(R_all)
     comp = np.concatenate(comp_all)
-    frames, pos, quats = _measure(comp, centers, R, idle, baseline, rng, config, sensor_model, sensor, obj.name,
-                                  calibration=calibration)
+    frames, pos, quats = _measure(
+        comp, centers, R, idle, baseline, rng, config, sensor_model, sensor, obj.name, calibration=calibration
+    )
     # timestamps: a touch every few frames, more for longer moves along the path
     step = np.r_[0.0, np.linalg.norm(np.diff(centers, axis=0), axis=1)]
     gaps = 2 + np.ceil(step / 15.0) + rng.poisson(1.0, len(step))
@@ -546,8 +596,10 @@ def simulate_exploration(
     )
     if not return_contacts:
         return exploration
-    contacts = Contacts(*(np.concatenate([c[k] for c in contact_all]) for k in range(5)),  # type: ignore[misc]  # the 5 array fields
-                        forces=np.concatenate([c[5] for c in contact_all]) if config.press == "force" else None)
+    contacts = Contacts(
+        *(np.concatenate([c[k] for c in contact_all]) for k in range(5)),  # type: ignore[misc]  # the 5 array fields
+        forces=np.concatenate([c[5] for c in contact_all]) if config.press == "force" else None,
+    )
     return exploration, contacts  # type: ignore[return-value]  # return_contacts=True: (exploration, Contacts)
 
 
@@ -579,10 +631,14 @@ def _object_pool(obj, oid, seed, explorations, config):
     all explorations; exploration e uses ``pool[e::explorations]``.
     """
     area = reachable_area(obj, min_normal_z=config.min_normal_z)
-    expected = np.clip(area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings)
+    expected = np.clip(
+        area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings
+    )
     pool_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(oid), 0x9001])
     n_e = int(2.5 * expected) + 40
-    pool_p, pool_n = sample_surface(obj.sdf, obj.lo, obj.hi, n_e * int(explorations), pool_rng, min_normal_z=config.min_normal_z)
+    pool_p, pool_n = sample_surface(
+        obj.sdf, obj.lo, obj.hi, n_e * int(explorations), pool_rng, min_normal_z=config.min_normal_z
+    )
     return area, pool_p, pool_n
 
 
@@ -678,7 +734,7 @@ def simulate_dataset(
                     sensor=sensor,
                     idle=idle,
                     area_cm2=area,
-                    surface_pool=(pool_p[e::int(explorations)], pool_n[e::int(explorations)]),
+                    surface_pool=(pool_p[e :: int(explorations)], pool_n[e :: int(explorations)]),
                     errors=errors,
                     calibration=session,
                 )

@@ -94,9 +94,14 @@ class Episode:
     pseudo_test: dict[int, int]
 
 
-def sample_episode(data: ReadingData, rng: np.random.Generator, queries_per_object: int = 4,
-                   min_touches: int = 3, max_touches: int = 20,
-                   max_reference_readings: int | None = None) -> Episode:
+def sample_episode(
+    data: ReadingData,
+    rng: np.random.Generator,
+    queries_per_object: int = 4,
+    min_touches: int = 3,
+    max_touches: int = 20,
+    max_reference_readings: int | None = None,
+) -> Episode:
     """Draw one episode from the (training) readings.
 
     Args:

@@ -61,8 +61,9 @@ class LossOutput(NamedTuple):
     usage_entropy: torch.Tensor
 
 
-def label_coordinates(probabilities: torch.Tensor, label_scale: float = 1.0,
-                      word_embedding: torch.Tensor | None = None) -> torch.Tensor:
+def label_coordinates(
+    probabilities: torch.Tensor, label_scale: float = 1.0, word_embedding: torch.Tensor | None = None
+) -> torch.Tensor:
     """Label coordinates of readings from their word probabilities.
 
     Args:
@@ -89,9 +90,12 @@ def _assign_temperature(assign_temperature: float, temperature: float | None, wh
     """``assign_temperature``, or the deprecated ``temperature`` alias (with a DeprecationWarning)."""
     if temperature is None:
         return assign_temperature
-    warnings.warn(f"{where}(temperature=...) is deprecated: it is the soft-assignment temperature, "
-                  "pass assign_temperature=... (a recognizer's `temperature` is a softmin temperature)",
-                  DeprecationWarning, stacklevel=3)
+    warnings.warn(
+        f"{where}(temperature=...) is deprecated: it is the soft-assignment temperature, "
+        "pass assign_temperature=... (a recognizer's `temperature` is a softmin temperature)",
+        DeprecationWarning,
+        stacklevel=3,
+    )
     if assign_temperature != 1.0:
         raise TypeError(f"{where}: pass assign_temperature or its deprecated alias temperature, not both")
     return temperature
@@ -175,8 +179,15 @@ def iclap_loss(
     refs, queries = list(per_cloud[:M]), list(per_cloud[M:])
     rlen = torch.tensor([len(r) for r in refs])
     qlen = torch.tensor([len(q) for q in queries])
-    res = batched_icp(pad_sequence(queries, batch_first=True), pad_sequence(refs, batch_first=True), qlen, rlen,
-                      transform=transform, max_iterations=int(max_iterations), relative_tolerance=relative_tolerance)
+    res = batched_icp(
+        pad_sequence(queries, batch_first=True),
+        pad_sequence(refs, batch_first=True),
+        qlen,
+        rlen,
+        transform=transform,
+        max_iterations=int(max_iterations),
+        relative_tolerance=relative_tolerance,
+    )
     err = normalize_errors(res.error)
     labels = episode.query_labels
     rec = torch.nn.functional.cross_entropy(-err / ta, labels)
@@ -249,8 +260,9 @@ def nn_loss(
     points = torch.cat([xyz - xyz.mean(0), w], dim=1)  # centred: distances are translation invariant
     pos = {int(r): i for i, r in enumerate(used.tolist())}  # data row -> row of `points`
     M = len(episode.reference_rows)
-    refs = pad_sequence([points[[pos[int(r)] for r in rows.tolist()]] for rows in episode.reference_rows],
-                        batch_first=True)  # (M, P, D)
+    refs = pad_sequence(
+        [points[[pos[int(r)] for r in rows.tolist()]] for rows in episode.reference_rows], batch_first=True
+    )  # (M, P, D)
     rlen = torch.tensor([len(r) for r in episode.reference_rows])
     pad = torch.arange(refs.shape[1])[None, :] >= rlen[:, None]  # (M, P)
     # per-reading errors depend on the reading only: compute them once per distinct query reading

@@ -110,12 +110,26 @@ class TrainConfig:
 
     def validate(self) -> None:
         """Raise ValueError naming the first bad setting."""
-        for name in ("steps", "k", "embedding_dim", "hidden", "word_dim", "queries_per_object", "min_touches",
-                     "max_touches", "checkpoint_every", "validate_every", "validation_episodes", "n_init"):
+        for name in (
+            "steps",
+            "k",
+            "embedding_dim",
+            "hidden",
+            "word_dim",
+            "queries_per_object",
+            "min_touches",
+            "max_touches",
+            "checkpoint_every",
+            "validate_every",
+            "validation_episodes",
+            "n_init",
+        ):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name}: expected an integer >= 1, got {v!r}")
-        if not (isinstance(self.usage_weight, (int, float)) and math.isfinite(self.usage_weight) and self.usage_weight >= 0):
+        if not (
+            isinstance(self.usage_weight, (int, float)) and math.isfinite(self.usage_weight) and self.usage_weight >= 0
+        ):
             raise ValueError(f"usage_weight: expected a number >= 0, got {self.usage_weight!r}")
         for name in ("lr", "temperature_start", "temperature_end", "tau", "label_scale", "input_gain", "max_grad_norm"):
             v = getattr(self, name)
@@ -196,12 +210,39 @@ def _validate(encoder, centers, codebook, data, episodes, cfg, temperature, embe
     encoder.eval()
     out = {}
     with torch.no_grad():
-        soft = [iclap_loss(encoder, centers, codebook, data, ep, assign_temperature=temperature, tau=cfg.tau,
-                           label_scale=cfg.label_scale, word_embedding=embedding, transform=cfg.transform,
-                           max_iterations=cfg.max_iterations) for ep in episodes]
-        hard = [iclap_loss(encoder, centers, codebook, data, ep, assign_temperature=temperature, tau=cfg.tau,
-                           label_scale=cfg.label_scale, word_embedding=embedding, hard=True,
-                           transform=cfg.transform, max_iterations=cfg.max_iterations) for ep in episodes]
+        soft = [
+            iclap_loss(
+                encoder,
+                centers,
+                codebook,
+                data,
+                ep,
+                assign_temperature=temperature,
+                tau=cfg.tau,
+                label_scale=cfg.label_scale,
+                word_embedding=embedding,
+                transform=cfg.transform,
+                max_iterations=cfg.max_iterations,
+            )
+            for ep in episodes
+        ]
+        hard = [
+            iclap_loss(
+                encoder,
+                centers,
+                codebook,
+                data,
+                ep,
+                assign_temperature=temperature,
+                tau=cfg.tau,
+                label_scale=cfg.label_scale,
+                word_embedding=embedding,
+                hard=True,
+                transform=cfg.transform,
+                max_iterations=cfg.max_iterations,
+            )
+            for ep in episodes
+        ]
     encoder.train()
     out["val_loss"] = float(np.mean([float(o.loss) for o in soft]))
     out["val_rate_soft"] = float(np.mean([o.accuracy for o in soft]))
@@ -264,16 +305,25 @@ def train_fold(
     ckpt_dir = out_dir / "checkpoints"
     last = ckpt_dir / "last.pt"
     rows, cols = data.images.shape[1:]
-    meta: dict[str, Any] = {"fold": None if fold is None else int(fold), "train_explorations": keys,
-            "train_digests": [exploration_digest(e) for e in exps], "train": asdict(cfg)}
+    meta: dict[str, Any] = {
+        "fold": None if fold is None else int(fold),
+        "train_explorations": keys,
+        "train_digests": [exploration_digest(e) for e in exps],
+        "train": asdict(cfg),
+    }
 
     history: list[dict] = []
     if resume and last.is_file():
         encoder, payload, old = load_checkpoint(last)
-        if (old.get("train_explorations") != keys or old.get("fold") != meta["fold"]
-                or old.get("train_digests", meta["train_digests"]) != meta["train_digests"]):
+        if (
+            old.get("train_explorations") != keys
+            or old.get("fold") != meta["fold"]
+            or old.get("train_digests", meta["train_digests"]) != meta["train_digests"]
+        ):
             raise ValueError(f"resume: {last} was trained on other explorations or another fold")
-        if {k: v for k, v in old.get("train", {}).items() if k != "steps"} != {k: v for k, v in meta["train"].items() if k != "steps"}:
+        if {k: v for k, v in old.get("train", {}).items() if k != "steps"} != {
+            k: v for k, v in meta["train"].items() if k != "steps"
+        }:
             raise ValueError(f"resume: {last} has other training settings than config (only steps may change)")
         encoder.train()
         codebook = Codebook.from_state_dict(payload["codebook"])
@@ -302,8 +352,16 @@ def train_fold(
         opt.load_state_dict(payload["optimizer"])
 
     val_rng = _rng(cfg, fold, 0x7FFFFFFF)
-    val_eps = [sample_episode(data, val_rng, cfg.queries_per_object, cfg.min_touches, cfg.max_touches,
-                              cfg.max_reference_readings) for _ in range(cfg.validation_episodes)] if validate else []
+    val_eps = (
+        [
+            sample_episode(
+                data, val_rng, cfg.queries_per_object, cfg.min_touches, cfg.max_touches, cfg.max_reference_readings
+            )
+            for _ in range(cfg.validation_episodes)
+        ]
+        if validate
+        else []
+    )
     writer = None
     if tensorboard is not False and tensorboard is not None:
         from torch.utils.tensorboard import SummaryWriter
@@ -312,8 +370,12 @@ def train_fold(
         writer = SummaryWriter(log_dir=str(tb_dir), purge_step=start if start else None)
 
     def save(step: int) -> Path:
-        state = {"step": step, "centers": centers.detach().clone(), "optimizer": opt.state_dict(),
-                 "codebook": codebook.state_dict()}
+        state = {
+            "step": step,
+            "centers": centers.detach().clone(),
+            "optimizer": opt.state_dict(),
+            "codebook": codebook.state_dict(),
+        }
         if embedding is not None:
             state["word_embedding"] = embedding.detach().clone()
         conf = dict(meta, step=step, history=history)
@@ -333,29 +395,63 @@ def train_fold(
         encoder.train()
         for step in range(start, cfg.steps):
             temp = temperature_at(step, cfg)
-            ep = sample_episode(data, _rng(cfg, fold, step), cfg.queries_per_object, cfg.min_touches,
-                                cfg.max_touches, cfg.max_reference_readings)
+            ep = sample_episode(
+                data,
+                _rng(cfg, fold, step),
+                cfg.queries_per_object,
+                cfg.min_touches,
+                cfg.max_touches,
+                cfg.max_reference_readings,
+            )
             if cfg.lr_schedule == "cosine":
                 for group in opt.param_groups:
                     group["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * step / cfg.steps))
             if cfg.objective == "nn":
-                out = nn_loss(encoder, centers, codebook, data, ep, assign_temperature=temp, tau=cfg.tau,
-                              label_scale=cfg.label_scale, word_embedding=embedding, augment=cfg.augment,
-                              usage_weight=cfg.usage_weight, match_temperature=cfg.match_temperature,
-                              generator=_torch_gen(cfg, fold, step))
+                out = nn_loss(
+                    encoder,
+                    centers,
+                    codebook,
+                    data,
+                    ep,
+                    assign_temperature=temp,
+                    tau=cfg.tau,
+                    label_scale=cfg.label_scale,
+                    word_embedding=embedding,
+                    augment=cfg.augment,
+                    usage_weight=cfg.usage_weight,
+                    match_temperature=cfg.match_temperature,
+                    generator=_torch_gen(cfg, fold, step),
+                )
             else:
-                out = iclap_loss(encoder, centers, codebook, data, ep, assign_temperature=temp, tau=cfg.tau,
-                                 label_scale=cfg.label_scale, word_embedding=embedding, augment=cfg.augment,
-                                 usage_weight=cfg.usage_weight,
-                                 generator=_torch_gen(cfg, fold, step), transform=cfg.transform,
-                                 max_iterations=cfg.max_iterations)
+                out = iclap_loss(
+                    encoder,
+                    centers,
+                    codebook,
+                    data,
+                    ep,
+                    assign_temperature=temp,
+                    tau=cfg.tau,
+                    label_scale=cfg.label_scale,
+                    word_embedding=embedding,
+                    augment=cfg.augment,
+                    usage_weight=cfg.usage_weight,
+                    generator=_torch_gen(cfg, fold, step),
+                    transform=cfg.transform,
+                    max_iterations=cfg.max_iterations,
+                )
             opt.zero_grad()
             out.loss.backward()
             gnorm = float(torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm))
             opt.step()
-            rec = {"step": step + 1, "loss": float(out.loss.detach()), "recognition_loss": float(out.recognition.detach()),
-                   "rate": out.accuracy, "temperature": temp, "usage_entropy": float(out.usage_entropy.detach()),
-                   "grad_norm": gnorm}
+            rec = {
+                "step": step + 1,
+                "loss": float(out.loss.detach()),
+                "recognition_loss": float(out.recognition.detach()),
+                "rate": out.accuracy,
+                "temperature": temp,
+                "usage_entropy": float(out.usage_entropy.detach()),
+                "grad_norm": gnorm,
+            }
             done = step + 1
             stop = False
             if done % cfg.validate_every == 0 or done == cfg.steps:
@@ -363,7 +459,9 @@ def train_fold(
                     rec.update(_validate(encoder, centers, codebook, data, val_eps, cfg, temp, embedding))
                 if callback is not None:
                     encoder.eval()
-                    extra: dict[str, Any] = callback(done, TrainState(encoder, centers, codebook, embedding, temp)) or {}
+                    extra: dict[str, Any] = (
+                        callback(done, TrainState(encoder, centers, codebook, embedding, temp)) or {}
+                    )
                     encoder.train()
                     stop = bool(extra.pop("stop", False))
                     rec.update({f"callback_{k}": float(v) for k, v in extra.items()})
@@ -380,7 +478,7 @@ def train_fold(
                         writer.add_scalar(k.replace("val_", "val/"), rec[k], done)
                 for k, v in rec.items():
                     if k.startswith("callback_"):
-                        writer.add_scalar("callback/" + k[len("callback_"):], v, done)
+                        writer.add_scalar("callback/" + k[len("callback_") :], v, done)
             if done % cfg.checkpoint_every == 0 or done == cfg.steps or stop:
                 save(done)
             if bar is not None:
@@ -434,6 +532,13 @@ def train_folds(
     out = {}
     for f in folds:
         train, _ = fold_split(dataset.explorations, f)
-        out[f] = train_fold(train, Path(out_dir) / f"fold_{f}", config, fold=f, resume=resume, progress=progress,
-                            tensorboard=tensorboard)
+        out[f] = train_fold(
+            train,
+            Path(out_dir) / f"fold_{f}",
+            config,
+            fold=f,
+            resume=resume,
+            progress=progress,
+            tensorboard=tensorboard,
+        )
     return out

@@ -13,7 +13,14 @@ import numpy as np
 from ..dataset import Exploration, SensorSpec
 from ..io import DatasetFormatError, append_exploration
 
-__all__ = ["ImportFormatError", "ImportReport", "ImportedExploration", "write_explorations", "dataset_sensor", "sensor_from_options"]
+__all__ = [
+    "ImportFormatError",
+    "ImportReport",
+    "ImportedExploration",
+    "write_explorations",
+    "dataset_sensor",
+    "sensor_from_options",
+]
 
 
 class ImportFormatError(DatasetFormatError):
@@ -64,7 +71,9 @@ class ImportReport:
             f"pitch {s.pitch_mm[0]:g}x{s.pitch_mm[1]:g} mm, full scale {s.full_scale}"
         ]
         for i, x in enumerate(self.explorations):
-            stored = f" -> object id {self.written[i][0]}, exploration {self.written[i][1]}" if i < len(self.written) else ""
+            stored = (
+                f" -> object id {self.written[i][0]}, exploration {self.written[i][1]}" if i < len(self.written) else ""
+            )
             lines.append(f"  {x.object_name!r}: {len(x.exploration)} readings from {x.source}{stored}")
         for n in self.notes:
             lines.append(f"note: {n}")
@@ -93,7 +102,9 @@ def dataset_sensor(out) -> SensorSpec | None:
     return _parse_sensor(doc, index)
 
 
-def sensor_from_options(sensor=None, rows=None, cols=None, pitch_mm=None, full_scale=None, name=None) -> SensorSpec | None:
+def sensor_from_options(
+    sensor=None, rows=None, cols=None, pitch_mm=None, full_scale=None, name=None
+) -> SensorSpec | None:
     """A SensorSpec from a spec, a ``"ROWSxCOLS@PITCH"`` string or separate options.
 
     None when neither a spec nor rows/cols are given (the importer then reads
@@ -121,7 +132,9 @@ def check_against(spec: SensorSpec, out) -> SensorSpec:
     if have is None:
         return spec
     if have.shape != spec.shape:
-        raise ImportFormatError(f"{Path(out) / 'dataset.json'}: field 'sensor': the dataset has {have.shape} taxels, the import {spec.shape}")
+        raise ImportFormatError(
+            f"{Path(out) / 'dataset.json'}: field 'sensor': the dataset has {have.shape} taxels, the import {spec.shape}"
+        )
     if have.full_scale != spec.full_scale:
         raise ImportFormatError(
             f"{Path(out) / 'dataset.json'}: field 'sensor.full_scale': the dataset says {have.full_scale} counts, the import {spec.full_scale}"
@@ -152,7 +165,10 @@ def counts_array(values, where, field_name: str, full_scale: int | None) -> np.n
         if not np.all(np.isfinite(a)):
             fail(where, f"field '{field_name}': contains NaN or infinite values")
         if np.any(a != np.round(a)):
-            fail(where, f"field '{field_name}': counts must be integers (found {a[a != np.round(a)].flat[0]!r}); scale float readings to counts first")
+            fail(
+                where,
+                f"field '{field_name}': counts must be integers (found {a[a != np.round(a)].flat[0]!r}); scale float readings to counts first",
+            )
     if a.size and a.min() < 0:
         fail(where, f"field '{field_name}': counts must be >= 0, found {a.min()}")
     top = 65535 if full_scale is None else int(full_scale)

@@ -62,7 +62,10 @@ def resolve_columns(spec, header: list[str], where, what: str) -> list[str]:
     elif isinstance(spec, str) and any(ch in spec for ch in "*?["):
         names = sorted((c for c in header if fnmatch.fnmatchcase(c, spec)), key=_natural_key)
         if not names:
-            fail(where, f"no column matches the {what} pattern {spec!r} (header: {header[:12]}{'...' if len(header) > 12 else ''})")
+            fail(
+                where,
+                f"no column matches the {what} pattern {spec!r} (header: {header[:12]}{'...' if len(header) > 12 else ''})",
+            )
     elif isinstance(spec, str):
         names = [c.strip() for c in spec.split(",")]
     else:
@@ -125,7 +128,9 @@ def import_csv(
     if not path.is_file():
         raise ImportFormatError(f"{path}: file is missing")
     if (object_column is None) == (object_name is None):
-        raise ValueError("object_column / object_name: give exactly one (a column of object names, or one name for every row)")
+        raise ValueError(
+            "object_column / object_name: give exactly one (a column of object names, or one name for every row)"
+        )
     try:
         fh = open(path, newline="", encoding="utf-8-sig")  # UTF-8 (a leading BOM, as Excel writes, is dropped)
     except OSError as exc:
@@ -147,19 +152,31 @@ def import_csv(
         qcols = resolve_columns(list(orientation_columns), header, path, "orientation") if orientation_columns else None
         if qcols is not None and len(qcols) != 4:
             raise ValueError(f"orientation_columns: expected 4 names (w, x, y, z), got {qcols}")
-        extra = {"timestamp": timestamp_column, "object": object_column, "exploration": exploration_column, "baseline": baseline_column}
+        extra = {
+            "timestamp": timestamp_column,
+            "object": object_column,
+            "exploration": exploration_column,
+            "baseline": baseline_column,
+        }
         for what, c in extra.items():
             if c is not None and c not in header:
-                fail(path, f"column '{c}' ({what}) is not in the header {header[:12]}{'...' if len(header) > 12 else ''}")
+                fail(
+                    path, f"column '{c}' ({what}) is not in the header {header[:12]}{'...' if len(header) > 12 else ''}"
+                )
         spec = sensor_from_options(sensor, rows, cols, pitch_mm, full_scale)
         if spec is None and out is not None and (Path(out) / "dataset.json").is_file():
             from .common import dataset_sensor
 
             spec = dataset_sensor(out)
         if spec is None:
-            raise ValueError("sensor: give the sensor (sensor='ROWSxCOLS@PITCH' or rows, cols, pitch_mm) to read taxel columns")
+            raise ValueError(
+                "sensor: give the sensor (sensor='ROWSxCOLS@PITCH' or rows, cols, pitch_mm) to read taxel columns"
+            )
         if len(tax) != spec.rows * spec.cols:
-            fail(path, f"taxel columns: {len(tax)} columns match {taxels!r}, the sensor has {spec.rows} x {spec.cols} = {spec.rows * spec.cols} taxels")
+            fail(
+                path,
+                f"taxel columns: {len(tax)} columns match {taxels!r}, the sensor has {spec.rows} x {spec.cols} = {spec.rows * spec.cols} taxels",
+            )
         if out is not None:
             spec = check_against(spec, out)
         idx = {c: header.index(c) for c in header}
@@ -178,7 +195,11 @@ def import_csv(
                 frame = _nums(row, ti, tax, header)
                 pos = _nums(row, pi, pcols, header) * float(position_scale)
                 quat = None if qi is None else _nums(row, qi, qcols, header)
-                t = float(_nums(row, [idx[timestamp_column]], [timestamp_column], header)[0]) if timestamp_column else None
+                t = (
+                    float(_nums(row, [idx[timestamp_column]], [timestamp_column], header)[0])
+                    if timestamp_column
+                    else None
+                )
                 is_base = bool(int(float(row[idx[baseline_column]]))) if baseline_column else False
             except (_Bad, ValueError) as exc:
                 if skip_bad_rows:
@@ -234,7 +255,15 @@ def import_csv(
                     fail(path, f"{label}: orientation columns {qcols} hold a zero or invalid quaternion")
                 q = q / n[:, None]
             try:
-                e = Exploration(0, 0, frames.astype(np.uint16), np.stack([r[2] for r in reads]), times, q, None if b is None else b.astype(np.uint16))
+                e = Exploration(
+                    0,
+                    0,
+                    frames.astype(np.uint16),
+                    np.stack([r[2] for r in reads]),
+                    times,
+                    q,
+                    None if b is None else b.astype(np.uint16),
+                )
             except ValueError as exc:
                 raise ImportFormatError(f"{label}: {exc}") from None
             report.explorations.append(ImportedExploration(obj, e, label))

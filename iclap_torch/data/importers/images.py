@@ -87,9 +87,15 @@ def _check_npy_header(path: Path) -> None:
         fail(path, f"field 'array': expected integer counts, got dtype {dtype}")
     nbytes = int(np.prod(shape, dtype=object)) * dtype.itemsize
     if nbytes > MAX_FRAME_BYTES:
-        fail(path, f"field 'array': the header declares shape {shape} ({nbytes / 2**20:.0f} MiB), more than a tactile frame ({MAX_FRAME_BYTES >> 20} MiB at most)")
+        fail(
+            path,
+            f"field 'array': the header declares shape {shape} ({nbytes / 2**20:.0f} MiB), more than a tactile frame ({MAX_FRAME_BYTES >> 20} MiB at most)",
+        )
     if nbytes > path.stat().st_size - offset:
-        fail(path, f"truncated .npy: the header declares shape {shape} ({nbytes} bytes of data), the file holds {path.stat().st_size - offset}")
+        fail(
+            path,
+            f"truncated .npy: the header declares shape {shape} ({nbytes} bytes of data), the file holds {path.stat().st_size - offset}",
+        )
 
 
 def read_image(path) -> tuple[np.ndarray, int]:
@@ -128,7 +134,10 @@ def read_image(path) -> tuple[np.ndarray, int]:
         elif np.all(a == a[:, :, :1]):
             a = a[:, :, 0]
         else:
-            fail(path, "field 'channels': a colour image; tactile frames must be single-channel counts (grey), not a colour-mapped picture")
+            fail(
+                path,
+                "field 'channels': a colour image; tactile frames must be single-channel counts (grey), not a colour-mapped picture",
+            )
     if a.dtype not in (np.uint8, np.uint16):
         fail(path, f"field 'depth': expected an 8- or 16-bit image, got dtype {a.dtype}")
     return a, 255 if a.dtype == np.uint8 else 65535
@@ -248,7 +257,9 @@ def import_images(
         if objects is not None and obj_dir.name not in objects:
             skipped.append((str(obj_dir), "object not selected"))
             continue
-        entries = sorted((p for p in obj_dir.iterdir() if not p.name.startswith(".")), key=lambda p: _natural_key(p.name))
+        entries = sorted(
+            (p for p in obj_dir.iterdir() if not p.name.startswith(".")), key=lambda p: _natural_key(p.name)
+        )
         subdirs = [p for p in entries if p.is_dir()]
         flat = [p for p in entries if p.is_file()]
         if subdirs:
@@ -268,7 +279,9 @@ def import_images(
             for label, fs in _group_files(files, group, obj_dir):
                 units.append((obj_dir.name, str(root / label) if group != "folder" else str(obj_dir), fs, base))
     if not units:
-        raise ImportFormatError(f"{root}: no tactile frames found (expected DIR/<object>/[<exploration>/]*{{{','.join(IMAGE_SUFFIXES)}}})")
+        raise ImportFormatError(
+            f"{root}: no tactile frames found (expected DIR/<object>/[<exploration>/]*{{{','.join(IMAGE_SUFFIXES)}}})"
+        )
     notes = []
     report = None
     shape: Any = None
@@ -294,11 +307,16 @@ def import_images(
             spec = existing
             notes.append(f"sensor taken from the existing dataset {out}")
         elif pitch_mm is None:
-            raise ValueError("pitch_mm: the taxel pitch (mm) cannot be read from images; give pitch_mm (or sensor='ROWSxCOLS@PITCH')")
+            raise ValueError(
+                "pitch_mm: the taxel pitch (mm) cannot be read from images; give pitch_mm (or sensor='ROWSxCOLS@PITCH')"
+            )
     if spec is None:
         scale = int(full_scale) if full_scale is not None else int(natural)
         spec = sensor_from_options(None, shape[0], shape[1], pitch_mm, scale)
-        notes.append(f"sensor {shape[0]}x{shape[1]} taxels read from the first image; full scale {scale} counts" + ("" if full_scale is not None else " (of the image type)"))
+        notes.append(
+            f"sensor {shape[0]}x{shape[1]} taxels read from the first image; full scale {scale} counts"
+            + ("" if full_scale is not None else " (of the image type)")
+        )
     spec = cast(SensorSpec, spec)  # rows and cols given: sensor_from_options returns a spec or raises
     if tuple(shape) != spec.shape:
         fail(units[0][2][0], f"field 'shape': {tuple(shape)} taxels, the sensor says {spec.shape}")
@@ -337,7 +355,9 @@ def import_images(
             raise ImportFormatError(f"{label}: {exc}") from None
         report.explorations.append(ImportedExploration(obj, e, f"{label} ({T} files)"))
     if pos is None:
-        report.notes.append("no positions CSV: every reading is at (0, 0, 0) mm, so only tactile-only methods (BoW) are meaningful")
+        report.notes.append(
+            "no positions CSV: every reading is at (0, 0, 0) mm, so only tactile-only methods (BoW) are meaningful"
+        )
     else:
         for key in sorted(set(pos) - used_pos):
             report.skipped.append((f"{positions}: row for {key!r}", "no such frame file was imported"))
@@ -360,7 +380,9 @@ def _frame_files(folder: Path, skipped: list) -> tuple[list[Path], Path | None]:
             skipped.append((str(p), "a folder inside an exploration folder"))
             continue
         if p.suffix.lower() not in IMAGE_SUFFIXES:
-            skipped.append((str(p), f"not a frame file (suffix {p.suffix or 'none'}; frames are {', '.join(IMAGE_SUFFIXES)})"))
+            skipped.append(
+                (str(p), f"not a frame file (suffix {p.suffix or 'none'}; frames are {', '.join(IMAGE_SUFFIXES)})")
+            )
             continue
         if p.stem.lower() == _BASELINE_STEM:
             base = p

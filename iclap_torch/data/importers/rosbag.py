@@ -80,7 +80,13 @@ def _stamp(header) -> float:
 
 def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, time_source: str, skipped: list):
     """Frames (F, rows, cols) int64 counts, times (F,) s, (rows, cols), the message type, the type's full scale."""
-    conns = _topic(reader, path, topic, ("MultiArray", "sensor_msgs/msg/Image", "sensor_msgs/Image"), "std_msgs/*MultiArray or sensor_msgs/Image")
+    conns = _topic(
+        reader,
+        path,
+        topic,
+        ("MultiArray", "sensor_msgs/msg/Image", "sensor_msgs/Image"),
+        "std_msgs/*MultiArray or sensor_msgs/Image",
+    )
     frames, times, shape, natural = [], [], None, 65535
     for n, (conn, t_ns, raw) in enumerate(reader.messages(connections=conns)):
         try:
@@ -92,12 +98,16 @@ def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, 
         if conn.msgtype.endswith("Image"):
             enc = str(msg.encoding).lower()
             if enc not in _IMAGE_DTYPES:
-                raise ImportFormatError(f"{where}: field 'encoding' is {msg.encoding!r}; tactile images must be one of {sorted(_IMAGE_DTYPES)}")
+                raise ImportFormatError(
+                    f"{where}: field 'encoding' is {msg.encoding!r}; tactile images must be one of {sorted(_IMAGE_DTYPES)}"
+                )
             dt = np.dtype(_IMAGE_DTYPES[enc]).newbyteorder(">" if msg.is_bigendian else "<")
             h, w, step = int(msg.height), int(msg.width), int(msg.step)
             buf = np.asarray(msg.data, dtype=np.uint8).tobytes()
             if step < w * dt.itemsize or len(buf) < h * step:
-                raise ImportFormatError(f"{where}: field 'data' holds {len(buf)} bytes, height {h} x step {step} needed")
+                raise ImportFormatError(
+                    f"{where}: field 'data' holds {len(buf)} bytes, height {h} x step {step} needed"
+                )
             a = np.frombuffer(buf[: h * step], dtype=np.uint8).reshape(h, step)[:, : w * dt.itemsize]
             a = np.ascontiguousarray(a).view(dt).reshape(h, w).astype(np.int64)
             natural = 255 if dt.itemsize == 1 else 65535
@@ -113,10 +123,14 @@ def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, 
             elif spec is not None:
                 r, c = spec.rows, spec.cols
             else:
-                raise ImportFormatError(f"{where}: field 'layout.dim' has {len(dims)} dimensions (need 2, rows then cols); give the sensor's rows and cols")
+                raise ImportFormatError(
+                    f"{where}: field 'layout.dim' has {len(dims)} dimensions (need 2, rows then cols); give the sensor's rows and cols"
+                )
             off = int(msg.layout.data_offset)
             if data.size - off != r * c:
-                raise ImportFormatError(f"{where}: field 'data' holds {data.size - off} values, {r} x {c} = {r * c} taxels expected")
+                raise ImportFormatError(
+                    f"{where}: field 'data' holds {data.size - off} values, {r} x {c} = {r * c} taxels expected"
+                )
             a = data[off:].reshape(r, c).astype(np.int64)
             natural = 255 if data.dtype in (np.uint8, np.int8) else 65535
             t = t_ns * 1e-9
@@ -134,8 +148,15 @@ def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     w1, x1, y1, z1 = np.moveaxis(a, -1, 0)
     w2, x2, y2, z2 = np.moveaxis(b, -1, 0)
-    return np.stack([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2], -1)
+    return np.stack(
+        [
+            w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2,
+            w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+            w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+            w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+        ],
+        -1,
+    )
 
 
 def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
@@ -144,7 +165,16 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.einsum("nij,nj->ni", quaternion_to_matrix(q), v)
 
 
-def read_poses(reader, path: Path, *, pose_topic: str | None, tf_parent: str | None, tf_child: str | None, time_source: str, skipped: list):
+def read_poses(
+    reader,
+    path: Path,
+    *,
+    pose_topic: str | None,
+    tf_parent: str | None,
+    tf_child: str | None,
+    time_source: str,
+    skipped: list,
+):
     """Pose samples: times (P,) s, positions (P, 3) in the bag's unit, quaternions (P, 4) (w, x, y, z)."""
     if pose_topic is not None:
         conns = _topic(reader, path, pose_topic, ("PoseStamped",), "geometry_msgs/PoseStamped")
@@ -264,7 +294,9 @@ def import_rosbag(
     if not object_name:
         raise ValueError("object_name: must be a non-empty string")
     if (pose_topic is None) == (tf_parent is None or tf_child is None):
-        raise ValueError("pose_topic / tf_parent, tf_child: give a PoseStamped topic or both TF frames (not both, not neither)")
+        raise ValueError(
+            "pose_topic / tf_parent, tf_child: give a PoseStamped topic or both TF frames (not both, not neither)"
+        )
     if time_source not in ("header", "bag"):
         raise ValueError(f"time_source: expected 'header' or 'bag', got {time_source!r}")
     if int(baseline_frames) < 1:
@@ -273,12 +305,24 @@ def import_rosbag(
     skipped: list[tuple[str, str]] = []
     reader = _reader(path)
     try:
-        frames, ftimes, shape, msgtype, natural = read_tactile_topic(reader, path, tactile_topic, spec, time_source, skipped)
-        pt, pp, pq = read_poses(reader, path, pose_topic=pose_topic, tf_parent=tf_parent, tf_child=tf_child, time_source=time_source, skipped=skipped)
+        frames, ftimes, shape, msgtype, natural = read_tactile_topic(
+            reader, path, tactile_topic, spec, time_source, skipped
+        )
+        pt, pp, pq = read_poses(
+            reader,
+            path,
+            pose_topic=pose_topic,
+            tf_parent=tf_parent,
+            tf_child=tf_child,
+            time_source=time_source,
+            skipped=skipped,
+        )
     except ImportFormatError:
         raise
     except Exception as exc:  # a corrupt bag fails inside rosbags (ReaderError, struct / decompression errors, ...)
-        raise ImportFormatError(f"{path}: corrupt bag, reading the messages failed ({type(exc).__name__}: {exc})") from exc
+        raise ImportFormatError(
+            f"{path}: corrupt bag, reading the messages failed ({type(exc).__name__}: {exc})"
+        ) from exc
     finally:
         reader.close()
     notes = []
@@ -290,7 +334,9 @@ def import_rosbag(
             spec = have
             notes.append(f"sensor taken from the existing dataset {out}")
         elif pitch_mm is None:
-            raise ValueError("pitch_mm: the taxel pitch (mm) is not in the bag; give pitch_mm (or sensor='ROWSxCOLS@PITCH')")
+            raise ValueError(
+                "pitch_mm: the taxel pitch (mm) is not in the bag; give pitch_mm (or sensor='ROWSxCOLS@PITCH')"
+            )
         else:
             fs = full_scale if full_scale is not None else natural
             spec = cast(SensorSpec, sensor_from_options(None, shape[0], shape[1], pitch_mm, fs))  # rows, cols given
@@ -300,27 +346,61 @@ def import_rosbag(
     if out is not None:
         spec = check_against(spec, out)
     if frames.min() < 0 or frames.max() > spec.full_scale:
-        i = int(np.argmax((frames.reshape(len(frames), -1) > spec.full_scale).any(1) | (frames.reshape(len(frames), -1) < 0).any(1)))
+        i = int(
+            np.argmax(
+                (frames.reshape(len(frames), -1) > spec.full_scale).any(1)
+                | (frames.reshape(len(frames), -1) < 0).any(1)
+            )
+        )
         fail(path, f"topic {tactile_topic!r} message {i}: field 'data': counts outside 0..{spec.full_scale}")
     nb = int(baseline_frames)
     if len(frames) <= nb:
-        fail(path, f"topic {tactile_topic!r}: {len(frames)} frames, need more than baseline_frames={nb} (idle frames first)")
+        fail(
+            path,
+            f"topic {tactile_topic!r}: {len(frames)} frames, need more than baseline_frames={nb} (idle frames first)",
+        )
     order = np.argsort(ftimes, kind="stable")
     frames, ftimes = frames[order], ftimes[order]
     baseline = np.clip(np.rint(frames[:nb].mean(axis=0)), 0, 65535).astype(np.uint16)
     rest, rtimes = frames[nb:].astype(np.uint16), ftimes[nb:]
     match = match_poses(rtimes, pt, pp * float(position_scale), pq, max_gap_s=max_gap_s)
-    sel = select_readings(rest, match.positions, match.orientations, rtimes - ftimes[0], baseline,
-                           threshold=threshold, min_taxels=min_taxels, mode=mode)
+    sel = select_readings(
+        rest,
+        match.positions,
+        match.orientations,
+        rtimes - ftimes[0],
+        baseline,
+        threshold=threshold,
+        min_taxels=min_taxels,
+        mode=mode,
+    )
     if sel.rejected:
-        skipped.append((f"{path}: topic {tactile_topic!r}", f"{sel.rejected} contact reading(s) with no pose sample within {max_gap_s} s"))
+        skipped.append(
+            (
+                f"{path}: topic {tactile_topic!r}",
+                f"{sel.rejected} contact reading(s) with no pose sample within {max_gap_s} s",
+            )
+        )
     report = ImportReport(spec, skipped=skipped, notes=notes)
-    report.notes.append(f"{len(frames)} frames on {tactile_topic!r} ({msgtype}), {nb} averaged into the baseline, "
-                        f"{len(pt)} pose samples ({pose_topic or f'TF {tf_parent} -> {tf_child}'})")
+    report.notes.append(
+        f"{len(frames)} frames on {tactile_topic!r} ({msgtype}), {nb} averaged into the baseline, "
+        f"{len(pt)} pose samples ({pose_topic or f'TF {tf_parent} -> {tf_child}'})"
+    )
     if len(sel.frames) == 0:
-        fail(path, f"topic {tactile_topic!r}: no contact reading with a pose (threshold {threshold} counts above the baseline; {sel.rejected} without a pose)")
+        fail(
+            path,
+            f"topic {tactile_topic!r}: no contact reading with a pose (threshold {threshold} counts above the baseline; {sel.rejected} without a pose)",
+        )
     q = sel.orientations
-    e = Exploration(0, 0, sel.frames, sel.positions, sel.timestamps, None if q is None else q / np.linalg.norm(q, axis=1, keepdims=True), sel.baseline)
+    e = Exploration(
+        0,
+        0,
+        sel.frames,
+        sel.positions,
+        sel.timestamps,
+        None if q is None else q / np.linalg.norm(q, axis=1, keepdims=True),
+        sel.baseline,
+    )
     report.explorations.append(ImportedExploration(object_name, e, f"{path} ({len(sel.frames)} contacts)"))
     if out is not None:
         write_explorations(report, out)

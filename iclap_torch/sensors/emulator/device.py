@@ -84,7 +84,9 @@ class WTSEmulator:
         elif callable(source):
             self._source = source
         else:
-            raise ValueError(f"source: expected a TouchScript, an object with frame_at(t) or a callable, got {type(source).__name__}")
+            raise ValueError(
+                f"source: expected a TouchScript, an object with frame_at(t) or a callable, got {type(source).__name__}"
+            )
         if not isinstance(sensor, SensorSpec):
             raise ValueError(f"sensor: expected a SensorSpec, got {type(sensor).__name__}")
         if not (max_fps > 0):
@@ -255,7 +257,12 @@ class WTSEmulator:
         def expect(size: int) -> bool:
             if n == size:
                 return True
-            self._reply(cmd, S["NO_PARAM_EXPECTED"] if size == 0 else (S["NOT_ENOUGH_PARAMS"] if n < size else S["CMD_FORMAT_ERROR"]))
+            self._reply(
+                cmd,
+                S["NO_PARAM_EXPECTED"]
+                if size == 0
+                else (S["NOT_ENOUGH_PARAMS"] if n < size else S["CMD_FORMAT_ERROR"]),
+            )
             return False
 
         spec = self.sensor

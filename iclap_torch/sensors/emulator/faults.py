@@ -15,6 +15,7 @@ from typing import Any
 
 __all__ = ["Faults", "FaultInjector"]
 
+
 @dataclass
 class Faults:
     """Fault injection on the device-to-host byte stream (probabilities per packet).
@@ -70,8 +71,6 @@ class Faults:
         return cls(**kwargs)
 
 
-
-
 class FaultInjector:
     """Applies :class:`Faults` to outgoing packets.
 
@@ -102,7 +101,9 @@ class FaultInjector:
         self.packets_out += 1
         if not (frame or not f.frames_only):
             return bytes(data)
-        if (f.disconnect_after is not None and self.packets_out > f.disconnect_after) or (f.disconnect and rng.random() < f.disconnect):
+        if (f.disconnect_after is not None and self.packets_out > f.disconnect_after) or (
+            f.disconnect and rng.random() < f.disconnect
+        ):
             self.injected["disconnect"] += 1
             return None
         if f.stall and rng.random() < f.stall:

@@ -11,6 +11,7 @@ from ...data import Exploration
 
 __all__ = ["TouchScript"]
 
+
 class TouchScript:
     """One exploration played as a live touch sequence (a frame source with poses).
 
@@ -58,7 +59,9 @@ class TouchScript:
         self.exploration = exploration
         self.step_ms = int(step_ms)
         T, rows, cols = exploration.frames.shape
-        base = np.zeros((rows, cols), np.int64) if exploration.baseline is None else exploration.baseline.astype(np.int64)
+        base = (
+            np.zeros((rows, cols), np.int64) if exploration.baseline is None else exploration.baseline.astype(np.int64)
+        )
         self.baseline = base.astype(np.uint16)
         rng = np.random.default_rng(seed)
         frames: list[np.ndarray] = []

@@ -16,7 +16,15 @@ import socket
 import threading
 import time
 
-__all__ = ["lookup_link", "register_url_handler", "PipeTransport", "PtyTransport", "SocketTransport", "new_link", "drop_link"]
+__all__ = [
+    "lookup_link",
+    "register_url_handler",
+    "PipeTransport",
+    "PtyTransport",
+    "SocketTransport",
+    "new_link",
+    "drop_link",
+]
 
 URL_HANDLER_PACKAGE = __name__.rpartition(".")[0]  # iclap_torch.sensors.emulator (holds protocol_wtsemu)
 

@@ -83,7 +83,18 @@ class _Stream:
     every later frame, journals it and tracks contacts.
     """
 
-    def __init__(self, spec: SensorSpec, poses, clock: str, *, baseline_frames: int, threshold: float, min_taxels: int, mode: str, journal: Journal | None) -> None:
+    def __init__(
+        self,
+        spec: SensorSpec,
+        poses,
+        clock: str,
+        *,
+        baseline_frames: int,
+        threshold: float,
+        min_taxels: int,
+        mode: str,
+        journal: Journal | None,
+    ) -> None:
         self.poses = poses
         self.clock = clock
         self.baseline_frames = int(baseline_frames)
@@ -216,7 +227,17 @@ def _check_acquire_args(poses, rate_hz, duration_s, max_contacts, baseline_frame
     return clock
 
 
-def _run(sensor: WTSSensor, stream: _Stream, prog: _Progress, status, *, frame_timeout_s, duration_s, max_contacts, on_contact) -> str:
+def _run(
+    sensor: WTSSensor,
+    stream: _Stream,
+    prog: _Progress,
+    status,
+    *,
+    frame_timeout_s,
+    duration_s,
+    max_contacts,
+    on_contact,
+) -> str:
     """Feed frames to ``stream`` until a stop condition; returns the end reason."""
     try:
         for frame in sensor.frames(timeout=frame_timeout_s):
@@ -308,8 +329,24 @@ def acquire(
     try:
         jr = Journal(journal, header) if journal is not None else None
     except OSError as exc:
-        raise RecordingError(f"cannot create the journal {journal}: {describe_os_error(exc)}; nothing was recorded", cause=exc, journal=None, frames=0, contacts=0, out=out) from exc
-    stream = _Stream(spec, poses, clock, baseline_frames=baseline_frames, threshold=threshold, min_taxels=min_taxels, mode=mode, journal=jr)
+        raise RecordingError(
+            f"cannot create the journal {journal}: {describe_os_error(exc)}; nothing was recorded",
+            cause=exc,
+            journal=None,
+            frames=0,
+            contacts=0,
+            out=out,
+        ) from exc
+    stream = _Stream(
+        spec,
+        poses,
+        clock,
+        baseline_frames=baseline_frames,
+        threshold=threshold,
+        min_taxels=min_taxels,
+        mode=mode,
+        journal=jr,
+    )
     prog = _Progress(progress)
 
     def status() -> str:
@@ -321,7 +358,16 @@ def acquire(
     try:
         sensor.start_periodic(interval_ms)
         try:
-            end = _run(sensor, stream, prog, status, frame_timeout_s=frame_timeout_s, duration_s=duration_s, max_contacts=max_contacts, on_contact=on_contact)
+            end = _run(
+                sensor,
+                stream,
+                prog,
+                status,
+                frame_timeout_s=frame_timeout_s,
+                duration_s=duration_s,
+                max_contacts=max_contacts,
+                on_contact=on_contact,
+            )
         except OSError as exc:
             if jr is None or jr.failed is not exc:
                 raise
@@ -342,7 +388,9 @@ def acquire(
     if failure is not None:
         jr = cast(Journal, jr)  # a journal failure needs a journal
         vanished = rescued is not None
-        where = f"{jr.path}" + (f" (deleted with its folder; the lines written so far were rescued to {rescued})" if vanished else "")
+        where = f"{jr.path}" + (
+            f" (deleted with its folder; the lines written so far were rescued to {rescued})" if vanished else ""
+        )
         raise RecordingError(
             f"recording stopped after {len(stream.frames)} frames: {describe_os_error(failure)} writing the journal {where}",
             cause=failure,
@@ -351,7 +399,9 @@ def acquire(
             contacts=stream.contacts,
             out=out,
         ) from failure
-    return Recording(spec, stream.readings(), len(stream.frames), stream.contacts, end, stats, None if jr is None else jr.path)
+    return Recording(
+        spec, stream.readings(), len(stream.frames), stream.contacts, end, stats, None if jr is None else jr.path
+    )
 
 
 def record_exploration(
@@ -390,8 +440,17 @@ def record_exploration(
     try:
         oid, index = append_exploration(out, rec.readings.to_exploration(0, 0), object_name, rec.sensor)
     except (OSError, ValueError) as exc:  # disk full, read-only, locked by another writer, invalid dataset.json, ...
-        what = describe_os_error(exc) if isinstance(exc, OSError) and not isinstance(exc, DatasetLockedError) else str(exc)
-        raise RecordingError(f"recorded, but could not add the exploration to {out}: {what}", cause=exc, journal=journal, frames=rec.frames, contacts=rec.contacts, out=out) from exc
+        what = (
+            describe_os_error(exc) if isinstance(exc, OSError) and not isinstance(exc, DatasetLockedError) else str(exc)
+        )
+        raise RecordingError(
+            f"recorded, but could not add the exploration to {out}: {what}",
+            cause=exc,
+            journal=journal,
+            frames=rec.frames,
+            contacts=rec.contacts,
+            out=out,
+        ) from exc
     try:
         append_record(journal, {"saved": {"dataset": str(Path(out).resolve()), "object_id": oid, "index": index}})
     except OSError as exc:

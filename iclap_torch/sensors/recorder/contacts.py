@@ -26,7 +26,9 @@ class Readings:
     rejected: int  # contact readings without a pose
 
     def to_exploration(self, object_id: int, index: int) -> Exploration:
-        return Exploration(object_id, index, self.frames, self.positions, self.timestamps, self.orientations, self.baseline)
+        return Exploration(
+            object_id, index, self.frames, self.positions, self.timestamps, self.orientations, self.baseline
+        )
 
 
 def select_readings(frames, positions, orientations, rel_s, baseline, *, threshold, min_taxels, mode) -> Readings:
@@ -84,7 +86,9 @@ class ContactTracker:
     """
 
     def __init__(self, baseline, *, threshold: float = 50.0, min_taxels: int = 1, mode: str = "peak") -> None:
-        segment_contacts(np.zeros((0,) + np.asarray(baseline).shape), baseline, threshold=threshold, min_taxels=min_taxels, mode=mode)
+        segment_contacts(
+            np.zeros((0,) + np.asarray(baseline).shape), baseline, threshold=threshold, min_taxels=min_taxels, mode=mode
+        )
         self.baseline = np.asarray(baseline)
         self.kw: dict[str, Any] = dict(threshold=threshold, min_taxels=min_taxels)
         self.mode = mode

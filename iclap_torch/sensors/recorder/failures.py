@@ -16,7 +16,15 @@ import errno
 import shlex
 from pathlib import Path
 
-__all__ = ["RecordingError", "EXIT_NO_READINGS", "EXIT_USAGE", "EXIT_WRITE_FAILED", "EXIT_SENSOR_LOST", "describe_os_error", "recover_command"]
+__all__ = [
+    "RecordingError",
+    "EXIT_NO_READINGS",
+    "EXIT_USAGE",
+    "EXIT_WRITE_FAILED",
+    "EXIT_SENSOR_LOST",
+    "describe_os_error",
+    "recover_command",
+]
 
 EXIT_NO_READINGS = 1  # recorded, but no contact reading: nothing added
 EXIT_USAGE = 2  # bad arguments, sensor not found, bad journal, ...
@@ -64,7 +72,9 @@ class RecordingError(RuntimeError):
 
     exit_code = EXIT_WRITE_FAILED
 
-    def __init__(self, what: str, *, cause: BaseException | None, journal: Path | None, frames: int, contacts: int, out=None) -> None:
+    def __init__(
+        self, what: str, *, cause: BaseException | None, journal: Path | None, frames: int, contacts: int, out=None
+    ) -> None:
         self.cause = cause
         self.journal = journal
         self.frames = int(frames)

@@ -21,7 +21,16 @@ import numpy as np
 
 from ...data import SensorSpec
 
-__all__ = ["JOURNAL_FORMAT", "JOURNAL_VERSION", "JournalError", "Journal", "JournalContents", "read_journal", "append_record", "default_journal_path"]
+__all__ = [
+    "JOURNAL_FORMAT",
+    "JOURNAL_VERSION",
+    "JournalError",
+    "Journal",
+    "JournalContents",
+    "read_journal",
+    "append_record",
+    "default_journal_path",
+]
 
 JOURNAL_FORMAT = "iclap-wts-journal"
 JOURNAL_VERSION = 1
@@ -107,7 +116,9 @@ class Journal:
         except FileNotFoundError:
             same = False
         if not same:
-            raise FileNotFoundError(errno.ENOENT, "the journal was deleted or replaced (its folder vanished?)", str(self.path))
+            raise FileNotFoundError(
+                errno.ENOENT, "the journal was deleted or replaced (its folder vanished?)", str(self.path)
+            )
 
     def _cut(self) -> None:
         """Cut the file back to its last whole line (best effort)."""
@@ -249,9 +260,11 @@ def read_journal(path) -> JournalContents:
             raise ValueError("rows, cols and full_scale must be integers")
     except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise JournalError(f"journal: {str(path)!r} header lacks a valid 'sensor' ({str(exc)[:100]})") from None
-    for key, ok in (("threshold", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)),
-                    ("min_taxels", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1),
-                    ("mode", lambda v: v in ("peak", "all"))):
+    for key, ok in (
+        ("threshold", lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)),
+        ("min_taxels", lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= 1),
+        ("mode", lambda v: v in ("peak", "all")),
+    ):
         if key in header and not ok(header[key]):
             raise JournalError(f"journal: {str(path)!r} header field {key!r} is invalid: {str(header[key])[:40]!r}")
     try:
@@ -259,7 +272,9 @@ def read_journal(path) -> JournalContents:
     except JournalError:
         raise
     except (KeyError, TypeError, ValueError, OverflowError) as exc:  # a field of the wrong type
-        raise JournalError(f"journal: {str(path)!r} holds an invalid record ({type(exc).__name__}: {str(exc)[:200]})") from None
+        raise JournalError(
+            f"journal: {str(path)!r} holds an invalid record ({type(exc).__name__}: {str(exc)[:200]})"
+        ) from None
 
 
 def _counts(value, n: int, what: str, path: Path, line: int) -> list:
@@ -273,12 +288,18 @@ def _counts(value, n: int, what: str, path: Path, line: int) -> list:
 def _vector(value, n: int, what: str, path: Path, line: int) -> list:
     if value is None:
         return [np.nan] * n
-    if not isinstance(value, list) or len(value) != n or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value):
+    if (
+        not isinstance(value, list)
+        or len(value) != n
+        or not all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in value)
+    ):
         raise JournalError(f"journal: {str(path)!r} line {line}: {what!r} must be {n} numbers or null")
     return value
 
 
-def _parse_records(path: Path, header: dict, records: list[dict], rows: int, cols: int, truncated: bool) -> JournalContents:
+def _parse_records(
+    path: Path, header: dict, records: list[dict], rows: int, cols: int, truncated: bool
+) -> JournalContents:
     n = rows * cols
     baseline = None
     ts, host, vals, pos, quat = [], [], [], [], []

@@ -12,7 +12,9 @@ from .journal import JournalContents, JournalError, append_record, read_journal
 __all__ = ["recover_journal"]
 
 
-def recover_journal(path, out: str | os.PathLike | None = None, *, force: bool = False) -> tuple[JournalContents, Readings, tuple[int, int] | None]:
+def recover_journal(
+    path, out: str | os.PathLike | None = None, *, force: bool = False
+) -> tuple[JournalContents, Readings, tuple[int, int] | None]:
     """Turn a (possibly interrupted) journal into an exploration.
 
     Args:
@@ -32,7 +34,9 @@ def recover_journal(path, out: str | os.PathLike | None = None, *, force: bool =
         raise JournalError(f"journal: {str(path)!r} ends before the baseline was recorded; nothing to recover")
     readings = readings_from_journal(contents)
     if len(readings.frames) == 0:
-        raise JournalError(f"journal: {str(path)!r} holds {len(contents.frames)} frames but no contact reading with a pose")
+        raise JournalError(
+            f"journal: {str(path)!r} holds {len(contents.frames)} frames but no contact reading with a pose"
+        )
     target = out if out is not None else contents.header.get("out")
     if not target:
         return contents, readings, None
@@ -47,5 +51,7 @@ def recover_journal(path, out: str | os.PathLike | None = None, *, force: bool =
         raw = Path(path).read_bytes()
         with open(path, "r+b") as fh:
             fh.truncate(raw.rfind(b"\n") + 1)
-    append_record(path, {"saved": {"dataset": str(Path(target).resolve()), "object_id": oid, "index": index, "recovered": True}})
+    append_record(
+        path, {"saved": {"dataset": str(Path(target).resolve()), "object_id": oid, "index": index, "recovered": True}}
+    )
     return contents, readings, (oid, index)
