@@ -61,7 +61,9 @@ from iclap_torch.evaluation import (
     leave_one_out,
     plot_confusion,
     plot_rates,
+    render_figure,
     save_figure,
+    save_image,
     table1_pairs,
     tag_safe,
     write_differences_csv,
@@ -69,6 +71,7 @@ from iclap_torch.evaluation import (
     write_table1_csv,
     write_tensorboard,
 )
+from iclap_torch.profiling import profile, stage
 from iclap_torch.runtime import configure_threads
 from iclap_torch.sim.cache import dataset_from_config
 
@@ -240,8 +243,14 @@ def comparisons(result: EvaluationResult, cfg: DictConfig):
     return boot, {(a, b): boot.difference(a, b) for a, b in pairs}
 
 
-def write_outputs(result: EvaluationResult, cfg: DictConfig, out_dir: Path, boot=None, diffs=None) -> list[Path]:
-    """results.json, rates/table1/differences markdown + CSV, figures and confusion PNGs; returns the files."""
+def write_outputs(
+    result: EvaluationResult, cfg: DictConfig, out_dir: Path, boot=None, diffs=None, images: dict | None = None
+) -> list[Path]:
+    """results.json, rates/table1/differences markdown + CSV, figures and confusion PNGs; returns the files.
+
+    ``images``, when given, receives {method: RGBA pixels} of the confusion matrices at the largest m
+    (drawn once, for the PNG and TensorBoard).
+    """
     files = [result.to_json(out_dir / "results.json")]
     (out_dir / "rates.md").write_text(result.rates_markdown())
     files += [out_dir / "rates.md", write_rates_csv(result, out_dir / "rates.csv")]
@@ -287,8 +296,10 @@ def write_outputs(result: EvaluationResult, cfg: DictConfig, out_dir: Path, boot
     if cfg.confusion.enabled:
         m = cfg.confusion.m if cfg.confusion.m is not None else result.touches[-1]
         for method in result.methods:
-            fig = plot_confusion(result, method, m)
-            files.append(save_figure(fig, out_dir / "confusion" / f"{tag_safe(method)}_m{m}.png"))
+            img = render_figure(plot_confusion(result, method, m))
+            files.append(save_image(img, out_dir / "confusion" / f"{tag_safe(method)}_m{m}.png"))
+            if images is not None and m == result.touches[-1]:
+                images[method] = img
     return files
 
 
@@ -308,7 +319,27 @@ def hparams_of(cfg: DictConfig) -> dict:
 
 
 def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
-    """The whole experiment for a composed config, writing into ``out_dir``."""
+    """The whole experiment for a composed config, writing into ``out_dir``.
+
+    Every stage is timed (:mod:`iclap_torch.profiling`): the per-stage table is logged at the end and
+    written to ``profile.md`` (and ``result.meta["profile"]``, the evaluation's stages).
+    """
+    with profile() as prof:
+        result = _run(cfg, out_dir, prof)
+    table = prof.markdown(skip=1, min_share=0.005)
+    per_method = prof.markdown(skip=0, min_share=0.01)
+    head = (
+        f"Stage profile of this run ({prof.cpu_s:.1f} s CPU, {prof.wall_s:.1f} s wall, load average "
+        f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}; self seconds, i.e. without the nested stages"
+    )
+    (Path(out_dir) / "profile.md").write_text(
+        f"{head}; `fit / ...` rows summed over methods and folds).\n\n{table}\nPer method:\n\n{per_method}"
+    )
+    log.info("%s, summed over methods and folds):\n%s", head, table)
+    return result
+
+
+def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationResult:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     threads = configure_threads(job_threads(cfg))  # in this job's own process, whichever launcher started it
@@ -320,7 +351,8 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
     ev = cfg.eval
     results, summaries = [], []
     for seed in seeds or [None]:
-        dataset = build_dataset(cfg.dataset, cfg.data_dir, seed=seed)
+        with stage("dataset (simulated or cached)"):
+            dataset = build_dataset(cfg.dataset, cfg.data_dir, seed=seed)
         log.info("%s%s", "" if seed is None else f"world seed {seed}: ", dataset.summary().splitlines()[0])
         results.append(
             leave_one_out(
@@ -350,24 +382,31 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
     t_eval = time.perf_counter() - t_start
     result.meta["wall_time_s"] = t_eval
     t0 = time.perf_counter()
-    boot, diffs = comparisons(result, cfg)
+    if prof is not None:
+        result.meta["profile"] = prof.to_dict()  # the stages so far (evaluation); profile.md has them all
+    with stage("bootstrap"):
+        boot, diffs = comparisons(result, cfg)
     log.info("bootstrap (%d replicates) in %.1f s", boot.replicates.shape[0], time.perf_counter() - t0)
-    files = write_outputs(result, cfg, out_dir, boot, diffs)
-    if cfg.tensorboard.enabled:
-        embeddings = {}
-        if cfg.tensorboard.embedding:
-            embeddings = descriptor_embedding(
-                dataset, recognizers, int(cfg.tensorboard.embedding_samples), int(cfg.seed)
+    confusion_images: dict = {}
+    with stage("outputs (json, tables, figures)"):
+        files = write_outputs(result, cfg, out_dir, boot, diffs, images=confusion_images)
+    with stage("tensorboard"):
+        if cfg.tensorboard.enabled:
+            embeddings = {}
+            if cfg.tensorboard.embedding:
+                embeddings = descriptor_embedding(
+                    dataset, recognizers, int(cfg.tensorboard.embedding_samples), int(cfg.seed)
+                )
+            write_tensorboard(
+                result,
+                out_dir,
+                hparams_of(cfg),
+                confusion=bool(cfg.tensorboard.confusion),
+                embedding={f"descriptor_{k}": v for k, v in embeddings.items()} or None,
+                differences=diffs,
+                intervals=boot,
+                confusion_images=confusion_images,
             )
-        write_tensorboard(
-            result,
-            out_dir,
-            hparams_of(cfg),
-            confusion=bool(cfg.tensorboard.confusion),
-            embedding={f"descriptor_{k}": v for k, v in embeddings.items()} or None,
-            differences=diffs,
-            intervals=boot,
-        )
     if cfg.get("publish_dir"):
         pub = Path(hydra.utils.to_absolute_path(str(cfg.publish_dir)))
         pub.mkdir(parents=True, exist_ok=True)

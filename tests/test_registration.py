@@ -58,7 +58,7 @@ def reference_grid(source, target, slen, tlen, **kwargs):
 # ----------------------------------------------------------------------------- agreement with the reference
 
 
-@pytest.mark.parametrize("dim", [3, 4])
+@pytest.mark.parametrize("dim", [3, 4, 5])
 @pytest.mark.parametrize("transform", TRANSFORMS)
 @pytest.mark.parametrize("seed", [0, 1])
 def test_matches_reference_float64(dim, transform, seed):
@@ -549,9 +549,10 @@ def _det3(r):
     return torch.linalg.det(r)
 
 
+@pytest.mark.parametrize("dim", [4, 5])
 @pytest.mark.parametrize("transform", TRANSFORMS)
 @pytest.mark.parametrize("dtype", [F64, torch.float32])
-def test_compiled_and_torch_engines_agree(transform, dtype):
+def test_compiled_and_torch_engines_agree(transform, dtype, dim):
     """The compiled per-pair C step and the torch engine (chunked addmm search, torch Newton) give the same
     ICP results; skipped where the kernel cannot be built (there would be nothing to compare)."""
     from iclap_torch.registration import _fused_nn
@@ -559,7 +560,7 @@ def test_compiled_and_torch_engines_agree(transform, dtype):
     if not _fused_nn.available():
         assert not _compiler_expected()
         pytest.skip(f"compiled kernel unavailable: {_fused_nn.unavailable_reason()}")
-    source, target, slen, tlen = clouds(28, 4, batch=5, models=4, dtype=dtype)
+    source, target, slen, tlen = clouds(28, dim, batch=5, models=4, dtype=dtype)
     fast = batched_icp(source, target, slen, tlen, transform=transform, engine="compiled", return_correspondences=True)
     plain = batched_icp(source, target, slen, tlen, transform=transform, engine="torch", return_correspondences=True)
     assert torch.equal(fast.iterations, plain.iterations)
@@ -580,9 +581,11 @@ def test_engine_auto_picks_compiled_where_it_applies():
         assert resolve_engine("auto", x) == "compiled"
         assert resolve_engine("compiled", x) == "compiled"
     assert resolve_engine("torch", x) == "torch"
-    assert resolve_engine("auto", torch.zeros(2, 5, 5)) == "torch"  # D > 4: the torch engine's domain, no warning
-    with pytest.raises(ValueError, match="^engine: 'compiled' is not available: point dimension D=5"):
-        resolve_engine("compiled", torch.zeros(2, 5, 5))
+    if _fused_nn.available():  # D = 5: x, y, z and the 2-D labels of labels="pca"
+        assert resolve_engine("auto", torch.zeros(2, 5, 5)) == "compiled"
+    assert resolve_engine("auto", torch.zeros(2, 5, 6)) == "torch"  # D > 5: the torch engine's domain, no warning
+    with pytest.raises(ValueError, match="^engine: 'compiled' is not available: point dimension D=6"):
+        resolve_engine("compiled", torch.zeros(2, 5, 6))
     with pytest.raises(ValueError, match="^engine: expected one of"):
         batched_icp(torch.zeros(1, 2, 3), torch.zeros(1, 2, 3), engine="fast")
 

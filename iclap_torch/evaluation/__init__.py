@@ -19,7 +19,7 @@ from .fold_checkpoints import (
     learned_recognizers,
 )
 from .naming import DESCRIPTOR_TITLES, descriptor_title, method_name, parse_method_name, tag_safe
-from .plots import method_label, plot_confusion, plot_rates, save_figure
+from .plots import method_label, plot_confusion, plot_rates, render_figure, save_figure, save_image
 from .protocol import SAMPLINGS, draw_key, draw_rng, draw_test_sets, leave_one_out
 from .result import (
     EvaluationResult,
@@ -78,6 +78,8 @@ __all__ = [
     "plot_rates",
     "plot_confusion",
     "save_figure",
+    "render_figure",
+    "save_image",
     "method_label",
     "write_tensorboard",
     "flatten_hparams",

@@ -15,7 +15,7 @@ import numpy as np
 from .naming import DESCRIPTOR_TITLES, FAMILY_TITLES, parse_method_name
 from .result import EvaluationResult
 
-__all__ = ["plot_rates", "plot_confusion", "save_figure", "method_label", "new_figure"]
+__all__ = ["plot_rates", "plot_confusion", "save_figure", "render_figure", "save_image", "method_label", "new_figure"]
 
 _FAMILY_STYLE = {"icp": ("tab:green", "s"), "bow": ("tab:blue", "o"), "iclap": ("tab:red", "^")}
 _DESC_COLOR = {"tactile_sift": "tab:blue", "zernike": "tab:orange", "hu": "tab:green", "raw": "tab:purple"}
@@ -162,6 +162,29 @@ def plot_confusion(
     ax.set_title(f"{method_label(method)}, m={m}" + ("" if rate is None else f": {100 * rate:.1f}%"), fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     return fig
+
+
+def render_figure(fig, dpi: int = 120) -> np.ndarray:
+    """The Figure drawn once at ``dpi``: (H, W, 4) uint8 RGBA pixels (for :func:`save_image` and TensorBoard)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig.set_dpi(dpi)
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    canvas.draw()
+    return np.array(canvas.buffer_rgba(), dtype=np.uint8)
+
+
+def save_image(image: np.ndarray, path: str | os.PathLike) -> Path:
+    """Write (H, W, 3 or 4) uint8 pixels (e.g. from :func:`render_figure`) as PNG (parent folders created)."""
+    from matplotlib.image import imsave
+
+    img = np.asarray(image)
+    if img.ndim != 3 or img.shape[2] not in (3, 4) or img.dtype != np.uint8:
+        raise ValueError(f"image: expected (H, W, 3 or 4) uint8 pixels, got {img.shape} {img.dtype}")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    imsave(path, img)
+    return path
 
 
 def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:

@@ -20,12 +20,15 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Iterable, Mapping
+from contextlib import ExitStack
 
 import numpy as np
 from sklearn.base import clone
 
 from ..data import Exploration, TactileDataset
 from ..data.folds import SAMPLINGS, draw_rng, draw_test_sets, fold_split
+from ..fit_cache import shared_fits
+from ..profiling import stage
 from .result import EvaluationResult
 
 __all__ = ["leave_one_out", "draw_test_sets", "draw_rng", "draw_key", "SAMPLINGS"]
@@ -71,6 +74,7 @@ def leave_one_out(
     keep_scores: bool = False,
     hide_labels: bool = True,
     progress: bool = True,
+    share_fits: bool = True,
 ) -> EvaluationResult:
     """Leave-one-exploration-out evaluation of several recognizers.
 
@@ -97,6 +101,14 @@ def leave_one_out(
         hide_labels: give the recognizers test sets whose ``object_id`` and
             ``index`` are -1, so that no method can read the answer from its input.
         progress: show a tqdm progress bar (folds x methods).
+        share_fits: methods of a fold that describe the same readings with the same
+            descriptor share the features and the k-means codebook
+            (:func:`iclap_torch.fit_cache.shared_fits`; bit-identical results, less time).
+            False recomputes them per method.
+
+    Stages (per method: fit, predict, and inside them descriptors, k-means,
+    registration, inner searches) are timed when an
+    :func:`iclap_torch.profiling.profile` is active.
 
     Returns:
         An :class:`EvaluationResult` with one row per draw.
@@ -145,6 +157,8 @@ def leave_one_out(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(folds) * len(methods), desc="leave-one-out", unit="fit")
+    scope = ExitStack()  # the features/codebooks shared by the methods, for the whole evaluation
+    scope.enter_context(shared_fits(enabled=bool(share_fits)))
     try:
         for f in folds:
             train, test = fold_split(dataset.explorations, f)
@@ -178,28 +192,32 @@ def leave_one_out(
                     bar.set_postfix_str(f"fold {f}: {name}")
                 est = clone(recognizers[name])
                 t0 = time.perf_counter()
-                est.fit(train)
+                with stage(name), stage("fit"):
+                    est.fit(train)
                 timings[name]["fit_s"].append(time.perf_counter() - t0)
                 t0 = time.perf_counter()
-                if not test_sets:
-                    p, s = np.zeros(0, dtype=np.int64), np.zeros((0, len(classes)))
-                elif hasattr(est, "decision_function"):
-                    dec = np.asarray(est.decision_function(test_sets), dtype=np.float64)
-                    est_classes = np.asarray(est.classes_, dtype=np.int64)
-                    if dec.shape != (len(test_sets), len(est_classes)):
-                        raise ValueError(
-                            f"recognizers[{name!r}]: decision_function returned shape {dec.shape}, "
-                            f"expected ({len(test_sets)}, {len(est_classes)})"
-                        )
-                    p = est_classes[np.argmax(dec, axis=1)]
-                    s = np.full((len(test_sets), len(classes)), -np.inf)
-                    for j, c in enumerate(est_classes):
-                        if int(c) not in class_index:
-                            raise ValueError(f"recognizers[{name!r}]: class {int(c)} is not an object of the dataset")
-                        s[:, class_index[int(c)]] = dec[:, j]
-                else:
-                    p = np.asarray(est.predict(test_sets), dtype=np.int64)
-                    s = None
+                with stage(name), stage("predict"):
+                    if not test_sets:
+                        p, s = np.zeros(0, dtype=np.int64), np.zeros((0, len(classes)))
+                    elif hasattr(est, "decision_function"):
+                        dec = np.asarray(est.decision_function(test_sets), dtype=np.float64)
+                        est_classes = np.asarray(est.classes_, dtype=np.int64)
+                        if dec.shape != (len(test_sets), len(est_classes)):
+                            raise ValueError(
+                                f"recognizers[{name!r}]: decision_function returned shape {dec.shape}, "
+                                f"expected ({len(test_sets)}, {len(est_classes)})"
+                            )
+                        p = est_classes[np.argmax(dec, axis=1)]
+                        s = np.full((len(test_sets), len(classes)), -np.inf)
+                        for j, c in enumerate(est_classes):
+                            if int(c) not in class_index:
+                                raise ValueError(
+                                    f"recognizers[{name!r}]: class {int(c)} is not an object of the dataset"
+                                )
+                            s[:, class_index[int(c)]] = dec[:, j]
+                    else:
+                        p = np.asarray(est.predict(test_sets), dtype=np.int64)
+                        s = None
                 timings[name]["predict_s"].append(time.perf_counter() - t0)
                 preds[name].append(np.asarray(p, dtype=np.int64).reshape(-1))
                 if keep_scores:
@@ -209,6 +227,7 @@ def leave_one_out(
                 if bar is not None:
                     bar.update(1)
     finally:
+        scope.close()
         if bar is not None:
             bar.close()
 

@@ -95,6 +95,7 @@ def write_tensorboard(
     embedding_tag: str = "descriptors",
     differences: Mapping | None = None,
     intervals=None,
+    confusion_images: Mapping | None = None,
 ) -> Path:
     """Write the scalars, hparams, confusion images and embedding of ``result``.
 
@@ -111,6 +112,9 @@ def write_tensorboard(
         differences: optional {(a, b): PairedDifference} written as difference
             curves with their interval bands.
         intervals: optional BootstrapRates; rate interval bands per method.
+        confusion_images: optional {method: (H, W, 3 or 4) uint8 pixels} of confusion matrices already
+            drawn at the largest m (e.g. by :func:`~iclap_torch.evaluation.plots.render_figure` for the
+            PNGs); those methods' matrices are not drawn again.
 
     Returns:
         ``log_dir`` as a Path.
@@ -168,7 +172,14 @@ def write_tensorboard(
         for k, v in metrics.items():
             writer.add_scalar(k, v)
         if confusion:
+            drawn = dict(confusion_images or {})
             for method in result.methods:
+                if method in drawn:
+                    img = np.asarray(drawn[method])
+                    writer.add_image(
+                        f"confusion/{method}", img[..., :3], global_step=result.touches[-1], dataformats="HWC"
+                    )
+                    continue
                 fig = plot_confusion(result, method)
                 writer.add_figure(f"confusion/{method}", fig, global_step=result.touches[-1], close=False)
         if embedding is not None:

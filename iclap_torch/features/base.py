@@ -248,6 +248,10 @@ class Descriptor(nn.Module):
     compute_dtype: torch.dtype = torch.float32
     #: (rows, cols) used by the ``dim`` property (the WTS 0614-34A pad)
     default_shape: tuple[int, int] = (14, 6)
+    #: True when the descriptors are a fixed function of (parameters, frames), so that recognizers may share
+    #: them inside :func:`iclap_torch.fit_cache.shared_fits`; False for descriptors with state loaded from
+    #: elsewhere (a checkpoint that may change between calls)
+    deterministic: bool = True
 
     def __init__(self, upsample: float | None = 1, mode: str = "bicubic", dtype: torch.dtype = torch.float32) -> None:
         super().__init__()

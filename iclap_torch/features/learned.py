@@ -298,6 +298,7 @@ class LearnedDescriptor(Descriptor):
     """
 
     name = "learned"
+    deterministic = False  # its weights come from a file that training may rewrite
 
     def __init__(self, checkpoint: str, dtype: torch.dtype = torch.float32) -> None:
         super().__init__(upsample=1, mode="bicubic", dtype=dtype)

@@ -8,8 +8,10 @@ from typing import Any
 import numpy as np
 import torch
 
+from .. import fit_cache
 from ..codebook import Codebook
 from ..features import describe, get_descriptor
+from ..profiling import stage
 from .base import DEFAULT_FULL_SCALE
 
 __all__ = ["TactileWordsMixin"]
@@ -81,7 +83,8 @@ class TactileWordsMixin:
         cands = [dict(base, **c) for c in cls.auto_candidates(int(rows), int(cols))]
         if auto_keys:
             cands = [c for c in cands if set(auto_keys) <= set(c) - set(base)] or [dict(base)]
-        self.descriptor_scores_ = _score_descriptor_params(self, explorations, cands)
+        with stage("descriptor_params auto"):
+            self.descriptor_scores_ = _score_descriptor_params(self, explorations, cands)
         best = max(range(len(cands)), key=lambda i: (self.descriptor_scores_[json.dumps(cands[i], sort_keys=True)], -i))
         return cands[best]
 
@@ -93,9 +96,48 @@ class TactileWordsMixin:
         return fs
 
     def _features(self, explorations) -> torch.Tensor:
-        """(sum T_i, D) descriptors of all readings, float32 on the CPU."""
-        feats = describe(self.descriptor_, explorations, full_scale=self._full_scale())
-        return feats.detach().to(torch.float32)
+        """(sum T_i, D) descriptors of all readings, float32 on the CPU.
+
+        Inside :func:`iclap_torch.fit_cache.shared_fits` (a leave-one-out evaluation) the features of a
+        descriptor given by name are shared with every recognizer describing the same readings.
+        """
+        name = self.descriptor if isinstance(self.descriptor, str) else type(self.descriptor).__name__
+
+        def compute() -> torch.Tensor:
+            with stage(f"descriptors {name}"):
+                feats = describe(self.descriptor_, explorations, full_scale=self._full_scale())
+                return feats.detach().to(torch.float32)
+
+        cache = fit_cache.active_cache()
+        if (
+            cache is None
+            or not isinstance(self.descriptor, str)
+            or not getattr(self.descriptor_, "deterministic", False)
+        ):
+            return compute()
+        key = (
+            "features",
+            self.descriptor,
+            fit_cache.params_key(getattr(self, "descriptor_params_", self.descriptor_params)),
+            float(self._full_scale()),
+            fit_cache.explorations_digest(explorations),
+        )
+        return cache.features(key, compute)
+
+    def _fit_codebook(self, feats: torch.Tensor) -> Codebook:
+        """The k-means codebook of ``feats`` (shared inside :func:`iclap_torch.fit_cache.shared_fits`)."""
+        settings = {"k": int(self.k), "seed": self.seed, "standardize": self.standardize, "n_init": self.n_init}
+
+        def fit() -> Codebook:
+            with stage("k-means"):
+                return Codebook(**settings).fit(feats)
+
+        cache = fit_cache.active_cache()
+        if cache is None:
+            return fit()
+        defaults = Codebook(**settings).get_params()
+        key = ("codebook", fit_cache.tensor_digest(feats), fit_cache.params_key(defaults))
+        return cache.codebook(key, fit)
 
     def _fit_words(self, explorations) -> torch.Tensor:
         """Fit descriptor + codebook on the training readings; returns their (N,) labels."""
@@ -104,9 +146,7 @@ class TactileWordsMixin:
         self.descriptor_params_ = self._resolve_descriptor_params(explorations)
         self.descriptor_ = self._make_descriptor()
         feats = self._features(explorations)
-        self.codebook_ = Codebook(k=int(self.k), seed=self.seed, standardize=self.standardize, n_init=self.n_init).fit(
-            feats
-        )
+        self.codebook_ = self._fit_codebook(feats)
         return self.codebook_.predict(feats)
 
     def _words(self, explorations) -> torch.Tensor:

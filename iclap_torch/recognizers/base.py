@@ -24,6 +24,7 @@ from sklearn.exceptions import NotFittedError
 from ..data import Exploration, TactileDataset
 from ..data.dataset import DEFAULT_FULL_SCALE, resolve_full_scale
 from ..data.folds import inner_draws, inner_folds
+from ..profiling import stage
 
 __all__ = [
     "RecognizerBase",
@@ -272,7 +273,12 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
             return value
         if self.temperature != "auto":
             raise ValueError(f"temperature: expected a positive number or 'auto', got {self.temperature!r}")
-        fixed = {"temperature": 1.0}
+        with stage("temperature auto"):
+            return self._calibrate_temperature(exps)
+
+    def _calibrate_temperature(self, exps: list[Exploration]) -> float:
+        """The inner leave-one-exploration-out of ``temperature="auto"`` (see :meth:`_fit_temperature`)."""
+        fixed: dict[str, Any] = {"temperature": 1.0}
         if hasattr(self, "label_scale_"):
             fixed["label_scale"] = self.label_scale_  # already chosen on the same data
         if getattr(self, "descriptor_params_", None) is not None:

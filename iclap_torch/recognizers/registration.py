@@ -16,7 +16,9 @@ from torch.nn.utils.rnn import pad_sequence
 
 from ..codebook_labels import LabelMap
 from ..data.folds import inner_draws, inner_folds
+from ..profiling import stage
 from ..registration import TRANSFORMS, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
+from ..registration.argmin import batched_icp_argmin
 from ._tactile import TactileWordsMixin
 from .base import RecognizerBase, check_explorations
 
@@ -108,34 +110,60 @@ class _RegistrationRecognizer(RecognizerBase):
             self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_
         )
 
-    def _register_points(self, pts, target, target_lengths):
-        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
+    def _icp_problem(self, pts):
+        """(source (B', N, D), lengths (B',), init kwargs, K) of B source clouds; B' = B * K with yaw hypotheses."""
         device, dtype = self._torch()
         lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
         source = pad_sequence(pts, batch_first=True).to(device=device, dtype=dtype)
-        kwargs = dict(
-            transform=self.transform,
-            max_iterations=self.max_iterations,
-            tolerance=self.tolerance,
-            relative_tolerance=self.relative_tolerance,
-        )
-        tlen = target_lengths.to(device)
         if self.init == "identity":
-            return batched_icp(source, target, lengths, tlen, **kwargs)
+            return source, lengths, {}, 1
         B, N, D = source.shape
         K = int(self.n_hypotheses)
         mask = (torch.arange(N, device=device)[None, :] < lengths[:, None]).to(dtype)
         centroids = (source[..., :3] * mask[..., None]).sum(1) / lengths[:, None].to(dtype)
         R, t = yaw_hypotheses(centroids, K, D)  # (B, K, D, D), (B, K, D)
-        res = batched_icp(
-            source.repeat_interleave(K, dim=0),
-            target,
-            lengths.repeat_interleave(K),
-            tlen,
-            init=(R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D)),
-            **kwargs,
+        init = {"init": (R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D))}
+        return source.repeat_interleave(K, dim=0), lengths.repeat_interleave(K), init, K
+
+    def _icp_settings(self) -> dict:
+        return dict(
+            transform=self.transform,
+            max_iterations=self.max_iterations,
+            tolerance=self.tolerance,
+            relative_tolerance=self.relative_tolerance,
         )
-        return select_best_hypothesis(res, K)[0]
+
+    def _register_points(self, pts, target, target_lengths):
+        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
+        source, lengths, init, K = self._icp_problem(pts)
+        res = batched_icp(source, target, lengths, target_lengths.to(source.device), **init, **self._icp_settings())
+        return res if K == 1 else select_best_hypothesis(res, K)[0]
+
+    def _best_models(self, pts, target, target_lengths) -> torch.Tensor:
+        """(B,) index of the best of the M padded targets for each of B (n_i, D) source clouds.
+
+        The same winners as ``_register_points(...).error.argmin(1)``, through the exact-argmin fast path
+        (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`: losing pairs stop once their label
+        lower bound exceeds the best error of their test set).
+        """
+        source, lengths, init, K = self._icp_problem(pts)
+        tlen = target_lengths.to(source.device)
+        return batched_icp_argmin(source, target, lengths, tlen, hypotheses=K, **init, **self._icp_settings()).best
+
+    def predict(self, test_sets) -> np.ndarray:
+        """Predicted object ids, (B,) int64: the reference model with the smallest registration error.
+
+        The same as ``classes_[argmax(decision_function(test_sets))]``, through the exact-argmin fast path
+        (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`): pairs stop once they provably cannot
+        win. float64 recognizers use the full registration (normalising float64 errors could round two
+        of them to a tie that ``argmax`` breaks differently).
+        """
+        tests = self._check_tests(test_sets, "test_sets")
+        _, dtype = self._torch()
+        if dtype != torch.float32:
+            return super().predict(tests)
+        best = self._best_models(self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_)
+        return self.classes_[best.cpu().numpy()]
 
     def errors(self, test_sets) -> np.ndarray:
         """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""
@@ -365,7 +393,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         _, dtype = self._torch()
         w = self._label_values(explorations, fitting)
         if fitting:
-            self.label_scale_ = self._resolve_label_scale(explorations, w)
+            with stage("label_scale auto" if self.label_scale == "auto" else "label_scale"):
+                self.label_scale_ = self._resolve_label_scale(explorations, w)
         return self._stack(explorations, w * self.label_scale_, dtype)
 
     def _resolve_label_scale(self, exps, w: torch.Tensor) -> float:
@@ -394,8 +423,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
                 ref_pts = [(points[i] * weight).to(dtype) for i in fold.train]
                 classes, target, tlen = self._references([exps[i] for i in fold.train], ref_pts)
                 src = [(points[i][idx] * weight).to(dtype) for i, idx in sets]
-                err = self._register_points(src, target, tlen).error
-                correct[g] += np.sum(classes[err.argmin(1).cpu().numpy()] == truth)
+                best = self._best_models(src, target, tlen)  # = _register_points(...).error.argmin(1)
+                correct[g] += np.sum(classes[best.cpu().numpy()] == truth)
             total += len(sets)
         if total == 0:
             raise ValueError(

@@ -255,10 +255,12 @@ ALL(float, int32_t, f32, 1, FLT_MAX, FLT_EPSILON)
 ALL(float, int32_t, f32, 2, FLT_MAX, FLT_EPSILON)
 ALL(float, int32_t, f32, 3, FLT_MAX, FLT_EPSILON)
 ALL(float, int32_t, f32, 4, FLT_MAX, FLT_EPSILON)
+ALL(float, int32_t, f32, 5, FLT_MAX, FLT_EPSILON)
 ALL(double, int64_t, f64, 1, DBL_MAX, DBL_EPSILON)
 ALL(double, int64_t, f64, 2, DBL_MAX, DBL_EPSILON)
 ALL(double, int64_t, f64, 3, DBL_MAX, DBL_EPSILON)
 ALL(double, int64_t, f64, 4, DBL_MAX, DBL_EPSILON)
+ALL(double, int64_t, f64, 5, DBL_MAX, DBL_EPSILON)
 
 /* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
    alignment._rotation_newton (which documents them), PL matrices at a time in SIMD lanes, stopped early once a
@@ -386,6 +388,8 @@ _TRIED = False
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
 _MIN_ROWS_PER_THREAD = 512
+#: largest point dimension D the kernel is compiled for (5: x, y, z and the 2-D PCA labels of labels="pca")
+MAX_DIM = 5
 COMPILE_TIMEOUT_S = 900  # -O3 takes ~10 s on an idle core and over 120 s on a 2-core machine at load 20
 FLAGS = (
     "-O3",
@@ -466,7 +470,7 @@ def compile_library(lib_path: Path, cc: str) -> None:
 def _declare(lib: ctypes.CDLL) -> None:
     ptr, i64 = ctypes.c_void_p, ctypes.c_int64
     for dt in ("f32", "f64"):
-        for d in (1, 2, 3, 4):
+        for d in range(1, MAX_DIM + 1):
             fn = getattr(lib, f"nn_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ptr, i64, ptr, ptr, i64, ptr]
@@ -532,13 +536,13 @@ def unsupported_reason(x: torch.Tensor) -> str | None:
         return f"tensors are on {x.device}, the compiled kernel runs on the CPU only"
     if x.dtype not in (torch.float32, torch.float64):
         return f"dtype {x.dtype}: the compiled kernel supports float32 and float64"
-    if not 1 <= x.shape[-1] <= 4:
-        return f"point dimension D={x.shape[-1]}: the compiled kernel supports D = 1..4"
+    if not 1 <= x.shape[-1] <= MAX_DIM:
+        return f"point dimension D={x.shape[-1]}: the compiled kernel supports D = 1..{MAX_DIM}"
     return unavailable_reason()
 
 
 def supports(queries: torch.Tensor) -> bool:
-    """True when the compiled kernel can process (Q, D) ``queries`` (CPU, float32/64, D <= 4, built)."""
+    """True when the compiled kernel can process (Q, D) ``queries`` (CPU, float32/64, D <= 5, built)."""
     return unsupported_reason(queries) is None
 
 

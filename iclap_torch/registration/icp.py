@@ -14,7 +14,7 @@ The iteration (identical in :func:`iclap_torch.registration.reference_icp`):
 
 Each pair stops on its own: finished pairs are frozen and only active pairs
 are transformed, searched and aligned. Pairs are processed target-major in
-blocks sized from ``memory_budget_mb``. On the CPU (D <= 4, with a C
+blocks sized from ``memory_budget_mb``. On the CPU (D <= 5, with a C
 compiler) each step of all active pairs is one call of the compiled
 :func:`._fused_nn.icp_step`, which returns per-pair moments the alignment is
 solved from (:func:`_icp_fused`); otherwise the torch path keeps (pairs, N, D)
@@ -33,6 +33,7 @@ from typing import Any, NamedTuple, cast
 
 import torch
 
+from ..profiling import stage
 from . import _fused_nn
 from .alignment import apply_transform, check_transform, procrustes, procrustes_from_moments
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
@@ -168,7 +169,7 @@ _fallback_warned = False
 def resolve_engine(engine: str, like: torch.Tensor) -> str:
     """The engine ``"compiled"`` or ``"torch"`` that :func:`batched_icp` runs for tensors like ``like`` (..., D).
 
-    ``"auto"`` picks the compiled kernel for CPU float32/float64 tensors with D <= 4 and the torch engine for
+    ``"auto"`` picks the compiled kernel for CPU float32/float64 tensors with D <= 5 and the torch engine for
     anything else (another device, dtype or D, where the torch engine is the implementation). If the kernel
     would apply but cannot be built or loaded, ``"auto"`` falls back to torch and warns once per process
     (:class:`CompiledKernelUnavailableWarning`, saying why). ``"compiled"`` raises instead of falling back.
@@ -524,7 +525,7 @@ def batched_icp(
         engine: ``"auto"`` (default: the compiled CPU kernel where it applies,
             else torch; warns once if the kernel cannot be built, see
             :func:`resolve_engine`), ``"compiled"`` (CPU, float32/float64,
-            D <= 4; raises ``ValueError`` if unavailable) or ``"torch"`` (any
+            D <= 5; raises ``ValueError`` if unavailable) or ``"torch"`` (any
             device). Both engines give the same results (same iterations,
             errors equal to rounding).
 
@@ -554,7 +555,7 @@ def batched_icp(
         flat = flat._replace(idx=torch.zeros(0, prob.src.shape[1], dtype=torch.int64, device=prob.src.device))
     else:
         run = _run_compiled if chosen == "compiled" else _run_torch
-        with torch.no_grad():
+        with torch.no_grad(), stage("registration"):
             flat = run(prob, rules, memory_budget_mb, keep_idx, need_grad)
     err, rot, trans = flat.err, flat.rot, flat.trans
     if need_grad and prob.n_pairs:

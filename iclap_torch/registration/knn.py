@@ -63,7 +63,7 @@ def nearest_indices(
     """Index (Q,) int64 of the nearest target point for each (Q, D) query row.
 
     ``fused``: use the compiled kernel of :mod:`._fused_nn` (None: when
-    available, i.e. CPU tensors with D <= 4 and a C compiler); False: the
+    available, i.e. CPU tensors with D <= 5 and a C compiler); False: the
     chunked ``addmm`` + ``argmin`` torch path.
     """
     xc = queries - target.center

@@ -1,0 +1,146 @@
+"""Shared features and codebooks (iclap_torch.fit_cache) and the stage profile (iclap_torch.profiling)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from iclap_torch import fit_cache
+from iclap_torch.data import WTS_0614_34A, Exploration, ObjectInfo, TactileDataset
+from iclap_torch.evaluation import leave_one_out
+from iclap_torch.profiling import profile, stage
+from iclap_torch.recognizers import BoWRecognizer, ICLAPRecognizer
+
+
+@pytest.fixture(scope="module")
+def dataset():
+    """4 objects x 3 explorations: positions around distinct centres, smooth random presses."""
+    rng = np.random.default_rng(3)
+    objs = [ObjectInfo(i + 1, f"obj{i + 1}") for i in range(4)]
+    yy, xx = np.mgrid[0:14, 0:6]
+    exps = []
+    for o in objs:
+        for k in range(3):
+            T = 10 + int(rng.integers(0, 3))
+            pos = rng.normal(0, 3.0, (T, 3)) + np.array([10.0 * o.id, 0, 0])
+            cy, cx, s = rng.uniform(2, 12, T), rng.uniform(1, 5, T), rng.uniform(1, 3, T)
+            img = np.exp(
+                -((yy[None] - cy[:, None, None]) ** 2 + (xx[None] - cx[:, None, None]) ** 2) / s[:, None, None]
+            )
+            frames = (3000 * img * rng.uniform(0.3, 1.0, (T, 1, 1))).astype(np.uint16)
+            exps.append(Exploration(o.id, k, frames, pos, baseline=np.zeros((14, 6), np.uint16)))
+    return TactileDataset(WTS_0614_34A, objs, exps)
+
+
+def _methods():
+    return {
+        "bow/hu": BoWRecognizer(descriptor="hu", k=6, n_init=1),
+        "iclap/hu": ICLAPRecognizer(descriptor="hu", k=6, n_init=1, label_scale="auto", label_scale_grid=(0.5, 2.0)),
+        "iclap-ordered/hu": ICLAPRecognizer(descriptor="hu", k=6, n_init=1, labels="ordered"),
+        "bow/raw": BoWRecognizer(descriptor="raw", k=6, n_init=1),
+    }
+
+
+def test_shared_fits_give_the_same_results_as_recomputing(dataset, monkeypatch):
+    from iclap_torch.codebook import Codebook
+
+    fits = []
+    original = Codebook.fit
+    monkeypatch.setattr(Codebook, "fit", lambda self, X, y=None: fits.append(1) or original(self, X, y))
+    kwargs = dict(touches=[1, 3], repeats=2, seed=1, keep_scores=True, progress=False)
+    plain = leave_one_out(dataset, _methods(), share_fits=False, **kwargs)
+    n_plain = len(fits)
+    fits.clear()
+    shared = leave_one_out(dataset, _methods(), **kwargs)
+    for name in plain.methods:
+        np.testing.assert_array_equal(shared.predictions[name], plain.predictions[name])
+        np.testing.assert_array_equal(shared.scores[name], plain.scores[name])  # bit for bit
+    # per fold: 4 methods, 3 of them with the hu descriptor -> 2 codebooks (hu, raw) instead of 4
+    folds = len(plain.folds)
+    assert n_plain == 4 * folds and len(fits) == 2 * folds
+
+
+def test_cache_keys_separate_what_differs(dataset):
+    exps = dataset.explorations[:4]
+    a = BoWRecognizer(descriptor="zernike", k=4, n_init=1)
+    b = BoWRecognizer(descriptor="zernike", descriptor_params={"degree": 4}, k=4, n_init=1)
+    c = BoWRecognizer(descriptor="zernike", k=5, n_init=1)
+    with fit_cache.shared_fits() as cache:
+        a.fit(exps)
+        b.fit(exps)  # other descriptor parameters: other features
+        c.fit(exps)  # same features, other k: another codebook
+        a2 = BoWRecognizer(descriptor="zernike", k=4, n_init=1).fit(exps)  # all shared
+        fa = a._features(dataset.explorations[4:6])  # other readings: computed
+    assert cache.misses == {"features": 3, "codebook": 3}
+    assert cache.hits["features"] >= 2 and cache.hits["codebook"] == 1
+    assert a.codebook_.cluster_centers_.shape[0] == 4 and c.codebook_.cluster_centers_.shape[0] == 5
+    assert b.histograms_.shape == (len(a.classes_), 4)
+    torch.testing.assert_close(a2.codebook_.cluster_centers_, a.codebook_.cluster_centers_, rtol=0, atol=0)
+    assert a2.codebook_ is not a.codebook_  # a copy: changing one changes no other
+    a2.codebook_.cluster_centers_ += 1.0
+    assert not torch.equal(a2.codebook_.cluster_centers_, a.codebook_.cluster_centers_)
+    torch.testing.assert_close(fa, a._features(dataset.explorations[4:6]), rtol=0, atol=0)
+    assert fit_cache.active_cache() is None  # nothing outside the block
+
+
+def test_explorations_digest_sees_frames_and_baselines(dataset):
+    e = dataset.explorations[0]
+    d0 = fit_cache.explorations_digest([e])
+    assert d0 == fit_cache.explorations_digest([e.subset(np.arange(len(e)))])
+    f = e.subset(np.arange(len(e)))
+    f.frames = f.frames.copy()
+    f.frames[0, 0, 0] += 1
+    assert fit_cache.explorations_digest([f]) != d0
+    g = e.subset(np.arange(len(e)))
+    g.baseline = None if e.baseline is not None else np.ones(e.frames.shape[1:], e.frames.dtype)
+    assert fit_cache.explorations_digest([g]) != d0
+    assert fit_cache.explorations_digest([e, e]) != d0
+
+
+def test_learned_descriptors_are_not_shared():
+    from iclap_torch.features.learned import LearnedDescriptor
+
+    assert LearnedDescriptor.deterministic is False
+
+
+def test_fit_cache_rejects_bad_arguments():
+    with pytest.raises(ValueError, match="^max_mb"):
+        fit_cache.FitCache(max_mb=0)
+    with pytest.raises(ValueError, match="^cache"):
+        with fit_cache.shared_fits(cache="x"):
+            pass
+
+
+def test_profile_nests_stages_and_splits_self_time():
+    import time
+
+    with stage("unrecorded"):  # no profile active: nothing happens
+        pass
+    with profile() as prof:
+        for _ in range(2):
+            with stage("a"), stage("fit"):
+                time.sleep(0.01)
+                with stage("k-means"):
+                    time.sleep(0.02)
+        with stage("b"), stage("fit"), stage("k-means"):
+            time.sleep(0.01)
+    assert set(prof.totals) == {
+        ("a",),
+        ("a", "fit"),
+        ("a", "fit", "k-means"),
+        ("b",),
+        ("b", "fit"),
+        ("b", "fit", "k-means"),
+    }
+    assert prof.totals[("a", "fit", "k-means")][1] == 2
+    assert prof.self_seconds(("a", "fit")) == pytest.approx(
+        prof.totals[("a", "fit")][0] - prof.totals[("a", "fit", "k-means")][0]
+    )
+    rows = prof.by_stage(skip=1)
+    assert rows["fit / k-means"][1] == 3  # both methods' k-means in one row
+    assert rows["fit / k-means"][0] >= 0.05
+    text = prof.markdown()
+    assert "| fit / k-means |" in text and "**total**" in text
+    d = prof.to_dict()
+    assert d["wall_s"] >= 0.06 and len(d["stages"]) == 6
