@@ -58,14 +58,14 @@ def small_dataset(num_objects=3, explorations=3, readings=10, seed=0):
 
 
 # -- composition ---------------------------------------------------------------------------
-@pytest.mark.parametrize("experiment", ["paper", "table1", "fig6", "fig7", "fig8"])
+@pytest.mark.parametrize("experiment", ["paper", "paper_learned", "table1", "fig6", "fig7", "fig8"])
 def test_experiments_compose_and_instantiate(experiment):
     cfg = compose_cfg([f"experiment={experiment}"])
     recs = recognize.build_recognizers(cfg.methods)
     for est in recs.values():
         clone(est)  # scikit-learn estimators with plain (deep-copyable) params
     names = list(recs)
-    if experiment in ("paper", "table1"):
+    if experiment in ("paper", "paper_learned", "table1"):
         paper = [
             "bow/tactile_sift",
             "bow/zernike",
@@ -79,7 +79,8 @@ def test_experiments_compose_and_instantiate(experiment):
         ]
         assert names[:9] == paper  # the paper's rows, unchanged
         extra = [n for n in names[9:] if n != "iclap/learned"]
-        assert ("iclap/learned" in names) == (experiment == "paper")
+        # the learned rows are opt-in (experiment=paper_learned), so the main job stays short
+        assert ("iclap/learned" in names) == (experiment == "paper_learned")
         assert recs["iclap/zernike"].get_params()["descriptor_params"] == {"degree": 8}
         # plus the label-geometry controls (issue 12), which Table I leaves out (family iclap-*)
         assert extra == [f"iclap-{g}/{d}" for d in ("tactile_sift", "zernike") for g in ("ordered", "pca")]
@@ -93,15 +94,17 @@ def test_experiments_compose_and_instantiate(experiment):
         d = "tactile_sift" if experiment == "fig7" else "zernike"
         assert names == [f"bow/{d}", "icp", f"iclap/{d}"]
         assert list(cfg.figures[experiment].methods) == ["icp", f"bow/{d}", f"iclap/{d}"]
-    if experiment == "paper":  # the learned rows share the ICP and codebook settings of the run
+    if experiment == "paper_learned":  # the learned rows share the ICP and codebook settings of the run
         learned = recs["iclap/learned"].get_params()
         assert type(recs["iclap/learned"]).__name__ == "LearnedICLAPRecognizer"
         assert learned["k"] == 50 and learned["transform"] == "se3" and learned["max_iterations"] == 50
-    if experiment == "paper":
-        assert {k for k, v in cfg.figures.items() if v is not None} == {"fig6", "fig7", "fig8", "labels", "all_methods"}
+    if experiment in ("paper", "paper_learned"):
+        figures = {"fig6", "fig7", "fig8", "labels", "all_methods"} | ({"learned"} if experiment == "paper_learned" else set())
+        assert {k for k, v in cfg.figures.items() if v is not None} == figures
         from omegaconf import OmegaConf
 
-        assert OmegaConf.to_container(cfg, resolve=False)["publish_dir"] == "${hydra:runtime.cwd}/results/paper"
+        assert OmegaConf.to_container(cfg, resolve=False)["publish_dir"] == "${hydra:runtime.cwd}/results/" + experiment
+        assert list(cfg.dataset.seeds) == [0, 1, 2]
 
 
 def test_groups_override_the_estimators():

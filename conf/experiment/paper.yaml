@@ -38,24 +38,5 @@ figures:
     methods: null
     title: "All methods"
 
-# Beyond the paper, extra rows: iCLAP with a tactile encoder, codebook and word embedding trained
-# in each fold's fit on that fold's training explorations only
-# (iclap_torch.recognizers.LearnedICLAPRecognizer; docs/learned.md). Training settings are the
-# estimator's defaults; override e.g. methods.iclap_learned.estimator.steps=150, or drop the rows
-# with ~methods.iclap_learned.
-methods:
-  iclap_learned:
-    name: iclap/learned
-    estimator:
-      _target_: iclap_torch.recognizers.LearnedICLAPRecognizer
-      _convert_: all
-      k: ${codebook.k}
-      transform: ${icp.transform}
-      init: ${icp.init}
-      n_hypotheses: ${icp.n_hypotheses}
-      max_iterations: ${icp.max_iterations}
-      tolerance: ${icp.tolerance}
-      relative_tolerance: ${icp.relative_tolerance}
-      seed: ${codebook.seed}
-      device: ${device}
-      dtype: ${dtype}
+# The learned-embedding rows (iclap/learned) are opt-in: experiment=paper_learned runs this study
+# plus them on the same draws (they train 5 folds x 3 worlds, docs/learned.md).
