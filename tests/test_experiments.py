@@ -99,7 +99,9 @@ def test_experiments_compose_and_instantiate(experiment):
         assert type(recs["iclap/learned"]).__name__ == "LearnedICLAPRecognizer"
         assert learned["k"] == 50 and learned["transform"] == "se3" and learned["max_iterations"] == 50
     if experiment in ("paper", "paper_learned"):
-        figures = {"fig6", "fig7", "fig8", "labels", "all_methods"} | ({"learned"} if experiment == "paper_learned" else set())
+        figures = {"fig6", "fig7", "fig8", "labels", "all_methods"} | (
+            {"learned"} if experiment == "paper_learned" else set()
+        )
         assert {k for k, v in cfg.figures.items() if v is not None} == figures
         from omegaconf import OmegaConf
 
