@@ -46,13 +46,13 @@ def explorations_digest(explorations: Sequence) -> str:
     for e in explorations:
         f = np.ascontiguousarray(e.frames)
         h.update(f"{f.shape}{f.dtype}".encode())
-        h.update(memoryview(f).cast("B"))
+        h.update(f.data)
         if e.baseline is None:
             h.update(b"-")
         else:
             b = np.ascontiguousarray(e.baseline)
             h.update(f"{b.shape}{b.dtype}".encode())
-            h.update(memoryview(b).cast("B"))
+            h.update(b.data)
     return h.hexdigest()
 
 
@@ -110,6 +110,12 @@ class FitCache:
         self.misses["codebook"] += 1
         self._codebooks[key] = copy.deepcopy(value)
         return value
+
+    def clear(self) -> None:
+        """Drop every cached entry (the hit and miss counts stay)."""
+        self._features.clear()
+        self._codebooks.clear()
+        self._bytes = 0
 
     def summary(self) -> str:
         return ", ".join(f"{k}: {self.hits[k]} hits / {self.misses[k]} computed" for k in self.hits)

@@ -98,7 +98,7 @@ class StageProfile:
             ],
         }
 
-    def markdown(self, skip: int = 1, total_s: float | None = None, min_share: float = 0.0) -> str:
+    def markdown(self, skip: int = 1, total_s: tuple[float, float] | None = None, min_share: float = 0.0) -> str:
         """Table of :meth:`by_stage` (self CPU and wall seconds, calls, share of the CPU time), largest first.
 
         Args:

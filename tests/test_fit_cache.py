@@ -144,3 +144,41 @@ def test_profile_nests_stages_and_splits_self_time():
     assert "| fit / k-means |" in text and "**total**" in text
     d = prof.to_dict()
     assert d["wall_s"] >= 0.06 and len(d["stages"]) == 6
+
+
+def test_confusion_drawn_once_for_png_and_tensorboard(dataset, tmp_path, monkeypatch):
+    from matplotlib.image import imread
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from iclap_torch.evaluation import plot_confusion, render_figure, save_image, tensorboard, write_tensorboard
+    from iclap_torch.recognizers import ICPRecognizer
+
+    res = leave_one_out(dataset, {"icp": ICPRecognizer()}, touches=[2], repeats=1, progress=False)
+    img = render_figure(plot_confusion(res, "icp"), dpi=80)
+    assert img.dtype == np.uint8 and img.ndim == 3 and img.shape[2] == 4
+    back = imread(save_image(img, tmp_path / "c.png"))
+    np.testing.assert_array_equal((back * 255).round().astype(np.uint8), img)
+    with pytest.raises(ValueError, match="^image"):
+        save_image(img[..., 0], tmp_path / "x.png")
+
+    def no_redraw(*a, **k):
+        raise AssertionError("confusion drawn again")
+
+    monkeypatch.setattr(tensorboard, "plot_confusion", no_redraw)
+    write_tensorboard(res, tmp_path / "tb", confusion_images={"icp": img})
+    ea = EventAccumulator(str(tmp_path / "tb"), size_guidance={"images": 0})
+    ea.Reload()
+    assert "confusion/icp" in ea.Tags()["images"]
+    assert ea.Images("confusion/icp")[0].width == img.shape[1]
+
+
+def test_fit_cache_clear_and_memory_bound():
+    cache = fit_cache.FitCache(max_mb=1)
+    big = torch.zeros(2**18 + 1)  # just over 1 MB: returned, not kept
+    assert cache.features(("a",), lambda: big) is big
+    small = torch.arange(10.0)
+    cache.features(("b",), lambda: small)
+    assert torch.equal(cache.features(("b",), lambda: torch.zeros(1)), small)
+    assert cache.hits["features"] == 1 and cache.misses["features"] == 2
+    cache.clear()
+    assert torch.equal(cache.features(("b",), lambda: torch.ones(1)), torch.ones(1))

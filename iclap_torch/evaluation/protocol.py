@@ -157,10 +157,12 @@ def leave_one_out(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(folds) * len(methods), desc="leave-one-out", unit="fit")
-    scope = ExitStack()  # the features/codebooks shared by the methods, for the whole evaluation
-    scope.enter_context(shared_fits(enabled=bool(share_fits)))
+    scope = ExitStack()  # the features/codebooks shared by the methods of a fold (cleared per fold)
+    cache = scope.enter_context(shared_fits(enabled=bool(share_fits)))
     try:
         for f in folds:
+            if cache is not None:
+                cache.clear()  # folds share no training or test readings lists
             train, test = fold_split(dataset.explorations, f)
             test = sorted(test, key=lambda e: e.object_id)
             if not train:

@@ -126,7 +126,12 @@ class TactileWordsMixin:
 
     def _fit_codebook(self, feats: torch.Tensor) -> Codebook:
         """The k-means codebook of ``feats`` (shared inside :func:`iclap_torch.fit_cache.shared_fits`)."""
-        settings = {"k": int(self.k), "seed": self.seed, "standardize": self.standardize, "n_init": self.n_init}
+        settings: dict[str, Any] = {
+            "k": int(self.k),
+            "seed": self.seed,
+            "standardize": self.standardize,
+            "n_init": self.n_init,
+        }
 
         def fit() -> Codebook:
             with stage("k-means"):

@@ -30,6 +30,11 @@ _INITS = ("identity", "multi")
 class _RegistrationRecognizer(RecognizerBase):
     """Shared fit/registration logic; subclasses define how readings become points."""
 
+    #: predict and the label_scale="auto" search find the best models through the exact-argmin fast path
+    #: (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`); False: full registration (same winners;
+    #: for side-by-side benchmarks)
+    argmin_fast_path: bool = True
+
     # -- points -------------------------------------------------------------------
     def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
         raise NotImplementedError
@@ -146,6 +151,8 @@ class _RegistrationRecognizer(RecognizerBase):
         (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`: losing pairs stop once their label
         lower bound exceeds the best error of their test set).
         """
+        if not self.argmin_fast_path:
+            return self._register_points(pts, target, target_lengths).error.argmin(1)
         source, lengths, init, K = self._icp_problem(pts)
         tlen = target_lengths.to(source.device)
         return batched_icp_argmin(source, target, lengths, tlen, hypotheses=K, **init, **self._icp_settings()).best
