@@ -91,7 +91,7 @@ class Codebook(BaseEstimator):
         if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol: expected a number >= 0, got {self.tol!r}")
 
-    def fit(self, features, y=None) -> Codebook:
+    def fit(self, features: torch.Tensor | np.ndarray, y: object = None) -> Codebook:
         """Cluster descriptors into k words.
 
         Args:
@@ -162,11 +162,15 @@ class Codebook(BaseEstimator):
         d2 = (fz * fz).sum(1, keepdim=True) - 2.0 * fz @ cz.T + (cz * cz).sum(1)[None, :]
         return torch.clamp(d2, min=0.0)
 
-    def transform(self, features, centers=None) -> torch.Tensor:
+    def transform(
+        self, features: torch.Tensor | np.ndarray, centers: torch.Tensor | np.ndarray | None = None
+    ) -> torch.Tensor:
         """Squared distances to every centre: (N, D) -> (N, k), standardised space."""
         return self._standardized_sq_dist(features, centers)
 
-    def predict(self, features, centers=None) -> torch.Tensor:
+    def predict(
+        self, features: torch.Tensor | np.ndarray, centers: torch.Tensor | np.ndarray | None = None
+    ) -> torch.Tensor:
         """Word labels: (N, D) descriptors -> (N,) int64 tensor in 0..k-1 (nearest centre).
 
         Args:
@@ -182,7 +186,12 @@ class Codebook(BaseEstimator):
                 .to(torch.int64)
             )
 
-    def soft_assign(self, features, temperature: float = 1.0, centers=None) -> torch.Tensor:
+    def soft_assign(
+        self,
+        features: torch.Tensor | np.ndarray,
+        temperature: float = 1.0,
+        centers: torch.Tensor | np.ndarray | None = None,
+    ) -> torch.Tensor:
         """Differentiable word probabilities softmax(-||f - c_j||^2 / temperature).
 
         Args:
@@ -200,7 +209,7 @@ class Codebook(BaseEstimator):
             raise ValueError(f"temperature: expected a positive number, got {temperature!r}")
         return torch.softmax(-self._standardized_sq_dist(features, centers) / t, dim=1)
 
-    def histogram(self, features, normalize: bool = True) -> torch.Tensor:
+    def histogram(self, features: torch.Tensor | np.ndarray, normalize: bool = True) -> torch.Tensor:
         """Bag-of-words histogram of a set of descriptors: (N, D) -> (k,) float64.
 
         Word counts, divided by N when ``normalize`` (N >= 1).

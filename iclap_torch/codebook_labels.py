@@ -82,7 +82,7 @@ class LabelMap:
         values_: (k, e) float64 tensor, the label coordinates of word j in row j.
     """
 
-    def __init__(self, kind: str = "index", dim: int = 2, ordering: str = "spectral"):
+    def __init__(self, kind: str = "index", dim: int = 2, ordering: str = "spectral") -> None:
         self.kind = kind
         self.dim = dim
         self.ordering = ordering

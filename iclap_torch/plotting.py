@@ -13,12 +13,15 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .data.dataset import WTS_0614_34A, Exploration, SensorSpec, TactileDataset
 from .data.geometry import quaternion_to_matrix
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["plot_exploration", "plot_tactile_samples", "FIG5_OBJECTS"]
 
@@ -63,7 +66,7 @@ def plot_exploration(
     dpi: int = 120,
     elev: float = 55.0,
     azim: float = -60.0,
-):
+) -> Figure:
     """Draw one exploration like the paper's Fig. 1.
 
     Args:
@@ -184,7 +187,7 @@ def plot_tactile_samples(
     cmap: str = "jet",
     path: str | Path | None = None,
     dpi: int = 120,
-):
+) -> Figure:
     """A grid of sample tactile images (the paper's Fig. 5): one row per object.
 
     Readings are drawn at random (``seed``) among each object's readings with

@@ -2,8 +2,9 @@
 
 Public: a module whose dotted name has no part starting with "_", a function or
 class defined in it (not re-exported) whose name has no leading "_", and of a
-public class every method, static/class method and property defined in its body
-whose name has no leading "_", plus ``__init__`` and ``__call__``. Complete: every
+public class every method, static/class method and property whose name has no
+leading "_", plus ``__init__`` and ``__call__``, defined in its body or in a base
+class of the same package (a private base's methods are public on the subclass). Complete: every
 parameter (the first one of a method, ``self``/``cls``, excepted; ``*args`` and
 ``**kwargs`` included) and the return carry an annotation.
 
@@ -62,12 +63,18 @@ def public_functions(module: types.ModuleType) -> Iterator[tuple[str, Callable, 
         if inspect.isfunction(obj):
             yield f"{module.__name__}.{name}", obj, False
         elif inspect.isclass(obj):
-            for mname, func, bound in _methods(obj):
-                yield f"{module.__name__}.{name}.{mname}", func, bound
+            root = module.__name__.split(".")[0]
+            for klass in obj.__mro__:  # with the methods a public class inherits from private bases
+                if klass.__module__.split(".")[0] == root:
+                    for mname, func, bound in _methods(klass):
+                        # not the __init__ that typing.Protocol puts on a protocol class
+                        if getattr(inspect.unwrap(func), "__module__", "").split(".")[0] == root:
+                            yield f"{klass.__module__}.{klass.__name__}.{mname}", func, bound
 
 
 def missing_annotations(func: Callable, bound: bool) -> list[str]:
     """Names of the parameters of ``func`` without an annotation, and "return" if it has none."""
+    func = inspect.unwrap(func)  # a decorated method (e.g. torch.no_grad) is checked as written
     annotations = getattr(func, "__annotations__", {})
     params = list(inspect.signature(func, follow_wrapped=False).parameters.values())
     if bound and params:

@@ -21,13 +21,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 import torch
 
 from ..data import Exploration
 from ..data.geometry import quaternion_to_matrix
+
+if TYPE_CHECKING:  # names for the hints only
+    from ..recognizers import RecognizerBase
+    from ..registration import ICPResult
+    from ..sim.loop import TouchReading
 
 __all__ = ["Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
 
@@ -76,6 +81,19 @@ def _check_seed(seed) -> int:
     return int(seed)
 
 
+class ContactPool(Protocol):
+    """An operator's contact pool, e.g. :class:`iclap_torch.sim.Contacts` (``pad_normals`` and ``depths`` optional)."""
+
+    @property
+    def points(self) -> np.ndarray: ...  # (N, 3) mm
+
+    @property
+    def normals(self) -> np.ndarray: ...  # (N, 3) unit surface normals
+
+    @property
+    def angles(self) -> np.ndarray: ...  # (N,) in-plane pad angles, rad
+
+
 class TouchPolicy:
     """Base class: ``reset(episode, pool)`` then ``propose(readings)`` per touch.
 
@@ -86,13 +104,13 @@ class TouchPolicy:
 
     name = "policy"
 
-    def __init__(self, seed: int = 0):
+    def __init__(self, seed: int = 0) -> None:
         self.seed = _check_seed(seed)
         self._rng = np.random.default_rng([self.seed, 0])
         self._pool: Any = None  # duck-typed contact pool (see the class docstring)
         self._used: list[int] = []
 
-    def reset(self, episode: int = 0, pool: Any = None) -> TouchPolicy:
+    def reset(self, episode: int = 0, pool: ContactPool | None = None) -> TouchPolicy:
         """Start episode ``episode`` (its own random stream) with an optional contact pool."""
         if int(episode) < 0:
             raise ValueError(f"episode: expected >= 0, got {episode}")
@@ -141,7 +159,7 @@ class RandomTouches(TouchPolicy):
 
     name = "random"
 
-    def reset(self, episode: int = 0, pool=None) -> RandomTouches:
+    def reset(self, episode: int = 0, pool: ContactPool | None = None) -> RandomTouches:
         super().reset(episode, pool)
         self._order: np.ndarray | None = None
         return self
@@ -162,7 +180,7 @@ class PathTouches(TouchPolicy):
 
     name = "path"
 
-    def reset(self, episode: int = 0, pool=None) -> PathTouches:
+    def reset(self, episode: int = 0, pool: ContactPool | None = None) -> PathTouches:
         super().reset(episode, pool)
         self._start: int | None = None
         return self
@@ -249,7 +267,7 @@ class ActiveTouches(TouchPolicy):
 
     def __init__(
         self,
-        recognizer,
+        recognizer: RecognizerBase,
         *,
         top_k: int = 5,
         candidates_per_model: int = 64,
@@ -264,7 +282,7 @@ class ActiveTouches(TouchPolicy):
         min_separation_mm: float = 3.0,
         initial: TouchPolicy | None | str = "random",
         seed: int = 0,
-    ):
+    ) -> None:
         super().__init__(seed)
         for attr in ("reference_clouds_", "reference_lengths_", "register", "classes_"):
             if not hasattr(recognizer, attr):
@@ -325,20 +343,20 @@ class ActiveTouches(TouchPolicy):
         self._k = int(getattr(recognizer, "k", 1)) if self._has_words else 1
 
     # -- episode ---------------------------------------------------------------------
-    def reset(self, episode: int = 0, pool=None) -> ActiveTouches:
+    def reset(self, episode: int = 0, pool: ContactPool | None = None) -> ActiveTouches:
         super().reset(episode, pool)
         self._missed: list[np.ndarray] = []
         if self.initial is not None:
             self.initial.reset(episode, pool)
         return self
 
-    def observe(self, touch: Touch, reading) -> None:
+    def observe(self, touch: Touch, reading: TouchReading) -> None:
         """Tell the policy what a touch gave (a miss is not proposed again)."""
         if not getattr(reading, "contact", True):
             self._missed.append(np.asarray(touch.point, np.float64))
 
     # -- hypotheses ------------------------------------------------------------------
-    def hypotheses(self, readings: Exploration, result=None) -> Hypotheses:
+    def hypotheses(self, readings: Exploration, result: ICPResult | None = None) -> Hypotheses:
         """The top-K hypotheses of ``readings`` (one registration, or ``result`` of ``recognizer.register([readings])``)."""
         rec = self.recognizer
         if result is None:
@@ -412,7 +430,7 @@ class ActiveTouches(TouchPolicy):
         return float(entropy(p)) - expected
 
     # -- proposal --------------------------------------------------------------------
-    def propose(self, readings: Exploration | None = None, result=None) -> Touch:
+    def propose(self, readings: Exploration | None = None, result: ICPResult | None = None) -> Touch:
         """The next touch for ``readings`` (None or empty: the ``initial`` policy's).
 
         Args:

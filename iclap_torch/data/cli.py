@@ -8,7 +8,7 @@ import sys
 __all__ = ["register"]
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``check`` to an argparse subparsers object."""
     p = subparsers.add_parser(
         "check", help="list the problems of a dataset folder; --repair moves orphan and temp files aside"

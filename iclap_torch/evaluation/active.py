@@ -20,11 +20,12 @@ intervals, calibration and the stopping rule all come from the same draws.
 
 from __future__ import annotations
 
+import os
 import time
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 from sklearn.base import clone
@@ -33,12 +34,16 @@ from ..data import TactileDataset
 from ..data.folds import exploration_indices, fold_split
 from .calibration import expected_calibration_error, stopping_rule, stopping_summary
 
+if TYPE_CHECKING:  # imported where they are used
+    from ..active import TouchPolicy
+    from ..recognizers import RecognizerBase
+
 __all__ = ["ActiveResult", "active_leave_one_out", "POLICIES", "make_policy", "cluster_interval"]
 
 POLICIES = ("random", "path", "active")
 
 
-def make_policy(name: str, recognizer, seed: int = 0, **active_params):
+def make_policy(name: str, recognizer: RecognizerBase, seed: int = 0, **active_params: Any) -> TouchPolicy:
     """A policy by name (``random``, ``path``, ``active``) for a fitted recognizer."""
     from ..active import ActiveTouches, PathTouches, RandomTouches
 
@@ -286,7 +291,7 @@ class ActiveResult:
             class_names=dict(parts[0].class_names),
         )
 
-    def save(self, path) -> Path:
+    def save(self, path: str | os.PathLike) -> Path:
         """All rows to one ``.npz`` (arrays + JSON of timings, settings, names)."""
         import json
 
@@ -311,7 +316,7 @@ class ActiveResult:
         return path
 
     @classmethod
-    def load(cls, path) -> ActiveResult:
+    def load(cls, path: str | os.PathLike) -> ActiveResult:
         import json
 
         with np.load(path, allow_pickle=False) as z:

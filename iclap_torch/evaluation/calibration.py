@@ -10,12 +10,19 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 __all__ = ["expected_calibration_error", "reliability_table", "plot_reliability", "stopping_rule", "stopping_summary"]
 
 
-def _conf_correct(confidence, correct):
+def _conf_correct(confidence: ArrayLike, correct: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     c = np.asarray(confidence, dtype=np.float64).reshape(-1)
     y = np.asarray(correct).reshape(-1)
     if c.shape != y.shape:
@@ -25,7 +32,7 @@ def _conf_correct(confidence, correct):
     return c, y.astype(np.float64)
 
 
-def reliability_table(confidence, correct, n_bins: int = 10) -> list[dict]:
+def reliability_table(confidence: ArrayLike, correct: ArrayLike, n_bins: int = 10) -> list[dict]:
     """Per equal-width bin of [0, 1]: lo, hi, count, mean confidence, accuracy (NaN when empty).
 
     Args:
@@ -54,7 +61,7 @@ def reliability_table(confidence, correct, n_bins: int = 10) -> list[dict]:
     return rows
 
 
-def expected_calibration_error(confidence, correct, n_bins: int = 10) -> float:
+def expected_calibration_error(confidence: ArrayLike, correct: ArrayLike, n_bins: int = 10) -> float:
     """ECE in [0, 1]: count-weighted mean |accuracy - confidence| over equal-width bins (see :func:`reliability_table`)."""
     rows = reliability_table(confidence, correct, n_bins)
     total = sum(r["count"] for r in rows)
@@ -63,26 +70,23 @@ def expected_calibration_error(confidence, correct, n_bins: int = 10) -> float:
     return float(sum(r["count"] * abs(r["accuracy"] - r["confidence"]) for r in rows if r["count"]) / total)
 
 
-def plot_reliability(curves: dict, n_bins: int = 10, ax=None, title: str | None = None):
+def plot_reliability(curves: dict, n_bins: int = 10, ax: Axes | None = None, title: str | None = None) -> Figure:
     """Reliability diagram: accuracy against confidence per method (ECE in the legend).
 
     Args:
         curves: {label: (confidence (N,), correct (N,))}.
         n_bins: bins of :func:`reliability_table`.
-        ax: matplotlib Axes (default: a new figure).
+        ax: matplotlib Axes (default: a new Figure with an Agg canvas; no pyplot state, no backend switch).
 
     Returns:
         The matplotlib Figure.
     """
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    from .plots import figure_of, new_figure
 
     if ax is None:
-        fig, ax = plt.subplots(figsize=(4.5, 4.5))
+        fig, ax = new_figure((4.5, 4.5))
     else:
-        fig = ax.figure
+        fig = figure_of(ax)
     ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="calibrated")
     for label, (conf, corr) in curves.items():
         rows = [r for r in reliability_table(conf, corr, n_bins) if r["count"]]
@@ -100,7 +104,9 @@ def plot_reliability(curves: dict, n_bins: int = 10, ax=None, title: str | None 
     return fig
 
 
-def stopping_rule(top_probability, predicted, truth: int, threshold: float = 0.9, min_touches: int = 1) -> dict:
+def stopping_rule(
+    top_probability: ArrayLike, predicted: ArrayLike, truth: int, threshold: float = 0.9, min_touches: int = 1
+) -> dict:
     """The live stopping rule on one touch-by-touch sequence.
 
     Args:
@@ -145,7 +151,14 @@ def stopping_summary(outcomes: list[dict]) -> dict:
     }
 
 
-def power_calibrate(proba, truth, m, groups, per_m: bool = True, grid=None) -> np.ndarray:
+def power_calibrate(
+    proba: ArrayLike,
+    truth: ArrayLike,
+    m: ArrayLike,
+    groups: ArrayLike,
+    per_m: bool = True,
+    grid: ArrayLike | None = None,
+) -> np.ndarray:
     """Cross-fitted re-tempering of posteriors: ``p' ∝ p ** a`` (a per touch count m, or one a).
 
     Raising a softmax posterior to the power ``a`` is the same as dividing its

@@ -14,7 +14,8 @@ descriptor_params={"checkpoint": path}``. It is a scikit-learn estimator, so
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -22,10 +23,11 @@ import numpy as np
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.exceptions import NotFittedError
 
+from ..data import Exploration, TactileDataset
 from ..data.folds import exploration_digest
 from ..features.learned import checkpoint_config_path
 from ..recognizers import BoWRecognizer, ICLAPRecognizer
-from ..recognizers.base import check_explorations
+from ..recognizers.base import RecognizerBase, check_explorations
 from ..recognizers.trained import LABEL_SOURCES, TrainedCodebookICLAPRecognizer
 
 __all__ = [
@@ -36,7 +38,7 @@ __all__ = [
 ]
 
 
-def checkpoint_train_explorations(path) -> set[tuple[int, int]]:
+def checkpoint_train_explorations(path: str | os.PathLike) -> set[tuple[int, int]]:
     """{(object_id, index)} recorded as the training explorations of a checkpoint."""
     cfg_path = checkpoint_config_path(path)
     if not cfg_path.is_file():
@@ -47,7 +49,7 @@ def checkpoint_train_explorations(path) -> set[tuple[int, int]]:
     return {(int(o), int(i)) for o, i in cfg["train_explorations"]}
 
 
-def checkpoint_train_digests(path) -> dict[tuple[int, int], str]:
+def checkpoint_train_digests(path: str | os.PathLike) -> dict[tuple[int, int], str]:
     """{(object_id, index): data digest} of a checkpoint's training explorations ({} if not recorded)."""
     cfg = json.loads(checkpoint_config_path(path).read_text())
     digests = cfg.get("train_digests")
@@ -70,7 +72,7 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
     checkpoint must have been trained on a subset of ``explorations``.
     """
 
-    def __init__(self, estimator=None, fold_checkpoints: Mapping | None = None):
+    def __init__(self, estimator: RecognizerBase | None = None, fold_checkpoints: Mapping | None = None) -> None:
         self.estimator = estimator
         self.fold_checkpoints = fold_checkpoints
 
@@ -79,7 +81,7 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
             raise ValueError("fold_checkpoints: expected a non-empty {fold: checkpoint path} mapping")
         return {int(k): str(v) for k, v in self.fold_checkpoints.items()}
 
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> FoldCheckpointRecognizer:
         """Pick the fold's checkpoint and fit the wrapped recognizer on ``explorations``."""
         if self.estimator is None:
             raise ValueError("estimator: expected a recognizer, got None")
@@ -122,17 +124,17 @@ class FoldCheckpointRecognizer(ClassifierMixin, BaseEstimator):
         if not hasattr(self, "estimator_"):
             raise NotFittedError("FoldCheckpointRecognizer is not fitted yet; call fit(explorations) first")
 
-    def decision_function(self, test_sets) -> np.ndarray:
+    def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """The wrapped recognizer's decision values, (B, n_classes), higher is better."""
         self._check()
         return self.estimator_.decision_function(test_sets)
 
-    def predict(self, test_sets) -> np.ndarray:
+    def predict(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """(B,) predicted object ids."""
         self._check()
         return self.estimator_.predict(test_sets)
 
-    def save(self, path) -> Path:
+    def save(self, path: str | os.PathLike) -> Path:
         """Save the fitted wrapped recognizer (its params name the fold's checkpoint)."""
         self._check()
         return self.estimator_.save(path)
@@ -150,7 +152,7 @@ def learned_recognizers(
     bow_distance: str = "l2",
     device: str = "cpu",
     dtype: str = "float32",
-    label_sources=("kmeans",),
+    label_sources: Sequence[str] = ("kmeans",),
     word_temperature: float | None = None,
 ) -> dict:
     """Fold-aware recognizers for ``leave_one_out``: ``"bow/learned"`` and one iCLAP per label source.

@@ -8,20 +8,26 @@ return the Figure.
 from __future__ import annotations
 
 import os
+from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .naming import DESCRIPTOR_TITLES, FAMILY_TITLES, parse_method_name
 from .result import EvaluationResult
 
-__all__ = ["plot_rates", "plot_confusion", "save_figure", "method_label", "new_figure"]
+if TYPE_CHECKING:
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+__all__ = ["plot_rates", "plot_confusion", "save_figure", "method_label", "new_figure", "figure_of"]
 
 _FAMILY_STYLE = {"icp": ("tab:green", "s"), "bow": ("tab:blue", "o"), "iclap": ("tab:red", "^")}
 _DESC_COLOR = {"tactile_sift": "tab:blue", "zernike": "tab:orange", "hu": "tab:green", "raw": "tab:purple"}
 
 
-def new_figure(figsize=(6.4, 4.2)):
+def new_figure(figsize: tuple[float, float] = (6.4, 4.2)) -> tuple[Figure, Axes]:
     """A matplotlib Figure with an Agg canvas and one Axes: (fig, ax)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
@@ -29,6 +35,14 @@ def new_figure(figsize=(6.4, 4.2)):
     fig = Figure(figsize=figsize, layout="constrained")
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot(1, 1, 1)
+
+
+def figure_of(ax: Axes) -> Figure:
+    """The Figure that ``ax`` is drawn on (the top-level one when ``ax`` is on a sub-figure)."""
+    fig = ax.get_figure(root=True)
+    if fig is None:
+        raise ValueError("ax: the Axes is not on a Figure")
+    return fig
 
 
 def method_label(method: str) -> str:
@@ -52,15 +66,15 @@ def _style(method: str, methods: list[str]):
 
 
 def plot_rates(
-    result,
+    result: EvaluationResult | Mapping[str, Mapping[int, float]],
     methods: list[str] | None = None,
     *,
-    ax=None,
+    ax: Axes | None = None,
     spread: str | None = "std",
     title: str | None = None,
     percent: bool = True,
     labels: dict[str, str] | None = None,
-):
+) -> Figure:
     """Recognition rate against the number of touches, one line per method.
 
     Args:
@@ -92,7 +106,7 @@ def plot_rates(
     if ax is None:
         fig, ax = new_figure()
     else:
-        fig = ax.figure
+        fig = figure_of(ax)
     scale = 100.0 if percent else 1.0
     for method in methods:
         ms = sorted(rates[method])
@@ -125,8 +139,14 @@ def plot_rates(
 
 
 def plot_confusion(
-    result: EvaluationResult, method: str, m: int | None = None, *, ax=None, normalize: bool = True, names: bool = True
-):
+    result: EvaluationResult,
+    method: str,
+    m: int | None = None,
+    *,
+    ax: Axes | None = None,
+    normalize: bool = True,
+    names: bool = True,
+) -> Figure:
     """Confusion matrix of ``method`` at m touches (default: the largest m) as an image.
 
     Args:
@@ -149,7 +169,7 @@ def plot_confusion(
         size = max(4.0, 0.32 * n + 2.5)
         fig, ax = new_figure((size + 1.0, size))
     else:
-        fig = ax.figure
+        fig = figure_of(ax)
     im = ax.imshow(cm, cmap="Blues", vmin=0, vmax=1 if normalize else None)
     ticks = [f"{c}" for c in result.classes]
     if names:
@@ -164,7 +184,7 @@ def plot_confusion(
     return fig
 
 
-def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 120) -> Path:
     """Save a Figure as PNG (parent folders created); returns the Path."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)

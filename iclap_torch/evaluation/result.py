@@ -15,13 +15,17 @@ import csv
 import json
 import math
 import os
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
 from .naming import descriptor_title, parse_method_name
+
+if TYPE_CHECKING:  # stats imports this module
+    from .stats import PairedDifference
 
 __all__ = ["EvaluationResult", "format_table1_markdown", "format_rates_markdown", "write_table1_csv", "write_rates_csv"]
 
@@ -311,12 +315,12 @@ class EvaluationResult:
             rows.append(row)
         return rows
 
-    def table1_markdown(self, **kwargs) -> str:
+    def table1_markdown(self, **kwargs: Any) -> str:
         """Table I as a markdown table in percent (see :func:`format_table1_markdown`)."""
         return format_table1_markdown(self.table1(**kwargs))
 
     # -- paired comparisons (iclap_torch.evaluation.stats) ---------------------------
-    def paired_difference(self, method_a: str, method_b: str, **kwargs):
+    def paired_difference(self, method_a: str, method_b: str, **kwargs: Any) -> PairedDifference:
         """Rate of ``method_a`` minus ``method_b`` per m with a paired bootstrap interval.
 
         See :func:`iclap_torch.evaluation.stats.paired_difference` (keyword
@@ -326,7 +330,9 @@ class EvaluationResult:
 
         return paired_difference(self, method_a, method_b, **kwargs)
 
-    def paired_differences(self, pairs=None, **kwargs) -> dict:
+    def paired_differences(
+        self, pairs: Sequence[tuple[str, str]] | None = None, **kwargs: Any
+    ) -> dict[tuple[str, str], PairedDifference]:
         """{(a, b): PairedDifference} for ``pairs`` (default: every Table I pair, see
         :func:`iclap_torch.evaluation.stats.table1_pairs`), one joint bootstrap."""
         from .stats import paired_differences
@@ -335,7 +341,7 @@ class EvaluationResult:
 
     # -- several worlds --------------------------------------------------------------
     @classmethod
-    def concat(cls, results, worlds=None) -> EvaluationResult:
+    def concat(cls, results: Sequence[EvaluationResult], worlds: Sequence[int] | None = None) -> EvaluationResult:
         """One result from evaluations of several independent datasets ("worlds").
 
         Args:
@@ -367,6 +373,7 @@ class EvaluationResult:
                 raise ValueError(f"results[{i}]: touches {r.touches} differ from {first.touches}")
         cat = np.concatenate
         keys = [r.draw_key for r in results]
+        all_keys = [k for k in keys if k is not None]
         has_scores = all(set(r.scores) == set(first.methods) for r in results) and bool(first.scores)
         return cls(
             methods=list(first.methods),
@@ -389,7 +396,7 @@ class EvaluationResult:
             skipped=[{**s, "world": w} for r, w in zip(results, worlds) for s in r.skipped],
             meta={"worlds": [r.meta for r in results]},
             world=cat([np.full(r.num_draws, w, dtype=np.int64) for r, w in zip(results, worlds)]),
-            draw_key=None if any(k is None for k in keys) else cat(keys),
+            draw_key=cat(all_keys) if len(all_keys) == len(keys) else None,
         )
 
     def world_result(self, world: int) -> EvaluationResult:
@@ -422,7 +429,7 @@ class EvaluationResult:
             draw_key=None if self.draw_key is None else self.draw_key[sel],
         )
 
-    def rates_markdown(self, touches=None, spread: bool = True) -> str:
+    def rates_markdown(self, touches: Iterable[int] | None = None, spread: bool = True) -> str:
         """Rates per method and m as a markdown table in percent (± fold std)."""
         return format_rates_markdown(self.rates(), self.rate_std() if spread else None, touches=touches)
 
@@ -570,7 +577,9 @@ def write_table1_csv(rows: list[dict], path: str | os.PathLike) -> Path:
 
 
 def format_rates_markdown(
-    rates: dict[str, dict[int, float]], std: dict[str, dict[int, float]] | None = None, touches=None
+    rates: dict[str, dict[int, float]],
+    std: dict[str, dict[int, float]] | None = None,
+    touches: Iterable[int] | None = None,
 ) -> str:
     """Markdown table: one row per method, one column per m, rates in percent (± std)."""
     ms = sorted({m for d in rates.values() for m in d}) if touches is None else [int(t) for t in touches]

@@ -54,8 +54,10 @@ Typical use::
 
 from __future__ import annotations
 
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import cast
 
 import numpy as np
@@ -354,7 +356,7 @@ def _replicates(vals, counts, n_folds, n_boot, levels, rng):
 
 
 def bootstrap_rates(
-    results,
+    results: EvaluationResult | Sequence[EvaluationResult],
     methods: Sequence[str] | None = None,
     *,
     touches: Iterable[int] | None = None,
@@ -451,11 +453,11 @@ def check_paired(result_a: EvaluationResult, result_b: EvaluationResult) -> None
 
 
 def paired_difference(
-    results,
+    results: EvaluationResult | Sequence[EvaluationResult],
     method_a: str,
     method_b: str,
     *,
-    other=None,
+    other: EvaluationResult | Sequence[EvaluationResult] | None = None,
     touches: Iterable[int] | None = None,
     n_boot: int = 2000,
     level: float = 0.95,
@@ -522,7 +524,7 @@ def table1_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
 
 
 def paired_differences(
-    results,
+    results: EvaluationResult | Sequence[EvaluationResult],
     pairs: Sequence[tuple[str, str]] | None = None,
     *,
     touches: Iterable[int] | None = None,
@@ -583,7 +585,7 @@ def format_differences_markdown(
     return "\n".join(lines) + "\n"
 
 
-def write_differences_csv(diffs: dict[tuple[str, str], PairedDifference], path):
+def write_differences_csv(diffs: dict[tuple[str, str], PairedDifference], path: str | os.PathLike) -> Path:
     """Long CSV: method_a, method_b, m, mean, ci_low, ci_high, p_value, significant (rates in [-1, 1])."""
     import csv
     from pathlib import Path

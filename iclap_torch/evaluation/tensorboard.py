@@ -25,12 +25,16 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .naming import parse_method_name, tag_safe
 from .plots import plot_confusion
 from .result import EvaluationResult
+
+if TYPE_CHECKING:
+    from .stats import BootstrapRates
 
 __all__ = ["write_tensorboard", "flatten_hparams", "hparam_metrics", "metric_keys"]
 
@@ -94,7 +98,7 @@ def write_tensorboard(
     embedding: tuple | None = None,
     embedding_tag: str = "descriptors",
     differences: Mapping | None = None,
-    intervals=None,
+    intervals: BootstrapRates | None = None,
 ) -> Path:
     """Write the scalars, hparams, confusion images and embedding of ``result``.
 

@@ -14,11 +14,14 @@ import functools
 import math
 import warnings
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 from torch import nn
+
+if TYPE_CHECKING:  # features do not import data at run time
+    from ..data import Exploration
 
 __all__ = [
     "Descriptor",
@@ -124,8 +127,8 @@ def upsampled_shape(rows: int, cols: int, upsample: float = 1) -> tuple[int, int
 
 
 def preprocess(
-    frames,
-    baseline=None,
+    frames: np.ndarray | torch.Tensor,
+    baseline: np.ndarray | torch.Tensor | None = None,
     full_scale: float = 4095,
     upsample: float = 1,
     mode: str = "bicubic",
@@ -292,7 +295,12 @@ class Descriptor(nn.Module):
         """D for the default 14 x 6 pad (see :meth:`output_dim`)."""
         return int(self.output_dim(*self.default_shape))
 
-    def preprocess(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+    def preprocess(
+        self,
+        frames: np.ndarray | torch.Tensor,
+        baseline: np.ndarray | torch.Tensor | None = None,
+        full_scale: float = 4095,
+    ) -> torch.Tensor:
         """This descriptor's preprocessing: (N, rows, cols) counts -> (N, H, W)."""
         up = self.upsample
         if up is None:
@@ -302,7 +310,12 @@ class Descriptor(nn.Module):
             up = self.default_upsample(int(shape[1]), int(shape[2]))
         return preprocess(frames, baseline, full_scale, upsample=up, mode=self.mode, dtype=self.compute_dtype)
 
-    def forward(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+    def forward(
+        self,
+        frames: np.ndarray | torch.Tensor,
+        baseline: np.ndarray | torch.Tensor | None = None,
+        full_scale: float = 4095,
+    ) -> torch.Tensor:
         """Descriptors of tactile frames.
 
         Args:
@@ -344,7 +357,7 @@ def register_descriptor(name: str, cls: type) -> type:
     return cls
 
 
-def get_descriptor(name, **params) -> Descriptor:
+def get_descriptor(name: str | Descriptor, **params: Any) -> Descriptor:
     """Build a descriptor by registry name, e.g. ``get_descriptor("zernike", degree=8)``.
 
     Args:
@@ -369,7 +382,9 @@ def get_descriptor(name, **params) -> Descriptor:
     return DESCRIPTORS[name](**params)
 
 
-def describe(descriptor, explorations: Sequence, full_scale: float = 4095) -> torch.Tensor:
+def describe(
+    descriptor: str | Descriptor, explorations: Sequence[Exploration], full_scale: float = 4095
+) -> torch.Tensor:
     """Descriptors of all readings of several explorations, in order.
 
     Args:

@@ -2,15 +2,28 @@
 
 from __future__ import annotations
 
+import argparse
+import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import torch
+
+    from ..data import TactileDataset
+    from .base import Descriptor
 
 __all__ = ["register", "features_figure"]
 
 
 def features_figure(
-    dataset_dir, descriptor: str = "zernike", k: int = 50, out="features_figures", seed: int = 0
+    dataset_dir: str | os.PathLike,
+    descriptor: str = "zernike",
+    k: int = 50,
+    out: str | os.PathLike = "features_figures",
+    seed: int = 0,
 ) -> list[Path]:
     """Write ``<descriptor>_pca.png`` and ``<descriptor>_codewords.png`` into ``out``.
 
@@ -50,7 +63,7 @@ def features_figure(
     return [p1, p2]
 
 
-def torch_cat_preprocessed(desc, ds):
+def torch_cat_preprocessed(desc: Descriptor, ds: TactileDataset) -> torch.Tensor:
     """(sum T_i, H, W) preprocessed images of all readings (each exploration's baseline)."""
     import torch
 
@@ -66,7 +79,7 @@ def _run(args) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``features-figure`` to the ``iclap`` command."""
     from .base import DESCRIPTORS
 

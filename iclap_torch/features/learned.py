@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import json
 import math
+import os
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -74,7 +76,7 @@ class TactileEncoder(nn.Module):
     def __init__(
         self,
         embedding_dim: int = 16,
-        channels=(8, 16, 16),
+        channels: Sequence[int] = (8, 16, 16),
         hidden: int = 32,
         rows: int = 14,
         cols: int = 6,
@@ -186,7 +188,7 @@ def augment_images(images: torch.Tensor, generator: torch.Generator | None = Non
     return torch.where(f[:, None, None], x.flip(2), x)
 
 
-def checkpoint_config_path(path) -> Path:
+def checkpoint_config_path(path: str | os.PathLike) -> Path:
     """The JSON sidecar of a checkpoint: ``PATH.json`` (e.g. ``step_100.pt.json``)."""
     p = Path(path)
     return p.with_name(p.name + ".json")
@@ -210,7 +212,9 @@ def _check_weights_only(value, where: str = "state") -> None:
     )
 
 
-def save_checkpoint(path, encoder: TactileEncoder, state: dict | None = None, config: dict | None = None) -> Path:
+def save_checkpoint(
+    path: str | os.PathLike, encoder: TactileEncoder, state: dict | None = None, config: dict | None = None
+) -> Path:
     """Write a checkpoint: ``PATH`` (torch, weights_only-safe) and ``PATH.json``.
 
     Args:
@@ -252,7 +256,9 @@ def save_checkpoint(path, encoder: TactileEncoder, state: dict | None = None, co
     return path
 
 
-def load_checkpoint(path, map_location="cpu") -> tuple[TactileEncoder, dict, dict]:
+def load_checkpoint(
+    path: str | os.PathLike, map_location: str | torch.device = "cpu"
+) -> tuple[TactileEncoder, dict, dict]:
     """Read a checkpoint written by :func:`save_checkpoint`.
 
     Args:

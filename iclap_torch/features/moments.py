@@ -149,7 +149,7 @@ class HuMoments(Descriptor):
     compute_dtype = torch.float64
 
     def __init__(
-        self, log_scale: bool = False, upsample: float = 1, mode: str = "bicubic", dtype=torch.float32
+        self, log_scale: bool = False, upsample: float = 1, mode: str = "bicubic", dtype: torch.dtype = torch.float32
     ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
         if not isinstance(log_scale, bool):

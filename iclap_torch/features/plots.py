@@ -3,14 +3,20 @@
 from __future__ import annotations
 
 import math
+import os
+from typing import TYPE_CHECKING
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["pca_2d", "plot_descriptor_pca", "codeword_images", "plot_codeword_images"]
 
 
-def pca_2d(features) -> np.ndarray:
+def pca_2d(features: np.ndarray | torch.Tensor) -> np.ndarray:
     """First two principal components of standardised features: (N, D) -> (N, 2)."""
     X = np.asarray(
         features.detach().cpu().numpy() if isinstance(features, torch.Tensor) else features, dtype=np.float64
@@ -25,8 +31,14 @@ def pca_2d(features) -> np.ndarray:
 
 
 def plot_descriptor_pca(
-    features, object_ids, names: dict | None = None, title: str = "", path=None, max_points: int = 4000, seed: int = 0
-):
+    features: np.ndarray | torch.Tensor,
+    object_ids: ArrayLike,
+    names: dict | None = None,
+    title: str = "",
+    path: str | os.PathLike | None = None,
+    max_points: int = 4000,
+    seed: int = 0,
+) -> Figure:
     """Scatter of the 2D PCA of descriptors coloured by object.
 
     Args:
@@ -58,7 +70,9 @@ def plot_descriptor_pca(
     return fig
 
 
-def codeword_images(images, labels, k: int) -> tuple[torch.Tensor, torch.Tensor]:
+def codeword_images(
+    images: np.ndarray | torch.Tensor, labels: np.ndarray | torch.Tensor, k: int
+) -> tuple[torch.Tensor, torch.Tensor]:
     """Mean image per word: images (N, H, W), labels (N,) in 0..k-1 -> ((k, H, W), counts (k,)).
 
     Words with no reading give an all-zero image.
@@ -73,7 +87,12 @@ def codeword_images(images, labels, k: int) -> tuple[torch.Tensor, torch.Tensor]
     return (sums / counts.clamp(min=1)[:, None]).reshape(k, H, W), counts
 
 
-def plot_codeword_images(mean_images, counts, title: str = "", path=None):
+def plot_codeword_images(
+    mean_images: np.ndarray | torch.Tensor,
+    counts: np.ndarray | torch.Tensor,
+    title: str = "",
+    path: str | os.PathLike | None = None,
+) -> Figure:
     """Grid of the k codeword average tactile images (shared colour scale)."""
     import matplotlib.pyplot as plt
 

@@ -61,7 +61,7 @@ _SMOOTH_PASSES = 6
 _EPS = 1e-12
 
 
-def resolve_layout(layout, n_patches: int, rows: int, cols: int) -> tuple[int, int]:
+def resolve_layout(layout: tuple[int, int] | None, n_patches: int, rows: int, cols: int) -> tuple[int, int]:
     """(n_rows, n_cols) of the sub-patch grid: ``layout``, or the sensor rule.
 
     Rule: ``n_patches`` along the long axis and about square patches, i.e.
@@ -383,7 +383,7 @@ class TactileSIFT(Descriptor):
         dominant_bins: int = 36,
         upsample: float | None = None,
         mode: str = "bicubic",
-        dtype=torch.float32,
+        dtype: torch.dtype = torch.float32,
         chunk: int = 2048,
     ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
@@ -447,7 +447,12 @@ class TactileSIFT(Descriptor):
             [tactile_sift(images[i : i + self.chunk], **kw) for i in range(0, images.shape[0], self.chunk)]
         )
 
-    def forward(self, frames, baseline=None, full_scale: float = 4095) -> torch.Tensor:
+    def forward(
+        self,
+        frames: np.ndarray | torch.Tensor,
+        baseline: np.ndarray | torch.Tensor | None = None,
+        full_scale: float = 4095,
+    ) -> torch.Tensor:
         """Descriptors of tactile frames, (N, rows, cols) counts -> (N, D) (see :class:`Descriptor`).
 
         Same result as ``compute(preprocess(frames, ...))``. Without autograd

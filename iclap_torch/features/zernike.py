@@ -149,7 +149,7 @@ class ZernikeMoments(Descriptor):
         radius: float | None = None,
         upsample: float | None = None,
         mode: str = "bicubic",
-        dtype=torch.float32,
+        dtype: torch.dtype = torch.float32,
         radius_scale: float = 0.5,
     ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import inspect
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.exceptions import NotFittedError
 
@@ -43,7 +45,7 @@ class RecognizerFileError(ValueError):
     The message names the path and what is wrong; ``path`` holds the path.
     """
 
-    def __init__(self, path, message: str) -> None:
+    def __init__(self, path: str | os.PathLike, message: str) -> None:
         self.path = Path(path)
         super().__init__(f"{path}: {message}")
 
@@ -62,7 +64,7 @@ _LAZY_CLASSES: dict[str, str] = {
 }
 
 
-def resolve_dtype(dtype) -> torch.dtype:
+def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """``"float32"``/``"float64"``/torch dtype -> torch dtype (ValueError otherwise)."""
     if isinstance(dtype, torch.dtype):
         if dtype not in (torch.float32, torch.float64):
@@ -74,7 +76,9 @@ def resolve_dtype(dtype) -> torch.dtype:
     return table[dtype]
 
 
-def check_explorations(explorations, name: str, *, need_labels: bool = False) -> list[Exploration]:
+def check_explorations(
+    explorations: Iterable[Exploration] | TactileDataset, name: str, *, need_labels: bool = False
+) -> list[Exploration]:
     """Validate a list of explorations (each with >= 1 reading); a TactileDataset gives its explorations."""
     if isinstance(explorations, TactileDataset):
         explorations = explorations.explorations
@@ -239,7 +243,9 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         tests = check_explorations(test_sets, "test_sets")
         return self.proba_from_scores(self.decision_function(tests), [len(e) for e in tests])
 
-    def proba_from_scores(self, scores, sizes=None) -> np.ndarray:
+    def proba_from_scores(
+        self, scores: np.ndarray | torch.Tensor, sizes: Sequence[int] | np.ndarray | None = None
+    ) -> np.ndarray:
         """The posterior model of :meth:`predict_proba` applied to decision values.
 
         Args:
@@ -299,7 +305,9 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         self.temperature_nll_ = dict(zip(grid.tolist(), (nll / count).tolist()))
         return float(grid[int(np.argmin(nll))])
 
-    def score(self, test_sets, y=None, sample_weight=None) -> float:
+    def score(
+        self, test_sets: Sequence[Exploration], y: ArrayLike | None = None, sample_weight: object = None
+    ) -> float:
         """Recognition rate on ``test_sets`` (their own object ids unless ``y`` is given)."""
         if y is None:
             y = np.array([e.object_id for e in test_sets])
@@ -324,7 +332,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
                 ) from None
         return params
 
-    def save(self, path) -> Path:
+    def save(self, path: str | os.PathLike) -> Path:
         """Save the fitted recognizer to one ``.npz`` file (arrays + JSON; no pickled code).
 
         Args:
@@ -356,12 +364,12 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         return path
 
     @classmethod
-    def load(cls, path) -> RecognizerBase:
+    def load(cls, path: str | os.PathLike) -> RecognizerBase:
         """Load a recognizer saved with :meth:`save` (any recognizer class)."""
         return load_recognizer(path, expected=cls)
 
 
-def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
+def load_recognizer(path: str | os.PathLike, expected: type | None = None) -> RecognizerBase:
     """Load a fitted recognizer saved with ``save(path)``; the class is read from the file.
 
     Raises:

@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import torch
 
+from ..data import Exploration, TactileDataset
+from ..features import Descriptor
 from ._tactile import TactileWordsMixin
 from .base import RecognizerBase, check_explorations
 
@@ -66,7 +70,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
 
     def __init__(
         self,
-        descriptor="zernike",
+        descriptor: str | Descriptor = "zernike",
         descriptor_params: dict | None = None,
         k: int = 50,
         distance: str = "l2",
@@ -75,7 +79,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         standardize: bool = True,
         seed: int = 0,
         full_scale: int | None = None,
-    ):
+    ) -> None:
         self.descriptor = descriptor
         self.descriptor_params = descriptor_params
         self.k = k
@@ -86,7 +90,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         self.seed = seed
         self.full_scale = full_scale
 
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> BoWRecognizer:
         """Fit the codebook on the training readings and one histogram per object."""
         exps = check_explorations(explorations, "explorations")
         if self.distance not in _DISTANCES:
@@ -102,18 +106,18 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         self.temperature_ = self._fit_temperature(exps)
         return self
 
-    def test_histograms(self, test_sets) -> torch.Tensor:
+    def test_histograms(self, test_sets: Sequence[Exploration]) -> torch.Tensor:
         """(B, k) normalised word histograms of the test sets."""
         tests = self._check_tests(test_sets, "test_sets")
         words = self._words(tests)
         groups = torch.as_tensor(np.repeat(np.arange(len(tests)), [len(e) for e in tests]), dtype=torch.int64)
         return word_histograms(words, groups, len(tests), int(self.k))
 
-    def distances(self, test_sets) -> np.ndarray:
+    def distances(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Histogram distances (B, n_classes); lower is better."""
         return histogram_distance(self.test_histograms(test_sets), self.histograms_, self.distance).numpy()
 
-    def decision_function(self, test_sets) -> np.ndarray:
+    def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Minus the histogram distances, (B, n_classes): higher is better."""
         return -self.distances(test_sets)
 

@@ -28,12 +28,15 @@ from __future__ import annotations
 import copy
 import json
 import tempfile
+from collections.abc import Sequence
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import torch
 
 from ..codebook import Codebook
+from ..data import Exploration, TactileDataset
 from ..data.folds import exploration_digest, exploration_indices, inner_draws
 from ..features import preprocess
 from ..features.learned import TactileEncoder
@@ -169,7 +172,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
+    ) -> None:
         self.steps = steps
         self.lr = lr
         self.lr_schedule = lr_schedule
@@ -294,7 +297,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         return self._stack(explorations, self._label_values(explorations, False) * self.label_scale_, dtype)
 
     # -- fit --------------------------------------------------------------------------
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> LearnedICLAPRecognizer:
         """Train on exactly ``explorations`` (list of Exploration; >= 2 per object, >= 3 indices for validation).
 
         Args:
@@ -341,7 +344,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         val_sets = inner_draws(val, range(len(val)), self.validation_touches, self.validation_draws, rng) if val else []
         val_truth = np.asarray([val[i].object_id for i, _ in val_sets])
         train_images, val_images = self._images(train), (self._images(val) if val else None)
-        best = {"rate": -1.0}
+        best: dict[str, Any] = {"rate": -1.0}  # the best validation step: rate, step, encoder state, ...
         scores: dict[int, dict[float, float]] = {}
         since = [0]
 

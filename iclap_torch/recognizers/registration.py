@@ -9,14 +9,17 @@ once; the model with the smallest error wins (paper Sec. III).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
 from ..codebook_labels import LabelMap
+from ..data import Exploration, TactileDataset
 from ..data.folds import inner_draws, inner_folds
-from ..registration import TRANSFORMS, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
+from ..features import Descriptor
+from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
 from ._tactile import TactileWordsMixin
 from .base import RecognizerBase, check_explorations
 
@@ -51,7 +54,7 @@ class _RegistrationRecognizer(RecognizerBase):
         if self.init == "multi" and int(self.n_hypotheses) < 1:
             raise ValueError(f"n_hypotheses: expected >= 1, got {self.n_hypotheses}")
 
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> _RegistrationRecognizer:
         """Build one reference cloud per object from its training explorations.
 
         Args:
@@ -92,7 +95,7 @@ class _RegistrationRecognizer(RecognizerBase):
         lengths = torch.tensor([len(c) for c in clouds], dtype=torch.int64)
         return classes, pad_sequence(clouds, batch_first=True).to(device=device, dtype=dtype), lengths
 
-    def register(self, test_sets):
+    def register(self, test_sets: Sequence[Exploration]) -> ICPResult:
         """Register every test set against every reference model.
 
         Args:
@@ -137,15 +140,15 @@ class _RegistrationRecognizer(RecognizerBase):
         )
         return select_best_hypothesis(res, K)[0]
 
-    def errors(self, test_sets) -> np.ndarray:
+    def errors(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""
         return normalize_errors(self.register(test_sets).error.detach().to(torch.float64)).cpu().numpy()
 
-    def decision_function(self, test_sets) -> np.ndarray:
+    def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Minus the normalised errors, (B, n_classes): higher is better (scikit-learn convention)."""
         return -self.errors(test_sets)
 
-    def proba_from_registration(self, result, sizes) -> np.ndarray:
+    def proba_from_registration(self, result: ICPResult, sizes: Sequence[int] | np.ndarray) -> np.ndarray:
         """(B, n_classes) probabilities from a :meth:`register` result (one ICP run gives both).
 
         Args:
@@ -155,7 +158,7 @@ class _RegistrationRecognizer(RecognizerBase):
         err = normalize_errors(result.error.detach().to(torch.float64)).cpu().numpy()
         return self.proba_from_scores(-err, sizes)
 
-    def predict_proba(self, test_sets) -> np.ndarray:
+    def predict_proba(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Softmin of the normalised errors with ``temperature_``, (B, n_classes).
 
         The errors of one test set have unit Euclidean norm, so the temperature
@@ -213,7 +216,7 @@ class ICPRecognizer(_RegistrationRecognizer):
         temperature: float | str = 0.05,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
+    ) -> None:
         self.transform = transform
         self.init = init
         self.n_hypotheses = n_hypotheses
@@ -284,7 +287,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
 
     def __init__(
         self,
-        descriptor="zernike",
+        descriptor: str | Descriptor = "zernike",
         descriptor_params: dict | None = None,
         k: int = 50,
         label_scale: float | str = 1.0,
@@ -308,7 +311,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
+    ) -> None:
         self.descriptor = descriptor
         self.descriptor_params = descriptor_params
         self.k = k

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from ..codebook import Codebook
+from ..features import Descriptor
 from ..features.learned import load_checkpoint
 from .registration import ICLAPRecognizer
 
@@ -63,7 +64,7 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
 
     def __init__(
         self,
-        descriptor="learned",
+        descriptor: str | Descriptor = "learned",
         descriptor_params: dict | None = None,
         label_source: str = "trained",
         word_temperature: float | None = None,
@@ -86,7 +87,7 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
+    ) -> None:
         super().__init__(
             descriptor=descriptor,
             descriptor_params=descriptor_params,

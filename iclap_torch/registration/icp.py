@@ -487,7 +487,7 @@ def batched_icp(
     target_lengths: torch.Tensor | Sequence[int] | None = None,
     *,
     transform: str = "se3",
-    init=None,
+    init: torch.Tensor | tuple[torch.Tensor, torch.Tensor] | None = None,
     max_iterations: int = 50,
     tolerance: float = 1e-9,
     relative_tolerance: float = 1e-6,

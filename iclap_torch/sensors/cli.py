@@ -45,7 +45,7 @@ def _add_segmentation(p: argparse.ArgumentParser, threshold_flag: str = "--thres
     p.add_argument("--quiet", action="store_true", help="no progress line on stderr")
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add emulate-wts, record, recover and recognize to an argparse subparsers object."""
     p = subparsers.add_parser("emulate-wts", help="serve an emulated WTS sensor on a pty (prints the device path)")
     src = p.add_mutually_exclusive_group(required=True)

@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import os
 import struct
 import time
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, fields
-from typing import NamedTuple, cast
+from typing import NamedTuple, Protocol, cast
 
 import numpy as np
 
@@ -128,6 +129,16 @@ class SensorStats:
         return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
+class SerialLike(Protocol):
+    """An open serial line as :class:`WTSSensor` uses it (a ``serial.Serial`` or a test double)."""
+
+    timeout: float | None
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+
 class WTSSensor:
     """A WTS tactile sensor on a serial line.
 
@@ -146,7 +157,9 @@ class WTSSensor:
     frames already received stay readable.
     """
 
-    def __init__(self, port, baudrate: int = 115200, timeout: float = 1.0, *, retries: int = 0) -> None:
+    def __init__(
+        self, port: str | os.PathLike | SerialLike, baudrate: int = 115200, timeout: float = 1.0, *, retries: int = 0
+    ) -> None:
         if not (isinstance(timeout, (int, float)) and timeout > 0):
             raise ValueError(f"timeout: must be > 0 s, got {timeout!r}")
         if int(retries) < 0:

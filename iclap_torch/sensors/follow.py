@@ -24,11 +24,17 @@ import os
 import tempfile
 import threading
 from pathlib import Path
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .poses import CsvPoses, PoseSource
+
+if TYPE_CHECKING:  # names for the hints only; sim.loop is imported where it is used
+    from ..active import Touch
+    from ..sim import Contacts
+    from ..sim.loop import PlacedObject
 
 __all__ = ["SuggestionFile", "FollowScript", "ReloadingCsvPoses", "suggestion_file"]
 
@@ -47,12 +53,12 @@ class SuggestionFile:
         path: the JSON file ({"id", "point", "normal", "angle"}; replaced atomically).
     """
 
-    def __init__(self, path) -> None:
+    def __init__(self, path: str | os.PathLike) -> None:
         self.path = Path(path)
         self._id = 0
         self._lock = threading.Lock()
 
-    def put(self, touch) -> None:
+    def put(self, touch: Touch) -> None:
         """Publish a suggestion (an :class:`~iclap_torch.active.Touch`)."""
         with self._lock:
             self._id += 1
@@ -85,6 +91,12 @@ class SuggestionFile:
             pass
 
 
+class SuggestionSource(Protocol):
+    """Where :class:`FollowScript` reads suggestions: ``get()`` -> {"point", "normal", "angle"} or None."""
+
+    def get(self) -> dict | None: ...
+
+
 class FollowScript:
     """A frame source whose touches go where the suggestions say (see the module docstring).
 
@@ -100,16 +112,16 @@ class FollowScript:
 
     def __init__(
         self,
-        placed,
-        path,
-        suggestions,
+        placed: PlacedObject,
+        path: Contacts,
+        suggestions: SuggestionSource,
         *,
         step_ms: int = 200,
         lead_steps: int = 8,
         gap_steps: int = 3,
         ramp: tuple[float, ...] = (0.35, 0.7),
         patience_steps: int = 25,
-        pose_file=None,
+        pose_file: str | os.PathLike | None = None,
         seed: int = 0,
     ) -> None:
         if int(step_ms) < 1:
@@ -149,7 +161,7 @@ class FollowScript:
         here = np.asarray(point, np.float64) if not r.contact else r.position
         q = self._quat[-1] if not r.contact else r.orientation
         if r.contact:
-            base = cast(np.ndarray, self.baseline).astype(np.int64)
+            base = self.baseline.astype(np.int64)
             up = np.clip(cast(np.ndarray, r.frame).astype(np.int64) - base, 0, None)
             ramp = [(base + np.floor(f * up).astype(np.int64)).astype(np.uint16) for f in self.ramp]
             press = ramp + [r.frame] + ramp[::-1]
@@ -201,7 +213,7 @@ class FollowScript:
 
     __call__ = frame_at
 
-    def poses_at(self, timestamps) -> tuple[np.ndarray, np.ndarray]:
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """Poses at script times ((T, 3) mm, (T, 4)); after the timeline's end the last pose."""
         with self._lock:
             k = np.floor(np.asarray(timestamps, np.float64).reshape(-1) * 1000.0 / self.step_ms + 1e-6).astype(np.int64)
@@ -209,7 +221,7 @@ class FollowScript:
             P, Q = np.asarray(self._pos), np.asarray(self._quat)
             return P[k].copy(), Q[k].copy()
 
-    def write_pose_csv(self, path=None, sample_ms: int = 10) -> None:
+    def write_pose_csv(self, path: str | os.PathLike | None = None, sample_ms: int = 10) -> None:
         """The pose timeline so far as ``t,x,y,z,qw,qx,qy,qz`` (device clock), replaced atomically."""
         path = Path(cast("str | os.PathLike[str]", path or self.pose_file))
         with self._lock:
@@ -229,7 +241,7 @@ class FollowScript:
 class ReloadingCsvPoses(PoseSource):
     """A :class:`CsvPoses` that re-reads its file when it changes (the growing timeline of ``--follow``)."""
 
-    def __init__(self, path, *, max_gap_s: float = 0.1, clock: str = "device") -> None:
+    def __init__(self, path: str | os.PathLike, *, max_gap_s: float = 0.1, clock: str = "device") -> None:
         self.path = Path(path)
         self._kw: dict[str, Any] = dict(max_gap_s=max_gap_s, clock=clock)
         self.clock = clock
@@ -244,11 +256,12 @@ class ReloadingCsvPoses(PoseSource):
             self._inner = CsvPoses(self.path, **self._kw)
             self._stamp = stamp
 
-    def poses_at(self, timestamps):
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         try:
             self._load()
         except (OSError, ValueError):
             pass  # keep the last good timeline while the file is being replaced
+        assert self._inner is not None  # loaded by __init__
         return self._inner.poses_at(timestamps)
 
     def close(self) -> None:

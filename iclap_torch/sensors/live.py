@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import IO, TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
+from .driver import WTSSensor
+from .poses import PoseSource
 from .recorder import Readings, acquire
+
+if TYPE_CHECKING:  # names for the hints only (sensors import no later stage at run time)
+    from ..active import Touch, TouchPolicy
+    from ..recognizers import RecognizerBase
 
 __all__ = ["LiveResult", "recognize_live", "top_k"]
 
@@ -46,19 +54,19 @@ def top_k(proba: np.ndarray, classes: np.ndarray, k: int = 3) -> list[tuple[int,
 
 
 def recognize_live(
-    sensor,
-    poses,
-    recognizer,
+    sensor: WTSSensor,
+    poses: PoseSource,
+    recognizer: RecognizerBase,
     *,
     threshold: float = 0.9,
     max_touches: int | None = None,
     min_touches: int = 1,
     names: dict | None = None,
-    out="stdout",
+    out: IO[str] | Literal["stdout"] | None = "stdout",
     k: int = 3,
-    suggest=None,
-    on_suggest=None,
-    **acquire_kwargs,
+    suggest: TouchPolicy | None = None,
+    on_suggest: Callable[[Touch], object] | None = None,
+    **acquire_kwargs: Any,
 ) -> LiveResult:
     """Explore an object with the sensor and print the top-k guesses after every contact.
 
@@ -124,10 +132,11 @@ def recognize_live(
             out.flush()
         done = n >= min_touches and state.probability >= threshold
         if suggest is not None and not done:
+            propose: Callable[..., Touch] = suggest.propose  # ActiveTouches also takes the registration
             try:
-                t = suggest.propose(e, result=result) if result is not None else suggest.propose(e)
+                t = propose(e, result=result) if result is not None else propose(e)
             except TypeError:
-                t = suggest.propose(e)
+                t = propose(e)
             state.suggestions.append(t)
             if out is not None:
                 src = (

@@ -22,9 +22,10 @@ import os
 import threading
 import time
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "PoseMatch",
@@ -84,10 +85,10 @@ def slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
 
 
 def match_poses(
-    timestamps,
-    sample_times,
-    sample_positions,
-    sample_orientations=None,
+    timestamps: ArrayLike,
+    sample_times: ArrayLike,
+    sample_positions: ArrayLike,
+    sample_orientations: ArrayLike | None = None,
     *,
     max_gap_s: float = 0.1,
 ) -> PoseMatch:
@@ -149,12 +150,18 @@ def match_poses(
     return PoseMatch(pos, quat, valid, int(T - valid.sum()))
 
 
+class PoseTimeline(Protocol):
+    """Anything with ``poses_at(timestamps)`` -> ((T, 3) mm, (T, 4) (w, x, y, z) or None): a touch script."""
+
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]: ...
+
+
 class PoseSource:
     """Base class: ``clock`` ("host" or "device") and ``poses_at(timestamps)``."""
 
     clock = "host"
 
-    def poses_at(self, timestamps) -> tuple[np.ndarray, np.ndarray | None]:  # pragma: no cover - interface
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:  # pragma: no cover - interface
         raise NotImplementedError
 
     def close(self) -> None:
@@ -164,7 +171,15 @@ class PoseSource:
 class _SampledPoses(PoseSource):
     """Pose samples (times, positions, orientations) matched with :func:`match_poses`."""
 
-    def __init__(self, times, positions, orientations=None, *, max_gap_s: float = 0.1, clock: str = "host") -> None:
+    def __init__(
+        self,
+        times: ArrayLike,
+        positions: ArrayLike,
+        orientations: ArrayLike | None = None,
+        *,
+        max_gap_s: float = 0.1,
+        clock: str = "host",
+    ) -> None:
         if clock not in ("host", "device"):
             raise ValueError(f"clock: expected 'host' or 'device', got {clock!r}")
         self.times = np.asarray(times, np.float64)
@@ -173,7 +188,7 @@ class _SampledPoses(PoseSource):
         self.max_gap_s = float(max_gap_s)
         self.clock = clock
 
-    def poses_at(self, timestamps):
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         m = match_poses(timestamps, self.times, self.positions, self.orientations, max_gap_s=self.max_gap_s)
         return m.positions, m.orientations
 
@@ -210,7 +225,7 @@ class CsvPoses(_SampledPoses):
             or ``"auto"``: host when the first time is after 1973 (> 1e8 s).
     """
 
-    def __init__(self, path, *, max_gap_s: float = 0.1, clock: str = "auto") -> None:
+    def __init__(self, path: str | os.PathLike, *, max_gap_s: float = 0.1, clock: str = "auto") -> None:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"path: pose CSV {str(path)!r} does not exist")
@@ -283,7 +298,7 @@ class FixedPose(PoseSource):
         orientation: (4,) unit quaternion (w, x, y, z) or None.
     """
 
-    def __init__(self, position=(0.0, 0.0, 0.0), orientation=None) -> None:
+    def __init__(self, position: ArrayLike = (0.0, 0.0, 0.0), orientation: ArrayLike | None = None) -> None:
         p = np.asarray(position, np.float64).reshape(-1)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ValueError(f"position: expected 3 finite numbers (mm), got {position!r}")
@@ -295,7 +310,7 @@ class FixedPose(PoseSource):
                 raise ValueError(f"orientation: expected a unit quaternion (w, x, y, z), got {orientation!r}")
             self.orientation = q
 
-    def poses_at(self, timestamps):
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         T = np.asarray(timestamps).reshape(-1).shape[0]
         q = None if self.orientation is None else np.tile(self.orientation, (T, 1))
         return np.tile(self.position, (T, 1)), q
@@ -310,12 +325,12 @@ class SimulatedPoses(PoseSource):
 
     clock = "device"
 
-    def __init__(self, script) -> None:
+    def __init__(self, script: PoseTimeline) -> None:
         if not hasattr(script, "poses_at"):
             raise ValueError(f"script: expected a TouchScript, got {type(script).__name__}")
         self.script = script
 
-    def poses_at(self, timestamps):
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         return self.script.poses_at(timestamps)
 
 
@@ -341,7 +356,7 @@ class PhantomOmni(PoseSource):
         self,
         device_name: str | None = None,
         *,
-        offset_mm=(0.0, 0.0, 0.0),
+        offset_mm: ArrayLike = (0.0, 0.0, 0.0),
         max_gap_s: float = 0.05,
         buffer: int = 120_000,
     ) -> None:
@@ -384,7 +399,7 @@ class PhantomOmni(PoseSource):
             idx = (np.arange(start, self._n) % self._t.shape[0]) if n else np.zeros(0, int)
             return self._t[idx].copy(), self._m[idx].copy()
 
-    def poses_at(self, timestamps):
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         t, m = self._samples()
         # OpenHaptics transforms are column-major 4x4: row 3 holds the translation (mm)
         pos = m[:, 3, :3] + self.offset

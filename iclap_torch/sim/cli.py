@@ -70,7 +70,7 @@ def _show(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``simulate`` and ``show`` to the ``iclap`` command."""
     p = subparsers.add_parser(
         "simulate", help="simulate a tactile dataset (WTS 0614-34A or another array + Phantom Omni)"

@@ -36,8 +36,12 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:  # imported where it is used at run time
+    from ..data.dataset import TactileDataset
 
 __all__ = [
     "PositioningErrors",
@@ -238,7 +242,9 @@ def tilt_rotation(errors: PositioningErrors, seed: int, object_id: int, explorat
 _NOISE_STREAM = 0x9015E
 
 
-def add_position_noise(dataset, std_mm: float, seed: int = 0, resolution_mm: float | None = 0.055):
+def add_position_noise(
+    dataset: TactileDataset, std_mm: float, seed: int = 0, resolution_mm: float | None = 0.055
+) -> TactileDataset:
     """A copy of ``dataset`` with extra Gaussian arm noise on every position.
 
     Used by the sensitivity study to vary the per-touch position error

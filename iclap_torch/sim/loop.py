@@ -23,11 +23,12 @@ real rig.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..data.dataset import WTS_0614_34A, Exploration, SensorSpec
 from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration, tilt_rotation
@@ -211,7 +212,7 @@ def place_dataset_object(
     index: int,
     seed: int = 0,
     *,
-    objects="paper20",
+    objects: str | Sequence[str] | Sequence[SimObject] = "paper20",
     pose_jitter_mm: float = 3.0,
     pose_jitter_deg: float = 5.0,
     config: ExplorationConfig = ExplorationConfig(),
@@ -294,7 +295,7 @@ def dataset_exploration(
     object_id: int,
     index: int,
     *,
-    objects="paper20",
+    objects: str | Sequence[str] | Sequence[SimObject] = "paper20",
     explorations: int = 5,
     seed: int = 0,
     pose_jitter_mm: float = 3.0,
@@ -346,8 +347,8 @@ def _vec3(x, name: str) -> np.ndarray:
 
 def touch(
     placed: PlacedObject,
-    point,
-    normal,
+    point: ArrayLike,
+    normal: ArrayLike,
     angle: float = 0.0,
     depth_mm: float | None = None,
     rng: np.random.Generator | None = None,
@@ -446,7 +447,7 @@ def touch(
 
 
 def touches_to_exploration(
-    readings, placed: PlacedObject, *, object_id: int | None = None, index: int = 0
+    readings: Sequence[TouchReading], placed: PlacedObject, *, object_id: int | None = None, index: int = 0
 ) -> Exploration:
     """An Exploration of the contact readings among ``readings`` (TouchReading list), 5 frames/s timestamps.
 
@@ -457,9 +458,10 @@ def touches_to_exploration(
     """
     got = [r for r in readings if r.contact]
     rows, cols = placed.sensor.shape
-    frames = np.stack([r.frame for r in got]) if got else np.zeros((0, rows, cols), np.uint16)
-    pos = np.stack([r.position for r in got]) if got else np.zeros((0, 3))
-    quat = np.stack([r.orientation for r in got]) if got else np.zeros((0, 4))
+    # a contact reading has a frame, a position and an orientation
+    frames = np.stack([cast(np.ndarray, r.frame) for r in got]) if got else np.zeros((0, rows, cols), np.uint16)
+    pos = np.stack([cast(np.ndarray, r.position) for r in got]) if got else np.zeros((0, 3))
+    quat = np.stack([cast(np.ndarray, r.orientation) for r in got]) if got else np.zeros((0, 4))
     return Exploration(
         object_id=placed.object_id if object_id is None else int(object_id),
         index=int(index),

@@ -230,7 +230,9 @@ def random1000_specs(
 class LazyMeshObject:
     """A random_urdfs mesh object built on demand (``build()``)."""
 
-    def __init__(self, name: str, path: Path, number: int, min_size_mm: float, max_size_mm: float, spacing_mm: float):
+    def __init__(
+        self, name: str, path: Path, number: int, min_size_mm: float, max_size_mm: float, spacing_mm: float
+    ) -> None:
         self.name = name
         self.path = Path(path)
         self.number = int(number)

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .sdf import (
     SDF,
@@ -76,7 +77,7 @@ class SimObject:
 # ----------------------------------------------------------------------------- helpers
 
 
-def slab(poly, z0, z1, r: float = 0.0) -> SDF:
+def slab(poly: ArrayLike, z0: float, z1: float, r: float = 0.0) -> SDF:
     """Extruded polygon (vertices (V, 2) mm) over z in [z0, z1], edges rounded by r."""
     v = np.asarray(poly, dtype=np.float64)
     s: SDF = Extrusion(lambda q: polygon_sdf2d(q, v) + r, z0 + r, z1 - r)
@@ -84,7 +85,7 @@ def slab(poly, z0, z1, r: float = 0.0) -> SDF:
     return Bounded(s, (*v.min(0), z0), (*v.max(0), z1))
 
 
-def band(line, half_width, z0, z1, r: float = 0.0) -> SDF:
+def band(line: ArrayLike, half_width: float, z0: float, z1: float, r: float = 0.0) -> SDF:
     """Extruded thick polyline (round ends) over z in [z0, z1], edges rounded by r."""
     v = np.asarray(line, dtype=np.float64)
     s: SDF = Extrusion(lambda q: polyline_sdf2d(q, v, half_width - r), z0 + r, z1 - r)
@@ -92,7 +93,15 @@ def band(line, half_width, z0, z1, r: float = 0.0) -> SDF:
     return Bounded(s, (*(v.min(0) - half_width), z0), (*(v.max(0) + half_width), z1))
 
 
-def ring(center, r_out, r_in, z0, z1, r: float = 0.0, scale=(1.0, 1.0)) -> SDF:
+def ring(
+    center: ArrayLike,
+    r_out: float,
+    r_in: float,
+    z0: float,
+    z1: float,
+    r: float = 0.0,
+    scale: tuple[float, float] = (1.0, 1.0),
+) -> SDF:
     """Extruded annulus (possibly elliptical via ``scale``), edges rounded by r."""
     c = np.asarray(center, dtype=np.float64)
     sc = np.asarray(scale, dtype=np.float64)
@@ -109,13 +118,13 @@ def ring(center, r_out, r_in, z0, z1, r: float = 0.0, scale=(1.0, 1.0)) -> SDF:
     return Bounded(s, (c[0] - e[0], c[1] - e[1], z0), (c[0] + e[0], c[1] + e[1], z1))
 
 
-def rounded_box(lo, hi, r: float) -> SDF:
-    lo = np.asarray(lo, dtype=np.float64)
-    hi = np.asarray(hi, dtype=np.float64)
-    return Rounded(Box((lo + hi) / 2, (hi - lo) / 2 - r), r)
+def rounded_box(lo: ArrayLike, hi: ArrayLike, r: float) -> SDF:
+    lo_ = np.asarray(lo, dtype=np.float64)
+    hi_ = np.asarray(hi, dtype=np.float64)
+    return Rounded(Box((lo_ + hi_) / 2, (hi_ - lo_) / 2 - r), r)
 
 
-def cylinder_x(x0, x1, r, y=0.0, z=None) -> SDF:
+def cylinder_x(x0: float, x1: float, r: float, y: float = 0.0, z: float | None = None) -> SDF:
     """Cylinder along x from x0 to x1, radius r, axis at (y, z) (z defaults to r: on the table)."""
     z = r if z is None else z
     base = CylinderZ((0.0, 0.0), r, x0, x1)  # axis along local z
@@ -124,7 +133,7 @@ def cylinder_x(x0, x1, r, y=0.0, z=None) -> SDF:
     return Transformed(base, R, (0.0, y, z))
 
 
-def cylinder_y(y0, y1, r, x=0.0, z=None) -> SDF:
+def cylinder_y(y0: float, y1: float, r: float, x: float = 0.0, z: float | None = None) -> SDF:
     z = r if z is None else z
     base = CylinderZ((0.0, 0.0), r, y0, y1)
     R = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # local z -> world y

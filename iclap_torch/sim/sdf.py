@@ -19,6 +19,7 @@ from __future__ import annotations
 from collections.abc import Callable, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = [
     "SDF",
@@ -53,7 +54,7 @@ def _rownorm(x: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", x, x))
 
 
-def _points(p) -> np.ndarray:
+def _points(p: ArrayLike) -> np.ndarray:
     p = np.asarray(p, dtype=np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"points: expected shape (N, 3) in mm, got {p.shape}")
@@ -66,7 +67,7 @@ class SDF:
     def eval(self, p: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def __call__(self, points) -> np.ndarray:
+    def __call__(self, points: ArrayLike) -> np.ndarray:
         return self.eval(_points(points))
 
     def __or__(self, other: SDF) -> SDF:
@@ -145,32 +146,32 @@ def polyline_sdf2d(q: np.ndarray, vertices: np.ndarray, half_width: float) -> np
 class Box(SDF):
     """Axis-aligned box with centre ``center`` and half extents ``half`` (mm)."""
 
-    def __init__(self, center, half):
+    def __init__(self, center: ArrayLike, half: ArrayLike) -> None:
         self.c = np.asarray(center, dtype=np.float64)
         self.h = np.asarray(half, dtype=np.float64)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         d = np.abs(p - self.c) - self.h
         return _rownorm(np.maximum(d, 0.0)) + np.minimum(d.max(axis=1), 0.0)
 
 
 class Sphere(SDF):
-    def __init__(self, center, r):
+    def __init__(self, center: ArrayLike, r: float) -> None:
         self.c = np.asarray(center, dtype=np.float64)
         self.r = float(r)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return _rownorm(p - self.c) - self.r
 
 
 class Ellipsoid(SDF):
     """Ellipsoid with semi-axes ``radii`` (approximate SDF, exact on the surface)."""
 
-    def __init__(self, center, radii):
+    def __init__(self, center: ArrayLike, radii: ArrayLike) -> None:
         self.c = np.asarray(center, dtype=np.float64)
         self.r = np.asarray(radii, dtype=np.float64)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         q = (p - self.c) / self.r
         k0 = np.linalg.norm(q, axis=1)
         k1 = np.linalg.norm(q / self.r, axis=1)
@@ -180,13 +181,13 @@ class Ellipsoid(SDF):
 class CylinderZ(SDF):
     """Cylinder with vertical axis through ``(cx, cy)``, radius r, z in [z0, z1] (mm)."""
 
-    def __init__(self, center_xy, r, z0, z1):
+    def __init__(self, center_xy: ArrayLike, r: float, z0: float, z1: float) -> None:
         self.c = np.asarray(center_xy, dtype=np.float64)
         self.r = float(r)
         self.zc = 0.5 * (z0 + z1)
         self.hz = 0.5 * (z1 - z0)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         dr = _rownorm(p[:, :2] - self.c) - self.r
         dz = np.abs(p[:, 2] - self.zc) - self.hz
         return np.minimum(np.maximum(dr, dz), 0.0) + np.hypot(np.maximum(dr, 0.0), np.maximum(dz, 0.0))
@@ -195,27 +196,27 @@ class CylinderZ(SDF):
 class Capsule(SDF):
     """Capsule (cylinder with hemispherical ends) from a to b, radius r (mm)."""
 
-    def __init__(self, a, b, r):
+    def __init__(self, a: ArrayLike, b: ArrayLike, r: float) -> None:
         self.a = np.asarray(a, dtype=np.float64)
         self.b = np.asarray(b, dtype=np.float64)
         self.r = float(r)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         ab = self.b - self.a
         ap = p - self.a
-        t = np.clip(ap @ ab / max(ab @ ab, 1e-12), 0.0, 1.0)
+        t = np.clip(ap @ ab / max(float(ab @ ab), 1e-12), 0.0, 1.0)
         return _rownorm(ap - t[:, None] * ab) - self.r
 
 
 class Extrusion(SDF):
     """A 2D shape ``f2d(q (N, 2)) -> (N,)`` in the xy plane extruded over z in [z0, z1] (exact)."""
 
-    def __init__(self, f2d: Callable[[np.ndarray], np.ndarray], z0: float, z1: float):
+    def __init__(self, f2d: Callable[[np.ndarray], np.ndarray], z0: float, z1: float) -> None:
         self.f2d = f2d
         self.zc = 0.5 * (z0 + z1)
         self.hz = 0.5 * (z1 - z0)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         d2 = self.f2d(p[:, :2])
         dz = np.abs(p[:, 2] - self.zc) - self.hz
         return np.minimum(np.maximum(d2, dz), 0.0) + np.hypot(np.maximum(d2, 0.0), np.maximum(dz, 0.0))
@@ -224,10 +225,10 @@ class Extrusion(SDF):
 class HalfSpaceZ(SDF):
     """Solid below the plane z = z0 (the table)."""
 
-    def __init__(self, z0: float = 0.0):
+    def __init__(self, z0: float = 0.0) -> None:
         self.z0 = float(z0)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return p[:, 2] - self.z0
 
 
@@ -235,10 +236,10 @@ class HalfSpaceZ(SDF):
 
 
 class Union(SDF):
-    def __init__(self, *parts: SDF):
+    def __init__(self, *parts: SDF) -> None:
         self.parts = parts
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         out = self.parts[0].eval(p)
         for s in self.parts[1:]:
             out = np.minimum(out, s.eval(p))
@@ -246,10 +247,10 @@ class Union(SDF):
 
 
 class Intersection(SDF):
-    def __init__(self, *parts: SDF):
+    def __init__(self, *parts: SDF) -> None:
         self.parts = parts
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         out = self.parts[0].eval(p)
         for s in self.parts[1:]:
             out = np.maximum(out, s.eval(p))
@@ -259,11 +260,11 @@ class Intersection(SDF):
 class Difference(SDF):
     """``a`` minus all of ``b``."""
 
-    def __init__(self, a: SDF, *b: SDF):
+    def __init__(self, a: SDF, *b: SDF) -> None:
         self.a = a
         self.b = b
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         out = self.a.eval(p)
         for s in self.b:
             out = np.maximum(out, -s.eval(p))
@@ -273,23 +274,23 @@ class Difference(SDF):
 class Rounded(SDF):
     """Inflate ``base`` by r mm (rounds its edges)."""
 
-    def __init__(self, base: SDF, r: float):
+    def __init__(self, base: SDF, r: float) -> None:
         self.base = base
         self.r = float(r)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return self.base.eval(p) - self.r
 
 
 class Transformed(SDF):
     """``base`` moved rigidly: world = R @ local + t (R (3, 3) rotation, t (3,) mm)."""
 
-    def __init__(self, base: SDF, R, t):
+    def __init__(self, base: SDF, R: ArrayLike, t: ArrayLike) -> None:
         self.base = base
         self.R = np.asarray(R, dtype=np.float64)
         self.t = np.asarray(t, dtype=np.float64)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return self.base.eval((p - self.t) @ self.R)
 
 
@@ -305,7 +306,7 @@ class GridSDF(SDF):
     node value (a conservative continuation).
     """
 
-    def __init__(self, values: np.ndarray, origin, spacing: float):
+    def __init__(self, values: np.ndarray, origin: ArrayLike, spacing: float) -> None:
         self.values = np.asarray(values)
         if self.values.dtype not in (np.float32, np.float64):
             self.values = self.values.astype(np.float64)
@@ -313,7 +314,7 @@ class GridSDF(SDF):
         self.spacing = float(spacing)
         self.shape = np.asarray(self.values.shape)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         g = (p - self.origin) / self.spacing
         gc = np.clip(g, 0.0, self.shape - 1 - 1e-9)
         outside = np.linalg.norm(g - gc, axis=1) * self.spacing
@@ -369,7 +370,7 @@ class Bounded(SDF):
     the only places the simulator needs.
     """
 
-    def __init__(self, base: SDF, lo, hi, margin: float = 3.0):
+    def __init__(self, base: SDF, lo: ArrayLike, hi: ArrayLike, margin: float = 3.0) -> None:
         self.base = base
         self.lo = np.asarray(lo, dtype=np.float64)
         self.hi = np.asarray(hi, dtype=np.float64)
@@ -377,7 +378,7 @@ class Bounded(SDF):
         self.h = (self.hi - self.lo) / 2
         self.margin = float(margin)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         d = np.abs(p - self.c) - self.h
         out = _rownorm(np.maximum(d, 0.0))
         near = out < self.margin
@@ -391,20 +392,20 @@ class Bounded(SDF):
 class FuncSDF(SDF):
     """Wrap a plain function ``f(points (N, 3)) -> (N,)`` as an SDF."""
 
-    def __init__(self, f: Callable[[np.ndarray], np.ndarray]):
+    def __init__(self, f: Callable[[np.ndarray], np.ndarray]) -> None:
         self.f = f
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return self.f(p)
 
 
 class Plane(SDF):
     """Half space ``n . p <= d`` (solid behind the plane); n is normalised."""
 
-    def __init__(self, normal, d):
+    def __init__(self, normal: ArrayLike, d: float) -> None:
         n = np.asarray(normal, dtype=np.float64)
         self.n = n / np.linalg.norm(n)
         self.d = float(d) / np.linalg.norm(n)
 
-    def eval(self, p):
+    def eval(self, p: np.ndarray) -> np.ndarray:
         return p @ self.n - self.d

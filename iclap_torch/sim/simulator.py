@@ -39,6 +39,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
 from .errors import (
@@ -94,7 +95,7 @@ class Contacts:
     def __len__(self) -> int:
         return int(len(self.points))
 
-    def subset(self, indices) -> Contacts:
+    def subset(self, indices: ArrayLike) -> Contacts:
         idx = np.asarray(indices, dtype=np.int64)
         forces = None if self.forces is None else self.forces[idx]
         return Contacts(

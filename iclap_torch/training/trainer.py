@@ -253,7 +253,7 @@ def _validate(encoder, centers, codebook, data, episodes, cfg, temperature, embe
 
 def train_fold(
     explorations: Sequence[Exploration],
-    out_dir,
+    out_dir: str | Path,
     config: TrainConfig | None = None,
     *,
     fold: int | None = None,
@@ -501,7 +501,7 @@ def train_fold(
 
 def train_folds(
     dataset: TactileDataset,
-    out_dir,
+    out_dir: str | Path,
     config: TrainConfig | None = None,
     *,
     folds: Sequence[int] | None = None,

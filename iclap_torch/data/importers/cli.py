@@ -125,7 +125,7 @@ def _run(args) -> int:
     return 0
 
 
-def register(subparsers) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``import`` (images, csv, rosbag) to the ``iclap`` command."""
     p = subparsers.add_parser(
         "import", help="import image folders, CSV files or ROS bags into an iclap-tactile dataset"

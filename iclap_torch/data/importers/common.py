@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn, TextIO, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..dataset import Exploration, SensorSpec
 from ..io import DatasetFormatError, append_exploration
@@ -88,7 +90,7 @@ class ImportReport:
         print(self.summary(), file=stream)
 
 
-def dataset_sensor(out) -> SensorSpec | None:
+def dataset_sensor(out: str | os.PathLike) -> SensorSpec | None:
     """The sensor of an existing dataset directory ``out`` (None when there is none yet)."""
     index = Path(out) / "dataset.json"
     if not index.is_file():
@@ -103,7 +105,12 @@ def dataset_sensor(out) -> SensorSpec | None:
 
 
 def sensor_from_options(
-    sensor=None, rows=None, cols=None, pitch_mm=None, full_scale=None, name=None
+    sensor: SensorSpec | str | None = None,
+    rows: int | None = None,
+    cols: int | None = None,
+    pitch_mm: float | Sequence[float] | None = None,
+    full_scale: int | None = None,
+    name: str | None = None,
 ) -> SensorSpec | None:
     """A SensorSpec from a spec, a ``"ROWSxCOLS@PITCH"`` string or separate options.
 
@@ -126,9 +133,11 @@ def sensor_from_options(
     return SensorSpec(name or f"array {rows}x{cols}", int(rows), int(cols), p, int(full_scale or 4095))
 
 
-def check_against(spec: SensorSpec, out) -> SensorSpec:
+def check_against(spec: SensorSpec, out: str | os.PathLike | None) -> SensorSpec:
     """The spec to write with: ``spec`` checked against the dataset at ``out`` (if there is one)."""
-    have = dataset_sensor(out) if out is not None else None
+    if out is None:
+        return spec
+    have = dataset_sensor(out)
     if have is None:
         return spec
     if have.shape != spec.shape:
@@ -156,7 +165,7 @@ def write_explorations(report: ImportReport, out: str | os.PathLike) -> ImportRe
     return report
 
 
-def counts_array(values, where, field_name: str, full_scale: int | None) -> np.ndarray:
+def counts_array(values: ArrayLike, where: object, field_name: str, full_scale: int | None) -> np.ndarray:
     """Frames as uint16 counts; refuses negative, non-finite, non-integral or > full scale values."""
     a = np.asarray(values)
     if a.dtype == bool or not np.issubdtype(a.dtype, np.number):

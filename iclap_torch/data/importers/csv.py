@@ -23,7 +23,9 @@ from __future__ import annotations
 
 import csv as _csv
 import fnmatch
+import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -46,7 +48,7 @@ def _natural_key(name: str):
     return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", name)]
 
 
-def resolve_columns(spec, header: list[str], where, what: str) -> list[str]:
+def resolve_columns(spec: str | Sequence[str], header: list[str], where: object, what: str) -> list[str]:
     """Column names from a list, a glob (``"t*"``) or a ``"FIRST:LAST"`` range of ``header``."""
     if isinstance(spec, (list, tuple)):
         names = [str(c) for c in spec]
@@ -77,17 +79,17 @@ def resolve_columns(spec, header: list[str], where, what: str) -> list[str]:
 
 
 def import_csv(
-    source,
-    out=None,
+    source: str | os.PathLike,
+    out: str | os.PathLike | None = None,
     *,
-    taxels="t*",
+    taxels: str | Sequence[str] = "t*",
     sensor: SensorSpec | str | None = None,
     rows: int | None = None,
     cols: int | None = None,
-    pitch_mm=None,
+    pitch_mm: float | Sequence[float] | None = None,
     full_scale: int | None = None,
-    position_columns=("x", "y", "z"),
-    orientation_columns=None,
+    position_columns: str | Sequence[str] = ("x", "y", "z"),
+    orientation_columns: str | Sequence[str] | None = None,
     timestamp_column: str | None = None,
     object_column: str | None = None,
     object_name: str | None = None,

@@ -29,7 +29,9 @@ Positions (optional CSV with a header): columns ``file`` (path relative to
 from __future__ import annotations
 
 import csv
+import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, cast
 
@@ -98,7 +100,7 @@ def _check_npy_header(path: Path) -> None:
         )
 
 
-def read_image(path) -> tuple[np.ndarray, int]:
+def read_image(path: str | os.PathLike) -> tuple[np.ndarray, int]:
     """One tactile image file -> ((rows, cols) integer counts, natural full scale of its type).
 
     PNG/JPEG/TIFF via OpenCV (unchanged depth: 8-bit -> 255, 16-bit -> 65535),
@@ -200,15 +202,15 @@ def _read_positions(path: Path) -> dict[str, dict]:
 
 
 def import_images(
-    source,
-    out=None,
+    source: str | os.PathLike,
+    out: str | os.PathLike | None = None,
     *,
     sensor: SensorSpec | str | None = None,
     rows: int | None = None,
     cols: int | None = None,
-    pitch_mm=None,
+    pitch_mm: float | Sequence[float] | None = None,
     full_scale: int | None = None,
-    positions=None,
+    positions: str | os.PathLike | None = None,
     group: str = "folder",
     period_s: float = 0.2,
     objects: list[str] | None = None,
@@ -245,7 +247,8 @@ def import_images(
         from .common import dataset_sensor
 
         existing = dataset_sensor(out)
-    pos = _read_positions(Path(positions)) if positions is not None else None
+    pos_path = Path(positions) if positions is not None else None
+    pos = _read_positions(pos_path) if pos_path is not None else None
     skipped: list[tuple[str, str]] = []
     units: list[tuple[str, str, list[Path], Path | None]] = []  # (object, source label, files, baseline)
     for obj_dir in sorted((p for p in root.iterdir()), key=lambda p: _natural_key(p.name)):
@@ -337,7 +340,7 @@ def import_images(
             for i, f in enumerate(files):
                 key = f.relative_to(root).as_posix()
                 if key not in pos:
-                    fail(Path(positions), f"column 'file': no row for {key!r}")
+                    fail(pos_path, f"column 'file': no row for {key!r}")
                 used_pos.add(key)
                 p[i] = pos[key]["p"]
                 qs.append(pos[key].get("q"))

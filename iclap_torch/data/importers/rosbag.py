@@ -26,8 +26,10 @@ one exploration of one object, segmented as ``iclap record`` does:
 
 from __future__ import annotations
 
+import os
+from collections.abc import Sequence
 from pathlib import Path
-from typing import cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -41,6 +43,9 @@ from .common import (
     sensor_from_options,
     write_explorations,
 )
+
+if TYPE_CHECKING:
+    from rosbags.highlevel import AnyReader
 
 __all__ = ["import_rosbag", "read_tactile_topic", "read_poses"]
 
@@ -78,7 +83,9 @@ def _stamp(header) -> float:
     return float(header.stamp.sec) + 1e-9 * float(header.stamp.nanosec)
 
 
-def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, time_source: str, skipped: list):
+def read_tactile_topic(
+    reader: AnyReader, path: Path, topic: str, spec: SensorSpec | None, time_source: str, skipped: list
+) -> tuple[np.ndarray, np.ndarray, tuple[int, ...], str, int]:
     """Frames (F, rows, cols) int64 counts, times (F,) s, (rows, cols), the message type, the type's full scale."""
     conns = _topic(
         reader,
@@ -90,7 +97,7 @@ def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, 
     frames, times, shape, natural = [], [], None, 65535
     for n, (conn, t_ns, raw) in enumerate(reader.messages(connections=conns)):
         try:
-            msg = reader.deserialize(raw, conn.msgtype)
+            msg: Any = reader.deserialize(raw, conn.msgtype)  # a generated message class
         except Exception as exc:
             skipped.append((f"{topic} message {n}", f"cannot be deserialised ({type(exc).__name__})"))
             continue
@@ -142,7 +149,7 @@ def read_tactile_topic(reader, path: Path, topic: str, spec: SensorSpec | None, 
         times.append(t)
     if not frames:
         fail(path, f"topic {topic!r} holds no readable messages")
-    return np.stack(frames), np.asarray(times, dtype=np.float64), shape, conns[0].msgtype, natural
+    return np.stack(frames), np.asarray(times, dtype=np.float64), frames[0].shape, conns[0].msgtype, natural
 
 
 def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -166,7 +173,7 @@ def _rotate(q: np.ndarray, v: np.ndarray) -> np.ndarray:
 
 
 def read_poses(
-    reader,
+    reader: AnyReader,
     path: Path,
     *,
     pose_topic: str | None,
@@ -174,8 +181,9 @@ def read_poses(
     tf_child: str | None,
     time_source: str,
     skipped: list,
-):
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Pose samples: times (P,) s, positions (P, 3) in the bag's unit, quaternions (P, 4) (w, x, y, z)."""
+    msg: Any  # generated message classes
     if pose_topic is not None:
         conns = _topic(reader, path, pose_topic, ("PoseStamped",), "geometry_msgs/PoseStamped")
         ts, ps, qs = [], [], []
@@ -244,8 +252,8 @@ def read_poses(
 
 
 def import_rosbag(
-    source,
-    out=None,
+    source: str | os.PathLike,
+    out: str | os.PathLike | None = None,
     *,
     object_name: str,
     tactile_topic: str,
@@ -255,7 +263,7 @@ def import_rosbag(
     sensor: SensorSpec | str | None = None,
     rows: int | None = None,
     cols: int | None = None,
-    pitch_mm=None,
+    pitch_mm: float | Sequence[float] | None = None,
     full_scale: int | None = None,
     position_scale: float = 1000.0,
     threshold: float = 50.0,

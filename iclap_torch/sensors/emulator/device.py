@@ -28,7 +28,7 @@ import struct
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -38,7 +38,13 @@ from .faults import FaultInjector, Faults
 from .scripts import TouchScript
 from .transports import PipeTransport, PtyTransport, SocketTransport, drop_link, new_link, register_url_handler
 
-__all__ = ["WTSEmulator"]
+__all__ = ["WTSEmulator", "FrameSource"]
+
+
+class FrameSource(Protocol):
+    """What the emulator serves frames from: ``frame_at(t_s)`` -> (rows, cols) counts at script time ``t_s`` (s)."""
+
+    def frame_at(self, t_s: float) -> np.ndarray: ...
 
 
 class WTSEmulator:
@@ -69,7 +75,7 @@ class WTSEmulator:
 
     def __init__(
         self,
-        source,
+        source: FrameSource | Callable[[float], np.ndarray],
         sensor: SensorSpec = WTS_0614_34A,
         *,
         max_fps: float = 270.0,

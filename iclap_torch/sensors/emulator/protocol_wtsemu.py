@@ -19,7 +19,9 @@ from .transports import lookup_link
 class Serial(SerialBase):
     """Serial port on an in-process emulator line (all line settings are ignored)."""
 
-    def open(self):
+    is_open: bool  # set by SerialBase.__init__
+
+    def open(self) -> None:
         if self.is_open:
             raise SerialException("Port is already open.")
         if self._port is None:
@@ -35,25 +37,25 @@ class Serial(SerialBase):
             raise SerialException(f"the emulator line {parts.netloc!r} is closed (disconnected)")
         self.is_open = True
 
-    def close(self):
+    def close(self) -> None:
         self.is_open = False
         super().close()
 
-    def _reconfigure_port(self):
+    def _reconfigure_port(self) -> None:
         pass
 
-    def _check(self):
+    def _check(self) -> None:
         if not self.is_open:
             raise PortNotOpenError()
 
     @property
-    def in_waiting(self):
+    def in_waiting(self) -> int:
         self._check()
         if self._link.closed and not self._link.to_host.buf:
             raise SerialException("device disconnected (emulator line closed)")
         return len(self._link.to_host.buf)
 
-    def read(self, size=1):
+    def read(self, size: int = 1) -> bytes:
         self._check()
         pipe = self._link.to_host
         if pipe.closed and not pipe.buf:
@@ -63,7 +65,7 @@ class Serial(SerialBase):
             return pipe.read(size, 0.0, at_least=0)
         return pipe.read(size, timeout, at_least=size)
 
-    def write(self, data):
+    def write(self, data: bytes | bytearray | memoryview) -> int:
         self._check()
         try:
             self._link.to_device.write(bytes(data))
@@ -71,38 +73,38 @@ class Serial(SerialBase):
             raise SerialException(f"device disconnected ({exc})") from exc
         return len(data)
 
-    def flush(self):
+    def flush(self) -> None:
         self._check()
 
-    def reset_input_buffer(self):
+    def reset_input_buffer(self) -> None:
         self._check()
         with self._link.to_host.cond:
             self._link.to_host.buf.clear()
 
-    def reset_output_buffer(self):
+    def reset_output_buffer(self) -> None:
         self._check()
 
-    def _update_break_state(self):
+    def _update_break_state(self) -> None:
         pass
 
-    def _update_rts_state(self):
+    def _update_rts_state(self) -> None:
         pass
 
-    def _update_dtr_state(self):
+    def _update_dtr_state(self) -> None:
         pass
 
     @property
-    def cts(self):
+    def cts(self) -> bool:
         return True
 
     @property
-    def dsr(self):
+    def dsr(self) -> bool:
         return True
 
     @property
-    def ri(self):
+    def ri(self) -> bool:
         return False
 
     @property
-    def cd(self):
+    def cd(self) -> bool:
         return True

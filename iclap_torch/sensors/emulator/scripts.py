@@ -6,6 +6,7 @@ import os
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ...data import Exploration
 
@@ -145,7 +146,7 @@ class TouchScript:
         """(T,) script time of each reading's peak frame, s."""
         return self.reading_steps * self.step_ms / 1000.0
 
-    def step_index(self, t_s) -> np.ndarray:
+    def step_index(self, t_s: ArrayLike) -> np.ndarray:
         """Step index of script times ``t_s`` (any shape, s), clamped to the script."""
         t = np.asarray(t_s, dtype=np.float64)
         k = np.floor(t * 1000.0 / self.step_ms + 1e-6).astype(np.int64)
@@ -159,12 +160,12 @@ class TouchScript:
 
     __call__ = frame_at
 
-    def poses_at(self, timestamps) -> tuple[np.ndarray, np.ndarray | None]:
+    def poses_at(self, timestamps: ArrayLike) -> tuple[np.ndarray, np.ndarray | None]:
         """Poses at script times: ((T, 3) mm, (T, 4) (w, x, y, z) or None)."""
         k = self.step_index(np.asarray(timestamps, dtype=np.float64).reshape(-1))
         return self.positions[k].copy(), None if self.orientations is None else self.orientations[k].copy()
 
-    def write_pose_csv(self, path, sample_ms: int = 10) -> None:
+    def write_pose_csv(self, path: str | os.PathLike, sample_ms: int = 10) -> None:
         """Write the pose timeline as a plain ``t,x,y,z[,qw,qx,qy,qz]`` CSV (s since
         the start of acquisition, mm), sampled every ``sample_ms`` ms (piecewise constant)."""
         t = np.arange(0, self.num_steps * self.step_ms, max(1, int(sample_ms))) / 1000.0

@@ -13,12 +13,13 @@ import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, cast
+from typing import IO, Any, Literal, cast
 
 import numpy as np
 
 from ...data import DatasetLockedError, SensorSpec, append_exploration
 from ..driver import WTSDisconnected, WTSError, WTSSensor, WTSTimeout
+from ..poses import PoseSource
 from .contacts import ContactTracker, Readings, select_readings
 from .failures import RecordingError, describe_os_error
 from .journal import Journal, append_record, default_journal_path
@@ -263,7 +264,7 @@ def _run(
 
 def acquire(
     sensor: WTSSensor,
-    poses,
+    poses: PoseSource,
     *,
     rate_hz: float = 5.0,
     duration_s: float | None = None,
@@ -275,7 +276,7 @@ def acquire(
     journal: str | os.PathLike | None = None,
     journal_header: dict | None = None,
     on_contact: Callable[[Readings, int], bool] | None = None,
-    progress="stderr",
+    progress: IO[str] | Literal["stderr"] | None = "stderr",
     frame_timeout_s: float | None = None,
 ) -> Recording:
     """Acquire one exploration from a sensor (see the module docstring).
@@ -406,12 +407,12 @@ def acquire(
 
 def record_exploration(
     sensor: WTSSensor,
-    poses,
+    poses: PoseSource,
     *,
     object_name: str,
     out: str | os.PathLike,
     journal: str | os.PathLike | None = None,
-    **kwargs,
+    **kwargs: Any,
 ) -> tuple[Recording, int | None, int | None]:
     """Record one exploration and append it to the dataset ``out``.
 

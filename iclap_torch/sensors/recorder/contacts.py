@@ -31,7 +31,17 @@ class Readings:
         )
 
 
-def select_readings(frames, positions, orientations, rel_s, baseline, *, threshold, min_taxels, mode) -> Readings:
+def select_readings(
+    frames: np.ndarray,
+    positions: np.ndarray,
+    orientations: np.ndarray | None,
+    rel_s: np.ndarray,
+    baseline: np.ndarray | None,
+    *,
+    threshold: float,
+    min_taxels: int,
+    mode: str,
+) -> Readings:
     rows, cols = frames.shape[1:] if frames.ndim == 3 else (0, 0)
     if len(frames):
         idx = segment_contacts(frames, baseline, threshold=threshold, min_taxels=min_taxels, mode=mode)
@@ -85,7 +95,9 @@ class ContactTracker:
     ``segment_contacts(run, baseline, ..., mode=mode)``.
     """
 
-    def __init__(self, baseline, *, threshold: float = 50.0, min_taxels: int = 1, mode: str = "peak") -> None:
+    def __init__(
+        self, baseline: np.ndarray, *, threshold: float = 50.0, min_taxels: int = 1, mode: str = "peak"
+    ) -> None:
         segment_contacts(
             np.zeros((0,) + np.asarray(baseline).shape), baseline, threshold=threshold, min_taxels=min_taxels, mode=mode
         )

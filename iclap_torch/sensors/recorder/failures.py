@@ -13,6 +13,7 @@ contacts the journal holds (valid up to its last whole line), and the exact
 from __future__ import annotations
 
 import errno
+import os
 import shlex
 from pathlib import Path
 
@@ -50,7 +51,7 @@ def describe_os_error(exc: OSError) -> str:
     return f"{what} ({detail})" if detail and detail.lower() != what else what
 
 
-def recover_command(journal: str | Path, out: str | Path | None) -> str:
+def recover_command(journal: str | os.PathLike, out: str | os.PathLike | None) -> str:
     """The exact shell command that turns ``journal`` into an exploration of ``out``."""
     cmd = ["iclap", "recover", str(journal)]
     if out is not None:
@@ -73,7 +74,14 @@ class RecordingError(RuntimeError):
     exit_code = EXIT_WRITE_FAILED
 
     def __init__(
-        self, what: str, *, cause: BaseException | None, journal: Path | None, frames: int, contacts: int, out=None
+        self,
+        what: str,
+        *,
+        cause: BaseException | None,
+        journal: Path | None,
+        frames: int,
+        contacts: int,
+        out: str | os.PathLike | None = None,
     ) -> None:
         self.cause = cause
         self.journal = journal

@@ -66,7 +66,9 @@ class Journal:
         failed: the OSError that stopped the journal, or None.
     """
 
-    def __init__(self, path, header: dict, *, fsync_s: float = 0.5, opener: Callable | None = None) -> None:
+    def __init__(
+        self, path: str | os.PathLike, header: dict, *, fsync_s: float = 0.5, opener: Callable | None = None
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._fh = (opener or _open_exclusive)(self.path)
@@ -127,7 +129,7 @@ class Journal:
         except (OSError, ValueError):
             pass
 
-    def rescue(self, folder=None) -> Path | None:
+    def rescue(self, folder: str | os.PathLike | None = None) -> Path | None:
         """Copy the whole lines written so far to ``folder`` (default the temp folder); the copy's path, or None.
 
         For a journal whose file vanished: its bytes are still readable through the open file.
@@ -213,7 +215,7 @@ def _unwrap_ms(ts: np.ndarray) -> np.ndarray:
     return ts + wraps * (1 << 32)
 
 
-def read_journal(path) -> JournalContents:
+def read_journal(path: str | os.PathLike) -> JournalContents:
     """Parse a journal; a truncated / corrupt *last* line is dropped (``truncated``).
 
     Raises:
@@ -348,7 +350,7 @@ def _parse_records(
     )
 
 
-def append_record(path, record: dict) -> None:
+def append_record(path: str | os.PathLike, record: dict) -> None:
     """Append one record line to a closed journal and fsync it (``saved`` records)."""
     with open(path, "a", encoding="utf-8") as fh:
         fh.write(json.dumps(record) + "\n")
@@ -356,7 +358,7 @@ def append_record(path, record: dict) -> None:
         os.fsync(fh.fileno())
 
 
-def default_journal_path(out_dir, object_name: str) -> Path:
+def default_journal_path(out_dir: str | os.PathLike, object_name: str) -> Path:
     """``OUT/journals/<object>_<YYYYmmdd-HHMMSS>.wtsj.jsonl`` (unique)."""
     safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in object_name) or "object"
     stamp = time.strftime("%Y%m%d-%H%M%S")

@@ -13,7 +13,7 @@ __all__ = ["recover_journal"]
 
 
 def recover_journal(
-    path, out: str | os.PathLike | None = None, *, force: bool = False
+    path: str | os.PathLike, out: str | os.PathLike | None = None, *, force: bool = False
 ) -> tuple[JournalContents, Readings, tuple[int, int] | None]:
     """Turn a (possibly interrupted) journal into an exploration.
 
