@@ -18,26 +18,31 @@ TensorBoard scalars ``active/<policy>/<method>`` at step = touches.
 
 from __future__ import annotations
 
+if __name__ == "__main__":  # before torch is imported: idle OpenMP threads sleep (iclap_torch.runtime)
+    from iclap_torch.runtime import configure_threads
+
+    configure_threads()
+
 import csv
 import json
 import logging
 import os
-import sys
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 import hydra
 import numpy as np
 import torch
 from hydra.core.hydra_config import HydraConfig
 from omegaconf import DictConfig, OmegaConf
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from recognize import build_dataset, build_recognizers  # noqa: E402  (the same dataset cache and methods)
+from iclap_torch.evaluation.active import POLICIES, ActiveResult, active_leave_one_out
+from iclap_torch.evaluation.calibration import plot_reliability
+from iclap_torch.evaluation.plots import new_figure
+from iclap_torch.runtime import configure_threads, load_script
 
-from iclap_torch.evaluation.active import POLICIES, ActiveResult, active_leave_one_out  # noqa: E402
-from iclap_torch.evaluation.calibration import plot_reliability  # noqa: E402
+# the same dataset cache, methods and thread rule as experiments/recognize.py (loaded beside this file)
+recognize = load_script(Path(__file__).resolve().parent / "recognize.py")
 
 log = logging.getLogger("active")
 
@@ -55,13 +60,10 @@ def plot_active(rates: list[dict]):
     """Rate against touches, one colour per method, one line style per policy, 95 % bands."""
     import matplotlib
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    fig, ax = new_figure((6.5, 4.2))  # an Agg Figure: no pyplot state, no backend switch
     methods = list(dict.fromkeys(r["method"] for r in rates))
     styles = {"random": "-", "path": ":", "active": "--"}
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    colors = matplotlib.rcParams["axes.prop_cycle"].by_key()["color"]
     for i, meth in enumerate(methods):
         for pol in POLICIES:
             rs = sorted((r for r in rates if r["method"] == meth and r["policy"] == pol), key=lambda r: r["m"])
@@ -77,7 +79,6 @@ def plot_active(rates: list[dict]):
     ax.set_ylim(0, 1)
     ax.set_title("simulated paper20: touch policies (simulator in the loop)")
     ax.legend(fontsize=7, ncol=2)
-    fig.tight_layout()
     return fig
 
 
@@ -85,11 +86,10 @@ def run(cfg: DictConfig, out_dir) -> dict:
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     torch.manual_seed(int(cfg.seed))
-    if cfg.get("num_threads"):
-        torch.set_num_threads(int(cfg.num_threads))
+    configure_threads(recognize.job_threads(cfg))  # num_threads: a number, 'auto' or null, as in recognize.run
     t0 = time.perf_counter()
-    dataset = build_dataset(cfg.dataset, cfg.data_dir)
-    recognizers = build_recognizers(cfg.methods)
+    dataset = recognize.build_dataset(cfg.dataset, cfg.data_dir)
+    recognizers = recognize.build_recognizers(cfg.methods)
     if cfg.get("temperature") is not None:
         for est in recognizers.values():
             if "temperature" in est.get_params():
@@ -138,9 +138,12 @@ def write_outputs(result: ActiveResult, cfg: DictConfig, out_dir: Path) -> dict:
             ["posterior", "policy", "method", "m", "ece", "mean_confidence", "accuracy", "draws"],
         )
     )
-    import matplotlib.pyplot as plt
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
 
-    fig, axes = plt.subplots(1, len(variants), figsize=(4.5 * len(variants), 4.5), squeeze=False)
+    fig = Figure(figsize=(4.5 * len(variants), 4.5))
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, len(variants), squeeze=False)
     for ax, (posterior, r) in zip(axes[0], variants.items()):
         curves = {}
         for pol, meth in r.pairs():

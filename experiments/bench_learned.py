@@ -24,14 +24,17 @@ import os
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+if __name__ == "__main__":  # before torch is imported: idle OpenMP threads sleep (iclap_torch.runtime)
+    from iclap_torch.runtime import configure_threads
+
+    configure_threads()
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from iclap_torch.data.folds import draw_rng, draw_test_sets, fold_split  # noqa: E402
 from iclap_torch.recognizers import LearnedICLAPRecognizer  # noqa: E402
+from iclap_torch.runtime import configure_threads  # noqa: E402
 from iclap_torch.sim.cache import dataset_from_config as build_dataset  # noqa: E402  (same dataset configs and cache)
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -77,7 +80,7 @@ def main(argv=None) -> int:
     ap.add_argument("--profile", default=None, help="cProfile one fit of this variant and print the top functions")
     ap.add_argument("--json", default=None, help="write the results here")
     args = ap.parse_args(argv)
-    torch.set_num_threads(args.threads)
+    configure_threads(args.threads)
     dcfg = OmegaConf.load(CONF / "dataset" / f"{args.dataset}.yaml")
     if args.dataset_seed is not None:
         dcfg.seed = args.dataset_seed

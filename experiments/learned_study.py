@@ -22,14 +22,17 @@ import os
 import time
 from pathlib import Path
 
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+if __name__ == "__main__":  # before torch is imported: idle OpenMP threads sleep (iclap_torch.runtime)
+    from iclap_torch.runtime import configure_threads
+
+    configure_threads()
 
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 from omegaconf import OmegaConf  # noqa: E402
 
 from iclap_torch.evaluation import EvaluationResult, leave_one_out  # noqa: E402
 from iclap_torch.recognizers import ICLAPRecognizer, ICPRecognizer, LearnedICLAPRecognizer  # noqa: E402
+from iclap_torch.runtime import configure_threads  # noqa: E402
 from iclap_torch.sim.cache import dataset_from_config as build_dataset  # noqa: E402  (same dataset configs and cache)
 
 CONF = Path(__file__).resolve().parent.parent / "conf"
@@ -56,7 +59,7 @@ def methods(learned_params: dict) -> dict:
 
 
 def run(args) -> None:
-    torch.set_num_threads(args.threads)
+    configure_threads(args.threads)
     dcfg = OmegaConf.load(CONF / "dataset" / "paper20.yaml")
     dcfg.seed = args.dataset_seed
     ds = build_dataset(dcfg, os.environ.get("ICLAP_DATA_DIR", str(Path.home() / ".cache" / "iclap_torch")))

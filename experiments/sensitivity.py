@@ -142,18 +142,10 @@ def place_explorations(dataset, offset_mm: float, yaw_deg: float, seed: int = 0)
 
 
 def _recognize():
-    """experiments/recognize.py as a module (the running one, else loaded from beside this file; no sys.path change)."""
-    import sys
+    """experiments/recognize.py as module ``recognize`` (loaded once from beside this file; no sys.path change)."""
+    from iclap_torch.runtime import load_script
 
-    mod = sys.modules.get("recognize")
-    if mod is None:
-        import importlib.util
-
-        spec = importlib.util.spec_from_file_location("recognize", Path(__file__).resolve().parent / "recognize.py")
-        mod = importlib.util.module_from_spec(spec)
-        sys.modules["recognize"] = mod
-        spec.loader.exec_module(mod)
-    return mod
+    return load_script(Path(__file__).resolve().parent / "recognize.py")
 
 
 def base_settings(cfg: DictConfig, seed: int) -> dict:

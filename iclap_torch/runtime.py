@@ -18,16 +18,23 @@ starting one thread per core oversubscribe it (measured: a 2-job sweep on Ray
 still sets the thread count and exports the variables to child processes, and
 reports ``wait_policy_in_effect=False``.
 
+Scripts that share code with a sibling script (``experiments/active.py`` uses
+the dataset and method builders of ``experiments/recognize.py``) load it with
+:func:`load_script`, without putting the scripts' folder on ``sys.path``.
+
 This module imports nothing heavy: torch only inside the call, and only when it
 sets a thread count or torch is loaded already.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import sys
+import types
+from pathlib import Path
 
-__all__ = ["configure_threads", "THREAD_ENV_VARS"]
+__all__ = ["configure_threads", "load_script", "THREAD_ENV_VARS"]
 
 # Variables read by the OpenMP / BLAS runtimes at load time for their thread counts.
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -79,3 +86,44 @@ def configure_threads(num_threads: int | None = None, *, wait_policy: str | None
         "wait_policy": policy,
         "wait_policy_in_effect": policy is not None and (not torch_loaded or was_set),
     }
+
+
+def load_script(path: str | os.PathLike, name: str | None = None) -> types.ModuleType:
+    """The module of a script that is not part of a package (e.g. ``experiments/recognize.py``).
+
+    No ``sys.path`` change: the file is executed once as module ``name``
+    (default: its stem) and registered in ``sys.modules`` under that name, so
+    a second call, from this script or another, returns the same module.
+
+    Args:
+        path: the ``.py`` file.
+        name: module name (default the file name without ``.py``).
+
+    Returns:
+        The module.
+
+    Raises:
+        FileNotFoundError: ``path`` is not a file.
+        ValueError: ``sys.modules[name]`` is the module of another file.
+    """
+    file = Path(path).resolve()
+    if not file.is_file():
+        raise FileNotFoundError(f"path: no script {file}")
+    name = file.stem if name is None else str(name)
+    loaded = sys.modules.get(name)
+    if loaded is not None:
+        where = getattr(loaded, "__file__", None)
+        if where is None or Path(where).resolve() != file:
+            raise ValueError(f"name: module {name!r} is already loaded from {where}, not from {file}")
+        return loaded
+    spec = importlib.util.spec_from_file_location(name, file)
+    if spec is None or spec.loader is None:
+        raise ValueError(f"path: {file} cannot be loaded as a Python module")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        del sys.modules[name]  # no half-executed module left behind
+        raise
+    return module

@@ -120,5 +120,78 @@ def test_no_sys_path_changes_in_scripts_and_tests():
             text = f.read_text()
             if "sys.path." + "insert" in text or "sys.path." + "append" in text:
                 offenders.append(str(f.relative_to(ROOT)))
-    # experiments/active.py (merged at the deadline) still imports recognize.build_recognizers this way
-    assert offenders in ([], ["experiments/active.py"]), offenders
+    assert offenders == [], offenders
+
+
+def test_no_backend_switch_and_no_thread_variables_outside_the_helper():
+    """The library never calls matplotlib.use; scripts set OpenMP variables only through configure_threads."""
+    use = [
+        str(f.relative_to(ROOT))
+        for f in (ROOT / "iclap_torch").rglob("*.py")
+        if "matplotlib." + "use(" in f.read_text()
+    ]
+    assert use == [], use
+    direct = []
+    for f in (ROOT / "experiments").rglob("*.py"):
+        for line in f.read_text().splitlines():
+            if "os.environ" in line and ("OMP_" in line or "MKL_" in line) and "get(" not in line:
+                direct.append(f"{f.relative_to(ROOT)}: {line.strip()}")
+    assert direct == [], direct
+
+
+def test_plot_reliability_keeps_the_backend_and_pyplot_state():
+    code = """
+import json, matplotlib
+matplotlib.use("svg")                       # the caller's backend (Agg would hide a switch to Agg)
+import matplotlib.pyplot as plt
+import numpy as np
+from iclap_torch.evaluation.calibration import plot_reliability
+fig = plot_reliability({"a": (np.array([0.2, 0.9, 0.7]), np.array([0, 1, 1]))}, n_bins=5)
+print(json.dumps([matplotlib.get_backend(), plt.get_fignums(), type(fig).__name__, type(fig.canvas).__name__]))
+"""
+    assert json.loads(run_python(code)) == ["svg", [], "Figure", "FigureCanvasAgg"]
+
+
+def test_load_script_loads_once_without_sys_path_changes(tmp_path):
+    from iclap_torch.runtime import load_script
+
+    script = tmp_path / "helper_script_i19.py"
+    script.write_text("import itertools\nCOUNTER = itertools.count()\nLOADS = next(COUNTER)\nVALUE = 42\n")
+    path_before = list(sys.path)
+    try:
+        mod = load_script(script)
+        assert mod.__name__ == "helper_script_i19" and mod.VALUE == 42
+        assert sys.modules["helper_script_i19"] is mod
+        assert load_script(str(script)) is mod  # a second caller gets the same module
+        other = tmp_path / "other" / "helper_script_i19.py"
+        other.parent.mkdir()
+        other.write_text("VALUE = 1\n")
+        with pytest.raises(ValueError, match="name: module 'helper_script_i19' is already loaded"):
+            load_script(other)
+        assert load_script(other, name="helper_script_i19_other").VALUE == 1
+    finally:
+        sys.modules.pop("helper_script_i19", None)
+        sys.modules.pop("helper_script_i19_other", None)
+    assert sys.path == path_before
+    with pytest.raises(FileNotFoundError, match="path: no script"):
+        load_script(tmp_path / "missing.py")
+    broken = tmp_path / "broken_script_i19.py"
+    broken.write_text("raise RuntimeError('boom')\n")
+    with pytest.raises(RuntimeError, match="boom"):
+        load_script(broken)
+    assert "broken_script_i19" not in sys.modules  # nothing half-executed is left registered
+
+
+def test_active_script_uses_recognize_through_load_script():
+    """experiments/active.py gets the dataset and method builders of recognize.py without sys.path."""
+    from iclap_torch.runtime import load_script
+
+    path_before = list(sys.path)
+    active = load_script(ROOT / "experiments" / "active.py", name="experiments_active_i19")
+    try:
+        assert Path(active.recognize.__file__).resolve() == ROOT / "experiments" / "recognize.py"
+        assert sys.modules["recognize"] is active.recognize
+        assert callable(active.recognize.build_dataset) and callable(active.recognize.build_recognizers)
+        assert sys.path == path_before
+    finally:
+        sys.modules.pop("experiments_active_i19", None)

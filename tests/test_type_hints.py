@@ -19,8 +19,6 @@ import pkgutil
 import types
 from collections.abc import Callable, Iterator
 
-import pytest
-
 import iclap_torch
 
 _DUNDERS = ("__init__", "__call__")
