@@ -5,7 +5,6 @@ experiments/summarize.py on that sweep."""
 from __future__ import annotations
 
 import csv
-import importlib.util
 import os
 import subprocess
 import sys
@@ -19,6 +18,7 @@ from sklearn.base import clone
 
 from iclap_torch.data import WTS_0614_34A, Exploration, ObjectInfo, TactileDataset, save_dataset
 from iclap_torch.evaluation import EvaluationResult
+from iclap_torch.runtime import load_script as load_script_file
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
@@ -26,10 +26,7 @@ CONF = ROOT / "conf"
 
 def load_script(name: str):
     """The module of experiments/<name>.py (scripts are not a package; no sys.path change)."""
-    spec = importlib.util.spec_from_file_location(f"experiments_{name}", ROOT / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script_file(ROOT / "experiments" / f"{name}.py", f"experiments_{name}")
 
 
 recognize = load_script("recognize")

@@ -27,16 +27,15 @@ from omegaconf import OmegaConf
 
 from iclap_torch.data import save_dataset
 from iclap_torch.evaluation import EvaluationResult
+from iclap_torch.runtime import load_script as load_script_file
 
 ROOT = Path(__file__).resolve().parents[1]
 CONF = ROOT / "conf"
 
 
 def load_script(name: str):
-    spec = importlib.util.spec_from_file_location(f"experiments_{name}", ROOT / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    """The module of experiments/<name>.py (scripts are not a package; no sys.path change)."""
+    return load_script_file(ROOT / "experiments" / f"{name}.py", f"experiments_{name}")
 
 
 recognize = load_script("recognize")

@@ -481,12 +481,12 @@ def test_trained_codebook_iclap_bad_arguments_and_auto_scale(tmp_path, dataset):
 
 
 def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset):
-    import importlib.util
     from pathlib import Path
 
     from hydra import compose, initialize_config_dir
 
     from iclap_torch.data import save_dataset
+    from iclap_torch.runtime import load_script
 
     root = Path(__file__).resolve().parent.parent
     save_dataset(dataset, tmp_path / "data")
@@ -517,9 +517,7 @@ def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset
         cfg = compose(config_name="train_features", overrides=overrides)
         learned_cfg = compose(config_name="train_features", overrides=["+descriptor=learned"])
     assert learned_cfg.descriptor.name == "learned"
-    spec = importlib.util.spec_from_file_location("train_features", root / "experiments" / "train_features.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
+    mod = load_script(root / "experiments" / "train_features.py", "experiments_train_features")
     out = mod.run(cfg, tmp_path / "run")
     assert set(out["checkpoints"]) == {0, 1, 2}
     assert set(out["rates"]) == {"iclap/learned", "iclap/learned_trained", "bow/learned", "iclap/raw", "bow/raw", "icp"}

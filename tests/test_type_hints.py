@@ -128,6 +128,10 @@ def test_checker_finds_missing_hints():
     for f in (good, bare, varargs, Thing):
         f.__module__ = mod.__name__
         setattr(mod, f.__name__, f)
+    for member in vars(Thing).values():  # as if Thing's methods were written in that module
+        func = getattr(member, "__func__", None) or getattr(member, "fget", None) or member
+        if callable(func) and hasattr(func, "__module__"):
+            func.__module__ = mod.__name__
     n, bad = offenders([mod])
     assert n == 8
     assert sorted(bad) == [

@@ -143,6 +143,18 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         super().__init_subclass__(**kwargs)
         _register(cls)
 
+    def _keep_params(self, values: dict[str, Any]) -> None:
+        """Store every ``__init__`` argument unchanged, as scikit-learn estimators do.
+
+        Called as ``self._keep_params(locals())`` at the top of a subclass's
+        ``__init__``: each named parameter of that ``__init__`` becomes the
+        attribute of the same name (no validation: ``fit`` checks them), so
+        ``get_params``, ``set_params`` and ``clone`` see exactly what was passed.
+        """
+        for name, p in inspect.signature(type(self).__init__).parameters.items():
+            if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                setattr(self, name, values[name])
+
     def _remember_names(self, explorations) -> None:
         """Keep the object names when ``fit`` got a TactileDataset (saved with the model)."""
         if isinstance(explorations, TactileDataset):

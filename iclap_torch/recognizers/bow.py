@@ -80,15 +80,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         seed: int = 0,
         full_scale: int | None = None,
     ) -> None:
-        self.descriptor = descriptor
-        self.descriptor_params = descriptor_params
-        self.k = k
-        self.distance = distance
-        self.temperature = temperature
-        self.n_init = n_init
-        self.standardize = standardize
-        self.seed = seed
-        self.full_scale = full_scale
+        self._keep_params(locals())
 
     def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> BoWRecognizer:
         """Fit the codebook on the training readings and one histogram per object."""

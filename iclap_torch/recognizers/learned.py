@@ -173,51 +173,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         device: str = "cpu",
         dtype: str = "float32",
     ) -> None:
-        self.steps = steps
-        self.lr = lr
-        self.lr_schedule = lr_schedule
-        self.k = k
-        self.embedding_dim = embedding_dim
-        self.channels = channels
-        self.hidden = hidden
-        self.input_gain = input_gain
-        self.label_mode = label_mode
-        self.word_dim = word_dim
-        self.train_label_scale = train_label_scale
-        self.temperature_start = temperature_start
-        self.temperature_end = temperature_end
-        self.tau = tau
-        self.usage_weight = usage_weight
-        self.max_grad_norm = max_grad_norm
-        self.queries_per_object = queries_per_object
-        self.min_touches = min_touches
-        self.max_touches = max_touches
-        self.max_reference_readings = max_reference_readings
-        self.objective = objective
-        self.match_temperature = match_temperature
-        self.train_max_iterations = train_max_iterations
-        self.augment = augment
-        self.n_init = n_init
-        self.validation_index = validation_index
-        self.validate_every = validate_every
-        self.patience = patience
-        self.validation_touches = validation_touches
-        self.validation_draws = validation_draws
-        self.label_scale = label_scale
-        self.label_scale_grid = label_scale_grid
-        self.temperature = temperature
-        self.progress = progress
-        self.log_dir = log_dir
-        self.seed = seed
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.full_scale = full_scale
-        self.device = device
-        self.dtype = dtype
+        self._keep_params(locals())
 
     # ICLAPRecognizer parameters that do not apply (fixed, not estimator parameters)
     descriptor = "learned"

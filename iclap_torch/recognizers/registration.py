@@ -217,15 +217,7 @@ class ICPRecognizer(_RegistrationRecognizer):
         device: str = "cpu",
         dtype: str = "float32",
     ) -> None:
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.temperature = temperature
-        self.device = device
-        self.dtype = dtype
+        self._keep_params(locals())
 
     def _points(self, explorations, fitting):
         _, dtype = self._torch()
@@ -312,30 +304,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         device: str = "cpu",
         dtype: str = "float32",
     ) -> None:
-        self.descriptor = descriptor
-        self.descriptor_params = descriptor_params
-        self.k = k
-        self.label_scale = label_scale
-        self.label_scale_grid = label_scale_grid
-        self.label_scale_touches = label_scale_touches
-        self.label_scale_draws = label_scale_draws
-        self.soft_labels = soft_labels
-        self.labels = labels
-        self.label_dim = label_dim
-        self.label_ordering = label_ordering
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.temperature = temperature
-        self.n_init = n_init
-        self.standardize = standardize
-        self.seed = seed
-        self.full_scale = full_scale
-        self.device = device
-        self.dtype = dtype
+        self._keep_params(locals())
 
     def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
         """(sum T_i, e) unscaled label coordinates of every reading (their expectation for soft labels)."""

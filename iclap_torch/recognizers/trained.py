@@ -88,31 +88,12 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         device: str = "cpu",
         dtype: str = "float32",
     ) -> None:
-        super().__init__(
-            descriptor=descriptor,
-            descriptor_params=descriptor_params,
-            k=k,
-            label_scale=label_scale,
-            label_scale_grid=label_scale_grid,
-            label_scale_touches=label_scale_touches,
-            label_scale_draws=label_scale_draws,
-            soft_labels=soft_labels,
-            transform=transform,
-            init=init,
-            n_hypotheses=n_hypotheses,
-            max_iterations=max_iterations,
-            tolerance=tolerance,
-            relative_tolerance=relative_tolerance,
-            temperature=temperature,
-            n_init=n_init,
-            standardize=standardize,
-            seed=seed,
-            full_scale=full_scale,
-            device=device,
-            dtype=dtype,
-        )
-        self.label_source = label_source
-        self.word_temperature = word_temperature
+        self._keep_params(locals())
+
+    # ICLAPRecognizer parameters that do not apply (fixed, not estimator parameters)
+    labels = "index"
+    label_dim = 2
+    label_ordering = "spectral"
 
     # -- labels ---------------------------------------------------------------------
     def _check_source(self):

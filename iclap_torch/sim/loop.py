@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..data.dataset import WTS_0614_34A, Exploration, SensorSpec
-from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration, tilt_rotation
+from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration
 from .objects import PAPER20_NAMES, SimObject, make_object
 from .sensor_model import SensorModel
 from .simulator import (
@@ -42,7 +42,6 @@ from .simulator import (
     _object_pool,
     _press,
     _setup_exploration,
-    reachable_area,
     simulate_exploration,
 )
 
@@ -148,42 +147,38 @@ def place_object(
     """
     if not isinstance(obj, SimObject):
         raise ValueError(f"obj: expected a SimObject, got {type(obj).__name__}")
-    if area_cm2 is None and num_readings is None:
-        area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
-    errors = _errors(errors)
-    _, idle, _, sdf, lo, hi, R, t, baseline = _setup_exploration(
+    s = _setup_exploration(
         obj,
         object_id,
         index,
         seed,
-        num_readings,
-        pose_jitter_mm,
-        pose_jitter_deg,
-        config,
-        sensor_model,
-        sensor,
-        idle,
-        area_cm2,
-        tilt=tilt_rotation(errors, seed, object_id, index),
+        num_readings=num_readings,
+        pose_jitter_mm=pose_jitter_mm,
+        pose_jitter_deg=pose_jitter_deg,
+        config=config,
+        sensor_model=sensor_model,
+        sensor=sensor,
+        idle=idle,
+        area_cm2=area_cm2,
+        errors=_errors(errors),
+        calibration=calibration,
     )
-    if calibration is None and not errors.measurement_free:
-        calibration = draw_calibration(errors, seed, object_id, index)
     return PlacedObject(
         obj,
         int(object_id),
         int(index),
         int(seed),
-        sdf,
-        lo,
-        hi,
-        R,
-        t,
-        idle,
-        baseline,
+        s.sdf,
+        s.lo,
+        s.hi,
+        s.R,
+        s.t,
+        s.idle,
+        s.baseline,
         config,
         sensor_model,
         sensor,
-        calibration,
+        s.calibration,
     )
 
 

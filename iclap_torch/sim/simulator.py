@@ -36,7 +36,7 @@ from __future__ import annotations
 import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -317,27 +317,41 @@ def _nearest_neighbour_order(points: np.ndarray, start: int) -> np.ndarray:
     return order
 
 
+class _ExplorationSetup(NamedTuple):
+    rng: np.random.Generator  # the exploration's Generator after the set-up draws
+    idle: np.ndarray  # (rows, cols) idle load, counts
+    num_readings: int  # readings to record
+    sdf: Any  # the placed solid
+    lo: np.ndarray  # (3,) its bounds, mm
+    hi: np.ndarray
+    R: np.ndarray  # (3, 3) placement pose, object -> world
+    t: np.ndarray  # (3,) mm
+    baseline: np.ndarray  # (rows, cols) idle baseline frame
+    calibration: RigCalibration | None  # the arm's measurement errors of this exploration
+
+
 def _setup_exploration(
-    obj,
-    object_id,
-    index,
-    seed,
-    num_readings,
-    pose_jitter_mm,
-    pose_jitter_deg,
-    config,
-    sensor_model,
-    sensor,
-    idle,
-    area_cm2,
-    tilt=None,
-):
+    obj: SimObject,
+    object_id: int,
+    index: int,
+    seed: int,
+    *,
+    num_readings: int | None,
+    pose_jitter_mm: float,
+    pose_jitter_deg: float,
+    config: ExplorationConfig,
+    sensor_model: SensorModel,
+    sensor: SensorSpec,
+    idle: np.ndarray | None,
+    area_cm2: float | None,
+    errors: PositioningErrors,
+    calibration: RigCalibration | None,
+) -> _ExplorationSetup:
     """The draws of an exploration before its first touch (shared with :mod:`iclap_torch.sim.loop`).
 
-    Returns (rng, idle, num_readings, sdf, lo, hi, R_pose, t_pose, baseline):
-    the exploration's Generator after these draws, its idle load (rows, cols)
-    counts, readings to record, the placed solid and its bounds (mm), the
-    placement pose (object -> world) and the idle baseline frame.
+    The placement tilt comes from ``errors`` (its own stream); ``calibration``
+    None is drawn from ``errors`` for this exploration unless the errors are
+    measurement-free (then it stays None).
     """
     if pose_jitter_mm < 0:
         raise ValueError(f"pose_jitter_mm: must be >= 0, got {pose_jitter_mm}")
@@ -355,9 +369,12 @@ def _setup_exploration(
     num_readings = int(num_readings)
     if num_readings < 1:
         raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
+    tilt = tilt_rotation(errors, seed, object_id, index)
     sdf, lo, hi, Rpose, tpose = _placed(obj, rng, pose_jitter_mm, pose_jitter_deg, tilt)
     baseline = sensor_model.idle_frame(idle, rng, sensor)
-    return rng, idle, num_readings, sdf, lo, hi, Rpose, tpose, baseline
+    if calibration is None and not errors.measurement_free:
+        calibration = draw_calibration(errors, seed, object_id, index)
+    return _ExplorationSetup(rng, idle, num_readings, sdf, lo, hi, Rpose, tpose, baseline, calibration)
 
 
 def _press(sdf, lo, hi, points, pad_normals, angles, depths, sensor_model, sensor, forces=None, foam=None):
@@ -477,23 +494,22 @@ def simulate_exploration(
     """
     if not isinstance(errors, PositioningErrors):
         raise ValueError(f"errors: expected a PositioningErrors, got {type(errors).__name__}")
-    rng, idle, num_readings, sdf, lo, hi, Rpose, tpose, baseline = _setup_exploration(
+    rng, idle, num_readings, sdf, lo, hi, Rpose, tpose, baseline, calibration = _setup_exploration(
         obj,
         object_id,
         index,
         seed,
-        num_readings,
-        pose_jitter_mm,
-        pose_jitter_deg,
-        config,
-        sensor_model,
-        sensor,
-        idle,
-        area_cm2,
-        tilt=tilt_rotation(errors, seed, object_id, index),
+        num_readings=num_readings,
+        pose_jitter_mm=pose_jitter_mm,
+        pose_jitter_deg=pose_jitter_deg,
+        config=config,
+        sensor_model=sensor_model,
+        sensor=sensor,
+        idle=idle,
+        area_cm2=area_cm2,
+        errors=errors,
+        calibration=calibration,
     )
-    if calibration is None and not errors.measurement_free:
-        calibration = draw_calibration(errors, seed, object_id, index)
 
     pts_all, R_all, c_all, comp_all, contact_all = [], [], [], [], []
     have = 0

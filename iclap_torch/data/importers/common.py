@@ -22,6 +22,7 @@ __all__ = [
     "write_explorations",
     "dataset_sensor",
     "sensor_from_options",
+    "sensor_from_data",
 ]
 
 
@@ -131,6 +132,38 @@ def sensor_from_options(
     pm: Any = pitch_mm  # a number of mm, or (dx, dy)
     p = cast("tuple[float, float]", (float(pm), float(pm)) if np.isscalar(pitch_mm) else tuple(float(v) for v in pm))
     return SensorSpec(name or f"array {rows}x{cols}", int(rows), int(cols), p, int(full_scale or 4095))
+
+
+def sensor_from_data(
+    shape: tuple[int, ...],
+    pitch_mm: float | Sequence[float] | None,
+    full_scale: int | None,
+    natural: int,
+    *,
+    existing: SensorSpec | None,
+    out: str | os.PathLike | None,
+    origin: str,
+    no_pitch: str,
+) -> tuple[SensorSpec, str]:
+    """The sensor of an import that was given none, and a note saying where it came from.
+
+    The dataset's at ``out`` (``existing``, from :func:`dataset_sensor`) if
+    there is one; else ``shape`` (rows, cols) read from the data with
+    ``pitch_mm`` (required then: ValueError saying ``no_pitch``) and
+    ``full_scale`` (default ``natural``, the full scale of the data type).
+
+    Args:
+        origin: what the shape was read from, for the note (e.g. "read from the first image").
+        no_pitch: why the pitch is unknown, for the error (e.g. "is not in the bag").
+    """
+    if existing is not None:
+        return existing, f"sensor taken from the existing dataset {out}"
+    if pitch_mm is None:
+        raise ValueError(f"pitch_mm: the taxel pitch (mm) {no_pitch}; give pitch_mm (or sensor='ROWSxCOLS@PITCH')")
+    scale = int(full_scale) if full_scale is not None else int(natural)
+    spec = cast(SensorSpec, sensor_from_options(None, shape[0], shape[1], pitch_mm, scale))  # rows, cols given
+    note = f"sensor {shape[0]}x{shape[1]} taxels {origin}; full scale {scale} counts"
+    return spec, note + ("" if full_scale is not None else " (of the data type)")
 
 
 def check_against(spec: SensorSpec, out: str | os.PathLike | None) -> SensorSpec:

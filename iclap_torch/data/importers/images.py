@@ -33,7 +33,7 @@ import os
 import re
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -45,6 +45,7 @@ from .common import (
     check_against,
     counts_array,
     fail,
+    sensor_from_data,
     sensor_from_options,
     write_explorations,
 )
@@ -306,21 +307,17 @@ def import_images(
                 fail(base, f"field 'shape': baseline {b.shape}, frames {shape}")
         read.append((obj, label, files, np.stack(frames), b))
     if spec is None:
-        if existing is not None:
-            spec = existing
-            notes.append(f"sensor taken from the existing dataset {out}")
-        elif pitch_mm is None:
-            raise ValueError(
-                "pitch_mm: the taxel pitch (mm) cannot be read from images; give pitch_mm (or sensor='ROWSxCOLS@PITCH')"
-            )
-    if spec is None:
-        scale = int(full_scale) if full_scale is not None else int(natural)
-        spec = sensor_from_options(None, shape[0], shape[1], pitch_mm, scale)
-        notes.append(
-            f"sensor {shape[0]}x{shape[1]} taxels read from the first image; full scale {scale} counts"
-            + ("" if full_scale is not None else " (of the image type)")
+        spec, note = sensor_from_data(
+            shape,
+            pitch_mm,
+            full_scale,
+            natural,
+            existing=existing,
+            out=out,
+            origin="read from the first image",
+            no_pitch="cannot be read from images",
         )
-    spec = cast(SensorSpec, spec)  # rows and cols given: sensor_from_options returns a spec or raises
+        notes.append(note)
     if tuple(shape) != spec.shape:
         fail(units[0][2][0], f"field 'shape': {tuple(shape)} taxels, the sensor says {spec.shape}")
     if out is not None:

@@ -40,6 +40,7 @@ from .common import (
     ImportReport,
     check_against,
     fail,
+    sensor_from_data,
     sensor_from_options,
     write_explorations,
 )
@@ -337,18 +338,17 @@ def import_rosbag(
     if spec is None:
         from .common import dataset_sensor
 
-        have = dataset_sensor(out) if out is not None else None
-        if have is not None:
-            spec = have
-            notes.append(f"sensor taken from the existing dataset {out}")
-        elif pitch_mm is None:
-            raise ValueError(
-                "pitch_mm: the taxel pitch (mm) is not in the bag; give pitch_mm (or sensor='ROWSxCOLS@PITCH')"
-            )
-        else:
-            fs = full_scale if full_scale is not None else natural
-            spec = cast(SensorSpec, sensor_from_options(None, shape[0], shape[1], pitch_mm, fs))  # rows, cols given
-            notes.append(f"sensor {shape[0]}x{shape[1]} taxels from the messages, full scale {spec.full_scale} counts")
+        spec, note = sensor_from_data(
+            shape,
+            pitch_mm,
+            full_scale,
+            natural,
+            existing=dataset_sensor(out) if out is not None else None,
+            out=out,
+            origin="read from the messages",
+            no_pitch="is not in the bag",
+        )
+        notes.append(note)
     if tuple(shape) != spec.shape:
         fail(path, f"topic {tactile_topic!r}: frames of {tuple(shape)} taxels, the sensor says {spec.shape}")
     if out is not None:
