@@ -28,7 +28,8 @@ the full registration runs (same winners).
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import torch
 
@@ -105,11 +106,11 @@ def label_lower_bounds(
 def batched_icp_argmin(
     source: torch.Tensor,
     target: torch.Tensor,
-    source_lengths=None,
-    target_lengths=None,
+    source_lengths: torch.Tensor | Sequence[int] | None = None,
+    target_lengths: torch.Tensor | Sequence[int] | None = None,
     *,
     transform: str = "se3",
-    init=None,
+    init: Any = None,
     hypotheses: int = 1,
     max_iterations: int = 50,
     tolerance: float = 1e-9,
