@@ -388,7 +388,10 @@ _TRIED = False
 _POOL: ThreadPoolExecutor | None = None
 _POOL_SIZE = 0
 _MIN_ROWS_PER_THREAD = 512
-#: largest point dimension D the kernel is compiled for (5: x, y, z and the 2-D PCA labels of labels="pca")
+#: point dimensions D the C source instantiates (5: x, y, z and the 2-D PCA labels of labels="pca")
+_COMPILED_DIMS = (1, 2, 3, 4, 5)
+#: largest D the engine choice sends to the kernel (lowering it routes larger clouds to the torch engine, as
+#: experiments/bench_main_job.py does for its "before" setting; every compiled variant is declared anyway)
 MAX_DIM = 5
 COMPILE_TIMEOUT_S = 900  # -O3 takes ~10 s on an idle core and over 120 s on a 2-core machine at load 20
 FLAGS = (
@@ -470,7 +473,7 @@ def compile_library(lib_path: Path, cc: str) -> None:
 def _declare(lib: ctypes.CDLL) -> None:
     ptr, i64 = ctypes.c_void_p, ctypes.c_int64
     for dt in ("f32", "f64"):
-        for d in range(1, MAX_DIM + 1):
+        for d in _COMPILED_DIMS:  # all of them, whatever MAX_DIM is when the library loads
             fn = getattr(lib, f"nn_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ptr, i64, ptr, ptr, i64, ptr]
