@@ -180,3 +180,52 @@ def test_power_calibration_is_cross_fitted_and_fixes_overconfidence():
     assert after < 0.5 * before
     with pytest.raises(ValueError, match="groups"):
         power_calibrate(p, truth, m, np.zeros(N))
+
+
+def test_a_miss_where_the_favourite_expects_a_surface_dethrones_it(two_models):
+    from iclap_torch.active import Touch
+    from iclap_torch.sim.loop import TouchReading
+
+    """Regression (issue 13): the recognizers see contact readings only, so a policy that ignores misses keeps
+    proposing from a wrong favourite's cloud (into the air) until it runs out of tries. With miss_evidence the
+    models that put a surface where a touch found none lose weight."""
+    readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
+    for evidence, expect_drop in ((True, True), (False, False)):
+        policy = ActiveTouches(two_models, top_k=2, miss_evidence=evidence, prior_mixing=0.0, seed=0).reset(0)
+        before = dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))
+        miss = Touch(np.array([52.0, 20.0, 10.0]), np.array([0.0, 0.0, 1.0]))  # on object 2's extension only
+        policy.observe(miss, TouchReading(False, "no contact"))
+        after = dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))
+        assert before[2] == pytest.approx(0.5, abs=0.01)  # both models fit the plate readings
+        assert (after[2] < 0.1) == expect_drop  # 0.5 * miss_likelihood / (0.5 + 0.5 * miss_likelihood)
+        assert after[1] >= before[1] - 1e-12
+
+
+def test_oracle_candidates_from_the_true_cloud_land_on_the_object():
+    """Oracle case (issue 13): candidates from the true object's reference cloud under its true transform
+    (the exploration the model was fitted on: identity), commanded in the arm frame, touch the object and give
+    readings where the reference readings are. Commanded as world points they would be off by the arm's
+    calibration error."""
+    from iclap_torch.active import Hypotheses
+    from iclap_torch.active.policies import _in_plane_angle
+    from iclap_torch.sim import simulate_dataset
+    from iclap_torch.sim.errors import PositioningErrors
+    from iclap_torch.sim.loop import dataset_exploration, settings_from_meta, touch
+
+    errors = PositioningErrors(calibration_bias_mm=3.0)
+    ds = simulate_dataset("paper20", explorations=1, seed=4, object_ids=[11], errors=errors)
+    rec = ICPRecognizer().fit(ds.explorations)
+    _, _, placed = dataset_exploration(11, 0, sensor=ds.sensor, **settings_from_meta(ds.meta))
+    policy = ActiveTouches(rec, top_k=2, candidates_per_model=12, seed=0).reset(0)
+    hyp = Hypotheses(
+        np.array([11, 11]), np.array([0, 0]), np.array([0.5, 0.5]), np.stack([np.eye(3)] * 2), np.zeros((2, 3))
+    )
+    pts, nrm, rots, _ = policy._candidates(hyp)
+    rng = np.random.default_rng(0)
+    near = {"arm": 0, "world": 0}
+    for p, n, R in zip(pts, nrm, rots):
+        for frame in near:
+            r = touch(placed, p, n, _in_plane_angle(n, R), rng=rng, frame=frame)
+            if r.contact and np.linalg.norm(r.position - p) < 1.5:
+                near[frame] += 1
+    assert near["arm"] >= 0.75 * len(pts) > near["world"]

@@ -104,3 +104,59 @@ def test_loop_honours_the_positioning_error_model_of_the_dataset():
     # without the model the loop would measure other positions (the same frames): the check above is not vacuous
     _, _, plain = dataset_exploration(4, 1, sensor=ds.sensor, **dict(settings, errors=None))
     assert plain.calibration is None
+
+
+def test_a_touch_commanded_in_the_arm_frame_lands_where_the_arm_reported_it():
+    """Regression (issue 13): readings and reference clouds are in the arm's measured frame (calibration
+    bias, scale, tip and mounting errors); a touch planned from them must be commanded in that frame.
+    Touching a reading's reported pose with frame="arm" reproduces its position; frame="world" is off by
+    the calibration error."""
+    from iclap_torch.data.geometry import quaternion_to_matrix
+    from iclap_torch.sim.errors import PositioningErrors, measure_positions, measure_rotations
+    from iclap_torch.sim.loop import arm_to_world, dataset_exploration, settings_from_meta
+    from iclap_torch.sim.sensor_model import pad_frames_from_normals
+
+    errors = PositioningErrors(calibration_bias_mm=3.0, tip_offset_mm=0.5, pad_orientation_deg=2.0)
+    cfg = ExplorationConfig(position_noise_mm=0.0, orientation_noise_deg=0.0, min_readings=8, max_readings=8)
+    ds = simulate_dataset(
+        "paper20",
+        explorations=1,
+        seed=3,
+        object_ids=[4],
+        config=cfg,
+        sensor_model=SensorModel(noise_std=0.0),
+        errors=errors,
+    )
+    exp, contacts, placed = dataset_exploration(4, 0, sensor=ds.sensor, **settings_from_meta(ds.meta))
+    cal = placed.calibration
+    assert cal is not None and np.linalg.norm(cal.bias) > 1.0
+    # arm_to_world inverts the measurement exactly
+    rng = np.random.default_rng(0)
+    n = rng.standard_normal((4, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    a = rng.uniform(-3, 3, 4)
+    c = rng.uniform(-50, 50, (4, 3))
+    R = pad_frames_from_normals(n, a)
+    m, Rm = measure_positions(c, R, cal), measure_rotations(R, cal)
+    for i in range(4):
+        x0 = pad_frames_from_normals(-Rm[i][:, 2][None], np.zeros(1))[0]
+        ang = float(np.arctan2(Rm[i][:, 0] @ x0[:, 1], Rm[i][:, 0] @ x0[:, 0]))
+        p, nn, aa = arm_to_world(placed, m[i], -Rm[i][:, 2], ang)
+        np.testing.assert_allclose(p, c[i], atol=1e-9)
+        np.testing.assert_allclose(nn, n[i], atol=1e-9)
+        assert abs(np.angle(np.exp(1j * (aa - a[i])))) < 1e-9
+    # retouching the reported poses of the exploration's readings
+    R = quaternion_to_matrix(exp.orientations)
+    off = {"arm": [], "world": []}
+    for i in range(len(exp)):
+        x0 = pad_frames_from_normals(-R[i][:, 2][None], np.zeros(1))[0]
+        ang = float(np.arctan2(R[i][:, 0] @ x0[:, 1], R[i][:, 0] @ x0[:, 0]))
+        for frame in off:
+            r = touch(placed, exp.positions[i], -R[i][:, 2], ang, frame=frame, **_press_of(contacts, i))
+            if r.contact:
+                off[frame].append(np.linalg.norm(r.position - exp.positions[i]))
+    assert len(off["arm"]) >= len(exp) - 1
+    # the pad centre is re-pressed from the reported centre (not the commanded surface point): close, not exact
+    assert np.median(off["arm"]) < 1.5 < np.median(off["world"])
+    with pytest.raises(ValueError, match="frame"):
+        touch(placed, exp.positions[0], [0, 0, 1], frame="model")

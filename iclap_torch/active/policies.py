@@ -46,6 +46,10 @@ class Touch:
             nats for :class:`ActiveTouches`; NaN otherwise).
         model: object id whose reference cloud the candidate came from (active), else None.
         pool_index: index into the policy's contact pool (random, path), else None.
+        frame: ``"world"``: true world coordinates (a simulated operator's
+            contacts); ``"arm"``: the arm's measured frame, the frame of the
+            readings and of the reference clouds built from them (what
+            :class:`ActiveTouches` proposes; see ``iclap_torch.sim.loop.touch(frame=...)``).
     """
 
     point: np.ndarray
@@ -55,6 +59,7 @@ class Touch:
     score: float = float("nan")
     model: int | None = None
     pool_index: int | None = None
+    frame: str = "world"
 
     def describe(self) -> str:
         """One line: ``x y z mm, normal nx ny nz``."""
@@ -260,8 +265,14 @@ class ActiveTouches(TouchPolicy):
         table_clearance_mm: float = 1.0,
         prior_mixing: float = 0.5,
         spread: float = 0.0,
-        candidates_from: str = "top",
+        candidates_from: str = "all",
         min_separation_mm: float = 3.0,
+        miss_evidence: bool = True,
+        miss_radius_mm: float = 3.0,
+        coverage: float = 0.0,
+        coverage_mm: float = 10.0,
+        support_power: float = 0.0,
+        command_frame: str = "arm",
         initial: TouchPolicy | None | str = "random",
         seed: int = 0,
     ):
@@ -300,9 +311,25 @@ class ActiveTouches(TouchPolicy):
         if not 0.0 <= float(spread) < 1.0:
             raise ValueError(f"spread: expected a fraction in [0, 1), got {spread}")
         self.spread = float(spread)
-        if candidates_from not in ("top", "all"):
-            raise ValueError(f"candidates_from: expected 'top' or 'all', got {candidates_from!r}")
+        if candidates_from not in ("top", "all", "pool", "sampled"):
+            raise ValueError(f"candidates_from: expected 'top', 'all', 'sampled' or 'pool', got {candidates_from!r}")
         self.candidates_from = candidates_from
+        self.miss_evidence = bool(miss_evidence)
+        if not float(miss_radius_mm) > 0:
+            raise ValueError(f"miss_radius_mm: must be > 0 mm, got {miss_radius_mm}")
+        self.miss_radius_mm = float(miss_radius_mm)
+        if not float(coverage) >= 0:
+            raise ValueError(f"coverage: expected a weight >= 0 (nats), got {coverage}")
+        if not float(coverage_mm) > 0:
+            raise ValueError(f"coverage_mm: must be > 0 mm, got {coverage_mm}")
+        self.coverage = float(coverage)
+        self.coverage_mm = float(coverage_mm)
+        if not float(support_power) >= 0:
+            raise ValueError(f"support_power: expected >= 0, got {support_power}")
+        self.support_power = float(support_power)
+        if command_frame not in ("arm", "world"):
+            raise ValueError(f"command_frame: expected 'arm' or 'world', got {command_frame!r}")
+        self.command_frame = command_frame
         sensor = getattr(recognizer, "sensor_", None)
         rows, cols, pitch = (14, 6, (3.4, 3.4)) if sensor is None else (sensor.rows, sensor.cols, sensor.pitch_mm)
         hx, hy = 0.5 * cols * pitch[0], 0.5 * rows * pitch[1]
@@ -339,25 +366,46 @@ class ActiveTouches(TouchPolicy):
 
     # -- hypotheses ------------------------------------------------------------------
     def hypotheses(self, readings: Exploration, result=None) -> Hypotheses:
-        """The top-K hypotheses of ``readings`` (one registration, or ``result`` of ``recognizer.register([readings])``)."""
+        """The top-K hypotheses of ``readings`` (one registration, or ``result`` of ``recognizer.register([readings])``).
+
+        With ``miss_evidence`` the recognizer's posterior is multiplied, per
+        earlier missed touch (:meth:`observe`), by ``miss_likelihood`` for
+        every model that expected a contact there (a model point within
+        ``miss_radius_mm`` of the missed point, under that model's transform):
+        the recognizers see contact readings only, but a touch in the air says
+        that the models which put a surface there are wrong.
+        """
         rec = self.recognizer
         if result is None:
             result = rec.register([readings])
-        proba = rec.proba_from_registration(result, [len(readings)])[0]
+        proba = np.asarray(rec.proba_from_registration(result, [len(readings)])[0], np.float64)
+        R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
+        t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
+        missed = getattr(self, "_missed", None)
+        if self.miss_evidence and missed:
+            pts = np.stack(missed)
+            logw = np.zeros(len(proba))
+            for j in range(len(proba)):
+                local = pts @ R_all[j].T + t_all[j]  # world (arm frame) -> model frame
+                d2 = ((local[:, None, :] - self._clouds[j][None, :, :3]) ** 2).sum(-1).min(axis=1)
+                logw[j] = np.log(self.miss_likelihood) * float((d2 <= self.miss_radius_mm**2).sum())
+            proba = proba * np.exp(logw - logw.max())
+            proba = proba / proba.sum()
         K = min(self.top_k, len(proba))
         idx = np.argsort(-proba, kind="stable")[:K]
         prior = proba[idx] / proba[idx].sum()
         prior = (1.0 - self.prior_mixing) * prior + self.prior_mixing / K  # planning prior (see the class)
-        R = result.rotation[0, idx, :3, :3].detach().cpu().to(torch.float64).numpy()
-        t = result.translation[0, idx, :3].detach().cpu().to(torch.float64).numpy()
-        return Hypotheses(np.asarray(rec.classes_)[idx], idx, prior, R, t)
+        return Hypotheses(np.asarray(rec.classes_)[idx], idx, prior, R_all[idx], t_all[idx])
 
     def _candidates(self, hyp: Hypotheses):
         """World-frame candidates: points (C, 3), normals (C, 3), pad rotations (C, 3, 3), source model ids (C,)."""
         pts, nrm, rots, src = [], [], [], []
+        chosen = 0
+        if self.candidates_from == "sampled":  # posterior sampling: one hypothesis drawn from the planning prior
+            chosen = int(self._rng.choice(len(hyp.index), p=hyp.prior / hyp.prior.sum()))
         for k, j in enumerate(hyp.index):
-            if self.candidates_from == "top" and k > 0:
-                break
+            if self.candidates_from in ("top", "sampled") and k != chosen:
+                continue
             cloud = self._clouds[j]
             n = len(cloud)
             pick = self._rng.choice(n, size=min(self.candidates_per_model, n), replace=False)
@@ -369,6 +417,19 @@ class ActiveTouches(TouchPolicy):
             nrm.append(-Rp[:, :, 2])  # pad z is -(outward surface normal)
             src.append(np.full(len(pick), int(hyp.ids[k])))
         return np.concatenate(pts), np.concatenate(nrm), np.concatenate(rots), np.concatenate(src)
+
+    def _pool_candidates(self):
+        """Unused contacts of the operator's pool (world frame) as candidates; model ids -1."""
+        n = self._need_pool()
+        free = np.setdiff1d(np.arange(n), np.asarray([i for i in self._used if i >= 0], np.int64))
+        pool = self._pool
+        normals = getattr(pool, "pad_normals", None)
+        normals = pool.normals if normals is None else normals
+        from ..sim.sensor_model import pad_frames_from_normals
+
+        rots = pad_frames_from_normals(np.asarray(normals, np.float64)[free], np.asarray(pool.angles, np.float64)[free])
+        self._free = free
+        return np.asarray(pool.points, np.float64)[free], -rots[:, :, 2], rots, -np.ones(len(free), np.int64)
 
     def _outcomes(self, hyp: Hypotheses, points: np.ndarray):
         """Per hypothesis the expected outcome of touching ``points`` (C, 3) world mm.
@@ -403,9 +464,11 @@ class ActiveTouches(TouchPolicy):
             same = words[:, None] == words[None, :]
             L = L * np.where(same, self.word_agreement, (1.0 - self.word_agreement) / (self._k - 1))
             L = L / self.word_agreement  # scale: an identical outcome has likelihood 1
-        # h's outcome is a miss: the recognizers see nothing (1 for every g); a contact where g expects
-        # none is a reading far from g's cloud (miss_likelihood)
-        L = np.where(both, L, np.where(hit[:, None], self.miss_likelihood, 1.0))
+        # a contact where g expects none is a reading far from g's cloud (miss_likelihood). h's outcome is a
+        # miss: with miss_evidence the policy keeps it (see hypotheses), so a g that expects a contact there
+        # has miss_likelihood; without, the recognizers see nothing (1 for every g)
+        h_miss = np.where(hit[None, :], self.miss_likelihood, 1.0) if self.miss_evidence else 1.0
+        L = np.where(both, L, np.where(hit[:, None], self.miss_likelihood, h_miss))
         post = p[None, :, None] * L  # (h, g, c)
         post = post / post.sum(axis=1, keepdims=True)
         expected = (p[:, None] * entropy(post, axis=1)).sum(axis=0)  # (C,)
@@ -426,7 +489,10 @@ class ActiveTouches(TouchPolicy):
             self._used.append(-1)
             return t
         hyp = self.hypotheses(readings, result)
-        pts, nrm, rots, src = self._candidates(hyp)
+        if self.candidates_from == "pool":
+            pts, nrm, rots, src = self._pool_candidates()
+        else:
+            pts, nrm, rots, src = self._candidates(hyp)
         if self.min_separation_mm > 0:
             taken = np.asarray(readings.positions, np.float64)
             if getattr(self, "_missed", None):
@@ -441,6 +507,10 @@ class ActiveTouches(TouchPolicy):
         if clear.any():
             pts, nrm, rots, src = pts[clear], nrm[clear], rots[clear], src[clear]
         gain = self.expected_information_gain(hyp, pts)
+        if self.coverage > 0:
+            gain = gain + self.coverage * self._coverage(hyp, pts, np.asarray(readings.positions, np.float64))
+        if self.support_power > 0:
+            gain = gain * self.support(hyp, pts) ** self.support_power
         best = np.flatnonzero(gain >= gain.max() * (1.0 - self.spread) - 1e-12)
         if len(best) > 1 and self.spread > 0:  # near-best candidates: the one farthest from the readings
             taken = np.asarray(readings.positions, np.float64)
@@ -448,8 +518,30 @@ class ActiveTouches(TouchPolicy):
             best = best[far >= far.max() - 1e-9]
         i = int(best[self._rng.integers(len(best))]) if len(best) > 1 else int(best[0])
         angle = _in_plane_angle(nrm[i], rots[i])
+        if self.candidates_from == "pool":
+            j = int(np.flatnonzero(np.all(np.asarray(self._pool.points, np.float64) == pts[i], axis=1))[0])
+            t = self._pool_touch(j)
+            t.score = float(gain[i])
+            return t
         self._used.append(-1)
-        return Touch(pts[i].copy(), nrm[i].copy(), angle, None, score=float(gain[i]), model=int(src[i]))
+        return Touch(
+            pts[i].copy(), nrm[i].copy(), angle, None, score=float(gain[i]), model=int(src[i]), frame=self.command_frame
+        )
+
+    def support(self, hyp: Hypotheses, points: np.ndarray) -> np.ndarray:
+        """(C,) probability (planning prior) that a touch at ``points`` lands where the true model has
+        reference readings (within ``contact_radius_mm``): a reading off every reference of the true object
+        (a face or an edge its training explorations never touched) raises its registration error."""
+        hit, _, _ = self._outcomes(hyp, points)
+        return hyp.prior @ hit.astype(np.float64)
+
+    def _coverage(self, hyp: Hypotheses, points: np.ndarray, taken: np.ndarray) -> np.ndarray:
+        """(C,) probability of a contact (under the planning prior) times the novelty of the place,
+        ``1 - exp(-d^2 / (2 coverage_mm^2))`` with d the distance to the nearest reading (mm)."""
+        hit, _, _ = self._outcomes(hyp, points)
+        p_contact = hyp.prior @ hit.astype(np.float64)
+        d2 = ((points[:, None, :] - taken[None, :, :]) ** 2).sum(-1).min(axis=1)
+        return p_contact * (1.0 - np.exp(-d2 / (2.0 * self.coverage_mm**2)))
 
 
 def _in_plane_angle(normal: np.ndarray, rotation: np.ndarray) -> float:

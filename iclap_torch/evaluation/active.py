@@ -596,7 +596,7 @@ def _run_episodes(
                 if pol == "active" and cur is not None:
                     timings[key]["propose_s"].append(time.perf_counter() - t0)
                 ep["attempts"] += 1
-                reading = touch(ep["placed"], t.point, t.normal, t.angle, t.depth_mm, ep["rng"])
+                reading = touch(ep["placed"], t.point, t.normal, t.angle, t.depth_mm, ep["rng"], frame=t.frame)
                 if hasattr(ep["policy"], "observe"):
                     ep["policy"].observe(t, reading)
                 if reading.contact:

@@ -61,6 +61,7 @@ class SuggestionFile:
                 "point": [float(x) for x in touch.point],
                 "normal": [float(x) for x in touch.normal],
                 "angle": float(touch.angle),
+                "frame": str(getattr(touch, "frame", "world")),
             }
             tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(json.dumps(doc))
@@ -141,10 +142,10 @@ class FollowScript:
         self.touches: list = []  # (source, TouchReading)
         self._rng = np.random.default_rng([self.seed, 0xF011])
 
-    def _touch(self, point, normal, angle, depth, source: str) -> None:
+    def _touch(self, point, normal, angle, depth, source: str, frame: str = "world") -> None:
         from ..sim.loop import touch
 
-        r = touch(self.placed, point, normal, angle, depth, self._rng)
+        r = touch(self.placed, point, normal, angle, depth, self._rng, frame=frame)
         self.touches.append((source, r))
         here = np.asarray(point, np.float64) if not r.contact else r.position
         q = self._quat[-1] if not r.contact else r.orientation
@@ -177,7 +178,9 @@ class FollowScript:
         if s is not None and s.get("id") != self._last_id:
             self._last_id = s.get("id")
             self._waited = 0
-            self._touch(s["point"], s["normal"], float(s.get("angle", 0.0)), None, "suggested")
+            self._touch(
+                s["point"], s["normal"], float(s.get("angle", 0.0)), None, "suggested", str(s.get("frame", "world"))
+            )
             return
         if not self.touches or self._waited >= self.patience_steps:
             self._waited = 0

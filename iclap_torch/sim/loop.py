@@ -53,6 +53,7 @@ __all__ = [
     "dataset_exploration",
     "settings_from_meta",
     "touch",
+    "arm_to_world",
     "touches_to_exploration",
 ]
 
@@ -354,6 +355,7 @@ def touch(
     *,
     force_n: float | None = None,
     max_travel_mm: float = 3.0,
+    frame: str = "world",
 ) -> TouchReading:
     """Touch the placed object at a world point with a commanded pad pose and force.
 
@@ -373,6 +375,16 @@ def touch(
         rng: Generator of the sensor and arm noise (default: seeded 0).
         max_travel_mm: a point farther than this from the object's surface
             (in the air) is a miss: the arm reaches it without touching anything.
+        frame: ``"world"`` (default): ``point``, ``normal`` and ``angle`` are
+            true world coordinates (e.g. the simulated operator's contacts);
+            ``"arm"``: they are in the arm's own, measured frame, the frame of
+            its readings (a pad centre and pad orientation the arm reported, or
+            a point of a reference cloud built from such readings): the arm
+            goes where it would *report* that pose, so the placement's
+            calibration errors (bias, scale, tip offset, mounting rotation) are
+            undone first (:func:`arm_to_world`). A real rig is commanded in its
+            own frame; without this, a touch planned from readings lands off
+            by the calibration error (several mm).
 
     Returns:
         TouchReading; with contact, frame/position/orientation are exactly what
@@ -397,8 +409,12 @@ def touch(
         raise ValueError(f"angle: expected a finite number (rad), got {angle!r}")
     if not float(max_travel_mm) >= 0:
         raise ValueError(f"max_travel_mm: must be >= 0, got {max_travel_mm}")
+    if frame not in ("world", "arm"):
+        raise ValueError(f"frame: expected 'world' or 'arm', got {frame!r}")
     if rng is None:
         rng = np.random.default_rng(0)
+    if frame == "arm":
+        p, n, angle = arm_to_world(placed, p, n, float(angle))
     if by_force:
         res, ok = _press(
             placed.sdf,
@@ -443,6 +459,43 @@ def touch(
         calibration=placed.calibration,
     )
     return TouchReading(True, "contact", frames[0], pos[0], quats[0], res.centers[0].copy())
+
+
+def arm_to_world(placed: PlacedObject, point, normal, angle: float = 0.0) -> tuple[np.ndarray, np.ndarray, float]:
+    """The true world pose of a pad pose commanded in the arm's measured frame.
+
+    Inverts :func:`iclap_torch.sim.errors.measure_positions` /
+    ``measure_rotations`` for the placement's calibration (exactly: for a fixed
+    pad rotation the measurement is affine in the pad centre): the arm reports
+    ``point`` and the pad orientation of (``normal``, ``angle``) for the
+    returned true pose (up to its random noise).
+
+    Args:
+        placed: the placement (its ``calibration``; None: no errors, returned unchanged).
+        point: (3,) pad position in the arm frame, mm.
+        normal: (3,) outward unit normal the pad is pressed against (arm frame).
+        angle: in-plane pad rotation, rad (arm frame).
+
+    Returns:
+        (point (3,) mm, unit normal (3,), angle rad), true world frame.
+    """
+    from .sensor_model import pad_frames_from_normals
+
+    p = _vec3(point, "point")
+    n = _vec3(normal, "normal")
+    n = n / np.linalg.norm(n)
+    cal = placed.calibration
+    if cal is None:
+        return p, n, float(angle)
+    R_meas = pad_frames_from_normals(n[None], np.array([float(angle)]))[0]
+    R = R_meas @ cal.mount.T  # measured = true @ mount
+    out = p - cal.bias
+    out = cal.center + (out - cal.center) / (1.0 + cal.scale)
+    out = out - R @ cal.tip - R @ ((cal.mount - np.eye(3)) @ np.array([0.0, 0.0, cal.lever_mm]))
+    n_true = -R[:, 2]
+    F0 = pad_frames_from_normals(n_true[None], np.zeros(1))[0]
+    a = float(np.arctan2(R[:, 0] @ F0[:, 1], R[:, 0] @ F0[:, 0]))
+    return out, n_true, a
 
 
 def touches_to_exploration(
