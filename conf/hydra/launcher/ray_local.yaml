@@ -8,14 +8,15 @@
 # plugin's own `ray` config, which it extends. See docs/experiments.md#ray.
 defaults:
   - ray
+  - /hydra/callbacks: ray_loopback   # RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 here: Ray keeps 127.0.0.1 (experiments/launch_callbacks.py)
 
 ray:
   init:
-    address: null                 # start a local instance (hydra/launcher=ray_cluster joins a running one)
+    address: local                # always a new instance (null would join a `ray start` one of this machine)
     num_cpus: null                # cores Ray may use here (null: all of this machine's)
     num_gpus: 0                   # GPUs Ray may use here
     include_dashboard: false
-    _node_ip_address: 127.0.0.1   # listen on loopback only
+    _node_ip_address: 127.0.0.1   # with the callback above: every Ray server listens on 127.0.0.1 only
     runtime_env:
       env_vars:
         OMP_WAIT_POLICY: PASSIVE  # in every worker before torch loads: idle OpenMP threads sleep

@@ -12,7 +12,7 @@ defaults:
 
 timeout_min: 60
 cpus_per_task: 4        # cores per job (= its torch threads with num_threads=auto)
-gpus_per_node: 0        # set 1 (and device=cuda) for GPU nodes
+gpus_per_node: null     # e.g. 1 (and device=cuda) for GPU nodes; null: no --gpus-per-node line
 tasks_per_node: 1
 mem_gb: 16
 nodes: 1
