@@ -202,7 +202,8 @@ def test_ray_loopback_callback_sets_the_variable_and_refuses_a_contrary_one(monk
     constants = sys.modules.get("ray._private.ray_constants")
     if constants is not None:  # ray imported by an earlier test in this process (not the sweep's case)
         monkeypatch.setattr(constants, "ENABLE_RAY_CLUSTER", False)
-    monkeypatch.delenv(var, raising=False)
+    monkeypatch.setenv(var, "")  # recorded, so that the value the callback sets is undone afterwards
+    monkeypatch.delenv(var)
     callbacks.RayLoopback()
     assert os.environ[var] == "0"
     monkeypatch.setenv(var, "1")
@@ -488,7 +489,7 @@ def sweeps(tmp_path_factory):
     ray_tmp = tempfile.mkdtemp(prefix="iclr", dir="/tmp")
     watch = RayWatch(ray_tmp)
     try:
-        for attempt in (1, 2):  # Ray gives its raylet a fixed 30 s to start: one retry on a very loaded machine
+        for attempt in (1, 2, 3):  # Ray gives its raylet a fixed 30 s to start (node.py): retries on a loaded machine
             try:
                 out["ray_local"] = run_sweep(
                     tmp,
@@ -503,8 +504,9 @@ def sweeps(tmp_path_factory):
                 )
                 break
             except AssertionError as exc:
-                if attempt == 2 or "timed out during startup" not in str(exc):
+                if attempt == 3 or "timed out during startup" not in str(exc):
                     raise
+                watch.stop()
                 shutil.rmtree(tmp / "multirun" / "ray_local", ignore_errors=True)
         deadline = time.time() + 30
         while watch.alive() and time.time() < deadline:  # the driver's exit stops its Ray instance
@@ -528,7 +530,17 @@ def sweeps(tmp_path_factory):
             ["hydra/launcher=submitit_local", "hydra.launcher.cpus_per_task=1", "hydra.launcher.timeout_min=10"],
             "submitit_local",
         )
-        port = head.wait(watch)
+        for attempt in (1, 2, 3):  # Ray's raylet has a fixed 30 s to register (node.py): retries on a loaded machine
+            try:
+                port = head.wait(watch)
+                break
+            except AssertionError as exc:
+                if attempt == 3 or "timed out during startup" not in str(exc):
+                    raise
+                watch.stop()
+                head.close()
+                head = LoopbackHead(ray_tmp, head.env)
+                head.start()
         out["ray_cluster"] = run_sweep(
             tmp,
             [

@@ -5,6 +5,8 @@
 #       descriptor=tactile_sift,zernike,hu,raw
 # Job folders go under hydra.sweep.dir, an absolute path of the submitting machine: the
 # workers must see it (shared storage) or the outputs stay on the nodes that ran the jobs.
+# One machine on loopback only (as CI runs it): RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 in the environment
+# of both `ray start --head --node-ip-address=127.0.0.1` and the sweep (docs/experiments.md#ray).
 # Named ray_cluster so that it cannot shadow the plugin's own `ray` config, which it extends.
 defaults:
   - ray
