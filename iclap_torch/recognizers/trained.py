@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from ..codebook import Codebook
+from ..features import Descriptor
 from ..features.learned import load_checkpoint
 from .registration import ICLAPRecognizer
 
@@ -63,7 +64,7 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
 
     def __init__(
         self,
-        descriptor="learned",
+        descriptor: str | Descriptor = "learned",
         descriptor_params: dict | None = None,
         label_source: str = "trained",
         word_temperature: float | None = None,
@@ -86,32 +87,13 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
-        super().__init__(
-            descriptor=descriptor,
-            descriptor_params=descriptor_params,
-            k=k,
-            label_scale=label_scale,
-            label_scale_grid=label_scale_grid,
-            label_scale_touches=label_scale_touches,
-            label_scale_draws=label_scale_draws,
-            soft_labels=soft_labels,
-            transform=transform,
-            init=init,
-            n_hypotheses=n_hypotheses,
-            max_iterations=max_iterations,
-            tolerance=tolerance,
-            relative_tolerance=relative_tolerance,
-            temperature=temperature,
-            n_init=n_init,
-            standardize=standardize,
-            seed=seed,
-            full_scale=full_scale,
-            device=device,
-            dtype=dtype,
-        )
-        self.label_source = label_source
-        self.word_temperature = word_temperature
+    ) -> None:
+        self._keep_params(locals())
+
+    # ICLAPRecognizer parameters that do not apply (fixed, not estimator parameters)
+    labels = "index"
+    label_dim = 2
+    label_ordering = "spectral"
 
     # -- labels ---------------------------------------------------------------------
     def _check_source(self):

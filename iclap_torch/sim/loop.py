@@ -23,14 +23,15 @@ real rig.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..data.dataset import WTS_0614_34A, Exploration, SensorSpec
-from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration, tilt_rotation
+from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration
 from .objects import PAPER20_NAMES, SimObject, make_object
 from .sensor_model import SensorModel
 from .simulator import (
@@ -41,7 +42,6 @@ from .simulator import (
     _object_pool,
     _press,
     _setup_exploration,
-    reachable_area,
     simulate_exploration,
 )
 
@@ -147,42 +147,38 @@ def place_object(
     """
     if not isinstance(obj, SimObject):
         raise ValueError(f"obj: expected a SimObject, got {type(obj).__name__}")
-    if area_cm2 is None and num_readings is None:
-        area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
-    errors = _errors(errors)
-    _, idle, _, sdf, lo, hi, R, t, baseline = _setup_exploration(
+    s = _setup_exploration(
         obj,
         object_id,
         index,
         seed,
-        num_readings,
-        pose_jitter_mm,
-        pose_jitter_deg,
-        config,
-        sensor_model,
-        sensor,
-        idle,
-        area_cm2,
-        tilt=tilt_rotation(errors, seed, object_id, index),
+        num_readings=num_readings,
+        pose_jitter_mm=pose_jitter_mm,
+        pose_jitter_deg=pose_jitter_deg,
+        config=config,
+        sensor_model=sensor_model,
+        sensor=sensor,
+        idle=idle,
+        area_cm2=area_cm2,
+        errors=_errors(errors),
+        calibration=calibration,
     )
-    if calibration is None and not errors.measurement_free:
-        calibration = draw_calibration(errors, seed, object_id, index)
     return PlacedObject(
         obj,
         int(object_id),
         int(index),
         int(seed),
-        sdf,
-        lo,
-        hi,
-        R,
-        t,
-        idle,
-        baseline,
+        s.sdf,
+        s.lo,
+        s.hi,
+        s.R,
+        s.t,
+        s.idle,
+        s.baseline,
         config,
         sensor_model,
         sensor,
-        calibration,
+        s.calibration,
     )
 
 
@@ -211,7 +207,7 @@ def place_dataset_object(
     index: int,
     seed: int = 0,
     *,
-    objects="paper20",
+    objects: str | Sequence[str] | Sequence[SimObject] = "paper20",
     pose_jitter_mm: float = 3.0,
     pose_jitter_deg: float = 5.0,
     config: ExplorationConfig = ExplorationConfig(),
@@ -294,7 +290,7 @@ def dataset_exploration(
     object_id: int,
     index: int,
     *,
-    objects="paper20",
+    objects: str | Sequence[str] | Sequence[SimObject] = "paper20",
     explorations: int = 5,
     seed: int = 0,
     pose_jitter_mm: float = 3.0,
@@ -346,8 +342,8 @@ def _vec3(x, name: str) -> np.ndarray:
 
 def touch(
     placed: PlacedObject,
-    point,
-    normal,
+    point: ArrayLike,
+    normal: ArrayLike,
     angle: float = 0.0,
     depth_mm: float | None = None,
     rng: np.random.Generator | None = None,
@@ -446,7 +442,7 @@ def touch(
 
 
 def touches_to_exploration(
-    readings, placed: PlacedObject, *, object_id: int | None = None, index: int = 0
+    readings: Sequence[TouchReading], placed: PlacedObject, *, object_id: int | None = None, index: int = 0
 ) -> Exploration:
     """An Exploration of the contact readings among ``readings`` (TouchReading list), 5 frames/s timestamps.
 
@@ -457,9 +453,10 @@ def touches_to_exploration(
     """
     got = [r for r in readings if r.contact]
     rows, cols = placed.sensor.shape
-    frames = np.stack([r.frame for r in got]) if got else np.zeros((0, rows, cols), np.uint16)
-    pos = np.stack([r.position for r in got]) if got else np.zeros((0, 3))
-    quat = np.stack([r.orientation for r in got]) if got else np.zeros((0, 4))
+    # a contact reading has a frame, a position and an orientation
+    frames = np.stack([cast(np.ndarray, r.frame) for r in got]) if got else np.zeros((0, rows, cols), np.uint16)
+    pos = np.stack([cast(np.ndarray, r.position) for r in got]) if got else np.zeros((0, 3))
+    quat = np.stack([cast(np.ndarray, r.orientation) for r in got]) if got else np.zeros((0, 4))
     return Exploration(
         object_id=placed.object_id if object_id is None else int(object_id),
         index=int(index),
