@@ -25,12 +25,16 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .naming import parse_method_name, tag_safe
 from .plots import plot_confusion
 from .result import EvaluationResult
+
+if TYPE_CHECKING:
+    from .stats import BootstrapRates
 
 __all__ = ["write_tensorboard", "flatten_hparams", "hparam_metrics", "metric_keys"]
 
@@ -94,7 +98,8 @@ def write_tensorboard(
     embedding: tuple | None = None,
     embedding_tag: str = "descriptors",
     differences: Mapping | None = None,
-    intervals=None,
+    intervals: BootstrapRates | None = None,
+    confusion_images: Mapping | None = None,
 ) -> Path:
     """Write the scalars, hparams, confusion images and embedding of ``result``.
 
@@ -111,6 +116,9 @@ def write_tensorboard(
         differences: optional {(a, b): PairedDifference} written as difference
             curves with their interval bands.
         intervals: optional BootstrapRates; rate interval bands per method.
+        confusion_images: optional {method: (H, W, 3 or 4) uint8 pixels} of confusion matrices already
+            drawn at the largest m (e.g. by :func:`~iclap_torch.evaluation.plots.render_figure` for the
+            PNGs); those methods' matrices are not drawn again.
 
     Returns:
         ``log_dir`` as a Path.
@@ -168,7 +176,14 @@ def write_tensorboard(
         for k, v in metrics.items():
             writer.add_scalar(k, v)
         if confusion:
+            drawn = dict(confusion_images or {})
             for method in result.methods:
+                if method in drawn:
+                    img = np.asarray(drawn[method])
+                    writer.add_image(
+                        f"confusion/{method}", img[..., :3], global_step=result.touches[-1], dataformats="HWC"
+                    )
+                    continue
                 fig = plot_confusion(result, method)
                 writer.add_figure(f"confusion/{method}", fig, global_step=result.touches[-1], close=False)
         if embedding is not None:

@@ -12,18 +12,21 @@ from __future__ import annotations
 
 import inspect
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from numpy.typing import ArrayLike
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.exceptions import NotFittedError
 
 from ..data import Exploration, TactileDataset
 from ..data.dataset import DEFAULT_FULL_SCALE, resolve_full_scale
 from ..data.folds import inner_draws, inner_folds
+from ..profiling import stage
 
 __all__ = [
     "RecognizerBase",
@@ -43,7 +46,7 @@ class RecognizerFileError(ValueError):
     The message names the path and what is wrong; ``path`` holds the path.
     """
 
-    def __init__(self, path, message: str) -> None:
+    def __init__(self, path: str | os.PathLike, message: str) -> None:
         self.path = Path(path)
         super().__init__(f"{path}: {message}")
 
@@ -62,7 +65,7 @@ _LAZY_CLASSES: dict[str, str] = {
 }
 
 
-def resolve_dtype(dtype) -> torch.dtype:
+def resolve_dtype(dtype: str | torch.dtype) -> torch.dtype:
     """``"float32"``/``"float64"``/torch dtype -> torch dtype (ValueError otherwise)."""
     if isinstance(dtype, torch.dtype):
         if dtype not in (torch.float32, torch.float64):
@@ -74,7 +77,9 @@ def resolve_dtype(dtype) -> torch.dtype:
     return table[dtype]
 
 
-def check_explorations(explorations, name: str, *, need_labels: bool = False) -> list[Exploration]:
+def check_explorations(
+    explorations: Iterable[Exploration] | TactileDataset, name: str, *, need_labels: bool = False
+) -> list[Exploration]:
     """Validate a list of explorations (each with >= 1 reading); a TactileDataset gives its explorations."""
     if isinstance(explorations, TactileDataset):
         explorations = explorations.explorations
@@ -138,6 +143,18 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
     def __init_subclass__(cls, **kwargs):
         super().__init_subclass__(**kwargs)
         _register(cls)
+
+    def _keep_params(self, values: dict[str, Any]) -> None:
+        """Store every ``__init__`` argument unchanged, as scikit-learn estimators do.
+
+        Called as ``self._keep_params(locals())`` at the top of a subclass's
+        ``__init__``: each named parameter of that ``__init__`` becomes the
+        attribute of the same name (no validation: ``fit`` checks them), so
+        ``get_params``, ``set_params`` and ``clone`` see exactly what was passed.
+        """
+        for name, p in inspect.signature(type(self).__init__).parameters.items():
+            if name != "self" and p.kind not in (p.VAR_POSITIONAL, p.VAR_KEYWORD):
+                setattr(self, name, values[name])
 
     def _remember_names(self, explorations) -> None:
         """Keep the object names when ``fit`` got a TactileDataset (saved with the model)."""
@@ -239,7 +256,9 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         tests = check_explorations(test_sets, "test_sets")
         return self.proba_from_scores(self.decision_function(tests), [len(e) for e in tests])
 
-    def proba_from_scores(self, scores, sizes=None) -> np.ndarray:
+    def proba_from_scores(
+        self, scores: np.ndarray | torch.Tensor, sizes: Sequence[int] | np.ndarray | None = None
+    ) -> np.ndarray:
         """The posterior model of :meth:`predict_proba` applied to decision values.
 
         Args:
@@ -272,7 +291,12 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
             return value
         if self.temperature != "auto":
             raise ValueError(f"temperature: expected a positive number or 'auto', got {self.temperature!r}")
-        fixed = {"temperature": 1.0}
+        with stage("temperature auto"):
+            return self._calibrate_temperature(exps)
+
+    def _calibrate_temperature(self, exps: list[Exploration]) -> float:
+        """The inner leave-one-exploration-out of ``temperature="auto"`` (see :meth:`_fit_temperature`)."""
+        fixed: dict[str, Any] = {"temperature": 1.0}
         if hasattr(self, "label_scale_"):
             fixed["label_scale"] = self.label_scale_  # already chosen on the same data
         if getattr(self, "descriptor_params_", None) is not None:
@@ -299,7 +323,9 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         self.temperature_nll_ = dict(zip(grid.tolist(), (nll / count).tolist()))
         return float(grid[int(np.argmin(nll))])
 
-    def score(self, test_sets, y=None, sample_weight=None) -> float:
+    def score(
+        self, test_sets: Sequence[Exploration], y: ArrayLike | None = None, sample_weight: object = None
+    ) -> float:
         """Recognition rate on ``test_sets`` (their own object ids unless ``y`` is given)."""
         if y is None:
             y = np.array([e.object_id for e in test_sets])
@@ -324,7 +350,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
                 ) from None
         return params
 
-    def save(self, path) -> Path:
+    def save(self, path: str | os.PathLike) -> Path:
         """Save the fitted recognizer to one ``.npz`` file (arrays + JSON; no pickled code).
 
         Args:
@@ -356,12 +382,12 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         return path
 
     @classmethod
-    def load(cls, path) -> RecognizerBase:
+    def load(cls, path: str | os.PathLike) -> RecognizerBase:
         """Load a recognizer saved with :meth:`save` (any recognizer class)."""
         return load_recognizer(path, expected=cls)
 
 
-def load_recognizer(path, expected: type | None = None) -> RecognizerBase:
+def load_recognizer(path: str | os.PathLike, expected: type | None = None) -> RecognizerBase:
     """Load a fitted recognizer saved with ``save(path)``; the class is read from the file.
 
     Raises:

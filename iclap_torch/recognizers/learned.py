@@ -28,12 +28,15 @@ from __future__ import annotations
 import copy
 import json
 import tempfile
+from collections.abc import Sequence
 from dataclasses import fields
+from typing import Any
 
 import numpy as np
 import torch
 
 from ..codebook import Codebook
+from ..data import Exploration, TactileDataset
 from ..data.folds import exploration_digest, exploration_indices, inner_draws
 from ..features import preprocess
 from ..features.learned import TactileEncoder
@@ -169,52 +172,8 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
-        self.steps = steps
-        self.lr = lr
-        self.lr_schedule = lr_schedule
-        self.k = k
-        self.embedding_dim = embedding_dim
-        self.channels = channels
-        self.hidden = hidden
-        self.input_gain = input_gain
-        self.label_mode = label_mode
-        self.word_dim = word_dim
-        self.train_label_scale = train_label_scale
-        self.temperature_start = temperature_start
-        self.temperature_end = temperature_end
-        self.tau = tau
-        self.usage_weight = usage_weight
-        self.max_grad_norm = max_grad_norm
-        self.queries_per_object = queries_per_object
-        self.min_touches = min_touches
-        self.max_touches = max_touches
-        self.max_reference_readings = max_reference_readings
-        self.objective = objective
-        self.match_temperature = match_temperature
-        self.train_max_iterations = train_max_iterations
-        self.augment = augment
-        self.n_init = n_init
-        self.validation_index = validation_index
-        self.validate_every = validate_every
-        self.patience = patience
-        self.validation_touches = validation_touches
-        self.validation_draws = validation_draws
-        self.label_scale = label_scale
-        self.label_scale_grid = label_scale_grid
-        self.temperature = temperature
-        self.progress = progress
-        self.log_dir = log_dir
-        self.seed = seed
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.full_scale = full_scale
-        self.device = device
-        self.dtype = dtype
+    ) -> None:
+        self._keep_params(locals())
 
     # ICLAPRecognizer parameters that do not apply (fixed, not estimator parameters)
     descriptor = "learned"
@@ -294,7 +253,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         return self._stack(explorations, self._label_values(explorations, False) * self.label_scale_, dtype)
 
     # -- fit --------------------------------------------------------------------------
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> LearnedICLAPRecognizer:
         """Train on exactly ``explorations`` (list of Exploration; >= 2 per object, >= 3 indices for validation).
 
         Args:
@@ -341,7 +300,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         val_sets = inner_draws(val, range(len(val)), self.validation_touches, self.validation_draws, rng) if val else []
         val_truth = np.asarray([val[i].object_id for i, _ in val_sets])
         train_images, val_images = self._images(train), (self._images(val) if val else None)
-        best = {"rate": -1.0}
+        best: dict[str, Any] = {"rate": -1.0}  # the best validation step: rate, step, encoder state, ...
         scores: dict[int, dict[float, float]] = {}
         since = [0]
 

@@ -9,14 +9,19 @@ once; the model with the smallest error wins (paper Sec. III).
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 
 import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
 from ..codebook_labels import LabelMap
+from ..data import Exploration, TactileDataset
 from ..data.folds import inner_draws, inner_folds
-from ..registration import TRANSFORMS, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
+from ..features import Descriptor
+from ..profiling import stage
+from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
+from ..registration.argmin import batched_icp_argmin
 from ._tactile import TactileWordsMixin
 from .base import RecognizerBase, check_explorations
 
@@ -27,6 +32,11 @@ _INITS = ("identity", "multi")
 
 class _RegistrationRecognizer(RecognizerBase):
     """Shared fit/registration logic; subclasses define how readings become points."""
+
+    #: predict and the label_scale="auto" search find the best models through the exact-argmin fast path
+    #: (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`); False: full registration (same winners;
+    #: for side-by-side benchmarks)
+    argmin_fast_path: bool = True
 
     # -- points -------------------------------------------------------------------
     def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
@@ -51,7 +61,7 @@ class _RegistrationRecognizer(RecognizerBase):
         if self.init == "multi" and int(self.n_hypotheses) < 1:
             raise ValueError(f"n_hypotheses: expected >= 1, got {self.n_hypotheses}")
 
-    def fit(self, explorations, y=None):
+    def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> _RegistrationRecognizer:
         """Build one reference cloud per object from its training explorations.
 
         Args:
@@ -92,7 +102,7 @@ class _RegistrationRecognizer(RecognizerBase):
         lengths = torch.tensor([len(c) for c in clouds], dtype=torch.int64)
         return classes, pad_sequence(clouds, batch_first=True).to(device=device, dtype=dtype), lengths
 
-    def register(self, test_sets):
+    def register(self, test_sets: Sequence[Exploration]) -> ICPResult:
         """Register every test set against every reference model.
 
         Args:
@@ -108,44 +118,72 @@ class _RegistrationRecognizer(RecognizerBase):
             self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_
         )
 
-    def _register_points(self, pts, target, target_lengths):
-        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
+    def _icp_problem(self, pts):
+        """(source (B', N, D), lengths (B',), init kwargs, K) of B source clouds; B' = B * K with yaw hypotheses."""
         device, dtype = self._torch()
         lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
         source = pad_sequence(pts, batch_first=True).to(device=device, dtype=dtype)
-        kwargs = dict(
-            transform=self.transform,
-            max_iterations=self.max_iterations,
-            tolerance=self.tolerance,
-            relative_tolerance=self.relative_tolerance,
-        )
-        tlen = target_lengths.to(device)
         if self.init == "identity":
-            return batched_icp(source, target, lengths, tlen, **kwargs)
+            return source, lengths, {}, 1
         B, N, D = source.shape
         K = int(self.n_hypotheses)
         mask = (torch.arange(N, device=device)[None, :] < lengths[:, None]).to(dtype)
         centroids = (source[..., :3] * mask[..., None]).sum(1) / lengths[:, None].to(dtype)
         R, t = yaw_hypotheses(centroids, K, D)  # (B, K, D, D), (B, K, D)
-        res = batched_icp(
-            source.repeat_interleave(K, dim=0),
-            target,
-            lengths.repeat_interleave(K),
-            tlen,
-            init=(R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D)),
-            **kwargs,
-        )
-        return select_best_hypothesis(res, K)[0]
+        init = {"init": (R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D))}
+        return source.repeat_interleave(K, dim=0), lengths.repeat_interleave(K), init, K
 
-    def errors(self, test_sets) -> np.ndarray:
+    def _icp_settings(self) -> dict:
+        return dict(
+            transform=self.transform,
+            max_iterations=self.max_iterations,
+            tolerance=self.tolerance,
+            relative_tolerance=self.relative_tolerance,
+        )
+
+    def _register_points(self, pts, target, target_lengths):
+        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
+        source, lengths, init, K = self._icp_problem(pts)
+        res = batched_icp(source, target, lengths, target_lengths.to(source.device), **init, **self._icp_settings())
+        return res if K == 1 else select_best_hypothesis(res, K)[0]
+
+    def _best_models(self, pts, target, target_lengths) -> torch.Tensor:
+        """(B,) index of the best of the M padded targets for each of B (n_i, D) source clouds.
+
+        The same winners as ``_register_points(...).error.argmin(1)``, through the exact-argmin fast path
+        (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`: losing pairs stop once their label
+        lower bound exceeds the best error of their test set).
+        """
+        if not self.argmin_fast_path:
+            return self._register_points(pts, target, target_lengths).error.argmin(1)
+        source, lengths, init, K = self._icp_problem(pts)
+        tlen = target_lengths.to(source.device)
+        return batched_icp_argmin(source, target, lengths, tlen, hypotheses=K, **init, **self._icp_settings()).best
+
+    def predict(self, test_sets: Sequence[Exploration]) -> np.ndarray:
+        """Predicted object ids, (B,) int64: the reference model with the smallest registration error.
+
+        The same as ``classes_[argmax(decision_function(test_sets))]``, through the exact-argmin fast path
+        (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`): pairs stop once they provably cannot
+        win. float64 recognizers use the full registration (normalising float64 errors could round two
+        of them to a tie that ``argmax`` breaks differently).
+        """
+        tests = self._check_tests(test_sets, "test_sets")
+        _, dtype = self._torch()
+        if dtype != torch.float32:
+            return super().predict(tests)
+        best = self._best_models(self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_)
+        return self.classes_[best.cpu().numpy()]
+
+    def errors(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""
         return normalize_errors(self.register(test_sets).error.detach().to(torch.float64)).cpu().numpy()
 
-    def decision_function(self, test_sets) -> np.ndarray:
+    def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Minus the normalised errors, (B, n_classes): higher is better (scikit-learn convention)."""
         return -self.errors(test_sets)
 
-    def proba_from_registration(self, result, sizes) -> np.ndarray:
+    def proba_from_registration(self, result: ICPResult, sizes: Sequence[int] | np.ndarray) -> np.ndarray:
         """(B, n_classes) probabilities from a :meth:`register` result (one ICP run gives both).
 
         Args:
@@ -155,7 +193,7 @@ class _RegistrationRecognizer(RecognizerBase):
         err = normalize_errors(result.error.detach().to(torch.float64)).cpu().numpy()
         return self.proba_from_scores(-err, sizes)
 
-    def predict_proba(self, test_sets) -> np.ndarray:
+    def predict_proba(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Softmin of the normalised errors with ``temperature_``, (B, n_classes).
 
         The errors of one test set have unit Euclidean norm, so the temperature
@@ -213,16 +251,8 @@ class ICPRecognizer(_RegistrationRecognizer):
         temperature: float | str = 0.05,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.temperature = temperature
-        self.device = device
-        self.dtype = dtype
+    ) -> None:
+        self._keep_params(locals())
 
     def _points(self, explorations, fitting):
         _, dtype = self._torch()
@@ -284,7 +314,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
 
     def __init__(
         self,
-        descriptor="zernike",
+        descriptor: str | Descriptor = "zernike",
         descriptor_params: dict | None = None,
         k: int = 50,
         label_scale: float | str = 1.0,
@@ -308,31 +338,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         full_scale: int | None = None,
         device: str = "cpu",
         dtype: str = "float32",
-    ):
-        self.descriptor = descriptor
-        self.descriptor_params = descriptor_params
-        self.k = k
-        self.label_scale = label_scale
-        self.label_scale_grid = label_scale_grid
-        self.label_scale_touches = label_scale_touches
-        self.label_scale_draws = label_scale_draws
-        self.soft_labels = soft_labels
-        self.labels = labels
-        self.label_dim = label_dim
-        self.label_ordering = label_ordering
-        self.transform = transform
-        self.init = init
-        self.n_hypotheses = n_hypotheses
-        self.max_iterations = max_iterations
-        self.tolerance = tolerance
-        self.relative_tolerance = relative_tolerance
-        self.temperature = temperature
-        self.n_init = n_init
-        self.standardize = standardize
-        self.seed = seed
-        self.full_scale = full_scale
-        self.device = device
-        self.dtype = dtype
+    ) -> None:
+        self._keep_params(locals())
 
     def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
         """(sum T_i, e) unscaled label coordinates of every reading (their expectation for soft labels)."""
@@ -365,7 +372,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         _, dtype = self._torch()
         w = self._label_values(explorations, fitting)
         if fitting:
-            self.label_scale_ = self._resolve_label_scale(explorations, w)
+            with stage("label_scale auto" if self.label_scale == "auto" else "label_scale"):
+                self.label_scale_ = self._resolve_label_scale(explorations, w)
         return self._stack(explorations, w * self.label_scale_, dtype)
 
     def _resolve_label_scale(self, exps, w: torch.Tensor) -> float:
@@ -394,8 +402,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
                 ref_pts = [(points[i] * weight).to(dtype) for i in fold.train]
                 classes, target, tlen = self._references([exps[i] for i in fold.train], ref_pts)
                 src = [(points[i][idx] * weight).to(dtype) for i, idx in sets]
-                err = self._register_points(src, target, tlen).error
-                correct[g] += np.sum(classes[err.argmin(1).cpu().numpy()] == truth)
+                best = self._best_models(src, target, tlen)  # = _register_points(...).error.argmin(1)
+                correct[g] += np.sum(classes[best.cpu().numpy()] == truth)
             total += len(sets)
         if total == 0:
             raise ValueError(

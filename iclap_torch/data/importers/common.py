@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NoReturn, TextIO, cast
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..dataset import Exploration, SensorSpec
 from ..io import DatasetFormatError, append_exploration
@@ -20,6 +22,7 @@ __all__ = [
     "write_explorations",
     "dataset_sensor",
     "sensor_from_options",
+    "sensor_from_data",
 ]
 
 
@@ -88,7 +91,7 @@ class ImportReport:
         print(self.summary(), file=stream)
 
 
-def dataset_sensor(out) -> SensorSpec | None:
+def dataset_sensor(out: str | os.PathLike) -> SensorSpec | None:
     """The sensor of an existing dataset directory ``out`` (None when there is none yet)."""
     index = Path(out) / "dataset.json"
     if not index.is_file():
@@ -103,7 +106,12 @@ def dataset_sensor(out) -> SensorSpec | None:
 
 
 def sensor_from_options(
-    sensor=None, rows=None, cols=None, pitch_mm=None, full_scale=None, name=None
+    sensor: SensorSpec | str | None = None,
+    rows: int | None = None,
+    cols: int | None = None,
+    pitch_mm: float | Sequence[float] | None = None,
+    full_scale: int | None = None,
+    name: str | None = None,
 ) -> SensorSpec | None:
     """A SensorSpec from a spec, a ``"ROWSxCOLS@PITCH"`` string or separate options.
 
@@ -126,9 +134,43 @@ def sensor_from_options(
     return SensorSpec(name or f"array {rows}x{cols}", int(rows), int(cols), p, int(full_scale or 4095))
 
 
-def check_against(spec: SensorSpec, out) -> SensorSpec:
+def sensor_from_data(
+    shape: tuple[int, ...],
+    pitch_mm: float | Sequence[float] | None,
+    full_scale: int | None,
+    natural: int,
+    *,
+    existing: SensorSpec | None,
+    out: str | os.PathLike | None,
+    origin: str,
+    no_pitch: str,
+) -> tuple[SensorSpec, str]:
+    """The sensor of an import that was given none, and a note saying where it came from.
+
+    The dataset's at ``out`` (``existing``, from :func:`dataset_sensor`) if
+    there is one; else ``shape`` (rows, cols) read from the data with
+    ``pitch_mm`` (required then: ValueError saying ``no_pitch``) and
+    ``full_scale`` (default ``natural``, the full scale of the data type).
+
+    Args:
+        origin: what the shape was read from, for the note (e.g. "read from the first image").
+        no_pitch: why the pitch is unknown, for the error (e.g. "is not in the bag").
+    """
+    if existing is not None:
+        return existing, f"sensor taken from the existing dataset {out}"
+    if pitch_mm is None:
+        raise ValueError(f"pitch_mm: the taxel pitch (mm) {no_pitch}; give pitch_mm (or sensor='ROWSxCOLS@PITCH')")
+    scale = int(full_scale) if full_scale is not None else int(natural)
+    spec = cast(SensorSpec, sensor_from_options(None, shape[0], shape[1], pitch_mm, scale))  # rows, cols given
+    note = f"sensor {shape[0]}x{shape[1]} taxels {origin}; full scale {scale} counts"
+    return spec, note + ("" if full_scale is not None else " (of the data type)")
+
+
+def check_against(spec: SensorSpec, out: str | os.PathLike | None) -> SensorSpec:
     """The spec to write with: ``spec`` checked against the dataset at ``out`` (if there is one)."""
-    have = dataset_sensor(out) if out is not None else None
+    if out is None:
+        return spec
+    have = dataset_sensor(out)
     if have is None:
         return spec
     if have.shape != spec.shape:
@@ -156,7 +198,7 @@ def write_explorations(report: ImportReport, out: str | os.PathLike) -> ImportRe
     return report
 
 
-def counts_array(values, where, field_name: str, full_scale: int | None) -> np.ndarray:
+def counts_array(values: ArrayLike, where: object, field_name: str, full_scale: int | None) -> np.ndarray:
     """Frames as uint16 counts; refuses negative, non-finite, non-integral or > full scale values."""
     a = np.asarray(values)
     if a.dtype == bool or not np.issubdtype(a.dtype, np.number):

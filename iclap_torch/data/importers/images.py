@@ -29,9 +29,11 @@ Positions (optional CSV with a header): columns ``file`` (path relative to
 from __future__ import annotations
 
 import csv
+import os
 import re
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import numpy as np
 
@@ -43,6 +45,7 @@ from .common import (
     check_against,
     counts_array,
     fail,
+    sensor_from_data,
     sensor_from_options,
     write_explorations,
 )
@@ -98,7 +101,7 @@ def _check_npy_header(path: Path) -> None:
         )
 
 
-def read_image(path) -> tuple[np.ndarray, int]:
+def read_image(path: str | os.PathLike) -> tuple[np.ndarray, int]:
     """One tactile image file -> ((rows, cols) integer counts, natural full scale of its type).
 
     PNG/JPEG/TIFF via OpenCV (unchanged depth: 8-bit -> 255, 16-bit -> 65535),
@@ -200,15 +203,15 @@ def _read_positions(path: Path) -> dict[str, dict]:
 
 
 def import_images(
-    source,
-    out=None,
+    source: str | os.PathLike,
+    out: str | os.PathLike | None = None,
     *,
     sensor: SensorSpec | str | None = None,
     rows: int | None = None,
     cols: int | None = None,
-    pitch_mm=None,
+    pitch_mm: float | Sequence[float] | None = None,
     full_scale: int | None = None,
-    positions=None,
+    positions: str | os.PathLike | None = None,
     group: str = "folder",
     period_s: float = 0.2,
     objects: list[str] | None = None,
@@ -245,7 +248,8 @@ def import_images(
         from .common import dataset_sensor
 
         existing = dataset_sensor(out)
-    pos = _read_positions(Path(positions)) if positions is not None else None
+    pos_path = Path(positions) if positions is not None else None
+    pos = _read_positions(pos_path) if pos_path is not None else None
     skipped: list[tuple[str, str]] = []
     units: list[tuple[str, str, list[Path], Path | None]] = []  # (object, source label, files, baseline)
     for obj_dir in sorted((p for p in root.iterdir()), key=lambda p: _natural_key(p.name)):
@@ -303,21 +307,17 @@ def import_images(
                 fail(base, f"field 'shape': baseline {b.shape}, frames {shape}")
         read.append((obj, label, files, np.stack(frames), b))
     if spec is None:
-        if existing is not None:
-            spec = existing
-            notes.append(f"sensor taken from the existing dataset {out}")
-        elif pitch_mm is None:
-            raise ValueError(
-                "pitch_mm: the taxel pitch (mm) cannot be read from images; give pitch_mm (or sensor='ROWSxCOLS@PITCH')"
-            )
-    if spec is None:
-        scale = int(full_scale) if full_scale is not None else int(natural)
-        spec = sensor_from_options(None, shape[0], shape[1], pitch_mm, scale)
-        notes.append(
-            f"sensor {shape[0]}x{shape[1]} taxels read from the first image; full scale {scale} counts"
-            + ("" if full_scale is not None else " (of the image type)")
+        spec, note = sensor_from_data(
+            shape,
+            pitch_mm,
+            full_scale,
+            natural,
+            existing=existing,
+            out=out,
+            origin="read from the first image",
+            no_pitch="cannot be read from images",
         )
-    spec = cast(SensorSpec, spec)  # rows and cols given: sensor_from_options returns a spec or raises
+        notes.append(note)
     if tuple(shape) != spec.shape:
         fail(units[0][2][0], f"field 'shape': {tuple(shape)} taxels, the sensor says {spec.shape}")
     if out is not None:
@@ -337,7 +337,7 @@ def import_images(
             for i, f in enumerate(files):
                 key = f.relative_to(root).as_posix()
                 if key not in pos:
-                    fail(Path(positions), f"column 'file': no row for {key!r}")
+                    fail(pos_path, f"column 'file': no row for {key!r}")
                 used_pos.add(key)
                 p[i] = pos[key]["p"]
                 qs.append(pos[key].get("q"))
