@@ -210,39 +210,17 @@ def _validate(encoder, centers, codebook, data, episodes, cfg, temperature, embe
     encoder.eval()
     out = {}
     with torch.no_grad():
-        soft = [
-            iclap_loss(
-                encoder,
-                centers,
-                codebook,
-                data,
-                ep,
-                assign_temperature=temperature,
-                tau=cfg.tau,
-                label_scale=cfg.label_scale,
-                word_embedding=embedding,
-                transform=cfg.transform,
-                max_iterations=cfg.max_iterations,
-            )
-            for ep in episodes
-        ]
-        hard = [
-            iclap_loss(
-                encoder,
-                centers,
-                codebook,
-                data,
-                ep,
-                assign_temperature=temperature,
-                tau=cfg.tau,
-                label_scale=cfg.label_scale,
-                word_embedding=embedding,
-                hard=True,
-                transform=cfg.transform,
-                max_iterations=cfg.max_iterations,
-            )
-            for ep in episodes
-        ]
+        args = (encoder, centers, codebook, data)
+        kw: dict[str, Any] = dict(
+            assign_temperature=temperature,
+            tau=cfg.tau,
+            label_scale=cfg.label_scale,
+            word_embedding=embedding,
+            transform=cfg.transform,
+            max_iterations=cfg.max_iterations,
+        )
+        soft = [iclap_loss(*args, ep, **kw) for ep in episodes]
+        hard = [iclap_loss(*args, ep, hard=True, **kw) for ep in episodes]
     encoder.train()
     out["val_loss"] = float(np.mean([float(o.loss) for o in soft]))
     out["val_rate_soft"] = float(np.mean([o.accuracy for o in soft]))
@@ -406,22 +384,17 @@ def train_fold(
             if cfg.lr_schedule == "cosine":
                 for group in opt.param_groups:
                     group["lr"] = cfg.lr * 0.5 * (1.0 + math.cos(math.pi * step / cfg.steps))
+            common: dict[str, Any] = dict(
+                assign_temperature=temp,
+                tau=cfg.tau,
+                label_scale=cfg.label_scale,
+                word_embedding=embedding,
+                augment=cfg.augment,
+                usage_weight=cfg.usage_weight,
+                generator=_torch_gen(cfg, fold, step),
+            )
             if cfg.objective == "nn":
-                out = nn_loss(
-                    encoder,
-                    centers,
-                    codebook,
-                    data,
-                    ep,
-                    assign_temperature=temp,
-                    tau=cfg.tau,
-                    label_scale=cfg.label_scale,
-                    word_embedding=embedding,
-                    augment=cfg.augment,
-                    usage_weight=cfg.usage_weight,
-                    match_temperature=cfg.match_temperature,
-                    generator=_torch_gen(cfg, fold, step),
-                )
+                out = nn_loss(encoder, centers, codebook, data, ep, match_temperature=cfg.match_temperature, **common)
             else:
                 out = iclap_loss(
                     encoder,
@@ -429,15 +402,9 @@ def train_fold(
                     codebook,
                     data,
                     ep,
-                    assign_temperature=temp,
-                    tau=cfg.tau,
-                    label_scale=cfg.label_scale,
-                    word_embedding=embedding,
-                    augment=cfg.augment,
-                    usage_weight=cfg.usage_weight,
-                    generator=_torch_gen(cfg, fold, step),
                     transform=cfg.transform,
                     max_iterations=cfg.max_iterations,
+                    **common,
                 )
             opt.zero_grad()
             out.loss.backward()
