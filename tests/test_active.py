@@ -229,3 +229,41 @@ def test_oracle_candidates_from_the_true_cloud_land_on_the_object():
             if r.contact and np.linalg.norm(r.position - p) < 1.5:
                 near[frame] += 1
     assert near["arm"] >= 0.75 * len(pts) > near["world"]
+
+
+def test_active_result_round_trips_and_concatenates(tmp_path):
+    """save/load keep every per-row column, posteriors and metadata; concatenate stacks parts in order."""
+    from iclap_torch.evaluation.active import ROW_COLUMNS, ActiveResult
+
+    def part(fold, n):
+        rng = np.random.default_rng(fold)
+        return ActiveResult(
+            policy=np.array(["random", "active"] * (n // 2)),
+            method=np.array(["iclap/zernike"] * n),
+            fold=np.full(n, fold),
+            object_id=rng.integers(1, 4, n),
+            repeat=np.zeros(n, np.int64),
+            m=np.arange(1, n + 1),
+            prediction=rng.integers(1, 4, n),
+            p_top=rng.random(n),
+            p_true=rng.random(n),
+            attempts=np.arange(1, n + 1) + 1,
+            proba=rng.random((n, 3)).astype(np.float32),
+            classes=np.array([1, 2, 3]),
+            timings={"active/iclap/zernike": {"propose_s": [0.1 * fold]}},
+            settings={"fold": fold},
+            class_names={1: "a", 2: "b", 3: "c"},
+        )
+
+    a, b = part(0, 4), part(1, 6)
+    back = ActiveResult.load(a.save(tmp_path / "a.npz"))
+    for k in ROW_COLUMNS:
+        np.testing.assert_array_equal(getattr(back, k), getattr(a, k))
+    np.testing.assert_array_equal(back.proba, a.proba)
+    assert back.class_names == a.class_names and back.settings == a.settings and back.timings == a.timings
+    d = a.to_dict()
+    assert [d[k] for k in ROW_COLUMNS] == [getattr(a, k).tolist() for k in ROW_COLUMNS]
+    both = ActiveResult.concatenate([a, b])
+    for k in ROW_COLUMNS:
+        np.testing.assert_array_equal(getattr(both, k), np.concatenate([getattr(a, k), getattr(b, k)]))
+    np.testing.assert_array_equal(both.proba, np.concatenate([a.proba, b.proba]))

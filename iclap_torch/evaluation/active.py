@@ -79,6 +79,10 @@ def cluster_interval(
     return float(np.quantile(rates, a)), float(np.quantile(rates, 1 - a))
 
 
+#: the per-row (N,) arrays of an ActiveResult, in file order (policy and method are strings)
+ROW_COLUMNS = ("policy", "method", "fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts")
+
+
 @dataclass(eq=False)
 class ActiveResult:
     """Every step of every episode of :func:`active_leave_one_out`.
@@ -258,21 +262,7 @@ class ActiveResult:
         """One result of several runs (e.g. one per fold, run in parallel)."""
         if not parts:
             raise ValueError("parts: empty")
-        cat = {
-            k: np.concatenate([getattr(p, k) for p in parts])
-            for k in (
-                "policy",
-                "method",
-                "fold",
-                "object_id",
-                "repeat",
-                "m",
-                "prediction",
-                "p_top",
-                "p_true",
-                "attempts",
-            )
-        }
+        cat = {k: np.concatenate([getattr(p, k) for p in parts]) for k in ROW_COLUMNS}
         proba = None if any(p.proba is None for p in parts) else np.concatenate([p.proba for p in parts])
         timings: dict = {}
         for p in parts:
@@ -303,10 +293,7 @@ class ActiveResult:
             "settings": self.settings,
             "class_names": {str(k): v for k, v in self.class_names.items()},
         }
-        arrays = {
-            k: getattr(self, k)
-            for k in ("fold", "object_id", "repeat", "m", "prediction", "p_top", "p_true", "attempts")
-        }
+        arrays = {k: getattr(self, k) for k in ROW_COLUMNS[2:]}
         arrays["policy"] = np.asarray(self.policy, dtype="U")
         arrays["method"] = np.asarray(self.method, dtype="U")
         if self.proba is not None:
@@ -334,21 +321,7 @@ class ActiveResult:
         )
 
     def to_dict(self) -> dict:
-        arrays = {
-            k: getattr(self, k).tolist()
-            for k in (
-                "policy",
-                "method",
-                "fold",
-                "object_id",
-                "repeat",
-                "m",
-                "prediction",
-                "p_top",
-                "p_true",
-                "attempts",
-            )
-        }
+        arrays = {k: getattr(self, k).tolist() for k in ROW_COLUMNS}
         return {
             "format": "iclap-active-evaluation",
             "version": 1,
@@ -428,22 +401,7 @@ def active_leave_one_out(
     settings = settings_from_meta(dataset.meta)
     folds = _fold_parts(dataset, folds)
     keep = None if object_ids is None else {int(i) for i in object_ids}
-    cols: dict[str, list[Any]] = {
-        k: []
-        for k in (
-            "policy",
-            "method",
-            "fold",
-            "object_id",
-            "repeat",
-            "m",
-            "prediction",
-            "p_top",
-            "p_true",
-            "attempts",
-            "proba",
-        )
-    }
+    cols: dict[str, list[Any]] = {k: [] for k in (*ROW_COLUMNS, "proba")}
     timings: dict[str, list[float]] = {}
     bar = None
     if progress:
