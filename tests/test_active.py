@@ -49,7 +49,9 @@ def test_the_touch_that_separates_the_two_models_is_chosen(two_models):
     # candidates from both clouds: only object 2 has the extension
     # three readings on the shared plate: both models fit them perfectly
     readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
-    policy = ActiveTouches(two_models, top_k=2, candidates_per_model=200, candidates_from="all", seed=0).reset(0)
+    policy = ActiveTouches(
+        two_models, top_k=2, candidates_per_model=200, candidates_from="all", criterion="entropy", seed=0
+    ).reset(0)
     hyp = policy.hypotheses(readings)
     assert sorted(hyp.ids.tolist()) == [1, 2] and np.all(hyp.prior > 0.2)  # ambiguous
     t = policy.propose(readings)
@@ -191,14 +193,114 @@ def test_a_miss_where_the_favourite_expects_a_surface_dethrones_it(two_models):
     models that put a surface where a touch found none lose weight."""
     readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
     for evidence, expect_drop in ((True, True), (False, False)):
-        policy = ActiveTouches(two_models, top_k=2, miss_evidence=evidence, prior_mixing=0.0, seed=0).reset(0)
+        policy = ActiveTouches(
+            two_models, top_k=2, miss_evidence=evidence, touch_evidence=None, prior_mixing=0.0, seed=0
+        ).reset(0)
         before = dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))
-        miss = Touch(np.array([52.0, 20.0, 10.0]), np.array([0.0, 0.0, 1.0]))  # on object 2's extension only
+        miss = Touch(np.array([52.0, 20.0, 10.0]), np.array([0.0, 0.0, 1.0]), frame="arm")  # on 2s extension only
         policy.observe(miss, TouchReading(False, "no contact"))
         after = dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))
         assert before[2] == pytest.approx(0.5, abs=0.01)  # both models fit the plate readings
         assert (after[2] < 0.1) == expect_drop  # 0.5 * miss_likelihood / (0.5 + 0.5 * miss_likelihood)
         assert after[1] >= before[1] - 1e-12
+
+
+def test_touch_evidence_counts_contacts_and_misses_where_the_models_disagree(two_models):
+    """touch_evidence q: an outcome a model expects has probability q, the other 1 - q (hits and misses alike);
+    touches where both models expect the same outcome change nothing."""
+    from iclap_torch.active import Touch
+    from iclap_torch.sim.loop import TouchReading
+
+    readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
+    up = np.array([0.0, 0.0, 1.0])
+    on_ext, on_plate = (
+        Touch(np.array([52.0, 20.0, 10.0]), up, frame="arm"),
+        Touch(np.array([20, 20, 10.0]), up, frame="arm"),
+    )
+    for outcome, expect2 in ((TouchReading(False, "no contact"), 0.2), (TouchReading(True, "contact"), 0.8)):
+        policy = ActiveTouches(two_models, top_k=2, touch_evidence=0.8, prior_mixing=0.0, seed=0).reset(0)
+        policy.observe(on_plate, TouchReading(True, "contact"))  # both models expect it: no evidence
+        policy.observe(on_ext, outcome)
+        post = dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))
+        assert post[2] == pytest.approx(expect2, abs=0.01)  # 0.5 q / (0.5 q + 0.5 (1 - q)) and its complement
+        # a world-frame touch (e.g. an operator's pool contact before planning) is not planning evidence
+        policy.observe(Touch(np.array([52.0, 20.0, 10.0]), up, frame="world"), TouchReading(False, "no contact"))
+        assert dict(zip(policy.hypotheses(readings).ids.tolist(), policy.hypotheses(readings).prior))[
+            2
+        ] == pytest.approx(post[2])
+
+
+def test_replay_draws_from_the_cloud_of_the_most_probable_model(two_models):
+    """criterion='replay': the next touch is a reference reading of the MAP model (evidence included), away from
+    the readings, deterministic for a seed."""
+    from iclap_torch.active import Touch
+    from iclap_torch.sim.loop import TouchReading
+
+    readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
+    on_ext = Touch(np.array([52.0, 20.0, 10.0]), np.array([0.0, 0.0, 1.0]), frame="arm")
+    for outcome, favourite in ((TouchReading(False, "no contact"), 1), (TouchReading(True, "contact"), 2)):
+        touches = []
+        for _ in range(2):
+            policy = ActiveTouches(two_models, top_k=2, criterion="replay", seed=3).reset(4)
+            policy.observe(on_ext, outcome)
+            touches.append(policy.propose(readings))
+        t = touches[0]
+        assert t.model == favourite and t.frame == "arm"
+        np.testing.assert_array_equal(t.point, touches[1].point)  # deterministic
+        cloud = two_models.reference_clouds_[favourite - 1, : int(two_models.reference_lengths_[favourite - 1])]
+        assert np.min(np.linalg.norm(cloud.numpy()[:, :3] - t.point, axis=1)) < 1e-4  # one of its readings
+        assert np.min(np.linalg.norm(readings.positions - t.point, axis=1)) >= 3.0  # min_separation_mm
+        np.testing.assert_allclose(t.normal, [0, 0, 1], atol=1e-6)
+
+
+def test_warmup_touches_come_from_the_pool_then_the_policy_plans(two_models):
+    """With a pool, the first `warmup` contact readings are the initial policy's (the operator's random
+    contacts); from then on the policy plans. Without a pool (live), it plans from the first reading."""
+    rng = np.random.default_rng(1)
+    pool = Contacts(
+        rng.uniform(0, 40, (30, 3)),
+        np.tile([0, 0, 1.0], (30, 1)),
+        np.tile([0, 0, 1.0], (30, 1)),
+        rng.uniform(0, 3, 30),
+        np.full(30, 1.0),
+    )
+    readings = _plate(np.array([8.0, 20.0, 32.0]), np.array([12.0]), oid=-1)  # 3 readings
+    policy = ActiveTouches(two_models, top_k=2, warmup=4, seed=0).reset(0, pool)
+    assert policy.propose(readings).pool_index is not None  # 3 < warmup: the pool's
+    policy = ActiveTouches(two_models, top_k=2, warmup=3, seed=0).reset(0, pool)
+    t = policy.propose(readings)
+    assert t.pool_index is None and t.model in (1, 2)
+    live = ActiveTouches(two_models, top_k=2, warmup=4, initial=None, seed=0).reset(0)
+    assert live.propose(readings).model in (1, 2)
+    with pytest.raises(ValueError, match="warmup"):
+        ActiveTouches(two_models, warmup=0)
+    with pytest.raises(ValueError, match="touch_evidence"):
+        ActiveTouches(two_models, touch_evidence=0.3)
+    with pytest.raises(ValueError, match="criterion"):
+        ActiveTouches(two_models, criterion="greedy")
+
+
+def test_recognizer_scored_criterion_picks_the_separating_touch(two_models):
+    """criterion='recognizer': the expected log-probability gain of the true model under the recognizer's own
+    posterior (predicted reading appended, models re-scored). On the shared plate both models predict the same
+    reading (gain 0); on the extension only object 2 predicts a contact, which raises it (gain > 0)."""
+    readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
+    policy = ActiveTouches(
+        two_models, top_k=2, candidates_per_model=200, criterion="recognizer", prior_mixing=0.0, seed=0
+    ).reset(0)
+    hyp = policy.hypotheses(readings)
+    gains = policy.expected_truth_gain(hyp, np.array([[20.0, 20.0, 10.0], [52.0, 20.0, 10.0]]), readings)
+    assert gains[0] == pytest.approx(0.0, abs=1e-6) and gains[1] > 0.05
+    # by hand: under object 2 the reading at (52, 20, 10) fits 2 exactly and 1 at 12 mm (its nearest x = 40)
+    res = two_models.register([readings])
+    n, err = len(readings), res.error[0].double().numpy()
+    new = (n * err + np.array([12.0**2, 0.0])) / (n + 1)
+    p_after = two_models.proba_from_scores(-(new / np.linalg.norm(new))[None], [n + 1])[0]
+    p_now = two_models.proba_from_registration(res, [n])[0]
+    by_hand = hyp.prior[list(hyp.ids).index(2)] * (np.log(p_after[1]) - np.log(p_now[1]))
+    assert gains[1] == pytest.approx(by_hand, rel=1e-6)
+    t = policy.propose(readings)
+    assert t.point[0] > 42.0 and t.model == 2
 
 
 def test_oracle_candidates_from_the_true_cloud_land_on_the_object():

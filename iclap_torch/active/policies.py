@@ -10,8 +10,10 @@ rotation and a force), given the readings so far. Three policies:
   uniform m-subset, as in ``leave_one_out(sampling="random")``);
 * :class:`PathTouches`: a continuing manual-like path, consecutive contacts
   of the pool from a random start (``sampling="consecutive"``);
-* :class:`ActiveTouches`: proposes the touch with the largest expected
-  reduction of the posterior's entropy over objects (see the class).
+* :class:`ActiveTouches`: proposes touches from the recognizer's hypotheses
+  (by default a reference reading of the most probable model, with the
+  outcomes of earlier touches as evidence; the expected entropy reduction and
+  a recognizer-scored criterion are options; see the class).
 
 Every policy is deterministic for its ``seed`` and the episode number given
 to :meth:`TouchPolicy.reset`.
@@ -21,7 +23,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol, cast
 
 import numpy as np
 import torch
@@ -34,7 +36,10 @@ if TYPE_CHECKING:  # names for the hints only
     from ..registration import ICPResult
     from ..sim.loop import TouchReading
 
-__all__ = ["Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
+#: scores of :class:`ActiveTouches` (see the class)
+CRITERIA = ("replay", "entropy", "recognizer")
+
+__all__ = ["CRITERIA", "Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
 
 
 @dataclass
@@ -47,8 +52,9 @@ class Touch:
             (the pad approaches along ``-normal``).
         angle: in-plane pad rotation, rad (see ``iclap_torch.sim.pad_frames_from_normals``).
         depth_mm: foam indentation (force); None: the rig's default.
-        score: the policy's score of the touch (expected entropy reduction in
-            nats for :class:`ActiveTouches`; NaN otherwise).
+        score: the policy's score of the touch (:class:`ActiveTouches`: nats for
+            the ``"entropy"`` and ``"recognizer"`` criteria, the favourite's
+            planning probability for ``"replay"``; NaN otherwise).
         model: object id whose reference cloud the candidate came from (active), else None.
         pool_index: index into the policy's contact pool (random, path), else None.
         frame: ``"world"``: true world coordinates (a simulated operator's
@@ -216,7 +222,37 @@ class Hypotheses:
 
 
 class ActiveTouches(TouchPolicy):
-    """Choose the touch that is expected to reduce the entropy over objects the most.
+    """Propose the next touch from the current readings and a fitted registration recognizer.
+
+    Three criteria (``criterion``):
+
+    * ``"replay"`` (default): touch a reference reading of the most probable
+      model, drawn at random from its cloud (away from earlier touches), mapped
+      by its current transform. The posterior is the recognizer's, times the
+      likelihood of every planned touch's outcome (``touch_evidence`` q: a
+      contact or a miss that a model expects has probability q, the other
+      1 - q; a model expects a contact where it has a reference reading within
+      ``evidence_radius_mm``). If the favourite is right, the readings look
+      like its training readings, which the registration rewards; if wrong,
+      its touches miss or land elsewhere and the evidence moves the favourite.
+      Why not the entropy criterion: readings taken where a hypothesis has its
+      reference readings fit that hypothesis by construction (the 4-D error is
+      dominated by position; ``label_scale`` 0.05-0.2), so touches chosen for
+      disagreeing hypotheses confirm whichever cloud they came from
+      (docs/active.md, "Diagnosis, third session").
+    * ``"entropy"``: the expected reduction of the entropy over the hypotheses
+      under a simple outcome model (below); the issue's original criterion.
+    * ``"recognizer"``: :meth:`expected_truth_gain`, the expected gain of the
+      recognizer's own log-probability of the true model with the predicted
+      reading appended (scored by the recognizer with the transforms fixed).
+
+    With a contact pool (``reset(episode, pool)``, e.g. the evaluation's
+    operator contacts) the first ``warmup`` contact readings come from the
+    ``initial`` policy (random contacts: a spread start, as the paper's
+    protocol); without one (live, ``initial=None``) it plans from the first
+    reading.
+
+    The entropy criterion in detail:
 
     After each touch the fitted registration recognizer (``ICLAPRecognizer``
     or ``ICPRecognizer``) registers the readings against every model. The
@@ -262,6 +298,11 @@ class ActiveTouches(TouchPolicy):
         contact_radius_mm, position_sigma_mm, word_agreement, miss_likelihood:
             the outcome model above.
         min_separation_mm: no candidate this close to an earlier reading.
+        criterion: ``"replay"``, ``"entropy"`` or ``"recognizer"`` (above).
+        warmup: contact readings from ``initial`` before planning (only with a pool).
+        touch_evidence: q of the touch-outcome likelihood (above), or None for the
+            older miss-only model (``miss_evidence``, ``miss_likelihood``, ``miss_radius_mm``).
+        evidence_radius_mm: a model expects a contact within this distance of its reference readings.
         initial: a policy for the touches before any reading exists (default:
             :class:`RandomTouches` with the same seed; needs a pool), or None
             to raise instead.
@@ -291,6 +332,10 @@ class ActiveTouches(TouchPolicy):
         coverage_mm: float = 10.0,
         support_power: float = 0.0,
         command_frame: str = "arm",
+        criterion: str = "replay",
+        warmup: int = 5,
+        touch_evidence: float | None = 0.8,
+        evidence_radius_mm: float = 4.0,
         initial: TouchPolicy | None | str = "random",
         seed: int = 0,
     ) -> None:
@@ -348,6 +393,20 @@ class ActiveTouches(TouchPolicy):
         if command_frame not in ("arm", "world"):
             raise ValueError(f"command_frame: expected 'arm' or 'world', got {command_frame!r}")
         self.command_frame = command_frame
+        if criterion not in CRITERIA:
+            raise ValueError(f"criterion: expected one of {CRITERIA}, got {criterion!r}")
+        self.criterion = criterion
+        if isinstance(warmup, bool) or not isinstance(warmup, (int, np.integer)) or int(warmup) < 1:
+            raise ValueError(f"warmup: expected an integer >= 1 (contact readings), got {warmup!r}")
+        self.warmup = int(warmup)
+        if touch_evidence is not None and not 0.5 < float(touch_evidence) < 1.0:
+            raise ValueError(f"touch_evidence: expected None or a probability in (0.5, 1), got {touch_evidence!r}")
+        self.touch_evidence = None if touch_evidence is None else float(touch_evidence)
+        if not float(evidence_radius_mm) > 0:
+            raise ValueError(f"evidence_radius_mm: must be > 0 mm, got {evidence_radius_mm}")
+        self.evidence_radius_mm = float(evidence_radius_mm)
+        self._missed: list[np.ndarray] = []  # planned touches that found no surface (observe), arm frame
+        self._hits: list[np.ndarray] = []  # planned touches that gave a contact
         sensor = getattr(recognizer, "sensor_", None)
         rows, cols, pitch = (14, 6, (3.4, 3.4)) if sensor is None else (sensor.rows, sensor.cols, sensor.pitch_mm)
         hx, hy = 0.5 * cols * pitch[0], 0.5 * rows * pitch[1]
@@ -372,14 +431,19 @@ class ActiveTouches(TouchPolicy):
     # -- episode ---------------------------------------------------------------------
     def reset(self, episode: int = 0, pool: ContactPool | None = None) -> ActiveTouches:
         super().reset(episode, pool)
-        self._missed: list[np.ndarray] = []
+        self._missed = []
+        self._hits = []
         if self.initial is not None:
             self.initial.reset(episode, pool)
         return self
 
     def observe(self, touch: Touch, reading: TouchReading) -> None:
         """Tell the policy what a touch gave (a miss is not proposed again)."""
-        if not getattr(reading, "contact", True):
+        if touch.frame != self.command_frame:  # e.g. a world-frame warm-up touch of the pool: no evidence here
+            return
+        if getattr(reading, "contact", True):
+            self._hits.append(np.asarray(touch.point, np.float64))
+        else:
             self._missed.append(np.asarray(touch.point, np.float64))
 
     # -- hypotheses ------------------------------------------------------------------
@@ -400,7 +464,10 @@ class ActiveTouches(TouchPolicy):
         R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
         t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
         missed = getattr(self, "_missed", None)
-        if self.miss_evidence and missed:
+        if self.touch_evidence is not None:
+            proba = proba * np.exp(self._touch_log_likelihood(R_all, t_all))
+            proba = proba / proba.sum()
+        elif self.miss_evidence and missed:
             pts = np.stack(missed)
             logw = np.zeros(len(proba))
             for j in range(len(proba)):
@@ -414,6 +481,51 @@ class ActiveTouches(TouchPolicy):
         prior = proba[idx] / proba[idx].sum()
         prior = (1.0 - self.prior_mixing) * prior + self.prior_mixing / K  # planning prior (see the class)
         return Hypotheses(np.asarray(rec.classes_)[idx], idx, prior, R_all[idx], t_all[idx])
+
+    def _touch_log_likelihood(self, R_all: np.ndarray, t_all: np.ndarray) -> np.ndarray:
+        """(M,) log-likelihood of the outcomes of this episode's planned touches under every model, up to a constant.
+
+        A model "expects a contact" at a touched point when one of its reference
+        readings lies within ``evidence_radius_mm`` of it (under its transform);
+        each outcome is what the model expects with probability ``touch_evidence`` q:
+        a contact or a miss where it expected one adds log q, the other outcome log (1 - q).
+        """
+        out = np.zeros(len(R_all))
+        q = float(cast(float, self.touch_evidence))
+        for pts, contact in ((self._missed, False), (self._hits, True)):
+            if not pts:
+                continue
+            P = np.stack(pts)
+            for j in range(len(R_all)):
+                local = P @ R_all[j].T + t_all[j]
+                d2 = ((local[:, None, :] - self._clouds[j][None, :, :3]) ** 2).sum(-1).min(axis=1)
+                expects = d2 <= self.evidence_radius_mm**2
+                agree = expects if contact else ~expects
+                out[j] += np.where(agree, math.log(q), math.log(1.0 - q)).sum()
+        return out - out.max()
+
+    def _replay(self, hyp: Hypotheses, readings: Exploration) -> Touch:
+        """A reference reading of the most probable hypothesis, drawn at random (see the class, ``criterion="replay"``)."""
+        k = 0  # hypotheses are sorted by the posterior (evidence included)
+        one = Hypotheses(hyp.ids[:1], hyp.index[:1], np.ones(1), hyp.rotation[:1], hyp.translation[:1])
+        pts, nrm, rots, src = self._candidates(one)
+        taken = np.asarray(readings.positions, np.float64)
+        if self._missed:
+            taken = np.concatenate([taken, np.stack(self._missed)])
+        dmin = np.sqrt(((pts[:, None, :] - taken[None, :, :]) ** 2).sum(-1)).min(axis=1)
+        low = pts[:, 2] + (self._corners @ rots[:, 2, :2].T).min(axis=0)
+        ok = np.flatnonzero((dmin >= self.min_separation_mm) & (low >= self.table_clearance_mm))
+        i = int(ok[0]) if len(ok) else 0  # the candidates are a random sample of the cloud: the first usable one
+        self._used.append(-1)
+        return Touch(
+            pts[i].copy(),
+            nrm[i].copy(),
+            _in_plane_angle(nrm[i], rots[i]),
+            None,
+            score=float(hyp.prior[k]),
+            model=int(src[i]),
+            frame=self.command_frame,
+        )
 
     def _candidates(self, hyp: Hypotheses):
         """World-frame candidates: points (C, 3), normals (C, 3), pad rotations (C, 3, 3), source model ids (C,)."""
@@ -492,6 +604,69 @@ class ActiveTouches(TouchPolicy):
         expected = (p[:, None] * entropy(post, axis=1)).sum(axis=0)  # (C,)
         return float(entropy(p)) - expected
 
+    def expected_truth_gain(
+        self, hyp: Hypotheses, points: np.ndarray, readings: Exploration, result: ICPResult | None = None
+    ) -> np.ndarray:
+        """(C,) expected gain of the recognizer's log-probability of the true object by touching ``points`` (C, 3) mm.
+
+        Scored by the recognizer itself: under hypothesis h, a touch at c
+        gives a contact where h has a reference reading within
+        ``contact_radius_mm`` (else a miss); the reading is *at the commanded
+        point* c (the arm reports where the pad is) with the label
+        coordinates of h's nearest reference reading (the word h expects
+        there). That reading is appended to the current readings and every
+        model g is re-scored with its current transform fixed,
+        ``e'_g = (n e_g + d_g^2) / (n + 1)`` (d_g the recognizer's own
+        nearest-neighbour distance, label axes included), then normalised and
+        softmin-ed as ``proba_from_registration`` does. A miss leaves the
+        recognizer's posterior unchanged (it sees contacts only). The score is
+
+            sum_h p_h [log p'(h | o_h) - log p(h)]
+
+        (p_h: the planning prior of :meth:`hypotheses`, misses included). A
+        contact at a place chosen from g's cloud lies, by construction, on g's
+        references: it raises g under *every* hypothesis, so it scores low
+        unless g is likely; the entropy criterion rewards it (any confident
+        posterior has low entropy), which is what made it confirm wrong
+        favourites.
+        """
+        from ..registration import normalize_errors
+
+        rec = self.recognizer
+        if result is None:
+            result = rec.register([readings])
+        n = len(readings)
+        R = result.rotation[0].detach().cpu().to(torch.float64).numpy()  # (M, D, D) test -> model
+        t = result.translation[0].detach().cpu().to(torch.float64).numpy()  # (M, D)
+        err = result.error[0].detach().cpu().to(torch.float64).numpy()  # (M,)
+        M, D = len(err), R.shape[-1]
+        K, C = len(hyp.index), len(points)
+        hit = np.zeros((K, C), bool)
+        y = np.zeros((K, C, D))
+        y[:, :, :3] = points[None]
+        for k, j in enumerate(hyp.index):
+            local = points @ R[j, :3, :3].T + t[j, :3]
+            cloud = self._clouds[j]
+            d2 = ((local[:, None, :] - cloud[None, :, :3]) ** 2).sum(-1)
+            nn = np.argmin(d2, axis=1)
+            hit[k] = d2[np.arange(C), nn] <= self.contact_radius_mm**2
+            if D > 3:
+                y[k, :, 3:] = cloud[nn, 3:D]
+        Y = y.reshape(K * C, D)
+        new = np.empty((K * C, M))
+        for g in range(M):
+            local = Y @ R[g].T + t[g]
+            cg = self._clouds[g][:, :D]
+            d2 = (local**2).sum(1)[:, None] - 2.0 * local @ cg.T + (cg**2).sum(1)[None, :]
+            new[:, g] = (n * err[g] + np.maximum(d2.min(axis=1), 0.0)) / (n + 1)
+        norm = normalize_errors(torch.as_tensor(new)).numpy()
+        proba = rec.proba_from_scores(-norm, np.full(K * C, n + 1)).reshape(K, C, M)
+        cur_err = normalize_errors(torch.as_tensor(err[None])).numpy()
+        cur = rec.proba_from_scores(-cur_err, np.array([n]))[0]  # (M,)
+        tiny = 1e-300
+        after = np.where(hit, np.log(proba[np.arange(K), :, hyp.index] + tiny), np.log(cur[hyp.index] + tiny)[:, None])
+        return (hyp.prior[:, None] * (after - np.log(cur[hyp.index] + tiny)[:, None])).sum(axis=0)
+
     # -- proposal --------------------------------------------------------------------
     def propose(self, readings: Exploration | None = None, result: ICPResult | None = None) -> Touch:
         """The next touch for ``readings`` (None or empty: the ``initial`` policy's).
@@ -506,7 +681,13 @@ class ActiveTouches(TouchPolicy):
             t = self.initial.propose(readings)
             self._used.append(-1)
             return t
+        if self.initial is not None and self._pool is not None and len(readings) < self.warmup:
+            t = self.initial.propose(readings)
+            self._used.append(-1)
+            return t
         hyp = self.hypotheses(readings, result)
+        if self.criterion == "replay":
+            return self._replay(hyp, readings)
         if self.candidates_from == "pool":
             pts, nrm, rots, src = self._pool_candidates()
         else:
@@ -524,7 +705,10 @@ class ActiveTouches(TouchPolicy):
         clear = low >= self.table_clearance_mm
         if clear.any():
             pts, nrm, rots, src = pts[clear], nrm[clear], rots[clear], src[clear]
-        gain = self.expected_information_gain(hyp, pts)
+        if self.criterion == "recognizer":
+            gain = self.expected_truth_gain(hyp, pts, readings, result)
+        else:
+            gain = self.expected_information_gain(hyp, pts)
         if self.coverage > 0:
             gain = gain + self.coverage * self._coverage(hyp, pts, np.asarray(readings.positions, np.float64))
         if self.support_power > 0:
