@@ -32,7 +32,7 @@ active:
   seed: 0               # seed of the policies' streams
   folds: null           # held-out exploration indices (null: all)
   object_ids: null      # held-out objects (null: all)
-  params: {}            # ActiveTouches keyword arguments, e.g. {top_k: 5, candidates_per_model: 64}
+  params: {}            # ActiveTouches keyword arguments, e.g. {criterion: entropy, warmup: 1, touch_evidence: null} (the old criterion)
 
 calibration:
   bins: 10
