@@ -7,9 +7,33 @@ import pytest
 import torch
 
 from iclap_torch.registration import _fused_nn, batched_icp, select_best_hypothesis, yaw_hypotheses
+from iclap_torch.registration import icp as icp_module
 from iclap_torch.registration.argmin import batched_icp_argmin, label_lower_bounds
 
 pytestmark = pytest.mark.skipif(not _fused_nn.available(), reason="the pruning loop runs in the compiled engine")
+
+
+@pytest.fixture(autouse=True)
+def step_loop(monkeypatch):
+    """The pruning loop is the per-step compiled loop plus the stopping test: compare it bit for bit with the
+    full registration of that same loop (the whole-loop C iteration agrees with it to rounding,
+    tests/test_registration_loop.py)."""
+    monkeypatch.setattr(icp_module, "WHOLE_LOOP", False)
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_default_runs_the_full_registration_in_the_c_loop(seed, monkeypatch):
+    """prune=None with the whole loop in C: the full registration (nothing bounded), the same winners."""
+    monkeypatch.setattr(icp_module, "WHOLE_LOOP", True)
+    src, tgt, slen, tlen = labelled_clouds(seed)
+    full = batched_icp(src, tgt, slen, tlen)
+    fast = batched_icp_argmin(src, tgt, slen, tlen)
+    assert not fast.bounded.any()
+    assert torch.equal(fast.best, full.error.argmin(1))
+    assert torch.equal(fast.error, full.error)
+    pruned = batched_icp_argmin(src, tgt, slen, tlen, prune=True)
+    assert pruned.bounded.any()
+    assert torch.equal(pruned.best, fast.best)
 
 
 def labelled_clouds(seed, batch=30, models=6, n=8, p=60, label_scale=3.0, words=12, dtype=torch.float32, label_dim=1):
@@ -43,7 +67,7 @@ def labelled_clouds(seed, batch=30, models=6, n=8, p=60, label_scale=3.0, words=
 def test_same_winners_as_full_registration(transform, seed, label_dim):
     src, tgt, slen, tlen = labelled_clouds(seed, label_dim=label_dim)
     full = batched_icp(src, tgt, slen, tlen, transform=transform)
-    fast = batched_icp_argmin(src, tgt, slen, tlen, transform=transform)
+    fast = batched_icp_argmin(src, tgt, slen, tlen, transform=transform, prune=True)
     assert torch.equal(fast.best, full.error.argmin(1))
     free = ~fast.bounded
     assert torch.equal(fast.error[free], full.error[free])  # pairs that ran to the end: bit for bit
@@ -65,14 +89,14 @@ def test_ties_go_to_the_lowest_index_and_are_never_stopped():
     tgt = torch.cat([tgt, tgt])  # models 4..7 duplicate 0..3: every error ties with its copy
     tlen = torch.cat([tlen, tlen])
     full = batched_icp(src, tgt, slen, tlen)
-    fast = batched_icp_argmin(src, tgt, slen, tlen)
+    fast = batched_icp_argmin(src, tgt, slen, tlen, prune=True)
     assert torch.equal(fast.best, full.error.argmin(1))
     assert (fast.best < 4).all()
     win = fast.best
     assert not fast.bounded.gather(1, win[:, None]).any() and not fast.bounded.gather(1, (win + 4)[:, None]).any()
     # identical sources: identical answers
     s2 = torch.cat([src[:5], src[:5]])
-    f2 = batched_icp_argmin(s2, tgt, torch.cat([slen[:5], slen[:5]]), tlen)
+    f2 = batched_icp_argmin(s2, tgt, torch.cat([slen[:5], slen[:5]]), tlen, prune=True)
     assert torch.equal(f2.best[:5], f2.best[5:]) and torch.equal(f2.error[:5], f2.error[5:])
 
 
@@ -86,7 +110,7 @@ def test_hypotheses_match_select_best_hypothesis():
     init = (R.reshape(B * K, 1, D, D), t.reshape(B * K, 1, D))
     srck, slenk = src.repeat_interleave(K, 0), slen.repeat_interleave(K)
     full = select_best_hypothesis(batched_icp(srck, tgt, slenk, tlen, init=init), K)[0]
-    fast = batched_icp_argmin(srck, tgt, slenk, tlen, init=init, hypotheses=K)
+    fast = batched_icp_argmin(srck, tgt, slenk, tlen, init=init, hypotheses=K, prune=True)
     assert fast.best.shape == (B,)
     assert torch.equal(fast.best, full.error.argmin(1))
     free = ~fast.bounded
@@ -122,9 +146,9 @@ def test_icp_error_is_monotone_over_iterations(transform):
 def test_bad_arguments():
     src, tgt, slen, tlen = labelled_clouds(0, batch=6)
     with pytest.raises(ValueError, match="^hypotheses"):
-        batched_icp_argmin(src, tgt, slen, tlen, hypotheses=4)
+        batched_icp_argmin(src, tgt, slen, tlen, hypotheses=4, prune=True)
     with pytest.raises(ValueError, match="^margin"):
-        batched_icp_argmin(src, tgt, slen, tlen, margin=-1.0)
+        batched_icp_argmin(src, tgt, slen, tlen, margin=-1.0, prune=True)
 
 
 def test_recognizer_predict_equals_decision_function_argmax():

@@ -37,7 +37,7 @@ import tempfile
 import threading
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import IO, cast
+from typing import IO, NamedTuple, cast
 
 import torch
 
@@ -178,13 +178,60 @@ void NAME(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, int64_t*
     }                                                                                           \
 }
 
+/* The correspondence step of one pair: the first np rows p of a source (row-major, D columns), moved by
+   x = R p + t (R: D x D row-major), matched to target m (points tgt + m * t_stride; search data at p_off[m],
+   centre centers[m]) by the search of NN_ROWS (or GRID where the target has one), on coordinates centred at the
+   target centre. Writes the match indices to jj (np + RB entries), and, in double: pb, qb = mean p, mean q_j;
+   h = sum (q_j - qb)(p - pb)^T (D x D). Returns mean ||x - q_j||^2. */
+#define ICP_PAIR(NAME, ROWS, GRID, T, D)                                                        \
+static inline double NAME(const T* p, int64_t np, int64_t m, const T* R, const T* t, const T* tgt, \
+                          int64_t t_stride, const T* centers, const T* a, const T* sq,            \
+                          const int64_t* p_off, const int64_t* p_len, const T* g_par,             \
+                          const int64_t* g_dims, const int64_t* g_cell, const int64_t* g_start,   \
+                          const int64_t* g_order, const T* g_box, int64_t* jj,                   \
+                          double* pb, double* qb, double* h) {                                    \
+    const T* q = tgt + m * t_stride; const T* c = centers + m * D;                              \
+    double e = 0.0;                                                                             \
+    for (int64_t i0 = 0; i0 < np; i0 += RB) {                                                   \
+        int r = np - i0 < RB ? (int)(np - i0) : RB;                                             \
+        T xs[RB][D], xi[RB][D];                                                                 \
+        for (int k = 0; k < RB; ++k) {                                                          \
+            const T* pk = p + (i0 + (k < r ? k : r - 1)) * D;                                   \
+            for (int d = 0; d < D; ++d) {                                                       \
+                T v = 0;                                                                        \
+                for (int f = 0; f < D; ++f) v += pk[f] * R[d * D + f];                          \
+                xs[k][d] = v + t[d]; xi[k][d] = xs[k][d] - c[d];                                \
+            }                                                                                   \
+        }                                                                                       \
+        if (D >= 3 && g_dims && g_dims[3 * m] > 0)                                              \
+            for (int k = 0; k < r; ++k)                                                         \
+                jj[i0 + k] = GRID(xi[k], a + D * p_off[m], sq + p_off[m], p_len[m], g_par + 5 * m, \
+                                  g_dims + 3 * m, g_start + g_cell[m], g_order, g_box + 6 * g_cell[m]); \
+        else                                                                                    \
+            ROWS(xi, r, a + D * p_off[m], sq + p_off[m], p_len[m], jj + i0);                    \
+        for (int k = 0; k < r; ++k)                                                             \
+            for (int d = 0; d < D; ++d) {                                                       \
+                T diff = xs[k][d] - q[jj[i0 + k] * D + d];                                      \
+                e += (double)diff * (double)diff;                                               \
+            }                                                                                   \
+    }                                                                                           \
+    for (int d = 0; d < D; ++d) { pb[d] = 0; qb[d] = 0; for (int f = 0; f < D; ++f) h[d * D + f] = 0; } \
+    for (int64_t k = 0; k < np; ++k)                                                            \
+        for (int d = 0; d < D; ++d) { pb[d] += p[k * D + d]; qb[d] += q[jj[k] * D + d]; }       \
+    for (int d = 0; d < D; ++d) { pb[d] /= (double)np; qb[d] /= (double)np; }                   \
+    for (int64_t k = 0; k < np; ++k)                                                            \
+        for (int d = 0; d < D; ++d) {                                                           \
+            double qd = q[jj[k] * D + d] - qb[d];                                               \
+            for (int f = 0; f < D; ++f) h[d * D + f] += qd * (p[k * D + f] - pb[f]);            \
+        }                                                                                       \
+    return e / (double)np;                                                                      \
+}
+
 /* One ICP correspondence step for n_pairs pairs. Pair i: the first n[i] rows of source sb[i] (src, row stride
-   s_stride), target tm[i] (points tgt + tm[i] * t_stride; search data at p_off[tm[i]], centre centers[tm[i]]),
-   transform rot[i] (D x D, row-major), trans[i]. Each point is moved to x = R p + t and matched to its nearest
-   target point q_j (the search of NN_ROWS on coordinates centred at the target centre). Outputs, with sums in
-   double: err[i] = mean ||x - q_j||^2; pbar[i], qbar[i] = mean p, mean q_j; cov[i] = sum (q_j - qbar)(p - pbar)^T;
+   s_stride), target tm[i], transform rot[i] (D x D, row-major), trans[i] (ICP_PAIR). Outputs (T):
+   err[i] = mean ||x - q_j||^2; pbar[i], qbar[i] = mean p, mean q_j; cov[i] = sum (q_j - qbar)(p - pbar)^T;
    and, when idx is not NULL, the indices j in row orow[i] of idx (row stride i_stride). */
-#define ICP_STEP(NAME, ROWS, GRID, T, D)                                                        \
+#define ICP_STEP(NAME, PAIR, T, D)                                                              \
 void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, const int64_t* tm, \
           int64_t n_pairs, const T* rot, const T* trans, const T* tgt, int64_t t_stride,          \
           const T* centers, const T* a, const T* sq, const int64_t* p_off, const int64_t* p_len,  \
@@ -194,89 +241,99 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
     int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
     if (!jj) return;                                                                            \
     for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
-        const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
-        const T* q = tgt + m * t_stride; const T* c = centers + m * D;                          \
-        const T* R = rot + i * D * D; const T* t = trans + i * D;                               \
-        double e = 0.0;                                                                         \
-        for (int64_t i0 = 0; i0 < np; i0 += RB) {                                               \
-            int r = np - i0 < RB ? (int)(np - i0) : RB;                                         \
-            T xs[RB][D], xi[RB][D];                                                             \
-            for (int k = 0; k < RB; ++k) {                                                      \
-                const T* pk = p + (i0 + (k < r ? k : r - 1)) * D;                               \
-                for (int d = 0; d < D; ++d) {                                                   \
-                    T v = 0;                                                                    \
-                    for (int f = 0; f < D; ++f) v += pk[f] * R[d * D + f];                      \
-                    xs[k][d] = v + t[d]; xi[k][d] = xs[k][d] - c[d];                            \
-                }                                                                               \
-            }                                                                                   \
-            if (D >= 3 && g_dims && g_dims[3 * m] > 0)                                          \
-                for (int k = 0; k < r; ++k)                                                     \
-                    jj[i0 + k] = GRID(xi[k], a + D * p_off[m], sq + p_off[m], p_len[m], g_par + 5 * m, \
-                                      g_dims + 3 * m, g_start + g_cell[m], g_order, g_box + 6 * g_cell[m]); \
-            else                                                                                \
-                ROWS(xi, r, a + D * p_off[m], sq + p_off[m], p_len[m], jj + i0);                \
-            for (int k = 0; k < r; ++k)                                                         \
-                for (int d = 0; d < D; ++d) {                                                   \
-                    T diff = xs[k][d] - q[jj[i0 + k] * D + d];                                  \
-                    e += (double)diff * (double)diff;                                           \
-                }                                                                               \
-        }                                                                                       \
-        double pb[D], qb[D], h[D][D];                                                           \
-        for (int d = 0; d < D; ++d) { pb[d] = 0; qb[d] = 0; for (int f = 0; f < D; ++f) h[d][f] = 0; } \
-        for (int64_t k = 0; k < np; ++k)                                                        \
-            for (int d = 0; d < D; ++d) { pb[d] += p[k * D + d]; qb[d] += q[jj[k] * D + d]; }   \
-        for (int d = 0; d < D; ++d) { pb[d] /= (double)np; qb[d] /= (double)np; }               \
-        for (int64_t k = 0; k < np; ++k)                                                        \
-            for (int d = 0; d < D; ++d) {                                                       \
-                double qd = q[jj[k] * D + d] - qb[d];                                           \
-                for (int f = 0; f < D; ++f) h[d][f] += qd * (p[k * D + f] - pb[f]);             \
-            }                                                                                   \
-        err[i] = (T)(e / (double)np);                                                           \
+        const int64_t np = n[i];                                                                \
+        double pb[D], qb[D], h[D * D];                                                          \
+        double e = PAIR(src + sb[i] * s_stride, np, tm[i], rot + i * D * D, trans + i * D, tgt, t_stride, \
+                        centers, a, sq, p_off, p_len, g_par, g_dims, g_cell, g_start, g_order, g_box, \
+                        jj, pb, qb, h);                                                         \
+        err[i] = (T)e;                                                                          \
         for (int d = 0; d < D; ++d) {                                                           \
             pbar[i * D + d] = (T)pb[d]; qbar[i * D + d] = (T)qb[d];                             \
-            for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)h[d][f];                  \
+            for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)h[d * D + f];             \
         }                                                                                       \
         if (idx) for (int64_t k = 0; k < np; ++k) idx[orow[i] * i_stride + k] = jj[k];          \
     }                                                                                           \
     free(jj);                                                                                   \
 }
 
-#define ALL(T, IT, TN, D, BIG, EPS)                                                             \
-NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
-GRID_NN(grid_##TN##_##D, rows_##TN##_##D, T, D, EPS)                                            \
-KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
-ICP_STEP(icp_##TN##_##D, rows_##TN##_##D, grid_##TN##_##D, T, D)                                \
-void gnn_##TN##_##D(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, const T* g,   \
-                    const int64_t* dims, const int64_t* start, const int64_t* order, const T* box, \
-                    int64_t* out) {                                                             \
-    for (int64_t i = 0; i < rows; ++i) out[i] = grid_##TN##_##D(x + i * D, a, sq, p, g, dims, start, order, box); \
+/* The whole ICP iteration of n_pairs pairs (transform se3 = 0 or translation = 1), each to its end, with the
+   steps, rounding and stopping rules of icp._iterate_compiled_block: the error, centroids and cross-covariance
+   are rounded to T as ICP_STEP returns them; the rotation is POLAR1 of the 3 x 3 block (as polar3), the
+   translation t = qb - R pb in T; stop when e < tol or eprev - e <= rtol * eprev (in T), or at max_it steps.
+   State of pair i on entry: rot[i], trans[i] the transform to evaluate, iters[i] the alignment steps it took
+   (0: the initial transform), err[i] the error before that step (iters[i] >= 1). On return status[i] = 1
+   (converged) or 2 (stopped at max_it) with rot, trans, err, iters final; or 3 where the rotation solve was not
+   eligible (polar3's ok = 0): err, pbar, qbar, cov, iters hold the moments of the last step (the caller solves
+   the rotation, sets rot, trans, iters + 1 and calls again). Indices of the step after s alignment steps go to
+   row orow[i] of idx0 (s even) or idx1 (s odd) when idx0 is not NULL. */
+#define ICP_RUN(NAME, PAIR, POLAR, T, D)                                                        \
+void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, const int64_t* tm, \
+          int64_t n_pairs, T* rot, T* trans, const T* tgt, int64_t t_stride,                     \
+          const T* centers, const T* a, const T* sq, const int64_t* p_off, const int64_t* p_len,  \
+          int64_t* idx0, int64_t* idx1, const int64_t* orow, int64_t i_stride, T* err, T* pbar,   \
+          T* qbar, T* cov, int64_t* iters, uint8_t* status, int64_t transform, int64_t max_it,    \
+          double tol, double rtol, double eps, int64_t steps,                                     \
+          const T* g_par, const int64_t* g_dims, const int64_t* g_cell, const int64_t* g_start,   \
+          const int64_t* g_order, const T* g_box) {                                               \
+    int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
+    if (!jj) return;                                                                            \
+    const T ttol = (T)tol, trtol = (T)rtol;                                                     \
+    for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
+        const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
+        T* R = rot + i * D * D; T* t = trans + i * D;                                           \
+        int64_t it = iters[i]; T eprev = err[i];                                                \
+        for (;;) {                                                                              \
+            double pb[D], qb[D], h[D * D];                                                      \
+            double e = PAIR(p, np, m, R, t, tgt, t_stride, centers, a, sq, p_off, p_len, g_par, g_dims, \
+                            g_cell, g_start, g_order, g_box, jj, pb, qb, h);                    \
+            T enew = (T)e;                                                                      \
+            if (idx0) {                                                                         \
+                int64_t* dst = (it % 2 ? idx1 : idx0) + orow[i] * i_stride;                     \
+                for (int64_t k = 0; k < np; ++k) dst[k] = jj[k];                                \
+            }                                                                                   \
+            if (it >= 1) {                                                                      \
+                T diff = eprev - enew, lim = trtol * eprev;                                     \
+                int stop = enew < ttol || diff <= lim;                                          \
+                if (stop || it >= max_it) { err[i] = enew; iters[i] = it; status[i] = stop ? 1 : 2; break; } \
+            } else if (max_it <= 0) { err[i] = enew; iters[i] = 0; status[i] = 2; break; }     \
+            eprev = enew;                                                                       \
+            T pbt[D], qbt[D];                                                                   \
+            for (int d = 0; d < D; ++d) { pbt[d] = (T)pb[d]; qbt[d] = (T)qb[d]; }              \
+            T r3[9]; uint8_t ok = 1;                                                            \
+            if (transform == 0) {                                                               \
+                T m3[9];                                                                        \
+                for (int u = 0; u < 3; ++u) for (int v = 0; v < 3; ++v) m3[3 * u + v] = (T)h[u * D + v]; \
+                POLAR(m3, 1, eps, steps, r3, &ok);                                              \
+                if (!ok) {  /* the SVD solution in C where at most one singular value is null */ \
+                    double md[9], rd[9];                                                        \
+                    for (int k = 0; k < 9; ++k) md[k] = (double)m3[k];                          \
+                    ok = (uint8_t)kabsch3(md, sqrt(eps), rd);                                   \
+                    if (ok) for (int k = 0; k < 9; ++k) r3[k] = (T)rd[k];                       \
+                }                                                                               \
+                if (!ok) {                                                                      \
+                    err[i] = eprev; iters[i] = it; status[i] = 3;                               \
+                    for (int d = 0; d < D; ++d) {                                               \
+                        pbar[i * D + d] = pbt[d]; qbar[i * D + d] = qbt[d];                     \
+                        for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)h[d * D + f]; \
+                    }                                                                           \
+                    break;                                                                      \
+                }                                                                               \
+            } else for (int k = 0; k < 9; ++k) r3[k] = (T)(k % 4 == 0);                        \
+            for (int d = 0; d < D; ++d) for (int f = 0; f < D; ++f) R[d * D + f] = (T)(d == f); \
+            for (int d = 0; d < 3; ++d) {                                                       \
+                T v = 0;                                                                        \
+                for (int f = 0; f < 3; ++f) { R[d * D + f] = r3[3 * d + f]; v += r3[3 * d + f] * pbt[f]; } \
+                t[d] = qbt[d] - v;                                                              \
+            }                                                                                   \
+            for (int d = 3; d < D; ++d) t[d] = 0;                                               \
+            ++it;                                                                               \
+        }                                                                                       \
+    }                                                                                           \
+    free(jj);                                                                                   \
 }
-ALL(float, int32_t, f32, 1, FLT_MAX, FLT_EPSILON)
-ALL(float, int32_t, f32, 2, FLT_MAX, FLT_EPSILON)
-ALL(float, int32_t, f32, 3, FLT_MAX, FLT_EPSILON)
-ALL(float, int32_t, f32, 4, FLT_MAX, FLT_EPSILON)
-ALL(float, int32_t, f32, 5, FLT_MAX, FLT_EPSILON)
-ALL(double, int64_t, f64, 1, DBL_MAX, DBL_EPSILON)
-ALL(double, int64_t, f64, 2, DBL_MAX, DBL_EPSILON)
-ALL(double, int64_t, f64, 3, DBL_MAX, DBL_EPSILON)
-ALL(double, int64_t, f64, 4, DBL_MAX, DBL_EPSILON)
-ALL(double, int64_t, f64, 5, DBL_MAX, DBL_EPSILON)
 
-/* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
-   alignment._rotation_newton (which documents them), PL matrices at a time in SIMD lanes, stopped early once a
-   step changes every X of the group by less than 1e-10 (the next error is then far below double rounding: the
-   convergence is quadratic). M = 0 gives R = I (as the SVD path's null-space rule). When det M <= sqrt(eps)
-   (M scaled to unit Frobenius norm: det <= 0, or rank 2), M is shifted by cof(M) / ||cof(M)||: with
-   M = U S V^T, cof(M) = det(U V^T) U diag(s2 s3, s1 s3, s1 s2) V^T, so the shift has the singular vectors
-   of M and, for s3 << s2, turns the smallest singular value into about det(U V^T); the polar factor of the
-   shifted matrix is then U diag(1, 1, det(U V^T)) V^T, the SO(3) solution (Kabsch's sign fix; the unique
-   one for rank 2). It is used only when ||cof|| > 4 sqrt(eps) (s2 clearly non-zero). For rank 1
-   (||cof|| <= sqrt(eps) / 2, M ~ u v^T) the solution closest to the identity, as the SVD path's null-space
-   rule picks, is the smallest rotation taking v to u (Rodrigues; u . v > -1/2, else the SVD).
-   ok[i] = 0 where the (shifted) matrix is not eligible (det <= sqrt(eps)) or the result is not orthogonal to
-   64 eps; eps is the caller's dtype's. */
 #define PL 8
-#define POLAR3(NAME, T)                                                                         \
+#define POLAR_LANES(NAME, T, PL)                                                                         \
 void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {                \
     for (int64_t i0 = 0; i0 < n; i0 += PL) {                                                    \
         int cnt = n - i0 < PL ? (int)(n - i0) : PL;                                             \
@@ -377,8 +434,126 @@ void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {
         }                                                                                       \
     }                                                                                           \
 }
-POLAR3(polar3_f32, float)
-POLAR3(polar3_f64, double)
+POLAR_LANES(polar3_f32, float, PL)
+POLAR_LANES(polar3_f64, double, PL)
+/* SO(3) maximiser of tr(R^T M) from the SVD M = U S V^T when at most one singular value is null
+   (s3 <= tol s1 counts as null; tol = sqrt(eps) of the caller's dtype, as alignment._canonical_null_space):
+   R = U diag(1, 1, det(U V^T)) V^T = u1 v1^T + u2 v2^T + (u1 x u2)(v1 x v2)^T, which needs only the two leading
+   singular pairs (and is the unique solution when s3 is null). They come from the Jacobi eigen-decomposition
+   of M^T M in double (v_i) and u_i = M v_i / s_i (u2 re-orthogonalised against u1). Returns 0 (R unset) when
+   s2 <= tol s1 (rank <= 1: the caller's SVD path picks the null-space rotation) or M = 0. */
+static int kabsch3(const double* m, double tol, double* r) {
+    double a[3][3], v[3][3], w[3];
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) {
+            double s = 0;
+            for (int k = 0; k < 3; ++k) s += m[3 * k + i] * m[3 * k + j];
+            a[i][j] = s; v[i][j] = (double)(i == j);
+        }
+    double scale = a[0][0] + a[1][1] + a[2][2];
+    if (!(scale > DBL_MIN)) return 0;
+    for (int sweep = 0; sweep < 32; ++sweep) {
+        double off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2];
+        if (off <= 1e-36 * scale * scale) break;
+        for (int p = 0; p < 2; ++p)
+            for (int q = p + 1; q < 3; ++q) {
+                if (fabs(a[p][q]) <= 1e-300) continue;
+                double theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                double t = (theta >= 0 ? 1.0 : -1.0) / (fabs(theta) + sqrt(theta * theta + 1.0));
+                double c = 1.0 / sqrt(t * t + 1.0), sn = t * c;
+                for (int k = 0; k < 3; ++k) {  /* A <- A J (columns p, q) */
+                    double akp = a[k][p], akq = a[k][q];
+                    a[k][p] = c * akp - sn * akq; a[k][q] = sn * akp + c * akq;
+                }
+                for (int k = 0; k < 3; ++k) {  /* A <- J^T A (rows p, q) */
+                    double apk = a[p][k], aqk = a[q][k];
+                    a[p][k] = c * apk - sn * aqk; a[q][k] = sn * apk + c * aqk;
+                }
+                for (int k = 0; k < 3; ++k) {
+                    double vkp = v[k][p], vkq = v[k][q];
+                    v[k][p] = c * vkp - sn * vkq; v[k][q] = sn * vkp + c * vkq;
+                }
+            }
+    }
+    int o[3] = {0, 1, 2};
+    for (int i = 0; i < 3; ++i) w[i] = a[i][i];
+    for (int i = 0; i < 2; ++i)
+        for (int j = i + 1; j < 3; ++j)
+            if (w[o[j]] > w[o[i]]) { int t = o[i]; o[i] = o[j]; o[j] = t; }
+    double s1 = sqrt(w[o[0]] > 0 ? w[o[0]] : 0), s2 = sqrt(w[o[1]] > 0 ? w[o[1]] : 0);
+    if (!(s1 > 0) || s2 <= tol * s1) return 0;
+    double v1[3], v2[3], u1[3], u2[3], n1 = 0, n2 = 0, d = 0;
+    for (int k = 0; k < 3; ++k) { v1[k] = v[k][o[0]]; v2[k] = v[k][o[1]]; }
+    for (int i = 0; i < 3; ++i) {
+        u1[i] = m[3 * i] * v1[0] + m[3 * i + 1] * v1[1] + m[3 * i + 2] * v1[2];
+        u2[i] = m[3 * i] * v2[0] + m[3 * i + 1] * v2[1] + m[3 * i + 2] * v2[2];
+        n1 += u1[i] * u1[i];
+    }
+    n1 = sqrt(n1);
+    for (int i = 0; i < 3; ++i) { u1[i] /= n1; d += u1[i] * u2[i]; }
+    for (int i = 0; i < 3; ++i) { u2[i] -= d * u1[i]; n2 += u2[i] * u2[i]; }
+    n2 = sqrt(n2);
+    if (!(n2 > 0)) return 0;
+    for (int i = 0; i < 3; ++i) u2[i] /= n2;
+    double u3[3] = {u1[1] * u2[2] - u1[2] * u2[1], u1[2] * u2[0] - u1[0] * u2[2], u1[0] * u2[1] - u1[1] * u2[0]};
+    double v3[3] = {v1[1] * v2[2] - v1[2] * v2[1], v1[2] * v2[0] - v1[0] * v2[2], v1[0] * v2[1] - v1[1] * v2[0]};
+    for (int i = 0; i < 3; ++i)
+        for (int j = 0; j < 3; ++j) r[3 * i + j] = u1[i] * v1[j] + u2[i] * v2[j] + u3[i] * v3[j];
+    return 1;
+}
+
+/* kabsch3 on (n, 3, 3) matrices (tests): ok[i] = 0 where it declines (rank <= 1). */
+#define KABSCH3(NAME, T)                                                                        \
+void NAME(const T* m, int64_t n, double tol, T* r, uint8_t* ok) {                               \
+    for (int64_t i = 0; i < n; ++i) {                                                           \
+        double md[9], rd[9];                                                                    \
+        for (int k = 0; k < 9; ++k) md[k] = (double)m[9 * i + k];                               \
+        ok[i] = (uint8_t)kabsch3(md, tol, rd);                                                  \
+        for (int k = 0; k < 9; ++k) r[9 * i + k] = ok[i] ? (T)rd[k] : (T)0;                     \
+    }                                                                                           \
+}
+KABSCH3(kabsch3_f32, float)
+KABSCH3(kabsch3_f64, double)
+
+static POLAR_LANES(polar1_f32, float, 1)
+static POLAR_LANES(polar1_f64, double, 1)
+
+#define ALL(T, IT, TN, D, BIG, EPS)                                                             \
+NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
+GRID_NN(grid_##TN##_##D, rows_##TN##_##D, T, D, EPS)                                            \
+KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
+ICP_PAIR(pair_##TN##_##D, rows_##TN##_##D, grid_##TN##_##D, T, D)                               \
+ICP_STEP(icp_##TN##_##D, pair_##TN##_##D, T, D)                                                 \
+ICP_RUN(run_##TN##_##D, pair_##TN##_##D, polar1_##TN, T, D)                                      \
+void gnn_##TN##_##D(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, const T* g,   \
+                    const int64_t* dims, const int64_t* start, const int64_t* order, const T* box, \
+                    int64_t* out) {                                                             \
+    for (int64_t i = 0; i < rows; ++i) out[i] = grid_##TN##_##D(x + i * D, a, sq, p, g, dims, start, order, box); \
+}
+ALL(float, int32_t, f32, 1, FLT_MAX, FLT_EPSILON)
+ALL(float, int32_t, f32, 2, FLT_MAX, FLT_EPSILON)
+ALL(float, int32_t, f32, 3, FLT_MAX, FLT_EPSILON)
+ALL(float, int32_t, f32, 4, FLT_MAX, FLT_EPSILON)
+ALL(float, int32_t, f32, 5, FLT_MAX, FLT_EPSILON)
+ALL(double, int64_t, f64, 1, DBL_MAX, DBL_EPSILON)
+ALL(double, int64_t, f64, 2, DBL_MAX, DBL_EPSILON)
+ALL(double, int64_t, f64, 3, DBL_MAX, DBL_EPSILON)
+ALL(double, int64_t, f64, 4, DBL_MAX, DBL_EPSILON)
+ALL(double, int64_t, f64, 5, DBL_MAX, DBL_EPSILON)
+
+/* Orthogonal polar factor of 3x3 matrices by the scaled Newton iteration, in double: the steps of
+   alignment._rotation_newton (which documents them), PL matrices at a time in SIMD lanes, stopped early once a
+   step changes every X of the group by less than 1e-10 (the next error is then far below double rounding: the
+   convergence is quadratic). M = 0 gives R = I (as the SVD path's null-space rule). When det M <= sqrt(eps)
+   (M scaled to unit Frobenius norm: det <= 0, or rank 2), M is shifted by cof(M) / ||cof(M)||: with
+   M = U S V^T, cof(M) = det(U V^T) U diag(s2 s3, s1 s3, s1 s2) V^T, so the shift has the singular vectors
+   of M and, for s3 << s2, turns the smallest singular value into about det(U V^T); the polar factor of the
+   shifted matrix is then U diag(1, 1, det(U V^T)) V^T, the SO(3) solution (Kabsch's sign fix; the unique
+   one for rank 2). It is used only when ||cof|| > 4 sqrt(eps) (s2 clearly non-zero). For rank 1
+   (||cof|| <= sqrt(eps) / 2, M ~ u v^T) the solution closest to the identity, as the SVD path's null-space
+   rule picks, is the smallest rotation taking v to u (Rodrigues; u . v > -1/2, else the SVD).
+   ok[i] = 0 where the (shifted) matrix is not eligible (det <= sqrt(eps)) or the result is not orthogonal to
+   64 eps; eps is the caller's dtype's. */
 """
 
 _LOCK = threading.Lock()
@@ -480,9 +655,22 @@ def _declare(lib: ctypes.CDLL) -> None:
             fn = getattr(lib, f"icp_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ptr, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, i64] + [ptr] * 7 + [i64] + [ptr] * 10
+            fn = getattr(lib, f"run_{dt}_{d}")
+            fn.restype = None
+            fn.argtypes = (
+                [ptr, i64, ptr, ptr, ptr, i64, ptr, ptr, ptr, i64]
+                + [ptr] * 5
+                + [ptr, ptr, ptr, i64]
+                + [ptr] * 6
+                + [i64, i64, ctypes.c_double, ctypes.c_double, ctypes.c_double, i64]
+                + [ptr] * 6
+            )
             fn = getattr(lib, f"gnn_{dt}_{d}")
             fn.restype = None
             fn.argtypes = [ptr, i64, ptr, ptr, i64] + [ptr] * 6
+        fn = getattr(lib, f"kabsch3_{dt}")
+        fn.restype = None
+        fn.argtypes = [ptr, i64, ctypes.c_double, ptr, ptr]
         fn = getattr(lib, f"polar3_{dt}")
         fn.restype = None
         fn.argtypes = [ptr, i64, ctypes.c_double, i64, ptr, ptr]
@@ -856,6 +1044,133 @@ def icp_step(
     threads = max(1, min(torch.get_num_threads(), n_pairs // 64))
     _split_calls(call, n_pairs, threads)
     return err, p_bar, q_bar, cov
+
+
+class RunState(NamedTuple):
+    """Per-pair state of :func:`icp_run` (A pairs; all tensors are updated in place by the kernel)."""
+
+    rot: torch.Tensor  # (A, D, D) transform to evaluate next, final on return
+    trans: torch.Tensor  # (A, D)
+    err: torch.Tensor  # (A,) error before the step (iters >= 1), final on return
+    iters: torch.Tensor  # (A,) int64 alignment steps taken
+    p_bar: torch.Tensor  # (A, D) moments of the last step where status == NEEDS_SVD
+    q_bar: torch.Tensor  # (A, D)
+    cov: torch.Tensor  # (A, D, D)
+    status: torch.Tensor  # (A,) uint8: CONVERGED, MAX_ITERATIONS or NEEDS_SVD
+
+
+CONVERGED, MAX_ITERATIONS, NEEDS_SVD = 1, 2, 3
+_RUN_TRANSFORMS = {"se3": 0, "translation": 1}
+
+
+def run_transforms() -> tuple[str, ...]:
+    """The transforms :func:`icp_run` iterates in C (``"paper"`` rotates the label axes: not these)."""
+    return tuple(_RUN_TRANSFORMS)
+
+
+def icp_run(
+    source: torch.Tensor,
+    pair_source: torch.Tensor,
+    pair_length: torch.Tensor,
+    pair_target: torch.Tensor,
+    state: RunState,
+    target: torch.Tensor,
+    packed: PackedTargets,
+    *,
+    transform: str,
+    max_iterations: int,
+    tolerance: float,
+    relative_tolerance: float,
+    newton_steps: int,
+    idx_bufs: tuple[torch.Tensor, torch.Tensor] | None = None,
+    idx_row: torch.Tensor | None = None,
+) -> None:
+    """The whole ICP iteration of A pairs in C, each pair to its end (CPU; no autograd; updates ``state``).
+
+    The same steps, rounding and stopping rules as one :func:`icp_step` per iteration followed by the
+    compiled Newton rotation solve (:func:`polar3`) and ``t = q_bar - R p_bar``, without returning to Python
+    between iterations. A pair whose rotation solve is not eligible for the Newton iteration (``ok`` False
+    in :func:`polar3`) stops with ``status == NEEDS_SVD`` and the moments of its last step: the caller solves
+    its rotation by the SVD, sets ``rot``, ``trans`` and ``iters + 1`` and calls again for those pairs.
+
+    Args:
+        source, target, packed, pair_source, pair_length, pair_target: as :func:`icp_step`.
+        state: :class:`RunState` of the A pairs (contiguous tensors, updated in place).
+        transform: ``"se3"`` or ``"translation"``.
+        max_iterations, tolerance, relative_tolerance: the stopping rules of :func:`~.icp.batched_icp`.
+        newton_steps: Newton steps of the rotation solve (``alignment.NEWTON_STEPS``).
+        idx_bufs, idx_row: optional two (K, N) int64 buffers and (A,) rows: the correspondences of the step
+            after s alignment steps go to ``idx_bufs[s % 2][idx_row[a]]``.
+    """
+    n_pairs = pair_source.numel()
+    if not n_pairs:
+        return
+    dtype, dim = source.dtype, source.shape[-1]
+    fn = getattr(_LIB, f"run_{'f32' if dtype == torch.float32 else 'f64'}_{dim}")
+    sb, n, tm = (t.contiguous() for t in (pair_source, pair_length, pair_target))
+    for name, t in zip(RunState._fields, state):
+        if not t.is_contiguous():
+            raise ValueError(f"state.{name}: expected a contiguous tensor")
+    code = _RUN_TRANSFORMS[transform]
+    i0_buf, i1_buf = idx_bufs if idx_bufs is not None else (None, None)
+    orow = cast(torch.Tensor, idx_row).contiguous() if idx_bufs is not None else None
+    i_stride = 0 if i0_buf is None else i0_buf.shape[1]
+    s_stride, t_stride = source[0].numel(), target[0].numel()
+    grid = packed.grid_pointers()
+    eps = torch.finfo(dtype).eps
+
+    def call(i0, i1):
+        fn(
+            source.data_ptr(),
+            s_stride,
+            _ptr(sb, i0),
+            _ptr(n, i0),
+            _ptr(tm, i0),
+            i1 - i0,
+            _ptr(state.rot, i0),
+            _ptr(state.trans, i0),
+            target.data_ptr(),
+            t_stride,
+            packed.centers.data_ptr(),
+            packed.a.data_ptr(),
+            packed.sq.data_ptr(),
+            packed.p_off.data_ptr(),
+            packed.p_len.data_ptr(),
+            _ptr(i0_buf),
+            _ptr(i1_buf),
+            _ptr(orow, i0),
+            i_stride,
+            _ptr(state.err, i0),
+            _ptr(state.p_bar, i0),
+            _ptr(state.q_bar, i0),
+            _ptr(state.cov, i0),
+            _ptr(state.iters, i0),
+            _ptr(state.status, i0),
+            code,
+            int(max_iterations),
+            float(tolerance),
+            float(relative_tolerance),
+            float(eps),
+            int(newton_steps),
+            *grid,
+        )
+
+    threads = max(1, min(torch.get_num_threads(), n_pairs // 16))
+    _split_calls(call, n_pairs, threads)
+
+
+def kabsch3(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The SO(3) maximiser of tr(R^T M) of (A, 3, 3) CPU ``m`` from its two leading singular pairs (in double):
+    ``(R (A, 3, 3), ok (A,) bool)``; ok is False (R zero) where ``s2 <= sqrt(eps) s1`` (rank <= 1), for which
+    the SVD path's null-space rule decides. :func:`icp_run` uses it where :func:`polar3` is not eligible."""
+    m = m.contiguous()
+    n = m.shape[0]
+    r = torch.empty_like(m)
+    ok = torch.empty(n, dtype=torch.uint8)
+    if n:
+        fn = getattr(_LIB, f"kabsch3_{'f32' if m.dtype == torch.float32 else 'f64'}")
+        fn(m.data_ptr(), n, math.sqrt(torch.finfo(m.dtype).eps), r.data_ptr(), ok.data_ptr())
+    return r, ok.bool()
 
 
 def polar3(m: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:

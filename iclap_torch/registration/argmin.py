@@ -35,6 +35,7 @@ import torch
 
 from ..profiling import stage
 from . import _fused_nn
+from . import icp as _icp
 from .alignment import check_transform, procrustes_from_moments
 from .icp import _check_number, _Problem, _Stopping, _validate, batched_icp, resolve_engine, select_best_hypothesis
 from .knn import DEFAULT_MEMORY_BUDGET_MB, prepare_target
@@ -118,6 +119,7 @@ def batched_icp_argmin(
     margin: float = 1e-4,
     memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
     engine: str = "auto",
+    prune: bool | None = None,
 ) -> ArgminResult:
     """The best target of every source, as full :func:`batched_icp` registration finds it, with losers stopped.
 
@@ -128,6 +130,10 @@ def batched_icp_argmin(
             yaw hypotheses of ``init``), and a test set's error per target is the best of its K rows
             (:func:`select_best_hypothesis`). B must be a multiple of K; the result has B / K rows.
         margin: relative slack of the stopping test ``L > U (1 + margin)`` (>= 0; see the module docstring).
+        prune: stop losing pairs (True), run the full registration (False), or ``None`` (default): prune only
+            where the iteration would otherwise not run whole in C (``icp.WHOLE_LOOP`` off), because the full
+            registration in the C loop is faster than this Python-driven pruning loop (docs/benchmarks.md).
+            The winners are the same either way.
 
     Returns:
         :class:`ArgminResult` with (B / K, ...) fields.
@@ -148,7 +154,9 @@ def batched_icp_argmin(
     chosen = resolve_engine(engine, prob.tgt)
     dim = prob.src.shape[-1]
     prunable = transform in ("se3", "translation") and dim > 3 and chosen == "compiled" and prob.n_pairs > 0
-    if not prunable:  # no sound bound (or no pruning loop for this engine): the full registration
+    if prune is None:
+        prune = not _icp.WHOLE_LOOP
+    if not prunable or not prune:  # no sound bound, no pruning loop for this engine, or not asked to prune
         res = batched_icp(
             source.detach(),
             target.detach(),

@@ -35,7 +35,7 @@ import torch
 
 from ..profiling import stage
 from . import _fused_nn
-from .alignment import apply_transform, check_transform, procrustes, procrustes_from_moments
+from .alignment import NEWTON_STEPS, apply_transform, check_transform, procrustes, procrustes_from_moments
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
 __all__ = [
@@ -156,6 +156,10 @@ def _parse_init(init, batch: int, models: int, dim: int, dtype, device):
 # ----------------------------------------------------------------------------- engine choice
 
 ENGINES = ("auto", "compiled", "torch")
+#: the compiled engine runs the whole iteration of ``se3`` / ``translation`` pairs in C
+#: (:func:`._fused_nn.icp_run`); False: one C step per iteration with the rotation solved in torch between
+#: them (the earlier loop, kept for ``transform="paper"`` and for side-by-side benchmarks)
+WHOLE_LOOP = True
 
 
 class CompiledKernelUnavailableWarning(RuntimeWarning):
@@ -302,9 +306,10 @@ def _run_compiled(prob: _Problem, rules: _Stopping, memory_budget_mb: float, kee
     bufs: tuple[Any, ...] = (None, None)
     if keep_idx:
         bufs = tuple(torch.zeros(prob.n_pairs, n_max, dtype=torch.int64) for _ in range(2))
+    iterate = _run_compiled_block if WHOLE_LOOP and rules.transform in _fused_nn.run_transforms() else None
     for k0 in range(0, prob.n_pairs, block):
         kk = torch.arange(k0, min(prob.n_pairs, k0 + block))
-        err, rot, trans, conv, iters = _iterate_compiled_block(prob, rules, packed, kk, bufs)
+        err, rot, trans, conv, iters = (iterate or _iterate_compiled_block)(prob, rules, packed, kk, bufs)
         out.err[kk], out.rot[kk], out.trans[kk], out.conv[kk], out.iters[kk] = err, rot, trans, conv, iters
     if not keep_idx:
         return out
@@ -312,6 +317,75 @@ def _run_compiled(prob: _Problem, rules: _Stopping, memory_budget_mb: float, kee
     idx = torch.where(odd, bufs[1], bufs[0])
     prev = torch.where(odd, bufs[0], bufs[1]) if need_prev else None
     return out._replace(idx=idx, prev=prev)
+
+
+def _run_compiled_block(prob: _Problem, rules: _Stopping, packed, kk: torch.Tensor, bufs):
+    """:func:`_iterate_compiled_block` with the whole iteration in C (:func:`._fused_nn.icp_run`).
+
+    Each pair runs to its end in the kernel; only the pairs whose rotation solve needs the SVD (rank-deficient
+    or near-reflection cross-covariances, where the Newton solve of :func:`procrustes_from_moments` falls back
+    to it) come back to Python, get the SVD rotation, and continue in C. Same steps and stopping rules; the
+    results agree with the per-step loop to float rounding (tested).
+    """
+    m_a, b_a = kk // prob.batch, kk % prob.batch
+    n_a = prob.slen[b_a]
+    rot, trans = prob.start(b_a, m_a)
+    a, dim, dtype = kk.numel(), prob.src.shape[-1], prob.src.dtype
+    st = _fused_nn.RunState(
+        rot,
+        trans,
+        torch.zeros(a, dtype=dtype),
+        torch.zeros(a, dtype=torch.int64),
+        torch.zeros(a, dim, dtype=dtype),
+        torch.zeros(a, dim, dtype=dtype),
+        torch.zeros(a, dim, dim, dtype=dtype),
+        torch.zeros(a, dtype=torch.uint8),
+    )
+    keep_idx = bufs[0] is not None
+    settings: dict[str, Any] = dict(
+        transform=rules.transform,
+        max_iterations=rules.max_iterations,
+        tolerance=rules.tolerance,
+        relative_tolerance=rules.relative_tolerance,
+        newton_steps=NEWTON_STEPS,
+        idx_bufs=bufs if keep_idx else None,
+    )
+    _fused_nn.icp_run(prob.src, b_a, n_a, m_a, st, prob.tgt, packed, idx_row=kk if keep_idx else None, **settings)
+    while True:
+        sel = (st.status == _fused_nn.NEEDS_SVD).nonzero().squeeze(1)
+        if not sel.numel():
+            break
+        r_new, t_new = procrustes_from_moments(st.p_bar[sel], st.q_bar[sel], st.cov[sel], rules.transform, "svd")
+        sub = _fused_nn.RunState(
+            r_new.contiguous(),
+            t_new.contiguous(),
+            st.err[sel],
+            st.iters[sel] + 1,
+            st.p_bar[sel],
+            st.q_bar[sel],
+            st.cov[sel],
+            torch.zeros(sel.numel(), dtype=torch.uint8),
+        )
+        _fused_nn.icp_run(
+            prob.src,
+            b_a[sel],
+            n_a[sel],
+            m_a[sel],
+            sub,
+            prob.tgt,
+            packed,
+            idx_row=kk[sel] if keep_idx else None,
+            **settings,
+        )
+        st.rot[sel], st.trans[sel], st.err[sel], st.iters[sel], st.status[sel] = (
+            sub.rot,
+            sub.trans,
+            sub.err,
+            sub.iters,
+            sub.status,
+        )
+        st.p_bar[sel], st.q_bar[sel], st.cov[sel] = sub.p_bar, sub.q_bar, sub.cov
+    return st.err, st.rot, st.trans, st.status == _fused_nn.CONVERGED, st.iters
 
 
 def _iterate_compiled_block(prob: _Problem, rules: _Stopping, packed, kk: torch.Tensor, bufs):
