@@ -365,6 +365,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
                 too_short=str(ev.too_short),
                 folds=None if ev.folds is None else list(ev.folds),
                 progress=bool(cfg.progress),
+                n_jobs=int(ev.get("n_jobs") or 1),
             )
         )
         summaries.append(dataset.summary())

@@ -27,7 +27,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
-__all__ = ["StageProfile", "profile", "stage", "profiling"]
+__all__ = ["StageProfile", "merge_profile", "profile", "stage", "profiling"]
 
 _active: list[StageProfile] = []
 _local = threading.local()
@@ -49,6 +49,14 @@ class StageProfile:
         self.started_cpu = time.process_time()
         self.wall_s: float | None = None
         self.cpu_s: float | None = None
+        self.worker_cpu_s = 0.0  # CPU seconds of worker processes merged in (merge_profile)
+
+    def add_calls(self, path: tuple[str, ...], seconds: float, calls: int, cpu_seconds: float) -> None:
+        """Add ``calls`` recorded calls of ``path`` at once (the totals of another profile)."""
+        entry = self.totals.setdefault(path, [0.0, 0, 0.0])
+        entry[0] += seconds
+        entry[1] += int(calls)
+        entry[2] += cpu_seconds
 
     def add(self, path: tuple[str, ...], seconds: float, cpu_seconds: float = 0.0) -> None:
         entry = self.totals.setdefault(path, [0.0, 0, 0.0])
@@ -148,7 +156,23 @@ def profile() -> Iterator[StageProfile]:
     finally:
         _active.remove(prof)
         prof.wall_s = time.perf_counter() - prof.started
-        prof.cpu_s = time.process_time() - prof.started_cpu
+        prof.cpu_s = time.process_time() - prof.started_cpu + prof.worker_cpu_s
+
+
+def merge_profile(worker: dict) -> None:
+    """Add a worker process's profile (its :meth:`StageProfile.to_dict`) to the active profiles.
+
+    Its stages are recorded under the caller's current stage path and its CPU seconds join the total
+    (``cpu_s``), so shares stay shares of all the CPU time the job used; stage wall seconds of workers that
+    ran side by side add up to more than the job's wall time. Nothing happens when no profile is active.
+    """
+    if not _active:
+        return
+    prefix = tuple(_stack())
+    for prof in list(_active):
+        for row in worker.get("stages", []):
+            prof.add_calls(prefix + tuple(row["path"]), row["seconds"], row["calls"], row["cpu_seconds"])
+        prof.worker_cpu_s += float(worker.get("cpu_s") or 0.0)
 
 
 @contextmanager

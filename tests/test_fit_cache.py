@@ -182,3 +182,27 @@ def test_fit_cache_clear_and_memory_bound():
     assert cache.hits["features"] == 1 and cache.misses["features"] == 2
     cache.clear()
     assert torch.equal(cache.features(("b",), lambda: torch.ones(1)), torch.ones(1))
+
+
+def test_folds_in_worker_processes_give_identical_results(dataset):
+    """leave_one_out(n_jobs=2): the folds run in two worker processes; draws, predictions and scores are those
+    of the one-process run, bit for bit, and the active profile receives the workers' stages and CPU time."""
+    kwargs = dict(touches=[1, 3], repeats=2, seed=1, keep_scores=True, progress=False)
+    one = leave_one_out(dataset, _methods(), **kwargs)
+    with profile() as prof:
+        two = leave_one_out(dataset, _methods(), n_jobs=2, **kwargs)
+    for col in ("fold", "object_id", "m", "repeat", "size"):
+        np.testing.assert_array_equal(getattr(two, col), getattr(one, col))
+    for name in one.methods:
+        np.testing.assert_array_equal(two.predictions[name], one.predictions[name])
+        np.testing.assert_array_equal(two.scores[name], one.scores[name])
+        assert len(two.timings[name]["fit_s"]) == len(one.folds)
+    fits = {p: v for p, v in prof.totals.items() if p[-1] == "fit"}
+    assert sum(v[1] for v in fits.values()) == len(one.methods) * len(one.folds)  # every fold's fits, merged
+    assert prof.worker_cpu_s > 0 and prof.cpu_s >= prof.worker_cpu_s
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2"])
+def test_leave_one_out_rejects_bad_n_jobs(dataset, bad):
+    with pytest.raises(ValueError, match="^n_jobs: expected a positive integer or -1"):
+        leave_one_out(dataset, _methods(), touches=[1], repeats=1, n_jobs=bad, progress=False)

@@ -5,3 +5,4 @@ seed: 0                 # seed of the draws (identical for every method)
 sampling: random        # random (m readings without replacement) | consecutive (a random window)
 too_short: skip         # explorations shorter than m: skip | clip
 folds: null             # held-out exploration indices (null: all)
+n_jobs: 1               # folds in parallel worker processes (-1: one per CPU core, at most one per fold); same results

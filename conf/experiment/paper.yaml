@@ -19,6 +19,7 @@ dataset:
 
 eval:
   repeats: 5            # per world and held-out exploration: 3 worlds x 5 = 15 draws per (object, m) cell
+  n_jobs: -1            # folds in parallel processes, one per core (identical results; set 1 to run in-process)
 
 figures:
   rates: null

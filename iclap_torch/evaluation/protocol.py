@@ -18,9 +18,10 @@ separate runs can be checked for identical draws before they are compared
 from __future__ import annotations
 
 import hashlib
+import os
 import time
 from collections.abc import Iterable, Mapping
-from contextlib import ExitStack
+from typing import NamedTuple
 
 import numpy as np
 from sklearn.base import clone
@@ -61,6 +62,153 @@ def _check_touches(touches) -> list[int]:
     return sorted(set(ts))
 
 
+class _FoldSettings(NamedTuple):
+    touches: list[int]
+    repeats: int
+    seed: int
+    sampling: str
+    too_short: str
+    hide_labels: bool
+    keep_scores: bool
+    share_fits: bool
+
+
+class _FoldOutput(NamedTuple):
+    cols: dict[str, list]
+    preds: dict[str, np.ndarray]
+    scores: dict[str, np.ndarray]
+    timings: dict[str, dict[str, float]]
+    skipped: list[dict]
+    profile: dict | None  # stage totals of a worker process (None in the calling process)
+
+
+def _check_jobs(n_jobs, n_folds: int) -> int:
+    """Worker processes for ``n_folds`` folds: ``n_jobs`` >= 1, or -1 for one per CPU core (at most one per fold)."""
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or (n_jobs < 1 and n_jobs != -1):
+        raise ValueError(f"n_jobs: expected a positive integer or -1 (one per CPU core), got {n_jobs!r}")
+    if n_jobs == -1:
+        n_jobs = os.cpu_count() or 1
+    return max(1, min(int(n_jobs), n_folds))
+
+
+def _fold_test_sets(dataset: TactileDataset, f: int, st: _FoldSettings):
+    """(train, test_sets, cols, skipped) of held-out exploration ``f``: the draws of every object and m."""
+    train, test = fold_split(dataset.explorations, f)
+    test = sorted(test, key=lambda e: e.object_id)
+    if not train:
+        raise ValueError(f"dataset: fold {f} leaves no training explorations")
+    cols: dict[str, list] = {k: [] for k in ("fold", "object_id", "m", "repeat", "size", "draw_key")}
+    skipped: list[dict] = []
+    test_sets: list[Exploration] = []
+    for e in test:
+        for m in st.touches:
+            T = len(e)
+            if T < m:
+                if st.too_short == "skip" or T == 0:
+                    skipped.append({"fold": int(f), "object_id": int(e.object_id), "m": int(m), "readings": T})
+                    continue
+                draws = [np.arange(T, dtype=np.int64)] * st.repeats
+            else:
+                draws = draw_test_sets(T, m, st.repeats, draw_rng(st.seed, f, e.object_id, m), st.sampling)
+            for r, idx in enumerate(draws):
+                sub = e.subset(idx)
+                if st.hide_labels:
+                    sub.object_id, sub.index = -1, -1
+                test_sets.append(sub)
+                cols["fold"].append(f)
+                cols["object_id"].append(e.object_id)
+                cols["m"].append(m)
+                cols["repeat"].append(r)
+                cols["size"].append(len(idx))
+                cols["draw_key"].append(draw_key(e, idx))
+    return train, test_sets, cols, skipped
+
+
+def _fit_predict(name: str, recognizer, train, test_sets, classes, class_index, keep_scores: bool):
+    """(predictions (B,), scores (B, n_classes) or None, fit_s, predict_s) of one method in one fold."""
+    est = clone(recognizer)
+    t0 = time.perf_counter()
+    with stage(name), stage("fit"):
+        est.fit(train)
+    fit_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    with stage(name), stage("predict"):
+        if not test_sets:
+            p, s = np.zeros(0, dtype=np.int64), np.zeros((0, len(classes)))
+        elif hasattr(est, "decision_function"):
+            dec = np.asarray(est.decision_function(test_sets), dtype=np.float64)
+            est_classes = np.asarray(est.classes_, dtype=np.int64)
+            if dec.shape != (len(test_sets), len(est_classes)):
+                raise ValueError(
+                    f"recognizers[{name!r}]: decision_function returned shape {dec.shape}, "
+                    f"expected ({len(test_sets)}, {len(est_classes)})"
+                )
+            p = est_classes[np.argmax(dec, axis=1)]
+            s = np.full((len(test_sets), len(classes)), -np.inf)
+            for j, c in enumerate(est_classes):
+                if int(c) not in class_index:
+                    raise ValueError(f"recognizers[{name!r}]: class {int(c)} is not an object of the dataset")
+                s[:, class_index[int(c)]] = dec[:, j]
+        else:
+            p = np.asarray(est.predict(test_sets), dtype=np.int64)
+            s = None
+    predict_s = time.perf_counter() - t0
+    if keep_scores and s is None:
+        raise ValueError(f"recognizers[{name!r}]: keep_scores needs decision_function")
+    return np.asarray(p, dtype=np.int64).reshape(-1), s, fit_s, predict_s
+
+
+def _run_fold(dataset, recognizers, f: int, st: _FoldSettings, classes, bar=None) -> _FoldOutput:
+    """Every method fitted on the training explorations of fold ``f`` and scored on its draws."""
+    class_index = {int(c): i for i, c in enumerate(classes)}
+    train, test_sets, cols, skipped = _fold_test_sets(dataset, f, st)
+    preds, scores, timings = {}, {}, {}
+    with shared_fits(enabled=st.share_fits):  # features/codebooks shared by the methods of this fold only
+        for name, recognizer in recognizers.items():
+            if bar is not None:
+                bar.set_postfix_str(f"fold {f}: {name}")
+            p, s, fit_s, predict_s = _fit_predict(
+                name, recognizer, train, test_sets, classes, class_index, st.keep_scores
+            )
+            preds[name], timings[name] = p, {"fit_s": fit_s, "predict_s": predict_s}
+            if s is not None:
+                scores[name] = s
+            if bar is not None:
+                bar.update(1)
+    return _FoldOutput(cols, preds, scores, timings, skipped, None)
+
+
+def _fold_in_worker(dataset, recognizers, f: int, st: _FoldSettings, classes, threads: int, profiled: bool):
+    """:func:`_run_fold` in a worker process, with ``threads`` torch threads and its own stage profile."""
+    from ..profiling import profile
+    from ..runtime import configure_threads
+
+    configure_threads(threads)
+    if not profiled:
+        return _run_fold(dataset, recognizers, f, st, classes)
+    with profile() as prof:
+        out = _run_fold(dataset, recognizers, f, st, classes)
+    return out._replace(profile=prof.to_dict())
+
+
+def _parallel_folds(dataset, recognizers, folds, st: _FoldSettings, classes, n_jobs: int, bar):
+    """The folds' outputs, in fold order, computed by ``n_jobs`` worker processes (joblib's loky backend)."""
+    import torch
+    from joblib import Parallel, delayed
+
+    from ..profiling import merge_profile, profiling
+
+    threads = max(1, torch.get_num_threads() // n_jobs)
+    profiled = profiling()
+    jobs = (delayed(_fold_in_worker)(dataset, recognizers, f, st, classes, threads, profiled) for f in folds)
+    for out in Parallel(n_jobs=n_jobs, backend="loky", return_as="generator")(jobs):
+        if out.profile is not None:
+            merge_profile(out.profile)
+        if bar is not None:
+            bar.update(len(out.preds))
+        yield out
+
+
 def leave_one_out(
     dataset: TactileDataset,
     recognizers: Mapping[str, object],
@@ -75,6 +223,7 @@ def leave_one_out(
     hide_labels: bool = True,
     progress: bool = True,
     share_fits: bool = True,
+    n_jobs: int = 1,
 ) -> EvaluationResult:
     """Leave-one-exploration-out evaluation of several recognizers.
 
@@ -105,6 +254,11 @@ def leave_one_out(
             descriptor share the features and the k-means codebook
             (:func:`iclap_torch.fit_cache.shared_fits`; bit-identical results, less time).
             False recomputes them per method.
+        n_jobs: folds evaluated in parallel worker processes (joblib, loky backend; -1: one per CPU
+            core, at most one per fold), each with ``torch.get_num_threads() // n_jobs`` threads. The
+            results are identical to ``n_jobs=1`` (the draws depend only on seed, fold, object and m; every
+            fit is deterministic); an active :func:`iclap_torch.profiling.profile` receives the workers'
+            stage times.
 
     Stages (per method: fit, predict, and inside them descriptors, k-means,
     registration, inner searches) are timed when an
@@ -144,7 +298,6 @@ def leave_one_out(
             raise ValueError(f"folds: exploration indices {missing or folds} not in the dataset {all_folds}")
 
     classes = np.array(dataset.object_ids, dtype=np.int64)
-    class_index = {int(c): i for i, c in enumerate(classes)}
     methods = list(recognizers)
     cols: dict[str, list] = {k: [] for k in ("fold", "object_id", "m", "repeat", "size", "draw_key")}
     preds: dict[str, list[np.ndarray]] = {k: [] for k in methods}
@@ -152,84 +305,33 @@ def leave_one_out(
     timings: dict[str, dict[str, list[float]]] = {k: {"fit_s": [], "predict_s": []} for k in methods}
     skipped: list[dict] = []
 
+    settings = _FoldSettings(
+        touches, repeats, int(seed), sampling, too_short, bool(hide_labels), bool(keep_scores), bool(share_fits)
+    )
+    n_jobs = _check_jobs(n_jobs, len(folds))
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(folds) * len(methods), desc="leave-one-out", unit="fit")
-    scope = ExitStack()  # the features/codebooks shared by the methods of a fold (cleared per fold)
-    cache = scope.enter_context(shared_fits(enabled=bool(share_fits)))
     try:
-        for f in folds:
-            if cache is not None:
-                cache.clear()  # folds share no training or test readings lists
-            train, test = fold_split(dataset.explorations, f)
-            test = sorted(test, key=lambda e: e.object_id)
-            if not train:
-                raise ValueError(f"dataset: fold {f} leaves no training explorations")
-            test_sets: list[Exploration] = []
-            for e in test:
-                for m in touches:
-                    T = len(e)
-                    if T < m:
-                        if too_short == "skip" or T == 0:
-                            skipped.append({"fold": int(f), "object_id": int(e.object_id), "m": int(m), "readings": T})
-                            continue
-                        draws = [np.arange(T, dtype=np.int64)] * repeats
-                    else:
-                        draws = draw_test_sets(T, m, repeats, draw_rng(seed, f, e.object_id, m), sampling)
-                    for r, idx in enumerate(draws):
-                        sub = e.subset(idx)
-                        if hide_labels:
-                            sub.object_id, sub.index = -1, -1
-                        test_sets.append(sub)
-                        cols["fold"].append(f)
-                        cols["object_id"].append(e.object_id)
-                        cols["m"].append(m)
-                        cols["repeat"].append(r)
-                        cols["size"].append(len(idx))
-                        cols["draw_key"].append(draw_key(e, idx))
+        if n_jobs == 1:
+            outputs: Iterable[_FoldOutput] = (
+                _run_fold(dataset, recognizers, f, settings, classes, bar=bar) for f in folds
+            )
+        else:
+            outputs = _parallel_folds(dataset, recognizers, folds, settings, classes, n_jobs, bar)
+        for out in outputs:
+            for k, v in out.cols.items():
+                cols[k].extend(v)
             for name in methods:
-                if bar is not None:
-                    bar.set_postfix_str(f"fold {f}: {name}")
-                est = clone(recognizers[name])
-                t0 = time.perf_counter()
-                with stage(name), stage("fit"):
-                    est.fit(train)
-                timings[name]["fit_s"].append(time.perf_counter() - t0)
-                t0 = time.perf_counter()
-                with stage(name), stage("predict"):
-                    if not test_sets:
-                        p, s = np.zeros(0, dtype=np.int64), np.zeros((0, len(classes)))
-                    elif hasattr(est, "decision_function"):
-                        dec = np.asarray(est.decision_function(test_sets), dtype=np.float64)
-                        est_classes = np.asarray(est.classes_, dtype=np.int64)
-                        if dec.shape != (len(test_sets), len(est_classes)):
-                            raise ValueError(
-                                f"recognizers[{name!r}]: decision_function returned shape {dec.shape}, "
-                                f"expected ({len(test_sets)}, {len(est_classes)})"
-                            )
-                        p = est_classes[np.argmax(dec, axis=1)]
-                        s = np.full((len(test_sets), len(classes)), -np.inf)
-                        for j, c in enumerate(est_classes):
-                            if int(c) not in class_index:
-                                raise ValueError(
-                                    f"recognizers[{name!r}]: class {int(c)} is not an object of the dataset"
-                                )
-                            s[:, class_index[int(c)]] = dec[:, j]
-                    else:
-                        p = np.asarray(est.predict(test_sets), dtype=np.int64)
-                        s = None
-                timings[name]["predict_s"].append(time.perf_counter() - t0)
-                preds[name].append(np.asarray(p, dtype=np.int64).reshape(-1))
+                preds[name].append(out.preds[name])
                 if keep_scores:
-                    if s is None:
-                        raise ValueError(f"recognizers[{name!r}]: keep_scores needs decision_function")
-                    scores[name].append(s)
-                if bar is not None:
-                    bar.update(1)
+                    scores[name].append(out.scores[name])
+                for key in ("fit_s", "predict_s"):
+                    timings[name][key].append(out.timings[name][key])
+            skipped.extend(out.skipped)
     finally:
-        scope.close()
         if bar is not None:
             bar.close()
 
