@@ -572,6 +572,10 @@ COMPILE_TIMEOUT_S = 900  # -O3 takes ~10 s on an idle core and over 120 s on a 2
 FLAGS = (
     "-O3",
     "-march=native",
+    # GCC prefers 256-bit vectors on AVX-512 CPUs (skylake-avx512); the W = 16 float lanes of the search then take
+    # two registers each and the RB x (minimum, index) state spills. 512-bit vectors: ~3x faster search at D = 4,
+    # P = 340 (docs/benchmarks.md); ignored on CPUs without AVX-512.
+    "-mprefer-vector-width=512",
     "-fPIC",
     "-shared",
     "-fno-math-errno",
