@@ -93,9 +93,13 @@ class _RegistrationRecognizer(RecognizerBase):
             out[j, : len(q)] = q
         return out
 
-    def _references(self, exps, points):
-        """Classes (M,), padded reference clouds (M, P, D) and lengths (M,) from training points."""
-        device, dtype = self._torch()
+    def _references(self, exps, points, dtype: torch.dtype | None = None):
+        """Classes (M,), padded reference clouds (M, P, D) and lengths (M,) from training points.
+
+        ``dtype``: of the clouds (default: the recognizer's).
+        """
+        device, own = self._torch()
+        dtype = own if dtype is None else dtype
         ids = np.array([e.object_id for e in exps])
         classes = np.unique(ids)
         clouds = [torch.cat([p for p, i in zip(points, ids) if i == c]) for c in classes]
@@ -118,11 +122,17 @@ class _RegistrationRecognizer(RecognizerBase):
             self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_
         )
 
-    def _icp_problem(self, pts):
-        """(source (B', N, D), lengths (B',), init kwargs, K) of B source clouds; B' = B * K with yaw hypotheses."""
+    def _icp_problem(self, pts, lengths: torch.Tensor | None = None):
+        """(source (B', N, D), lengths (B',), init kwargs, K) of B source clouds; B' = B * K with yaw hypotheses.
+
+        ``pts``: a list of B (n_i, D) clouds, or (with ``lengths`` (B,)) a padded (B, N, D) tensor of them.
+        """
         device, dtype = self._torch()
-        lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
-        source = pad_sequence(pts, batch_first=True).to(device=device, dtype=dtype)
+        if lengths is None:
+            lengths = torch.tensor([len(p) for p in pts], dtype=torch.int64, device=device)
+            pts = pad_sequence(pts, batch_first=True)
+        lengths = lengths.to(device)
+        source = pts.to(device=device, dtype=dtype)
         if self.init == "identity":
             return source, lengths, {}, 1
         B, N, D = source.shape
@@ -141,22 +151,24 @@ class _RegistrationRecognizer(RecognizerBase):
             relative_tolerance=self.relative_tolerance,
         )
 
-    def _register_points(self, pts, target, target_lengths):
-        """batched_icp of a list of B (n_i, D) source clouds against padded targets (M, P, D)."""
-        source, lengths, init, K = self._icp_problem(pts)
+    def _register_points(self, pts, target, target_lengths, lengths: torch.Tensor | None = None):
+        """batched_icp of B source clouds (``pts``, ``lengths`` as :meth:`_icp_problem`) against padded targets
+        (M, P, D)."""
+        source, lengths, init, K = self._icp_problem(pts, lengths)
         res = batched_icp(source, target, lengths, target_lengths.to(source.device), **init, **self._icp_settings())
         return res if K == 1 else select_best_hypothesis(res, K)[0]
 
-    def _best_models(self, pts, target, target_lengths) -> torch.Tensor:
-        """(B,) index of the best of the M padded targets for each of B (n_i, D) source clouds.
+    def _best_models(self, pts, target, target_lengths, lengths: torch.Tensor | None = None) -> torch.Tensor:
+        """(B,) index of the best of the M padded targets for each of B (n_i, D) source clouds
+        (``pts`` and ``lengths`` as :meth:`_icp_problem`).
 
         The same winners as ``_register_points(...).error.argmin(1)``, through the exact-argmin fast path
         (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`: losing pairs stop once their label
         lower bound exceeds the best error of their test set).
         """
         if not self.argmin_fast_path:
-            return self._register_points(pts, target, target_lengths).error.argmin(1)
-        source, lengths, init, K = self._icp_problem(pts)
+            return self._register_points(pts, target, target_lengths, lengths).error.argmin(1)
+        source, lengths, init, K = self._icp_problem(pts, lengths)
         tlen = target_lengths.to(source.device)
         return batched_icp_argmin(source, target, lengths, tlen, hypotheses=K, **init, **self._icp_settings()).best
 
@@ -396,13 +408,18 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             if not sets:
                 continue
             truth = np.asarray([exps[i].object_id for i, _ in sets])
+            # padded once in float64, scaled per candidate, then rounded: the same values as scaling each cloud
+            classes, target64, tlen = self._references(
+                [exps[i] for i in fold.train], [points[i] for i in fold.train], dtype=torch.float64
+            )
+            src_pts = [points[i][idx] for i, idx in sets]
+            slen = torch.tensor([len(p) for p in src_pts], dtype=torch.int64)
+            source64 = pad_sequence(src_pts, batch_first=True)
             for g, scale in enumerate(grid):
                 weight = torch.ones(points[0].shape[1], dtype=torch.float64)
                 weight[3:] = scale
-                ref_pts = [(points[i] * weight).to(dtype) for i in fold.train]
-                classes, target, tlen = self._references([exps[i] for i in fold.train], ref_pts)
-                src = [(points[i][idx] * weight).to(dtype) for i, idx in sets]
-                best = self._best_models(src, target, tlen)  # = _register_points(...).error.argmin(1)
+                target = (target64 * weight).to(dtype)
+                best = self._best_models((source64 * weight).to(dtype), target, tlen, slen)  # = full argmin
                 correct[g] += np.sum(classes[best.cpu().numpy()] == truth)
             total += len(sets)
         if total == 0:
