@@ -104,6 +104,27 @@ def test_by_object_subset_filter(dataset):
     assert len(e.subset(mask)) == 2
     with pytest.raises(IndexError, match="indices"):
         e.subset([7])
+    # the unchecked fast construction gives what the validating constructor gives
+    idx = [4, 0, 2, 2]
+    full = Exploration(
+        e.object_id,
+        e.index,
+        e.frames[idx],
+        e.positions[idx],
+        e.timestamps[idx],
+        e.orientations[idx],
+        e.baseline,
+        e.sensor,
+    )
+    fast = e.subset(idx)
+    for field in ("object_id", "index", "frames", "positions", "timestamps", "orientations", "baseline", "sensor"):
+        a, b = getattr(fast, field), getattr(full, field)
+        if isinstance(a, np.ndarray):
+            assert a.dtype == b.dtype and a.shape == b.shape and a.flags.c_contiguous
+            np.testing.assert_array_equal(a, b)
+        else:
+            assert a == b
+    assert len(fast.subset([3, 0])) == 2 and np.array_equal(fast.subset([3]).frames, e.frames[[2]])
     assert dataset.filter(indices=[1]).num_readings == 3
     assert dataset.object_id("plier 2") == 2 and dataset.object_name(5) == "fixed wrench 1"
     assert "plier 1" in dataset.summary()

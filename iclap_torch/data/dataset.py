@@ -249,16 +249,16 @@ class Exploration:
         idx = idx.astype(np.int64).reshape(-1)
         if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
             raise IndexError(f"indices: out of range for an exploration of {len(self)} readings")
-        return Exploration(
-            object_id=self.object_id,
-            index=self.index,
-            frames=self.frames[idx],
-            positions=self.positions[idx],
-            timestamps=cast(np.ndarray, self.timestamps)[idx],  # set by __post_init__
-            orientations=None if self.orientations is None else self.orientations[idx],
-            baseline=self.baseline,
-            sensor=self.sensor,
-        )
+        # The rows of a validated exploration are valid: build the subset without re-checking them (the
+        # protocol draws thousands of test sets per fold).
+        sub = object.__new__(Exploration)
+        sub.object_id, sub.index = self.object_id, self.index
+        sub.frames = self.frames[idx]
+        sub.positions = self.positions[idx]
+        sub.timestamps = cast(np.ndarray, self.timestamps)[idx]  # set by __post_init__
+        sub.orientations = None if self.orientations is None else self.orientations[idx]
+        sub.baseline, sub.sensor = self.baseline, self.sensor
+        return sub
 
     def baseline_corrected(self) -> np.ndarray:
         """Frames minus the baseline, clipped at 0: (T, rows, cols) float32 counts."""
