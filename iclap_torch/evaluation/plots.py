@@ -36,12 +36,16 @@ _FAMILY_STYLE = {"icp": ("tab:green", "s"), "bow": ("tab:blue", "o"), "iclap": (
 _DESC_COLOR = {"tactile_sift": "tab:blue", "zernike": "tab:orange", "hu": "tab:green", "raw": "tab:purple"}
 
 
-def new_figure(figsize: tuple[float, float] = (6.4, 4.2)) -> tuple[Figure, Axes]:
-    """A matplotlib Figure with an Agg canvas and one Axes: (fig, ax)."""
+def new_figure(figsize: tuple[float, float] = (6.4, 4.2), layout: str | None = "constrained") -> tuple[Figure, Axes]:
+    """A matplotlib Figure with an Agg canvas and one Axes: (fig, ax).
+
+    ``layout``: matplotlib's layout engine (``"constrained"``, default), or None for fixed margins (the caller's
+    ``subplots_adjust``; far cheaper to draw for figures with many tick labels).
+    """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=figsize, layout="constrained")
+    fig = Figure(figsize=figsize, layout=layout)
     FigureCanvasAgg(fig)
     return fig, fig.add_subplot(1, 1, 1)
 
@@ -174,15 +178,20 @@ def plot_confusion(
     if normalize:
         cm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
     n = len(result.classes)
-    if ax is None:
-        size = max(4.0, 0.32 * n + 2.5)
-        fig, ax = new_figure((size + 1.0, size))
-    else:
-        fig = figure_of(ax)
-    im = ax.imshow(cm, cmap="Blues", vmin=0, vmax=1 if normalize else None)
     ticks = [f"{c}" for c in result.classes]
     if names:
         ticks = [f"{c} {nm}" for c, nm in zip(result.classes, result.class_names)]
+    if ax is None:
+        # Fixed margins sized from the longest tick label (7 pt: ~0.075 in per character): the constrained
+        # layout engine measured every label several times and took most of the main job's figure time.
+        size = max(4.0, 0.32 * n + 2.5)
+        left_in = 0.45 + 0.06 * max(len(t) for t in ticks)
+        width = size + 1.0 + max(0.0, left_in - 1.0)
+        fig, ax = new_figure((width, size), layout=None)
+        fig.subplots_adjust(left=left_in / width, right=1 - 0.45 / width, bottom=0.55 / size, top=1 - 0.35 / size)
+    else:
+        fig = figure_of(ax)
+    im = ax.imshow(cm, cmap="Blues", vmin=0, vmax=1 if normalize else None)
     ax.set_xticks(range(n), [str(c) for c in result.classes], fontsize=7)
     ax.set_yticks(range(n), ticks, fontsize=7)
     ax.set_xlabel("predicted object")
