@@ -73,7 +73,7 @@ from iclap_torch.evaluation import (
 )
 from iclap_torch.profiling import profile, stage
 from iclap_torch.runtime import configure_threads
-from iclap_torch.sim.cache import dataset_from_config
+from iclap_torch.sim.cache import cache_worlds, dataset_from_config
 
 log = logging.getLogger("recognize")
 
@@ -350,6 +350,10 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     log.info("methods: %s", ", ".join(recognizers))
     ev = cfg.eval
     results, summaries = [], []
+    n_jobs = int(ev.get("n_jobs") or 1)
+    if seeds and len(seeds) > 1 and n_jobs != 1:
+        with stage("dataset (simulated or cached)"):  # the uncached worlds, one per worker process
+            cache_worlds(cfg.dataset, cfg.data_dir, seeds, n_jobs=n_jobs)
     for seed in seeds or [None]:
         with stage("dataset (simulated or cached)"):
             dataset = build_dataset(cfg.dataset, cfg.data_dir, seed=seed)
@@ -365,7 +369,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
                 too_short=str(ev.too_short),
                 folds=None if ev.folds is None else list(ev.folds),
                 progress=bool(cfg.progress),
-                n_jobs=int(ev.get("n_jobs") or 1),
+                n_jobs=n_jobs,
             )
         )
         summaries.append(dataset.summary())

@@ -109,3 +109,24 @@ def test_concurrent_misses_simulate_once(tmp_path):
     assert len({out.strip() for out, _ in outs}) == 1  # every process got the same dataset
     path = cache.cache_path(cache.simulation_settings(SMALL), tmp_path / "cache")
     assert (path / "dataset.json").exists()
+
+
+def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
+    """cache_worlds simulates the uncached worlds in worker processes: each world is the one a sequential run
+    simulates (same frames and positions), and a cached world is not simulated again."""
+    dcfg = {"kind": "simulated", **SMALL}
+    paths = cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2)
+    assert [p.name.split("_s")[1].split("_")[0] for p in paths] == ["3", "5"]
+    assert all((p / "dataset.json").exists() for p in paths)
+    for seed in (3, 5):
+        par = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "par")
+        seq = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "seq")
+        for a, b in zip(par.explorations, seq.explorations, strict=True):
+            assert np.array_equal(a.frames, b.frames) and np.array_equal(a.positions, b.positions)
+    stamp = [(p / "dataset.json").stat().st_mtime_ns for p in paths]
+    assert cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2) == paths
+    assert [(p / "dataset.json").stat().st_mtime_ns for p in paths] == stamp  # found, not simulated again
+    with pytest.raises(ValueError, match="^n_jobs: expected a positive integer or -1"):
+        cache.cache_worlds(dcfg, tmp_path, [3], n_jobs=0)
+    with pytest.raises(ValueError, match="^dcfg: only a simulated dataset has worlds"):
+        cache.cache_worlds({"kind": "recorded", "path": "x"}, tmp_path, [3])

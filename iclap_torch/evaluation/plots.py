@@ -10,7 +10,7 @@ from __future__ import annotations
 import os
 from collections.abc import Mapping
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -36,7 +36,9 @@ _FAMILY_STYLE = {"icp": ("tab:green", "s"), "bow": ("tab:blue", "o"), "iclap": (
 _DESC_COLOR = {"tactile_sift": "tab:blue", "zernike": "tab:orange", "hu": "tab:green", "raw": "tab:purple"}
 
 
-def new_figure(figsize: tuple[float, float] = (6.4, 4.2), layout: str | None = "constrained") -> tuple[Figure, Axes]:
+def new_figure(
+    figsize: tuple[float, float] = (6.4, 4.2), layout: Literal["constrained"] | None = "constrained"
+) -> tuple[Figure, Axes]:
     """A matplotlib Figure with an Agg canvas and one Axes: (fig, ax).
 
     ``layout``: matplotlib's layout engine (``"constrained"``, default), or None for fixed margins (the caller's

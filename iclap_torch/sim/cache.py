@@ -28,13 +28,20 @@ import os
 import shutil
 import tempfile
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import cast
 
 from ..data import TactileDataset, load_dataset, save_dataset
 
-__all__ = ["simulation_settings", "simulator_digest", "cache_path", "cached_simulation", "dataset_from_config"]
+__all__ = [
+    "simulation_settings",
+    "simulator_digest",
+    "cache_path",
+    "cached_simulation",
+    "dataset_from_config",
+    "cache_worlds",
+]
 
 log = logging.getLogger(__name__)
 
@@ -241,3 +248,47 @@ def dataset_from_config(
     if d.get("object_ids") is not None:
         ds = ds.filter(object_ids=list(d["object_ids"]))
     return ds
+
+
+def _cache_world(settings: dict, data_dir: str, threads: int) -> str:
+    from ..runtime import configure_threads
+
+    configure_threads(threads)
+    cached_simulation(settings, data_dir)
+    return str(cache_path(settings, data_dir))
+
+
+def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int], n_jobs: int = 1) -> list[Path]:
+    """Simulate (or find cached) the independent worlds ``seeds`` of a simulated ``dataset`` config, in parallel.
+
+    The worlds that are not cached yet are simulated by up to ``n_jobs`` worker processes (joblib's loky
+    backend; -1: one per CPU core), one world per process with one torch thread, through
+    :func:`cached_simulation`, so every world is exactly the one a sequential run simulates (each world's
+    seed fixes it) and concurrent runs share the cache safely. Afterwards :func:`dataset_from_config` with
+    ``seed`` set loads each world from the cache.
+
+    Args:
+        dcfg: the ``dataset`` settings (``kind: simulated``; ``seed`` is replaced by each of ``seeds``).
+        data_dir: cache root.
+        seeds: the worlds' simulator seeds.
+        n_jobs: worker processes (>= 1, or -1).
+
+    Returns:
+        The cache folders of the worlds, in the order of ``seeds``.
+    """
+    d = _plain(dcfg)
+    if d.get("kind") != "simulated":
+        raise ValueError(f"dcfg: only a simulated dataset has worlds, got kind={d.get('kind')!r}")
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or (n_jobs < 1 and n_jobs != -1):
+        raise ValueError(f"n_jobs: expected a positive integer or -1, got {n_jobs!r}")
+    settings = [simulation_settings({**d, "seed": int(s)}) for s in seeds]
+    todo = [st for st in settings if not (cache_path(st, data_dir) / "dataset.json").exists()]
+    jobs = min(len(todo), (os.cpu_count() or 1) if n_jobs == -1 else n_jobs)
+    if jobs > 1:
+        from joblib import Parallel, delayed
+
+        Parallel(n_jobs=jobs, backend="loky")(delayed(_cache_world)(st, str(data_dir), 1) for st in todo)
+    else:
+        for st in todo:
+            cached_simulation(st, data_dir)
+    return [cache_path(st, data_dir) for st in settings]
