@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from iclap_torch.active import ActiveTouches, PathTouches, RandomTouches, entropy
+from iclap_torch.active import CRITERIA, ActiveTouches, PathTouches, RandomTouches, entropy
 from iclap_torch.data import Exploration
 from iclap_torch.evaluation.calibration import (
     expected_calibration_error,
@@ -91,6 +91,13 @@ def test_policies_are_deterministic_for_a_seed(two_models):
     np.testing.assert_array_equal(ta.point, tb.point)
     assert ta.angle == tb.angle
     assert a.propose(None).pool_index == b.propose(None).pool_index  # the initial policy too
+    for criterion in CRITERIA:  # planned touches (warmup=1: from the first reading on) of every criterion
+        a = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4).reset(1, pool)
+        b = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4).reset(1, pool)
+        ta, tb = a.propose(readings), b.propose(readings)
+        assert ta.pool_index is None and ta.model in (1, 2)
+        np.testing.assert_array_equal(ta.point, tb.point)
+        assert (ta.angle, ta.model) == (tb.angle, tb.model)
 
 
 def test_active_touches_rejects_what_it_cannot_use(two_models):

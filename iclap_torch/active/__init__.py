@@ -2,15 +2,26 @@
 
 * :class:`RandomTouches`: the paper's protocol (random contacts of an exploration).
 * :class:`PathTouches`: a continuing manual-like path.
-* :class:`ActiveTouches`: the touch with the largest expected entropy reduction
-  over the K most probable objects, predicted from their reference clouds
-  under the current ICP transforms.
+* :class:`ActiveTouches`: touches planned from the recognizer's hypotheses; by
+  default (``criterion="replay"``) a reference reading of the most probable
+  object, with the outcomes of earlier touches as evidence; the expected
+  entropy reduction (``"entropy"``) and a recognizer-scored criterion
+  (``"recognizer"``) are options (:data:`CRITERIA`).
 
 Evaluated with the simulator in the loop by
 :func:`iclap_torch.evaluation.active_leave_one_out`; used live by
 ``iclap recognize --suggest``.
 """
 
-from .policies import ActiveTouches, Hypotheses, PathTouches, RandomTouches, Touch, TouchPolicy, entropy
+from .policies import CRITERIA, ActiveTouches, Hypotheses, PathTouches, RandomTouches, Touch, TouchPolicy, entropy
 
-__all__ = ["Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
+__all__ = [
+    "CRITERIA",
+    "Touch",
+    "TouchPolicy",
+    "RandomTouches",
+    "PathTouches",
+    "ActiveTouches",
+    "Hypotheses",
+    "entropy",
+]
