@@ -1,7 +1,7 @@
 """Benchmark of LearnedICLAPRecognizer.fit: time and rate of training settings, side by side.
 
     python experiments/bench_learned.py                        # paper20, fold 0, the default + variants
-    python experiments/bench_learned.py --variants default nn --folds 0 1 --threads 2
+    python experiments/bench_learned.py --variants default previous --folds 0 --threads 2
     python experiments/bench_learned.py --profile default      # cProfile of one fit (top functions)
 
 For each variant, ``fit`` runs on the training explorations of each fold
@@ -42,6 +42,8 @@ CONF = Path(__file__).resolve().parent.parent / "conf"
 #: variants: LearnedICLAPRecognizer parameters over the defaults
 VARIANTS = {
     "default": {},
+    # the defaults before issue 17's fit-time study (references of 150 readings, 10 ICP iterations in the loss)
+    "previous": {"max_reference_readings": 150, "train_max_iterations": 10},
     "steps500": {"steps": 500},
     "steps150": {"steps": 150},
     "icp5": {"train_max_iterations": 5},
@@ -49,7 +51,7 @@ VARIANTS = {
     "nn": {"objective": "nn", "queries_per_object": 8, "max_reference_readings": 300},
     "patience2": {"patience": 2},
     "short": {"steps": 60, "validate_every": 30},
-    "fast": {"max_reference_readings": 100, "train_max_iterations": 5},
+    "fast": {"max_reference_readings": 100, "train_max_iterations": 5},  # = the default since issue 17
 }
 
 
