@@ -540,14 +540,23 @@ def _differentiable_resolve(source, target, prob: _Problem, flat: _Flat, transfo
     b_all = torch.arange(prob.batch, device=source.device).repeat(prob.models)
     src_g = torch.where(prob.smask.unsqueeze(-1), source, 0.0)
     tgt_g = torch.where(prob.tmask.unsqueeze(-1), target, 0.0)
-    p = src_g[b_all]
+    # index_select / flat gathers, not advanced indexing: the backward of x[idx] with repeated indices adds
+    # in a thread-dependent order on CPU (gradients differed run to run with 2 threads), index_select's does not
+    p = src_g.index_select(0, b_all)
+    n_tgt, p_max, dim = tgt_g.shape
+    flat_tgt = tgt_g.reshape(n_tgt * p_max, dim)
+
+    def matched(idx: torch.Tensor) -> torch.Tensor:  # tgt_g[m_all[:, None], idx], (K, N, D)
+        rows = (m_all.unsqueeze(1) * p_max + idx).reshape(-1)
+        return flat_tgt.index_select(0, rows).reshape(idx.shape + (dim,))
+
     w = prob.smask[b_all].to(source.dtype)
-    r_g, t_g = procrustes(p, tgt_g[m_all.unsqueeze(1), flat.prev], w, transform=transform, method="svd")
+    r_g, t_g = procrustes(p, matched(cast(torch.Tensor, flat.prev)), w, transform=transform, method="svd")
     fixed = (flat.iters == 0).view(-1, 1)
     if bool(fixed.any()):
         r_g = torch.where(fixed.unsqueeze(-1), flat.rot, r_g)
         t_g = torch.where(fixed, flat.trans, t_g)
-    diff = apply_transform(p, r_g, t_g) - tgt_g[m_all.unsqueeze(1), flat.idx]
+    diff = apply_transform(p, r_g, t_g) - matched(cast(torch.Tensor, flat.idx))
     err = ((diff * diff).sum(-1) * w).sum(1) / prob.slen[b_all].to(source.dtype)
     return err, r_g, t_g
 

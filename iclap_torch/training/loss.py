@@ -174,7 +174,9 @@ def iclap_loss(
         p = codebook.soft_assign(feats, temperature=t, centers=centers)
     w = label_coordinates(p, label_scale, word_embedding)
     points = torch.cat([data.positions[used].to(w.dtype), w], dim=1)
-    per_cloud = torch.split(points[inverse], [len(r) for r in episode.reference_rows + episode.query_rows])
+    per_cloud = torch.split(
+        points.index_select(0, inverse), [len(r) for r in episode.reference_rows + episode.query_rows]
+    )
     M = len(episode.reference_rows)
     refs, queries = list(per_cloud[:M]), list(per_cloud[M:])
     rlen = torch.tensor([len(r) for r in refs])
