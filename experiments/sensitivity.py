@@ -44,7 +44,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from iclap_torch.evaluation import EvaluationResult, bootstrap_rates, leave_one_out, table1_pairs, tag_safe
-from iclap_torch.sim.cache import cached_simulation, simulation_settings
+from iclap_torch.sim.cache import cache_simulations, cached_simulation, simulation_settings
 from iclap_torch.sim.errors import add_position_noise
 
 log = logging.getLogger("sensitivity")
@@ -206,11 +206,10 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     t0 = time.perf_counter()
     tasks = [(c, s) for c in conds for s in seeds]
     log.info("sensitivity: %d conditions x %d worlds = %d evaluations", len(conds), len(seeds), len(tasks))
-    # simulate the worlds first, in this process, so that parallel jobs only load them
-    for s in seeds:
-        cached_simulation(base_settings(cfg, s), cfg.data_dir)
-    log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
     n_jobs = int(scfg.get("n_jobs", 1) or 1)
+    # simulate the worlds first (the uncached ones in parallel processes), so that the jobs only load them
+    cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
+    log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
     if n_jobs > 1:
         from joblib import Parallel, delayed
 

@@ -41,6 +41,7 @@ __all__ = [
     "cached_simulation",
     "dataset_from_config",
     "cache_worlds",
+    "cache_simulations",
 ]
 
 log = logging.getLogger(__name__)
@@ -279,9 +280,17 @@ def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int
     d = _plain(dcfg)
     if d.get("kind") != "simulated":
         raise ValueError(f"dcfg: only a simulated dataset has worlds, got kind={d.get('kind')!r}")
+    return cache_simulations([simulation_settings({**d, "seed": int(s)}) for s in seeds], data_dir, n_jobs)
+
+
+def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_jobs: int = 1) -> list[Path]:
+    """:func:`cached_simulation` of several datasets (``simulation_settings`` dicts), the uncached ones
+    simulated by up to ``n_jobs`` worker processes (loky; -1: one per CPU core) with one torch thread each.
+
+    Returns the cache folders, in the order of ``settings``.
+    """
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or (n_jobs < 1 and n_jobs != -1):
         raise ValueError(f"n_jobs: expected a positive integer or -1, got {n_jobs!r}")
-    settings = [simulation_settings({**d, "seed": int(s)}) for s in seeds]
     todo = [st for st in settings if not (cache_path(st, data_dir) / "dataset.json").exists()]
     jobs = min(len(todo), (os.cpu_count() or 1) if n_jobs == -1 else n_jobs)
     if jobs > 1:
