@@ -8,7 +8,9 @@ readings, and every held-out reading classified alone (m = 1, L2 BoW, as
 ``BoWRecognizer``); plus the mutual information I(word; object) in bits of
 the held-out readings (plug-in estimate with the Miller-Madow bias
 correction; log2(20) = 4.32 bits would identify the object). Numbers are
-pooled over the folds.
+pooled over the folds; the 95 % intervals of both resample whole held-out
+explorations (cluster bootstrap over the (object, fold) cells, so that the
+readings of one exploration are not treated as independent).
 
     python experiments/ablate_simulator.py                      # full size: 5 explorations, all variants
     python experiments/ablate_simulator.py --explorations 3 --variants default,rigid --objects 6   # small
@@ -33,50 +35,68 @@ from iclap_torch.sim import SensorModel, simulate_dataset
 from iclap_torch.sim.objects import paper20_objects
 from iclap_torch.sim.simulator import ExplorationConfig
 
-#: variant name -> (what it changes, ExplorationConfig changes, SensorModel changes, object detail)
-VARIANTS: dict[str, tuple[str, dict, dict, bool]] = {
-    "default": ("compliant foam, force control (the default)", {}, {}, True),
-    "rigid": ("rigid pad, indentation control (the earlier model)", {"press": "depth"}, {}, True),
+NO_DETAIL = {"detail": False}  # the pliers without the issue-12 joint detail
+NO_RELIEF = {"detail": False, "relief": False}  # every object without its fine surface relief
+
+#: variant name -> (what it changes, ExplorationConfig changes, SensorModel changes,
+#: paper20_objects switches {detail, relief})
+VARIANTS: dict[str, tuple[str, dict, dict, dict]] = {
+    "default": ("compliant foam, force control (the default)", {}, {}, {}),
+    "rigid": ("rigid pad, indentation control (the earlier model)", {"press": "depth"}, {}, {}),
     "rigid_old_objects": (
         "rigid pad and the objects without the issue-12 detail (the earlier simulator)",
         {"press": "depth"},
         {},
-        False,
+        NO_DETAIL,
     ),
-    "no_spread": ("no foam spread (blur 0)", {}, {"foam_sigma_taxels": 0.0}, True),
-    "wide_spread": ("wide foam spread (blur 1.0 taxel)", {}, {"foam_sigma_taxels": 1.0}, True),
-    "narrow_force": ("narrow force range (log-std 0.1)", {"force_log_std": 0.1}, {}, True),
+    "no_spread": ("no foam spread (blur 0)", {}, {"foam_sigma_taxels": 0.0}, {}),
+    "wide_spread": ("wide foam spread (blur 1.0 taxel)", {}, {"foam_sigma_taxels": 1.0}, {}),
+    "narrow_force": ("narrow force range (log-std 0.1: 5-7 N)", {"force_log_std": 0.1}, {}, {}),
     "wide_force": (
         "wide force range (log-std 0.9, 0.5-40 N)",
         {"force_log_std": 0.9, "force_range_n": (0.5, 40.0)},
         {},
-        True,
+        {},
     ),
     "no_rotation": (
         "no in-plane rotation (fixed pad angle)",
         {"rotation_step_deg": 0.0, "side_rotation_std_deg": 0.0, "rotation_start_deg": 0.0},
         {},
-        True,
+        {},
     ),
     "no_noise": (
         "no pressure noise, no idle offsets",
         {},
         {"noise_std": 0.0, "idle_std": 0.0, "idle_drift_std": 0.0},
-        True,
+        {},
     ),
-    "high_noise": ("10x read noise (25 counts)", {}, {"noise_std": 25.0}, True),
-    "no_detail": ("objects without the issue-12 detail (plier joint, pipe grip)", {}, {}, False),
-    "top_only": ("top faces only (no side or edge contacts: normal z > 0.7)", {"min_normal_z": 0.7}, {}, True),
+    "high_noise": ("10x read noise (25 counts)", {}, {"noise_std": 25.0}, {}),
+    "no_detail": ("objects without the issue-12 detail (plier joint, pipe grip)", {}, {}, NO_DETAIL),
+    "no_relief": (
+        "objects without any fine surface relief (serrations, ribs, knurl, flutes, grooves, rings; "
+        "and the issue-12 detail)",
+        {},
+        {},
+        NO_RELIEF,
+    ),
+    "top_only": ("top faces only (no side or edge contacts: normal z > 0.7)", {"min_normal_z": 0.7}, {}, {}),
+    "centred": (
+        "no partial contacts (compression centroid within 3.4 mm of the pad centre)",
+        {"max_contact_offset_mm": 3.4},
+        {},
+        {},
+    ),
+    "centred_top": (
+        "neither partial nor side/edge contacts (centred and normal z > 0.7)",
+        {"max_contact_offset_mm": 3.4, "min_normal_z": 0.7},
+        {},
+        {},
+    ),
 }
 
 
-def _objects(detail: bool, n: int | None):
-    if detail:
-        objs = paper20_objects()
-    else:
-        from iclap_torch.sim import objects as o
-
-        objs = [b(detail=False) if b in (o.plier_1, o.plier_2) else b() for b in o.PAPER20_BUILDERS]
+def _objects(switches: dict, n: int | None):
+    objs = paper20_objects(**switches)
     return objs[:n] if n else objs
 
 
@@ -94,13 +114,20 @@ def mutual_information_bits(words: np.ndarray, objects: np.ndarray, k: int) -> f
     return float(h(joint.sum(1)) + h(joint.sum(0)) - h(joint.ravel()))
 
 
-def single_touch(dataset, descriptor: str, k: int = 50, seed: int = 0) -> dict:
-    """Single-touch BoW rate and I(word; object), leave-one-exploration-out, pooled over folds."""
+def single_touch(dataset, descriptor: str, k: int = 50, seed: int = 0, n_boot: int = 1000) -> dict:
+    """Single-touch BoW rate and I(word; object), leave-one-exploration-out, pooled over folds.
+
+    Returns:
+        {rate, rate_lo, rate_hi (fractions), mi_bits, mi_lo, mi_hi (bits), readings, clusters}:
+        the 95 % intervals are percentile intervals of ``n_boot`` cluster-bootstrap
+        replicates over the held-out explorations.
+    """
     exps = list(dataset.explorations)
     desc = get_descriptor(descriptor)
     feats = [describe(desc, [e], dataset.sensor.full_scale).to(torch.float64) for e in exps]
     correct = total = 0
     words_all, obj_all = [], []
+    cluster_correct, cluster_n = [], []
     for fold in sorted({e.index for e in exps}):
         train = [i for i, e in enumerate(exps) if e.index != fold]
         test = [i for i, e in enumerate(exps) if e.index == fold]
@@ -114,10 +141,37 @@ def single_touch(dataset, descriptor: str, k: int = 50, seed: int = 0) -> dict:
             w = cb.predict(feats[i]).numpy()
             correct += int((best[w] == exps[i].object_id).sum())
             total += len(w)
+            cluster_correct.append(int((best[w] == exps[i].object_id).sum()))
+            cluster_n.append(len(w))
             words_all.append(w)
             obj_all.append(np.full(len(w), exps[i].object_id))
     mi = mutual_information_bits(np.concatenate(words_all), np.concatenate(obj_all), k)
-    return {"rate": correct / total, "mi_bits": mi, "readings": total}
+    # cluster bootstrap over held-out explorations: replicate = the explorations drawn with replacement
+    rng = np.random.default_rng(seed)
+    C = len(cluster_n)
+    cc, cn = np.asarray(cluster_correct, dtype=np.float64), np.asarray(cluster_n, dtype=np.float64)
+    rates, mis = np.empty(n_boot), np.empty(n_boot)
+    for b in range(n_boot):
+        pick = rng.integers(0, C, C)
+        rates[b] = cc[pick].sum() / cn[pick].sum()
+        mis[b] = mutual_information_bits(
+            np.concatenate([words_all[j] for j in pick]), np.concatenate([obj_all[j] for j in pick]), k
+        )
+    rlo, rhi = np.percentile(rates, [2.5, 97.5])
+    # MI: the basic (reflected) interval 2 I - q, because a resample repeats whole explorations and the
+    # plug-in estimate of a resample is biased upwards; the rate is a ratio, its percentile interval is fine
+    q_lo, q_hi = np.percentile(mis, [2.5, 97.5])
+    mlo, mhi = 2.0 * mi - q_hi, 2.0 * mi - q_lo
+    return {
+        "rate": correct / total,
+        "rate_lo": float(rlo),
+        "rate_hi": float(rhi),
+        "mi_bits": mi,
+        "mi_lo": float(mlo),
+        "mi_hi": float(mhi),
+        "readings": total,
+        "clusters": C,
+    }
 
 
 def main(argv=None):
@@ -128,8 +182,10 @@ def main(argv=None):
     ap.add_argument("--objects", type=int, default=None, help="first N paper20 objects (default all 20)")
     ap.add_argument("--k", type=int, default=50)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--n-boot", type=int, default=1000, help="cluster-bootstrap replicates of the 95 %% intervals")
     ap.add_argument("--json", default=None)
     ap.add_argument("--markdown", default=None)
+    ap.add_argument("--plot", default=None, help="PNG: rates and information per variant with their intervals")
     args = ap.parse_args(argv)
     names = [v for v in args.variants.split(",") if v]
     bad = [v for v in names if v not in VARIANTS]
@@ -138,10 +194,10 @@ def main(argv=None):
     descs = [d for d in args.descriptors.split(",") if d]
     rows = []
     for name in names:
-        what, cfg, sm, detail = VARIANTS[name]
+        what, cfg, sm, switches = VARIANTS[name]
         t0 = time.process_time()
         ds = simulate_dataset(
-            _objects(detail, args.objects),
+            _objects(switches, args.objects),
             explorations=args.explorations,
             seed=args.seed,
             config=replace(ExplorationConfig(), **cfg),
@@ -155,17 +211,24 @@ def main(argv=None):
             "readings": sum(len(e) for e in ds.explorations),
         }
         for d in descs:
-            r = single_touch(ds, d, k=args.k, seed=args.seed)
-            row[f"{d}_rate"], row[f"{d}_mi_bits"] = r["rate"], r["mi_bits"]
+            r = single_touch(ds, d, k=args.k, seed=args.seed, n_boot=args.n_boot)
+            for key in ("rate", "rate_lo", "rate_hi", "mi_bits", "mi_lo", "mi_hi"):
+                row[f"{d}_{key}"] = r[key]
         rows.append(row)
         print(json.dumps(row), flush=True)
     head = (
-        "| variant | what | " + " | ".join(f"{d} m=1 rate | {d} I(word; object) bits" for d in descs) + " | sim CPU s |"
+        "| variant | what | "
+        + " | ".join(f"{d} m=1 rate % [95 % CI] | {d} I(word; object) bits [95 % CI]" for d in descs)
+        + " | sim CPU s |"
     )
     sep = "|---|---|" + "---:|---:|" * len(descs) + "---:|"
     lines = [head, sep]
     for r in rows:
-        cells = " | ".join(f"{100 * r[f'{d}_rate']:.1f} % | {r[f'{d}_mi_bits']:.3f}" for d in descs)
+        cells = " | ".join(
+            f"{100 * r[f'{d}_rate']:.1f} [{100 * r[f'{d}_rate_lo']:.1f}, {100 * r[f'{d}_rate_hi']:.1f}] | "
+            f"{r[f'{d}_mi_bits']:.3f} [{r[f'{d}_mi_lo']:.3f}, {r[f'{d}_mi_hi']:.3f}]"
+            for d in descs
+        )
         lines.append(f"| {r['variant']} | {r['what']} | {cells} | {r['sim_cpu_s']} |")
     md = "\n".join(lines)
     print(md)
@@ -175,7 +238,41 @@ def main(argv=None):
     if args.markdown:
         with open(args.markdown, "w") as f:
             f.write(md + "\n")
+    if args.plot:
+        plot_ablation(rows, descs, args.plot)
     return rows
+
+
+def plot_ablation(rows: list[dict], descriptors: list[str], path: str) -> None:
+    """Horizontal bars per variant: single-touch rate (%) and I(word; object) (bits), 95 % intervals."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = [r["variant"] for r in rows]
+    y = np.arange(len(rows))
+    h = 0.8 / max(len(descriptors), 1)
+    fig, axes = plt.subplots(1, 2, figsize=(10, 0.45 * len(rows) + 1.5), sharey=True)
+    for j, d in enumerate(descriptors):
+        off = y - 0.4 + h * (j + 0.5)
+        for ax, key, scale in ((axes[0], "rate", 100.0), (axes[1], "mi", 1.0)):
+            mid = key if key == "rate" else "mi_bits"
+            v = np.array([scale * r[f"{d}_{mid}"] for r in rows])
+            lo = np.array([scale * r[f"{d}_{key}_lo"] for r in rows])
+            hi = np.array([scale * r[f"{d}_{key}_hi"] for r in rows])
+            err = np.clip(np.stack([v - lo, hi - v]), 0.0, None)
+            ax.barh(off, v, height=h, xerr=err, capsize=2, label=d)
+    axes[0].axvline(100.0 / 20, color="k", lw=0.8, ls=":", label="chance (20 objects)")
+    axes[0].set_xlabel("single-touch BoW rate (%)")
+    axes[1].set_xlabel("I(word; object) (bits)")
+    axes[0].set_yticks(y, names)
+    axes[0].invert_yaxis()
+    axes[0].legend(fontsize=8, loc="lower right")
+    fig.suptitle("Simulator ablation (simulated paper20; 95 % cluster-bootstrap intervals)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -76,6 +76,10 @@ def test_ablation_runs_at_small_size(tmp_path):
             "hu",
             "--k",
             "8",
+            "--n-boot",
+            "50",
+            "--plot",
+            str(tmp_path / "a.png"),
             "--json",
             str(tmp_path / "a.json"),
         ]
@@ -83,4 +87,19 @@ def test_ablation_runs_at_small_size(tmp_path):
     assert [r["variant"] for r in rows] == ["default", "rigid"]
     for r in rows:
         assert 0.0 <= r["hu_rate"] <= 1.0 and -0.1 < r["hu_mi_bits"] <= np.log2(2) + 0.1
-    assert (tmp_path / "a.json").exists()
+        assert r["hu_rate_lo"] <= r["hu_rate"] <= r["hu_rate_hi"]  # the cluster-bootstrap interval
+        assert r["hu_mi_lo"] <= r["hu_mi_bits"] <= r["hu_mi_hi"]
+    assert (tmp_path / "a.json").exists() and (tmp_path / "a.png").stat().st_size > 0
+
+
+def test_ablation_variants_name_real_switches():
+    # every variant's settings are accepted by the simulator (no typo silently ignored)
+    from dataclasses import replace
+
+    from iclap_torch.sim import SensorModel, paper20_objects
+    from iclap_torch.sim.simulator import ExplorationConfig
+
+    for name, (_what, cfg, sm, switches) in ablate_simulator.VARIANTS.items():
+        replace(ExplorationConfig(), **cfg)
+        replace(SensorModel(), **sm)
+        assert len(paper20_objects(**switches)) == 20, name

@@ -12,10 +12,23 @@ The paper's deliberate confusions are kept:
 * fixed wrenches 1-3 share the same local shape (5 mm thick stadium handle of
   14 mm width, the same head profile with a 15 degree open jaw) but differ in
   length and head size.
+
+Surface detail can be switched off for the simulator ablation
+(docs/simulator.md): ``detail=False`` (the pliers) removes the issue-12
+joint detail (lap-joint seam, domed rivet, pipe-grip opening);
+``relief=False`` removes the fine surface relief that the real objects have
+(grooves, slots and rings 0.5-2.5 mm deep or high, narrower than a few
+taxels): the plier jaws' serrations, cutter slot and slit, the scissors'
+blade-overlap line, the plug's grip rings, the screwdriver's flutes and the
+key's groove. The shapes that make
+an object what it is stay: the letter E, the point array's bumps, the key's
+bitting, the wrench openings, holes and loops. Defaults: everything on.
 """
 
 from __future__ import annotations
 
+import functools
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -168,41 +181,47 @@ def _plier_frame(handle_len: float, detail: bool = True) -> SDF:
     return Union(grips, Difference(boss, seam), rivet)
 
 
-def plier_1(detail: bool = True) -> SimObject:
+def plier_1(detail: bool = True, relief: bool = True) -> SimObject:
     """Combination plier: broad flat jaws with transverse serrations and a side cutter.
 
     With ``detail`` (default) the closed jaws also leave the pipe-grip opening
     between them (an 11 x 6 mm oval through the jaws; its fine teeth, under
     the taxel pitch, are left out) and the joint of :func:`_plier_frame`.
+    ``relief=False``: no serrations and no cutter slot (the ablation).
     """
     jaw = slab(
         [(6.0, -11.0), (48.0, -7.5), (56.0, -4.0), (58.0, 0.0), (56.0, 4.0), (48.0, 7.5), (6.0, 11.0)], 0.5, 12.5, r=1.0
     )
     grooves = [Box((22.0 + 3.5 * i, 0.0, 12.5), (0.7, 12.0, 1.0)) for i in range(9)]
     cutter = Box((16.0, 0.0, 6.5), (3.0, 12.0, 0.6))  # the cutting slot between the jaws
-    cuts: list[SDF] = [*grooves, cutter]
+    cuts: list[SDF] = [*grooves, cutter] if relief else []
     if detail:
         grip = Extrusion(lambda q: (np.hypot((q[:, 0] - 33.0) / 5.5, q[:, 1] / 3.0) - 1.0) * 3.0, -1.0, 14.0)
         cuts.append(grip)
-    s = Union(_plier_frame(120.0, detail), Difference(jaw, *cuts))
+    s = Union(_plier_frame(120.0, detail), Difference(jaw, *cuts) if cuts else jaw)
     return SimObject("plier 1", s, (-127.0, -31.0, 0.0), (58.0, 31.0, 14.5))
 
 
-def plier_2(detail: bool = True) -> SimObject:
-    """Needle-nose plier: long thin jaws tapering in width and height, same frame as plier 1."""
+def plier_2(detail: bool = True, relief: bool = True) -> SimObject:
+    """Needle-nose plier: long thin jaws tapering in width and height, same frame as plier 1.
+
+    ``relief=False``: the two jaws without the slit between them (the ablation).
+    """
     jaw = slab(
         [(6.0, -9.0), (30.0, -5.0), (62.0, -1.8), (64.0, 0.0), (62.0, 1.8), (30.0, 5.0), (6.0, 9.0)], 0.5, 12.5, r=1.0
     )
     taper = Plane((0.11, 0.0, 1.0), 12.5 + 0.11 * 14.0)  # height falls off towards the tip
     slit = Box((40.0, 0.0, 6.5), (30.0, 0.5, 10.0))  # the gap between the two jaws
-    s = Union(_plier_frame(116.0, detail), Difference(Intersection(jaw, taper), slit))
+    jaws = Intersection(jaw, taper)
+    s = Union(_plier_frame(116.0, detail), Difference(jaws, slit) if relief else jaws)
     return SimObject("plier 2", s, (-123.0, -31.0, 0.0), (64.0, 31.0, 14.5))
 
 
 # ----------------------------------------------------------------------------- scissors
 
 
-def scissors_1() -> SimObject:
+def scissors_1(relief: bool = True) -> SimObject:
+    """Two round finger loops, shanks, pivot screw, 100 mm blades (``relief=False``: no overlap line)."""
     blades = slab([(6.0, -7.0), (60.0, -4.0), (98.0, -0.5), (100.0, 0.5), (60.0, 4.0), (6.0, 7.0)], 0.0, 4.0, r=0.8)
     edge_line = Box((55.0, 0.0, 4.0), (45.0, 0.35, 0.6))  # where the blades overlap
     loops = Union(ring((-48.0, 13.0), 15.0, 10.0, 0.0, 7.0, r=1.5), ring((-48.0, -13.0), 15.0, 10.0, 0.0, 7.0, r=1.5))
@@ -211,12 +230,12 @@ def scissors_1() -> SimObject:
         band([(0.0, -3.0), (-34.0, -11.0)], 4.0, 0.0, 6.0, r=1.5),
     )
     screw = CylinderZ((0.0, 0.0), 4.5, 0.0, 6.0)
-    s = Union(Difference(blades, edge_line), loops, shanks, screw)
+    s = Union(Difference(blades, edge_line) if relief else blades, loops, shanks, screw)
     return SimObject("scissors 1", s, (-63.0, -28.0, 0.0), (100.0, 28.0, 7.0))
 
 
-def scissors_2() -> SimObject:
-    """Longer blades, one small round loop and one large oval loop."""
+def scissors_2(relief: bool = True) -> SimObject:
+    """Longer blades, one small round loop and one large oval loop (``relief=False``: no overlap line)."""
     blades = slab([(6.0, -8.0), (80.0, -4.0), (128.0, -0.6), (130.0, 0.6), (80.0, 4.0), (6.0, 8.0)], 0.0, 4.5, r=0.8)
     edge_line = Box((70.0, 0.0, 4.5), (58.0, 0.35, 0.6))
     loops = Union(
@@ -228,7 +247,7 @@ def scissors_2() -> SimObject:
         band([(0.0, -3.0), (-36.0, -14.0)], 4.5, 0.0, 6.5, r=1.5),
     )
     screw = CylinderZ((0.0, 0.0), 5.0, 0.0, 6.5)
-    s = Union(Difference(blades, edge_line), loops, shanks, screw)
+    s = Union(Difference(blades, edge_line) if relief else blades, loops, shanks, screw)
     return SimObject("scissors 2", s, (-85.0, -33.0, 0.0), (130.0, 24.0, 7.5))
 
 
@@ -248,7 +267,12 @@ def _wrench_head(center_x: float, head_r: float, opening: float, outward: float,
 
 
 def fixed_wrench(k: int) -> SimObject:
-    """Double open-end wrench number k (1, 2, 3): same cross-section and head profile, growing size."""
+    """Double open-end wrench number k (1, 2, 3): same cross-section and head profile, growing size.
+
+    The "centre rib" (z 4.0-4.6 mm) lies inside the rounded 5 mm handle, so the
+    handle top is plain: no relief to switch off (kept as it is, so that the
+    simulated datasets stay the same).
+    """
     length = {1: 110.0, 2: 150.0, 3: 190.0}[k]
     head_r = {1: 13.0, 2: 15.0, 3: 17.0}[k]
     opening = {1: 10.0, 2: 12.0, 3: 14.0}[k]
@@ -264,6 +288,12 @@ def fixed_wrench(k: int) -> SimObject:
 
 
 def adjustable_wrench() -> SimObject:
+    """Tapered handle with a hole, body, fixed and movable jaws, knurled worm.
+
+    The worm (radius 5 mm about z = 6 mm) lies inside the 12 mm body, so its
+    knurl never shows: no relief to switch off (kept as it is, so that the
+    simulated datasets stay the same).
+    """
     handle = slab([(-100.0, -8.0), (-20.0, -11.0), (-20.0, 11.0), (-100.0, 8.0)], 0.0, 9.0, r=1.5)
     hole = CylinderZ((-92.0, 0.0), 5.0, -1.0, 10.0)
     body = slab([(-25.0, -14.0), (10.0, -20.0), (22.0, -10.0), (22.0, 14.0), (-25.0, 14.0)], 0.0, 12.0, r=1.5)
@@ -294,15 +324,19 @@ def allen_key() -> SimObject:
     return SimObject("Allen key", s, (-46.0, -4.0, 0.0), (46.0, 27.0, 6.0))
 
 
-def plug() -> SimObject:
-    """Euro plug lying on its side: round body, two pins, strain relief and cable."""
+def plug(relief: bool = True) -> SimObject:
+    """Euro plug lying on its side: round body, two pins, strain relief and cable.
+
+    ``relief=False``: no grip rings on the body (the ablation).
+    """
     body = Rounded(cylinder_x(0.0, 40.0, 17.0, z=18.0), 1.0)
     grip_rings = [cylinder_x(6.0 + 6.0 * i, 8.0 + 6.0 * i, 19.0, z=18.0) for i in range(3)]
     face = cylinder_x(40.0, 44.0, 15.0, z=18.0)
     pins = Union(cylinder_x(44.0, 63.0, 2.4, y=9.5, z=18.0), cylinder_x(44.0, 63.0, 2.4, y=-9.5, z=18.0))
-    relief = Capsule((-25.0, 0.0, 9.0), (0.0, 0.0, 14.0), 6.0)
+    strain = Capsule((-25.0, 0.0, 9.0), (0.0, 0.0, 14.0), 6.0)  # the strain relief
     cable = Capsule((-60.0, 0.0, 3.5), (-25.0, 0.0, 7.0), 3.5)
-    s = Union(body, Intersection(Union(*grip_rings), Plane((0.0, 0.0, -1.0), 0.0)), face, pins, relief, cable)
+    rings = Intersection(Union(*grip_rings), Plane((0.0, 0.0, -1.0), 0.0))
+    s = Union(body, rings, face, pins, strain, cable) if relief else Union(body, face, pins, strain, cable)
     return SimObject("plug", s, (-64.0, -20.0, 0.0), (63.0, 20.0, 37.0))
 
 
@@ -351,7 +385,8 @@ def character_e() -> SimObject:
     return SimObject("character E", s, (-R, -R, 0.0), (R, R, R + 3.0))
 
 
-def screwdriver() -> SimObject:
+def screwdriver(relief: bool = True) -> SimObject:
+    """Fluted handle, ferrule, 6 mm shaft, flat tip (``relief=False``: a plain round handle)."""
     handle = Rounded(cylinder_x(-100.0, -2.0, 13.0, z=14.0), 1.0)
     flutes = [
         Capsule(
@@ -366,7 +401,7 @@ def screwdriver() -> SimObject:
         Plane((0.3, 0.0, 1.0), 0.3 * 92.0 + 15.0),
         Plane((0.3, 0.0, -1.0), 0.3 * 92.0 - 13.0),
     )
-    s = Union(Difference(handle, *flutes), ferrule, shaft, tip)
+    s = Union(Difference(handle, *flutes) if relief else handle, ferrule, shaft, tip)
     return SimObject("screwdriver", s, (-101.0, -15.0, 0.0), (100.0, 15.0, 28.0))
 
 
@@ -382,7 +417,8 @@ def spoon() -> SimObject:
     return SimObject("spoon", s, (-34.0, -21.0, 0.0), (153.0, 21.0, 13.0))
 
 
-def key() -> SimObject:
+def key(relief: bool = True) -> SimObject:
+    """Flat key: head with a hole, blade with bitting and a groove (``relief=False``: no groove)."""
     head = ring((-18.0, 0.0), 15.0, 3.5, 0.0, 2.5, r=0.5)
     blade_pts = [(-4.0, -5.0), (10.0, -5.0)]
     x = 10.0
@@ -393,7 +429,7 @@ def key() -> SimObject:
     blade_pts += [(x + 4.0, -2.0), (x + 4.0, 5.0), (-4.0, 5.0)]
     blade = slab(blade_pts, 0.0, 2.5, r=0.4)
     groove = Box((25.0, 2.0, 2.5), (25.0, 0.8, 0.6))
-    s = Union(head, Difference(blade, groove))
+    s = Union(head, Difference(blade, groove) if relief else blade)
     return SimObject("key", s, (-33.0, -15.0, 0.0), (x + 4.0, 15.0, 2.5))
 
 
@@ -427,19 +463,19 @@ def marker_pen() -> SimObject:
     return SimObject("marker pen", s, (-70.0, -10.0, 0.0), (75.0, 10.0, 21.0))
 
 
-PAPER20_BUILDERS: list[Callable[[], SimObject]] = [
+PAPER20_BUILDERS: list[Callable[..., SimObject]] = [
     plier_1,
     plier_2,
     scissors_1,
     scissors_2,
-    lambda: fixed_wrench(1),
-    lambda: fixed_wrench(2),
-    lambda: fixed_wrench(3),
+    functools.partial(fixed_wrench, 1),
+    functools.partial(fixed_wrench, 2),
+    functools.partial(fixed_wrench, 3),
     adjustable_wrench,
     allen_key,
     plug,
-    lambda: wooden_cuboid(1),
-    lambda: wooden_cuboid(2),
+    functools.partial(wooden_cuboid, 1),
+    functools.partial(wooden_cuboid, 2),
     point_array,
     character_e,
     screwdriver,
@@ -474,15 +510,30 @@ PAPER20_NAMES: list[str] = [
 ]
 
 
-def paper20_objects() -> list[SimObject]:
-    """The 20 objects, ids 1..20 in list order (the paper's Fig. 4 order)."""
-    return [b() for b in PAPER20_BUILDERS]
+def _build(builder: Callable[..., SimObject], detail: bool, relief: bool) -> SimObject:
+    """Call a builder with the ``detail`` / ``relief`` switches it has (the others have no such detail)."""
+    params = inspect.signature(builder).parameters
+    kw = {k: bool(v) for k, v in (("detail", detail), ("relief", relief)) if k in params}
+    return builder(**kw)
 
 
-def make_object(name: str) -> SimObject:
-    """One paper20 object by name (case-insensitive; ``_`` and ``-`` may replace spaces)."""
+def paper20_objects(detail: bool = True, relief: bool = True) -> list[SimObject]:
+    """The 20 objects, ids 1..20 in list order (the paper's Fig. 4 order).
+
+    Args:
+        detail: False: the pliers without the issue-12 joint detail (ablation).
+        relief: False: every object without its fine surface relief (ablation; see the module doc).
+    """
+    return [_build(b, detail, relief) for b in PAPER20_BUILDERS]
+
+
+def make_object(name: str, detail: bool = True, relief: bool = True) -> SimObject:
+    """One paper20 object by name (case-insensitive; ``_`` and ``-`` may replace spaces).
+
+    ``detail``, ``relief``: as in :func:`paper20_objects`.
+    """
     key_ = name.strip().lower().replace("_", " ").replace("-", " ")
     for n, b in zip(PAPER20_NAMES, PAPER20_BUILDERS):
         if n.lower() == key_:
-            return b()
+            return _build(b, detail, relief)
     raise ValueError(f"name: unknown paper20 object {name!r}; known: {PAPER20_NAMES}")

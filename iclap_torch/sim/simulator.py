@@ -63,6 +63,7 @@ __all__ = [
     "sample_surface",
     "reachable_area",
     "object_rng",
+    "contact_offset_mm",
 ]
 
 FRAME_PERIOD_S = 0.2  # 5 frames/s, as in the paper
@@ -132,6 +133,14 @@ class ExplorationConfig:
         orientation_noise_deg: std of the reported orientation error.
         side_normal_z: faces with normal z below this count as sides.
         min_normal_z: faces with normal z below this (undersides) are not touched.
+        max_contact_offset_mm: None (default: every contact is kept) or the
+            largest distance, mm, in the pad plane from the pad centre to the
+            centroid of the (noise-free) foam compression; touches further
+            off-centre, i.e. *partial contacts* where the pad hangs over an
+            edge or an end of the object, are re-drawn (the ablation's
+            "no partial contacts", docs/simulator.md). The test uses no
+            random draws: a bound that rejects nothing gives exactly the
+            default readings.
     """
 
     touches_per_cm2: float = 1.05
@@ -154,6 +163,7 @@ class ExplorationConfig:
     orientation_noise_deg: float = 0.5
     side_normal_z: float = 0.5
     min_normal_z: float = -0.3
+    max_contact_offset_mm: float | None = None
 
     def __post_init__(self):
         if isinstance(self.foam, dict):  # from a config file / dataset meta
@@ -168,11 +178,39 @@ class ExplorationConfig:
                 f"force_median_n, force_log_std, force_range_n: need 0 < lo <= hi, median > 0, std >= 0; got "
                 f"{self.force_median_n}, {self.force_log_std}, {self.force_range_n}"
             )
+        if self.max_contact_offset_mm is not None and not float(self.max_contact_offset_mm) >= 0:
+            raise ValueError(f"max_contact_offset_mm: expected None or >= 0 mm, got {self.max_contact_offset_mm!r}")
 
 
 def object_rng(seed: int, object_id: int, exploration: int) -> np.random.Generator:
     """The Generator of one exploration: seeded from (seed, object_id, exploration)."""
     return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(object_id), int(exploration), 0x1C1A9])
+
+
+def contact_offset_mm(compression: np.ndarray, sensor: SensorSpec = WTS_0614_34A) -> np.ndarray:
+    """Distance in the pad plane from the pad centre to the compression centroid of each touch.
+
+    Args:
+        compression: (N, rows, cols) foam compression per taxel, mm (``PressResult.compression``).
+        sensor: the array (rows, cols, pitch).
+
+    Returns:
+        (N,) distances, mm; NaN where a touch has no compression at all.
+        0 for a contact centred on the pad (a flat face under the whole pad,
+        a bar through the centre), up to about half the pad's length for a
+        partial contact where only one end of the pad is loaded.
+    """
+    c = np.asarray(compression, dtype=np.float64)
+    if c.ndim != 3 or c.shape[1:] != (sensor.rows, sensor.cols):
+        raise ValueError(f"compression: expected shape (N, {sensor.rows}, {sensor.cols}), got {c.shape}")
+    dx, dy = sensor.pitch_mm
+    y = (np.arange(sensor.rows) - 0.5 * (sensor.rows - 1)) * dy
+    x = (np.arange(sensor.cols) - 0.5 * (sensor.cols - 1)) * dx
+    w = c.sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        cy = (c.sum(axis=2) @ y) / w
+        cx = (c.sum(axis=1) @ x) / w
+    return np.hypot(cx, cy)
 
 
 def _random_unit(rng, n):
@@ -568,6 +606,8 @@ def simulate_exploration(
         res, ok = _press(sdf, lo, hi, P, Npad, angles, depths, sensor_model, sensor, forces=forces, foam=config.foam)
         if depths is None:  # force control: record the indentation the force produced
             depths = res.compression.max(axis=(1, 2))
+        if config.max_contact_offset_mm is not None:  # no partial contacts (ablation); same draws either way
+            ok = ok & (contact_offset_mm(res.compression, sensor) <= config.max_contact_offset_mm)
         idx = np.flatnonzero(ok)
         acceptance = max(len(idx) / max(len(ok), 1), 0.05)
         if len(idx) > need:  # keep a random subset, in path order
