@@ -8,9 +8,12 @@ readings, and every held-out reading classified alone (m = 1, L2 BoW, as
 ``BoWRecognizer``); plus the mutual information I(word; object) in bits of
 the held-out readings (plug-in estimate with the Miller-Madow bias
 correction; log2(20) = 4.32 bits would identify the object). Numbers are
-pooled over the folds; the 95 % intervals of both resample whole held-out
-explorations (cluster bootstrap over the (object, fold) cells, so that the
-readings of one exploration are not treated as independent).
+pooled over the folds. The 95 % interval of the rate resamples whole
+held-out explorations within each object (a cluster bootstrap stratified by
+object, as in ``iclap_torch.evaluation.stats``: the object set is the
+design, the readings of one exploration are not independent). The
+information has no interval: its plug-in estimate on a resample that
+repeats whole explorations is biased upwards, so a bootstrap of it misleads.
 
     python experiments/ablate_simulator.py                      # full size: 5 explorations, all variants
     python experiments/ablate_simulator.py --explorations 3 --variants default,rigid --objects 6   # small
@@ -118,16 +121,16 @@ def single_touch(dataset, descriptor: str, k: int = 50, seed: int = 0, n_boot: i
     """Single-touch BoW rate and I(word; object), leave-one-exploration-out, pooled over folds.
 
     Returns:
-        {rate, rate_lo, rate_hi (fractions), mi_bits, mi_lo, mi_hi (bits), readings, clusters}:
-        the 95 % intervals are percentile intervals of ``n_boot`` cluster-bootstrap
-        replicates over the held-out explorations.
+        {rate, rate_lo, rate_hi (fractions), mi_bits (bits), readings, clusters}: the 95 %
+        interval is the percentile interval of ``n_boot`` replicates that resample, per
+        object, its held-out explorations with replacement.
     """
     exps = list(dataset.explorations)
     desc = get_descriptor(descriptor)
     feats = [describe(desc, [e], dataset.sensor.full_scale).to(torch.float64) for e in exps]
     correct = total = 0
     words_all, obj_all = [], []
-    cluster_correct, cluster_n = [], []
+    cluster_correct, cluster_n, cluster_obj = [], [], []
     for fold in sorted({e.index for e in exps}):
         train = [i for i, e in enumerate(exps) if e.index != fold]
         test = [i for i, e in enumerate(exps) if e.index == fold]
@@ -143,34 +146,27 @@ def single_touch(dataset, descriptor: str, k: int = 50, seed: int = 0, n_boot: i
             total += len(w)
             cluster_correct.append(int((best[w] == exps[i].object_id).sum()))
             cluster_n.append(len(w))
+            cluster_obj.append(exps[i].object_id)
             words_all.append(w)
             obj_all.append(np.full(len(w), exps[i].object_id))
     mi = mutual_information_bits(np.concatenate(words_all), np.concatenate(obj_all), k)
-    # cluster bootstrap over held-out explorations: replicate = the explorations drawn with replacement
+    # cluster bootstrap stratified by object: each replicate draws, for every object, as many of its
+    # held-out explorations as it has, with replacement
     rng = np.random.default_rng(seed)
-    C = len(cluster_n)
     cc, cn = np.asarray(cluster_correct, dtype=np.float64), np.asarray(cluster_n, dtype=np.float64)
-    rates, mis = np.empty(n_boot), np.empty(n_boot)
-    for b in range(n_boot):
-        pick = rng.integers(0, C, C)
-        rates[b] = cc[pick].sum() / cn[pick].sum()
-        mis[b] = mutual_information_bits(
-            np.concatenate([words_all[j] for j in pick]), np.concatenate([obj_all[j] for j in pick]), k
-        )
+    co = np.asarray(cluster_obj)
+    pick = np.concatenate(
+        [rng.choice(np.flatnonzero(co == o), size=(n_boot, int((co == o).sum()))) for o in np.unique(co)], axis=1
+    )  # (n_boot, clusters) indices
+    rates = cc[pick].sum(1) / cn[pick].sum(1)
     rlo, rhi = np.percentile(rates, [2.5, 97.5])
-    # MI: the basic (reflected) interval 2 I - q, because a resample repeats whole explorations and the
-    # plug-in estimate of a resample is biased upwards; the rate is a ratio, its percentile interval is fine
-    q_lo, q_hi = np.percentile(mis, [2.5, 97.5])
-    mlo, mhi = 2.0 * mi - q_hi, 2.0 * mi - q_lo
     return {
         "rate": correct / total,
         "rate_lo": float(rlo),
         "rate_hi": float(rhi),
         "mi_bits": mi,
-        "mi_lo": float(mlo),
-        "mi_hi": float(mhi),
         "readings": total,
-        "clusters": C,
+        "clusters": len(cn),
     }
 
 
@@ -212,13 +208,13 @@ def main(argv=None):
         }
         for d in descs:
             r = single_touch(ds, d, k=args.k, seed=args.seed, n_boot=args.n_boot)
-            for key in ("rate", "rate_lo", "rate_hi", "mi_bits", "mi_lo", "mi_hi"):
+            for key in ("rate", "rate_lo", "rate_hi", "mi_bits"):
                 row[f"{d}_{key}"] = r[key]
         rows.append(row)
         print(json.dumps(row), flush=True)
     head = (
         "| variant | what | "
-        + " | ".join(f"{d} m=1 rate % [95 % CI] | {d} I(word; object) bits [95 % CI]" for d in descs)
+        + " | ".join(f"{d} m=1 rate % [95 % CI] | {d} I(word; object) bits" for d in descs)
         + " | sim CPU s |"
     )
     sep = "|---|---|" + "---:|---:|" * len(descs) + "---:|"
@@ -226,7 +222,7 @@ def main(argv=None):
     for r in rows:
         cells = " | ".join(
             f"{100 * r[f'{d}_rate']:.1f} [{100 * r[f'{d}_rate_lo']:.1f}, {100 * r[f'{d}_rate_hi']:.1f}] | "
-            f"{r[f'{d}_mi_bits']:.3f} [{r[f'{d}_mi_lo']:.3f}, {r[f'{d}_mi_hi']:.3f}]"
+            f"{r[f'{d}_mi_bits']:.3f}"
             for d in descs
         )
         lines.append(f"| {r['variant']} | {r['what']} | {cells} | {r['sim_cpu_s']} |")
@@ -244,7 +240,7 @@ def main(argv=None):
 
 
 def plot_ablation(rows: list[dict], descriptors: list[str], path: str) -> None:
-    """Horizontal bars per variant: single-touch rate (%) and I(word; object) (bits), 95 % intervals."""
+    """Horizontal bars per variant: single-touch rate (%, 95 % interval) and I(word; object) (bits)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -256,20 +252,18 @@ def plot_ablation(rows: list[dict], descriptors: list[str], path: str) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 0.45 * len(rows) + 1.5), sharey=True)
     for j, d in enumerate(descriptors):
         off = y - 0.4 + h * (j + 0.5)
-        for ax, key, scale in ((axes[0], "rate", 100.0), (axes[1], "mi", 1.0)):
-            mid = key if key == "rate" else "mi_bits"
-            v = np.array([scale * r[f"{d}_{mid}"] for r in rows])
-            lo = np.array([scale * r[f"{d}_{key}_lo"] for r in rows])
-            hi = np.array([scale * r[f"{d}_{key}_hi"] for r in rows])
-            err = np.clip(np.stack([v - lo, hi - v]), 0.0, None)
-            ax.barh(off, v, height=h, xerr=err, capsize=2, label=d)
+        v = np.array([100.0 * r[f"{d}_rate"] for r in rows])
+        lo = np.array([100.0 * r[f"{d}_rate_lo"] for r in rows])
+        hi = np.array([100.0 * r[f"{d}_rate_hi"] for r in rows])
+        axes[0].barh(off, v, height=h, xerr=np.clip(np.stack([v - lo, hi - v]), 0.0, None), capsize=2, label=d)
+        axes[1].barh(off, [r[f"{d}_mi_bits"] for r in rows], height=h, label=d)
     axes[0].axvline(100.0 / 20, color="k", lw=0.8, ls=":", label="chance (20 objects)")
     axes[0].set_xlabel("single-touch BoW rate (%)")
     axes[1].set_xlabel("I(word; object) (bits)")
     axes[0].set_yticks(y, names)
     axes[0].invert_yaxis()
     axes[0].legend(fontsize=8, loc="lower right")
-    fig.suptitle("Simulator ablation (simulated paper20; 95 % cluster-bootstrap intervals)")
+    fig.suptitle("Simulator ablation (simulated paper20; rates with 95 % cluster-bootstrap intervals)")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
