@@ -76,8 +76,8 @@ VARIANTS: dict[str, tuple[str, dict, dict, dict]] = {
     "high_noise": ("10x read noise (25 counts)", {}, {"noise_std": 25.0}, {}),
     "no_detail": ("objects without the issue-12 detail (plier joint, pipe grip)", {}, {}, NO_DETAIL),
     "no_relief": (
-        "objects without any fine surface relief (serrations, ribs, knurl, flutes, grooves, rings; "
-        "and the issue-12 detail)",
+        "objects without any fine surface relief (serrations, slots, overlap lines, grip rings, flutes, "
+        "the key groove; and the issue-12 detail)",
         {},
         {},
         NO_RELIEF,
@@ -262,9 +262,10 @@ def plot_ablation(rows: list[dict], descriptors: list[str], path: str) -> None:
     axes[1].set_xlabel("I(word; object) (bits)")
     axes[0].set_yticks(y, names)
     axes[0].invert_yaxis()
-    axes[0].legend(fontsize=8, loc="lower right")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=len(labels), fontsize=8)
     fig.suptitle("Simulator ablation (simulated paper20; rates with 95 % cluster-bootstrap intervals)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.06, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 

@@ -558,7 +558,7 @@ def simulate_exploration(
     acceptance = 0.8  # running estimate of the fraction of tried touches that are kept
     pool_used: Any = None if surface_pool is None else np.zeros(len(surface_pool[0]), dtype=bool)
     pool: Any = surface_pool  # not None where pool_used is not None
-    for _attempt in range(20):
+    for _attempt in range(100):  # ends as soon as enough touches gave a contact
         need = num_readings - have
         if need <= 0:
             break
