@@ -400,3 +400,15 @@ def test_plots_and_tensorboard(tmp_path):
     assert ssi.hparams["codebook.k"].number_value == 5 and ssi.hparams["x"].string_value == "None"
     assert ssi.hparams["descriptor.name"].string_value == "zernike"
     assert (tmp_path / "projector_config.pbtxt").exists()
+
+
+def test_plot_rates_gives_every_line_its_own_look():
+    """Methods of families without a fixed style (label geometries, learned) and two methods of one family
+    get distinct colour/marker pairs (they used to fall back to the colour cycle and repeat BoW's blue)."""
+    methods = ["icp", "bow/zernike", "bow/tactile_sift", "iclap/zernike", "iclap-ordered/zernike", "iclap-pca/zernike"]
+    rates = {m: {1: 0.1 + 0.1 * i, 5: 0.2 + 0.1 * i} for i, m in enumerate(methods)}
+    fig = plot_rates(rates, methods)
+    looks = [(line.get_color(), line.get_marker()) for line in fig.axes[0].lines]
+    assert len(looks) == len(methods) and len(set(looks)) == len(methods)
+    colors = [c for c, _ in looks]
+    assert colors[:2] == ["tab:green", "tab:blue"] and colors[3] == "tab:red"  # the paper's families keep theirs

@@ -80,6 +80,30 @@ def _style(method: str, methods: list[str]):
     return _FAMILY_STYLE.get(family, (None, "o"))
 
 
+_SPARE_COLORS = tuple(f"tab:{c}" for c in ("orange", "purple", "brown", "pink", "olive", "cyan", "gray"))
+_SPARE_MARKERS = ("D", "v", "P", "X", "*", "<", ">", "h")
+
+
+def _styles(methods: list[str]) -> dict[str, tuple[str, str]]:
+    """(colour, marker) of every method: the family / descriptor style (:func:`_style`), and a colour and
+    marker of their own for methods without one or whose style another method of the figure already has
+    (e.g. ``iclap-ordered/zernike`` beside ``iclap/zernike``: one line, one look)."""
+    out: dict[str, tuple[str, str]] = {}
+    used: set[tuple[str | None, str]] = set()
+    spare_c = [c for c in _SPARE_COLORS]
+    k = 0
+    for method in methods:
+        color, marker = _style(method, methods)
+        if color is None or (color, marker) in used:
+            taken = {c for c, _ in used} | {color}
+            free = [c for c in spare_c if c not in taken] or list(_SPARE_COLORS)
+            color, marker = free[0], _SPARE_MARKERS[k % len(_SPARE_MARKERS)]
+            k += 1
+        used.add((color, marker))
+        out[method] = (color, marker)
+    return out
+
+
 def plot_rates(
     result: EvaluationResult | Mapping[str, Mapping[int, float]],
     methods: list[str] | None = None,
@@ -123,10 +147,11 @@ def plot_rates(
     else:
         fig = figure_of(ax)
     scale = 100.0 if percent else 1.0
+    styles = _styles(methods)
     for method in methods:
         ms = sorted(rates[method])
         y = np.array([rates[method][m] for m in ms]) * scale
-        color, marker = _style(method, methods)
+        color, marker = styles[method]
         label = (labels or {}).get(method, method_label(method))
         ax.plot(ms, y, marker=marker, ms=4, color=color, label=label)
         if spread is not None and fold_rates is not None:
