@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import csv
 import logging
+import os
 import time
 from pathlib import Path
 
@@ -155,12 +156,17 @@ def base_settings(cfg: DictConfig, seed: int) -> dict:
     return settings
 
 
-def run_world(cfg: DictConfig, cond: dict, seed: int, progress: bool = False) -> EvaluationResult:
-    """One world (simulator seed) of one condition: load the world (cached), place, add noise, evaluate."""
+def run_world(
+    cfg: DictConfig, cond: dict, seed: int, progress: bool = False, threads: int | None = None
+) -> EvaluationResult:
+    """One world (simulator seed) of one condition: load the world (cached), place, add noise, evaluate.
+
+    ``threads``: torch threads of this process (default: ``num_threads`` as in recognize.run).
+    """
     from iclap_torch.runtime import configure_threads
 
     recognize = _recognize()
-    configure_threads(recognize.job_threads(cfg))  # num_threads: a number, 'auto' or null, as in recognize.run
+    configure_threads(threads if threads is not None else recognize.job_threads(cfg))
     ds = cached_simulation(base_settings(cfg, seed), cfg.data_dir)
     if cfg.dataset.get("object_ids") is not None:
         ds = ds.filter(object_ids=list(cfg.dataset.object_ids))
@@ -207,13 +213,21 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     tasks = [(c, s) for c in conds for s in seeds]
     log.info("sensitivity: %d conditions x %d worlds = %d evaluations", len(conds), len(seeds), len(tasks))
     n_jobs = int(scfg.get("n_jobs", 1) or 1)
+    if n_jobs == -1:  # one process per core
+        n_jobs = os.cpu_count() or 1
+    if n_jobs < 1:
+        raise ValueError(f"sensitivity.n_jobs: expected a positive integer or -1, got {scfg.get('n_jobs')!r}")
     # simulate the worlds first (the uncached ones in parallel processes), so that the jobs only load them
     cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
     log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
     if n_jobs > 1:
         from joblib import Parallel, delayed
 
-        worlds = Parallel(n_jobs=n_jobs, backend="loky")(delayed(run_world)(cfg, c, s) for c, s in tasks)
+        threads = recognize.job_threads(cfg)  # a number given by num_threads, else the cores shared out
+        per_job = threads if threads is not None else max(1, (os.cpu_count() or 1) // n_jobs)
+        worlds = Parallel(n_jobs=n_jobs, backend="loky")(
+            delayed(run_world)(cfg, c, s, threads=per_job) for c, s in tasks
+        )
     else:
         worlds = []
         for i, (c, s) in enumerate(tasks):
