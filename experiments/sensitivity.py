@@ -221,8 +221,18 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
     log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
     if n_jobs > 1:
+        import sys
+
         from joblib import Parallel, delayed
 
+        try:
+            import cloudpickle  # what joblib's loky pickles with (joblib >= 1.5)
+        except ImportError:  # older joblib: its vendored copy
+            from joblib.externals import cloudpickle  # type: ignore[no-redef]
+
+        # this script is loaded by file (runtime.load_script), so workers cannot import it by name: send run_world
+        # by value
+        cloudpickle.register_pickle_by_value(sys.modules[run_world.__module__])
         threads = recognize.job_threads(cfg)  # a number given by num_threads, else the cores shared out
         per_job = threads if threads is not None else max(1, (os.cpu_count() or 1) // n_jobs)
         worlds = Parallel(n_jobs=n_jobs, backend="loky")(
