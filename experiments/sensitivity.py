@@ -45,6 +45,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from iclap_torch.evaluation import EvaluationResult, bootstrap_rates, leave_one_out, table1_pairs, tag_safe
+from iclap_torch.runtime import resolve_jobs
 from iclap_torch.sim.cache import cache_simulations, cached_simulation, simulation_settings
 from iclap_torch.sim.errors import add_position_noise
 
@@ -212,11 +213,7 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     t0 = time.perf_counter()
     tasks = [(c, s) for c in conds for s in seeds]
     log.info("sensitivity: %d conditions x %d worlds = %d evaluations", len(conds), len(seeds), len(tasks))
-    n_jobs = int(scfg.get("n_jobs", 1) or 1)
-    if n_jobs == -1:  # one process per core
-        n_jobs = os.cpu_count() or 1
-    if n_jobs < 1:
-        raise ValueError(f"sensitivity.n_jobs: expected a positive integer or -1, got {scfg.get('n_jobs')!r}")
+    n_jobs = resolve_jobs(scfg.get("n_jobs", 1), len(tasks), name="sensitivity.n_jobs")
     # simulate the worlds first (the uncached ones in parallel processes), so that the jobs only load them
     cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
     log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)

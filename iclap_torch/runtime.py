@@ -34,7 +34,7 @@ import sys
 import types
 from pathlib import Path
 
-__all__ = ["configure_threads", "load_script", "THREAD_ENV_VARS"]
+__all__ = ["configure_threads", "load_script", "resolve_jobs", "THREAD_ENV_VARS"]
 
 # Variables read by the OpenMP / BLAS runtimes at load time for their thread counts.
 THREAD_ENV_VARS = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS")
@@ -127,3 +127,18 @@ def load_script(path: str | os.PathLike, name: str | None = None) -> types.Modul
         del sys.modules[name]  # no half-executed module left behind
         raise
     return module
+
+
+def resolve_jobs(n_jobs: object, tasks: int | None = None, name: str = "n_jobs") -> int:
+    """Worker processes for ``tasks`` tasks: ``n_jobs`` >= 1, or -1 for one per CPU core; at most ``tasks``
+    (when given) and at least 1.
+
+    Raises:
+        ValueError: naming ``name``, when ``n_jobs`` is not a positive integer or -1.
+    """
+    import numbers
+
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, numbers.Integral) or (n_jobs < 1 and n_jobs != -1):
+        raise ValueError(f"{name}: expected a positive integer or -1 (one per CPU core), got {n_jobs!r}")
+    jobs = (os.cpu_count() or 1) if n_jobs == -1 else int(n_jobs)
+    return max(1, jobs if tasks is None else min(jobs, int(tasks)))

@@ -18,7 +18,6 @@ separate runs can be checked for identical draws before they are compared
 from __future__ import annotations
 
 import hashlib
-import os
 import time
 from collections.abc import Iterable, Mapping
 from typing import NamedTuple
@@ -30,6 +29,7 @@ from ..data import Exploration, TactileDataset
 from ..data.folds import SAMPLINGS, draw_rng, draw_test_sets, fold_split
 from ..fit_cache import shared_fits
 from ..profiling import stage
+from ..runtime import resolve_jobs
 from .result import EvaluationResult
 
 __all__ = ["leave_one_out", "draw_test_sets", "draw_rng", "draw_key", "SAMPLINGS"]
@@ -80,15 +80,6 @@ class _FoldOutput(NamedTuple):
     timings: dict[str, dict[str, float]]
     skipped: list[dict]
     profile: dict | None  # stage totals of a worker process (None in the calling process)
-
-
-def _check_jobs(n_jobs, n_folds: int) -> int:
-    """Worker processes for ``n_folds`` folds: ``n_jobs`` >= 1, or -1 for one per CPU core (at most one per fold)."""
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, (int, np.integer)) or (n_jobs < 1 and n_jobs != -1):
-        raise ValueError(f"n_jobs: expected a positive integer or -1 (one per CPU core), got {n_jobs!r}")
-    if n_jobs == -1:
-        n_jobs = os.cpu_count() or 1
-    return max(1, min(int(n_jobs), n_folds))
 
 
 def _fold_test_sets(dataset: TactileDataset, f: int, st: _FoldSettings):
@@ -308,7 +299,7 @@ def leave_one_out(
     settings = _FoldSettings(
         touches, repeats, int(seed), sampling, too_short, bool(hide_labels), bool(keep_scores), bool(share_fits)
     )
-    n_jobs = _check_jobs(n_jobs, len(folds))
+    n_jobs = resolve_jobs(n_jobs, len(folds))
     bar = None
     if progress:
         from tqdm.auto import tqdm

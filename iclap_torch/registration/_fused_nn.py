@@ -973,6 +973,25 @@ def _ptr(t: torch.Tensor | None, offset_rows: int = 0) -> int | None:
     return t.data_ptr() + offset_rows * t[0].numel() * t.element_size() if offset_rows else t.data_ptr()
 
 
+def _pair_pointers(source: torch.Tensor, sb: torch.Tensor, n: torch.Tensor, tm: torch.Tensor):
+    """``(i0, i1) -> the C kernels' leading pair arguments`` (sources, their row stride, pairs i0..i1-1)."""
+    s_stride = source[0].numel()
+    return lambda i0, i1: (source.data_ptr(), s_stride, _ptr(sb, i0), _ptr(n, i0), _ptr(tm, i0), i1 - i0)
+
+
+def _target_pointers(target: torch.Tensor, packed: PackedTargets) -> tuple[int, ...]:
+    """The C kernels' target arguments: points, row stride and the packed search data."""
+    return (
+        target.data_ptr(),
+        target[0].numel(),
+        packed.centers.data_ptr(),
+        packed.a.data_ptr(),
+        packed.sq.data_ptr(),
+        packed.p_off.data_ptr(),
+        packed.p_len.data_ptr(),
+    )
+
+
 def icp_step(
     source: torch.Tensor,
     pair_source: torch.Tensor,
@@ -1015,26 +1034,15 @@ def icp_step(
     sb, n, tm = (t.contiguous() for t in (pair_source, pair_length, pair_target))
     rot, trans = rotation.contiguous(), translation.contiguous()
     orow = cast(torch.Tensor, idx_row).contiguous() if idx_out is not None else None  # given with idx_out
-    s_stride, t_stride = source[0].numel(), target[0].numel()
+    pair_args, target_args = _pair_pointers(source, sb, n, tm), _target_pointers(target, packed)
     grid = packed.grid_pointers()
 
     def call(i0, i1):
         fn(
-            source.data_ptr(),
-            s_stride,
-            _ptr(sb, i0),
-            _ptr(n, i0),
-            _ptr(tm, i0),
-            i1 - i0,
+            *pair_args(i0, i1),
             _ptr(rot, i0),
             _ptr(trans, i0),
-            target.data_ptr(),
-            t_stride,
-            packed.centers.data_ptr(),
-            packed.a.data_ptr(),
-            packed.sq.data_ptr(),
-            packed.p_off.data_ptr(),
-            packed.p_len.data_ptr(),
+            *target_args,
             _ptr(idx_out),
             _ptr(orow, i0),
             0 if idx_out is None else idx_out.shape[1],
@@ -1119,27 +1127,16 @@ def icp_run(
     i0_buf, i1_buf = idx_bufs if idx_bufs is not None else (None, None)
     orow = cast(torch.Tensor, idx_row).contiguous() if idx_bufs is not None else None
     i_stride = 0 if i0_buf is None else i0_buf.shape[1]
-    s_stride, t_stride = source[0].numel(), target[0].numel()
+    pair_args, target_args = _pair_pointers(source, sb, n, tm), _target_pointers(target, packed)
     grid = packed.grid_pointers()
     eps = torch.finfo(dtype).eps
 
     def call(i0, i1):
         fn(
-            source.data_ptr(),
-            s_stride,
-            _ptr(sb, i0),
-            _ptr(n, i0),
-            _ptr(tm, i0),
-            i1 - i0,
+            *pair_args(i0, i1),
             _ptr(state.rot, i0),
             _ptr(state.trans, i0),
-            target.data_ptr(),
-            t_stride,
-            packed.centers.data_ptr(),
-            packed.a.data_ptr(),
-            packed.sq.data_ptr(),
-            packed.p_off.data_ptr(),
-            packed.p_len.data_ptr(),
+            *target_args,
             _ptr(i0_buf),
             _ptr(i1_buf),
             _ptr(orow, i0),

@@ -22,8 +22,9 @@ too) and for 3-D clouds there is no such bound: nothing is stopped and the resul
 
 Measured on the paper workload (docs/benchmarks.md): the label bound is weak against the errors of the
 paper's clouds (most words of a test set occur in most reference models), so it stops a few per cent of the
-pairs, mostly 1-touch test sets at large label scales. Only the compiled engine prunes; with the torch engine
-the full registration runs (same winners).
+pairs, mostly 1-touch test sets at large label scales. Only the compiled engine prunes, and by default only
+when the ICP iteration does not run whole in C (``icp.WHOLE_LOOP``; there the full registration is faster);
+otherwise the full registration runs (same winners).
 """
 
 from __future__ import annotations

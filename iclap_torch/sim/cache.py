@@ -289,10 +289,11 @@ def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_j
 
     Returns the cache folders, in the order of ``settings``.
     """
-    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or (n_jobs < 1 and n_jobs != -1):
-        raise ValueError(f"n_jobs: expected a positive integer or -1, got {n_jobs!r}")
+    from ..runtime import resolve_jobs
+
+    jobs = resolve_jobs(n_jobs)
     todo = [st for st in settings if not (cache_path(st, data_dir) / "dataset.json").exists()]
-    jobs = min(len(todo), (os.cpu_count() or 1) if n_jobs == -1 else n_jobs)
+    jobs = min(jobs, len(todo))
     if jobs > 1:
         from joblib import Parallel, delayed
 
