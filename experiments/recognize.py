@@ -58,7 +58,7 @@ from iclap_torch.evaluation import (
     format_differences_markdown,
     format_rate_intervals_markdown,
     format_table1_markdown,
-    leave_one_out,
+    leave_one_out_many,
     plot_confusion,
     plot_rates,
     render_figure,
@@ -349,30 +349,31 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     recognizers = build_recognizers(cfg.methods)
     log.info("methods: %s", ", ".join(recognizers))
     ev = cfg.eval
-    results, summaries = [], []
+    summaries: list[str] = []
     n_jobs = int(ev.get("n_jobs") or 1)
     if seeds and len(seeds) > 1 and n_jobs != 1:
         with stage("dataset (simulated or cached)"):  # the uncached worlds, one per worker process
             cache_worlds(cfg.dataset, cfg.data_dir, seeds, n_jobs=n_jobs)
+    datasets = []
     for seed in seeds or [None]:
         with stage("dataset (simulated or cached)"):
             dataset = build_dataset(cfg.dataset, cfg.data_dir, seed=seed)
         log.info("%s%s", "" if seed is None else f"world seed {seed}: ", dataset.summary().splitlines()[0])
-        results.append(
-            leave_one_out(
-                dataset,
-                recognizers,
-                touches=list(ev.touches),
-                repeats=int(ev.repeats),
-                seed=int(ev.seed),
-                sampling=str(ev.sampling),
-                too_short=str(ev.too_short),
-                folds=None if ev.folds is None else list(ev.folds),
-                progress=bool(cfg.progress),
-                n_jobs=n_jobs,
-            )
-        )
+        datasets.append(dataset)
         summaries.append(dataset.summary())
+    # every (world, fold) is one task of one pool of n_jobs workers (results as world by world)
+    results = leave_one_out_many(
+        datasets,
+        recognizers,
+        touches=list(ev.touches),
+        repeats=int(ev.repeats),
+        seed=int(ev.seed),
+        sampling=str(ev.sampling),
+        too_short=str(ev.too_short),
+        folds=None if ev.folds is None else list(ev.folds),
+        progress=bool(cfg.progress),
+        n_jobs=n_jobs,
+    )
     if seeds is None:
         result = results[0]
     else:

@@ -15,7 +15,9 @@ simulator's ``pose_jitter_*``; exact for the frames and the pad-frame errors,
 and up to the world-frame calibration scale, <= 0.1 mm here, for the
 positions), and :func:`iclap_torch.sim.errors.add_position_noise` adds the
 noise. Then it runs the leave-one-out protocol with every method of the
-``methods`` config, and bootstraps the rates and the Table I pairs' paired
+``methods`` config (every condition, world and fold one task of one pool of
+``sensitivity.n_jobs`` worker processes, :func:`iclap_torch.evaluation.leave_one_out_many`;
+default -1, one per core), and bootstraps the rates and the Table I pairs' paired
 differences over worlds, folds and draws (:mod:`iclap_torch.evaluation.stats`).
 
 Outputs (run folder, copied to ``publish_dir``):
@@ -37,14 +39,13 @@ from __future__ import annotations
 
 import csv
 import logging
-import os
 import time
 from pathlib import Path
 
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
-from iclap_torch.evaluation import EvaluationResult, bootstrap_rates, leave_one_out, table1_pairs, tag_safe
+from iclap_torch.evaluation import EvaluationResult, bootstrap_rates, leave_one_out_many, table1_pairs, tag_safe
 from iclap_torch.runtime import resolve_jobs
 from iclap_torch.sim.cache import cache_simulations, cached_simulation, simulation_settings
 from iclap_torch.sim.errors import add_position_noise
@@ -157,34 +158,13 @@ def base_settings(cfg: DictConfig, seed: int) -> dict:
     return settings
 
 
-def run_world(
-    cfg: DictConfig, cond: dict, seed: int, progress: bool = False, threads: int | None = None
-) -> EvaluationResult:
-    """One world (simulator seed) of one condition: load the world (cached), place, add noise, evaluate.
-
-    ``threads``: torch threads of this process (default: ``num_threads`` as in recognize.run).
-    """
-    from iclap_torch.runtime import configure_threads
-
-    recognize = _recognize()
-    configure_threads(threads if threads is not None else recognize.job_threads(cfg))
+def world_dataset(cfg: DictConfig, cond: dict, seed: int):
+    """One world (simulator seed) of one condition: the cached world, placed and with the condition's noise."""
     ds = cached_simulation(base_settings(cfg, seed), cfg.data_dir)
     if cfg.dataset.get("object_ids") is not None:
         ds = ds.filter(object_ids=list(cfg.dataset.object_ids))
     ds = place_explorations(ds, cond["placement_mm"], cond["placement_deg"], seed=int(seed))
-    ds = add_position_noise(ds, cond["position_noise_mm"], seed=int(seed))
-    ev = cfg.eval
-    return leave_one_out(
-        ds,
-        recognize.build_recognizers(cfg.methods),
-        touches=list(ev.touches),
-        repeats=int(ev.repeats),
-        seed=int(ev.seed),
-        sampling=str(ev.sampling),
-        too_short=str(ev.too_short),
-        folds=None if ev.folds is None else list(ev.folds),
-        progress=progress,
-    )
+    return add_position_noise(ds, cond["position_noise_mm"], seed=int(seed))
 
 
 def _pairs(result: EvaluationResult, cfg: DictConfig) -> list[tuple[str, str]]:
@@ -198,8 +178,10 @@ def _pairs(result: EvaluationResult, cfg: DictConfig) -> list[tuple[str, str]]:
 
 def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     """The whole study for a composed config; returns {"rows", "diff_rows", "files", "wall_time_s"}."""
-    recognize = _recognize()
+    from iclap_torch.runtime import configure_threads
 
+    recognize = _recognize()
+    configure_threads(recognize.job_threads(cfg))  # as recognize.run: num_threads, else torch's default
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     if cfg.dataset.get("kind") != "simulated":
@@ -213,40 +195,25 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     t0 = time.perf_counter()
     tasks = [(c, s) for c in conds for s in seeds]
     log.info("sensitivity: %d conditions x %d worlds = %d evaluations", len(conds), len(seeds), len(tasks))
-    n_jobs = resolve_jobs(scfg.get("n_jobs", 1), len(tasks), name="sensitivity.n_jobs")
+    n_jobs = resolve_jobs(scfg.get("n_jobs", -1), name="sensitivity.n_jobs")
     # simulate the worlds first (the uncached ones in parallel processes), so that the jobs only load them
     cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
     log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
-    if n_jobs > 1:
-        import sys
-
-        from joblib import Parallel, delayed
-
-        try:
-            import cloudpickle  # what joblib's loky pickles with (joblib >= 1.5)
-        except ImportError:  # older joblib: its vendored copy
-            from joblib.externals import cloudpickle  # type: ignore[no-redef]
-
-        # this script is loaded by file (runtime.load_script), so workers cannot import it by name: send run_world
-        # by value
-        cloudpickle.register_pickle_by_value(sys.modules[run_world.__module__])
-        threads = recognize.job_threads(cfg)  # a number given by num_threads, else the cores shared out
-        per_job = threads if threads is not None else max(1, (os.cpu_count() or 1) // n_jobs)
-        worlds = Parallel(n_jobs=n_jobs, backend="loky")(
-            delayed(run_world)(cfg, c, s, threads=per_job) for c, s in tasks
-        )
-    else:
-        worlds = []
-        for i, (c, s) in enumerate(tasks):
-            worlds.append(run_world(cfg, c, s, progress=bool(cfg.progress)))
-            log.info(
-                "sensitivity: %d/%d done (%s, seed %d) after %.1f s",
-                i + 1,
-                len(tasks),
-                condition_name(c),
-                s,
-                time.perf_counter() - t0,
-            )
+    datasets = [world_dataset(cfg, c, s) for c, s in tasks]
+    ev = cfg.eval
+    # every (condition, world, fold) is one task of one pool of n_jobs workers (library code only)
+    worlds = leave_one_out_many(
+        datasets,
+        recognize.build_recognizers(cfg.methods),
+        touches=list(ev.touches),
+        repeats=int(ev.repeats),
+        seed=int(ev.seed),
+        sampling=str(ev.sampling),
+        too_short=str(ev.too_short),
+        folds=None if ev.folds is None else list(ev.folds),
+        progress=bool(cfg.progress),
+        n_jobs=n_jobs,
+    )
     rows, diff_rows, per_cond = [], [], []
     for ci, c in enumerate(conds):
         res = EvaluationResult.concat(worlds[ci * len(seeds) : (ci + 1) * len(seeds)], worlds=seeds)

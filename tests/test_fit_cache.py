@@ -8,7 +8,7 @@ import torch
 
 from iclap_torch import fit_cache
 from iclap_torch.data import WTS_0614_34A, Exploration, ObjectInfo, TactileDataset
-from iclap_torch.evaluation import leave_one_out
+from iclap_torch.evaluation import leave_one_out, leave_one_out_many
 from iclap_torch.profiling import profile, stage
 from iclap_torch.recognizers import BoWRecognizer, ICLAPRecognizer
 
@@ -200,6 +200,38 @@ def test_folds_in_worker_processes_give_identical_results(dataset):
     fits = {p: v for p, v in prof.totals.items() if p[-1] == "fit"}
     assert sum(v[1] for v in fits.values()) == len(one.methods) * len(one.folds)  # every fold's fits, merged
     assert prof.worker_cpu_s > 0 and prof.cpu_s >= prof.worker_cpu_s
+
+
+def test_leave_one_out_many_in_one_pool_equals_each_dataset_alone(dataset):
+    """leave_one_out_many: every (dataset, fold) task in one pool of 2 workers; each result is the one-process
+    leave_one_out of that dataset (rows, predictions, scores, skipped draws), in the order of the datasets."""
+    other = dataset.filter(object_ids=dataset.object_ids[:2])
+    kwargs = dict(touches=[1, 3], repeats=2, seed=3, keep_scores=True, progress=False)
+    alone = [leave_one_out(ds, _methods(), **kwargs) for ds in (dataset, other)]
+    many = leave_one_out_many([dataset, other], _methods(), n_jobs=2, **kwargs)
+    assert len(many) == 2
+    for a, b in zip(many, alone):
+        assert a.folds == b.folds and list(a.classes) == list(b.classes) and a.skipped == b.skipped
+        for col in ("fold", "object_id", "m", "repeat", "size", "draw_key"):
+            np.testing.assert_array_equal(getattr(a, col), getattr(b, col))
+        for name in b.methods:
+            np.testing.assert_array_equal(a.predictions[name], b.predictions[name])
+            np.testing.assert_array_equal(a.scores[name], b.scores[name])
+    assert set(many[1].object_id) == set(other.object_ids)
+    sequential = leave_one_out_many([dataset, other], _methods(), n_jobs=1, **kwargs)
+    for name in alone[1].methods:
+        np.testing.assert_array_equal(sequential[1].predictions[name], alone[1].predictions[name])
+
+
+def test_leave_one_out_many_rejects_bad_datasets(dataset):
+    with pytest.raises(ValueError, match="^datasets: expected a non-empty sequence"):
+        leave_one_out_many(dataset, _methods(), touches=[1], repeats=1, progress=False)
+    with pytest.raises(ValueError, match="^datasets: expected a non-empty sequence"):
+        leave_one_out_many([], _methods(), touches=[1], repeats=1, progress=False)
+    with pytest.raises(ValueError, match=r"^datasets\[1\]: expected a TactileDataset"):
+        leave_one_out_many([dataset, "x"], _methods(), touches=[1], repeats=1, progress=False)
+    with pytest.raises(ValueError, match=r"^folds: exploration indices \[7\] not in datasets\[0\]"):
+        leave_one_out_many([dataset], _methods(), touches=[1], repeats=1, folds=[7], progress=False)
 
 
 @pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2"])

@@ -29,7 +29,7 @@ sensitivity:
   base_placement: [3.0, 5.0]
   seeds: [0, 1]                   # independent simulated worlds per condition
   figure_touches: [5, 10, 20]
-  n_jobs: 1                       # conditions in parallel processes (joblib; -1 = one per core); 1 = in this process
+  n_jobs: -1                      # (condition, world, fold) tasks in one pool of processes (-1 = one per core); 1 = in this process
 
 figures:
   rates: null

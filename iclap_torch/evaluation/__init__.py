@@ -1,6 +1,7 @@
 """The paper's evaluation: leave-one-out protocol, results, Table I, figures, TensorBoard.
 
-* :func:`leave_one_out` runs the protocol and returns an :class:`EvaluationResult`.
+* :func:`leave_one_out` runs the protocol and returns an :class:`EvaluationResult`;
+  :func:`leave_one_out_many` runs it on several datasets (worlds, conditions) with one pool of workers.
 * Method names follow :mod:`~iclap_torch.evaluation.naming`: ``"bow/<descriptor>"``,
   ``"icp"``, ``"iclap/<descriptor>"``.
 * :mod:`~iclap_torch.evaluation.stats`: paired differences between methods with
@@ -20,7 +21,7 @@ from .fold_checkpoints import (
 )
 from .naming import DESCRIPTOR_TITLES, descriptor_title, method_name, parse_method_name, tag_safe
 from .plots import method_label, plot_confusion, plot_rates, render_figure, save_figure, save_image
-from .protocol import SAMPLINGS, draw_key, draw_rng, draw_test_sets, leave_one_out
+from .protocol import SAMPLINGS, draw_key, draw_rng, draw_test_sets, leave_one_out, leave_one_out_many
 from .result import (
     EvaluationResult,
     format_rates_markdown,
@@ -52,6 +53,7 @@ PAPER_TABLE1 = {
 
 __all__ = [
     "leave_one_out",
+    "leave_one_out_many",
     "draw_test_sets",
     "draw_rng",
     "draw_key",

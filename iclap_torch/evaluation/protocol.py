@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -32,7 +32,7 @@ from ..profiling import stage
 from ..runtime import resolve_jobs
 from .result import EvaluationResult
 
-__all__ = ["leave_one_out", "draw_test_sets", "draw_rng", "draw_key", "SAMPLINGS"]
+__all__ = ["leave_one_out", "leave_one_out_many", "draw_test_sets", "draw_rng", "draw_key", "SAMPLINGS"]
 
 _TOO_SHORT = ("skip", "clip")
 
@@ -182,8 +182,9 @@ def _fold_in_worker(dataset, recognizers, f: int, st: _FoldSettings, classes, th
     return out._replace(profile=prof.to_dict())
 
 
-def _parallel_folds(dataset, recognizers, folds, st: _FoldSettings, classes, n_jobs: int, bar):
-    """The folds' outputs, in fold order, computed by ``n_jobs`` worker processes (joblib's loky backend)."""
+def _parallel_folds(tasks, recognizers, st: _FoldSettings, n_jobs: int, bar):
+    """The outputs of ``tasks`` [(dataset, fold, classes)], in task order, computed by ``n_jobs`` worker
+    processes (joblib's loky backend), each with ``torch.get_num_threads() // n_jobs`` threads."""
     import torch
     from joblib import Parallel, delayed
 
@@ -191,13 +192,55 @@ def _parallel_folds(dataset, recognizers, folds, st: _FoldSettings, classes, n_j
 
     threads = max(1, torch.get_num_threads() // n_jobs)
     profiled = profiling()
-    jobs = (delayed(_fold_in_worker)(dataset, recognizers, f, st, classes, threads, profiled) for f in folds)
+    jobs = (delayed(_fold_in_worker)(ds, recognizers, f, st, classes, threads, profiled) for ds, f, classes in tasks)
     for out in Parallel(n_jobs=n_jobs, backend="loky", return_as="generator")(jobs):
         if out.profile is not None:
             merge_profile(out.profile)
         if bar is not None:
             bar.update(len(out.preds))
         yield out
+
+
+def _check_recognizers(recognizers) -> list[str]:
+    if not isinstance(recognizers, Mapping) or not recognizers:
+        raise ValueError("recognizers: expected a non-empty {name: estimator} mapping")
+    for name, est in recognizers.items():
+        if not isinstance(name, str) or not name:
+            raise ValueError(f"recognizers: method names must be non-empty strings, got {name!r}")
+        if not hasattr(est, "fit") or not (hasattr(est, "decision_function") or hasattr(est, "predict")):
+            raise ValueError(f"recognizers[{name!r}]: expected an estimator with fit and decision_function/predict")
+    return list(recognizers)
+
+
+def _check_folds(dataset: TactileDataset, folds, name: str = "dataset") -> list[int]:
+    if not isinstance(dataset, TactileDataset):
+        raise ValueError(f"{name}: expected a TactileDataset, got {type(dataset).__name__}")
+    all_folds = dataset.exploration_indices()
+    if len(all_folds) < 2:
+        raise ValueError(f"{name}: leave-one-out needs >= 2 exploration indices, found {all_folds}")
+    if folds is None:
+        return all_folds
+    out = sorted({int(f) for f in folds})
+    missing = [f for f in out if f not in all_folds]
+    if missing or not out:
+        raise ValueError(f"folds: exploration indices {missing or out} not in {name} {all_folds}")
+    return out
+
+
+def _settings(touches, repeats, seed, sampling, too_short, hide_labels, keep_scores, share_fits) -> _FoldSettings:
+    touches = _check_touches(touches)
+    repeats = int(repeats)
+    if repeats < 1:
+        raise ValueError(f"repeats: expected >= 1, got {repeats}")
+    if int(seed) < 0:
+        raise ValueError(f"seed: expected a non-negative integer, got {seed}")
+    if sampling not in SAMPLINGS:
+        raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
+    if too_short not in _TOO_SHORT:
+        raise ValueError(f"too_short: expected one of {_TOO_SHORT}, got {too_short!r}")
+    return _FoldSettings(
+        touches, repeats, int(seed), sampling, too_short, bool(hide_labels), bool(keep_scores), bool(share_fits)
+    )
 
 
 def leave_one_out(
@@ -258,73 +301,103 @@ def leave_one_out(
     Returns:
         An :class:`EvaluationResult` with one row per draw.
     """
-    if not isinstance(dataset, TactileDataset):
-        raise ValueError(f"dataset: expected a TactileDataset, got {type(dataset).__name__}")
-    if not isinstance(recognizers, Mapping) or not recognizers:
-        raise ValueError("recognizers: expected a non-empty {name: estimator} mapping")
-    for name, est in recognizers.items():
-        if not isinstance(name, str) or not name:
-            raise ValueError(f"recognizers: method names must be non-empty strings, got {name!r}")
-        if not hasattr(est, "fit") or not (hasattr(est, "decision_function") or hasattr(est, "predict")):
-            raise ValueError(f"recognizers[{name!r}]: expected an estimator with fit and decision_function/predict")
-    touches = _check_touches(touches)
-    repeats = int(repeats)
-    if repeats < 1:
-        raise ValueError(f"repeats: expected >= 1, got {repeats}")
-    if int(seed) < 0:
-        raise ValueError(f"seed: expected a non-negative integer, got {seed}")
-    if sampling not in SAMPLINGS:
-        raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
-    if too_short not in _TOO_SHORT:
-        raise ValueError(f"too_short: expected one of {_TOO_SHORT}, got {too_short!r}")
-    all_folds = dataset.exploration_indices()
-    if len(all_folds) < 2:
-        raise ValueError(f"dataset: leave-one-out needs >= 2 exploration indices, found {all_folds}")
-    if folds is None:
-        folds = all_folds
-    else:
-        folds = sorted({int(f) for f in folds})
-        missing = [f for f in folds if f not in all_folds]
-        if missing or not folds:
-            raise ValueError(f"folds: exploration indices {missing or folds} not in the dataset {all_folds}")
+    st = _settings(touches, repeats, seed, sampling, too_short, hide_labels, keep_scores, share_fits)
+    return _evaluate([dataset], ["dataset"], recognizers, st, folds, progress, n_jobs)[0]
 
-    classes = np.array(dataset.object_ids, dtype=np.int64)
-    methods = list(recognizers)
+
+def leave_one_out_many(
+    datasets: Sequence[TactileDataset],
+    recognizers: Mapping[str, object],
+    touches: Iterable[int] = range(1, 21),
+    repeats: int = 10,
+    seed: int = 0,
+    sampling: str = "random",
+    *,
+    too_short: str = "skip",
+    folds: Iterable[int] | None = None,
+    keep_scores: bool = False,
+    hide_labels: bool = True,
+    progress: bool = True,
+    share_fits: bool = True,
+    n_jobs: int = 1,
+) -> list[EvaluationResult]:
+    """:func:`leave_one_out` of several datasets (independent worlds, conditions) with one pool of workers.
+
+    Every (dataset, fold) pair is one task, so ``n_jobs`` workers stay busy across the datasets
+    (5 folds of each of 3 worlds on 2 workers: 8 rounds of work instead of 3 x 3); each result is
+    identical to ``leave_one_out`` of that dataset alone with the same arguments (the draws depend only
+    on seed, fold, object and m).
+
+    Args:
+        datasets: the datasets, each as ``dataset`` of :func:`leave_one_out` (non-empty sequence).
+        folds: held-out exploration indices run in every dataset (default: each dataset's own).
+        n_jobs: worker processes for all (dataset, fold) tasks (>= 1, or -1: one per CPU core, at
+            most one per task).
+        recognizers, touches, repeats, seed, sampling, too_short, keep_scores, hide_labels,
+        progress, share_fits: as in :func:`leave_one_out`.
+
+    Returns:
+        One :class:`EvaluationResult` per dataset, in the order of ``datasets``.
+    """
+    if isinstance(datasets, TactileDataset) or not isinstance(datasets, Sequence) or not datasets:
+        raise ValueError("datasets: expected a non-empty sequence of TactileDataset")
+    st = _settings(touches, repeats, seed, sampling, too_short, hide_labels, keep_scores, share_fits)
+    names = [f"datasets[{i}]" for i in range(len(datasets))]
+    return _evaluate(datasets, names, recognizers, st, folds, progress, n_jobs)
+
+
+def _evaluate(datasets, names, recognizers, settings: _FoldSettings, folds, progress, n_jobs) -> list[EvaluationResult]:
+    """Every (dataset, fold) task, sequentially or in one pool of ``n_jobs`` workers; one result per dataset."""
+    methods = _check_recognizers(recognizers)
+    fold_lists = [_check_folds(ds, folds, name) for ds, name in zip(datasets, names)]
+    class_lists = [np.array(ds.object_ids, dtype=np.int64) for ds in datasets]
+    tasks = [(i, f) for i, fl in enumerate(fold_lists) for f in fl]
+    n_jobs = resolve_jobs(n_jobs, len(tasks))
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks) * len(methods), desc="leave-one-out", unit="fit")
+    per_dataset: list[list[_FoldOutput]] = [[] for _ in datasets]
+    try:
+        if n_jobs == 1:
+            outputs: Iterable[_FoldOutput] = (
+                _run_fold(datasets[i], recognizers, f, settings, class_lists[i], bar=bar) for i, f in tasks
+            )
+        else:
+            outputs = _parallel_folds(
+                [(datasets[i], f, class_lists[i]) for i, f in tasks], recognizers, settings, n_jobs, bar
+            )
+        for (i, _), out in zip(tasks, outputs):
+            per_dataset[i].append(out)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [
+        _assemble(ds, methods, fl, classes, settings, outs)
+        for ds, fl, classes, outs in zip(datasets, fold_lists, class_lists, per_dataset)
+    ]
+
+
+def _assemble(
+    dataset: TactileDataset, methods: list[str], folds: list[int], classes, st: _FoldSettings, outputs
+) -> EvaluationResult:
+    """The EvaluationResult of one dataset from its folds' outputs (in fold order)."""
     cols: dict[str, list] = {k: [] for k in ("fold", "object_id", "m", "repeat", "size", "draw_key")}
     preds: dict[str, list[np.ndarray]] = {k: [] for k in methods}
     scores: dict[str, list[np.ndarray]] = {k: [] for k in methods}
     timings: dict[str, dict[str, list[float]]] = {k: {"fit_s": [], "predict_s": []} for k in methods}
     skipped: list[dict] = []
-
-    settings = _FoldSettings(
-        touches, repeats, int(seed), sampling, too_short, bool(hide_labels), bool(keep_scores), bool(share_fits)
-    )
-    n_jobs = resolve_jobs(n_jobs, len(folds))
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(folds) * len(methods), desc="leave-one-out", unit="fit")
-    try:
-        if n_jobs == 1:
-            outputs: Iterable[_FoldOutput] = (
-                _run_fold(dataset, recognizers, f, settings, classes, bar=bar) for f in folds
-            )
-        else:
-            outputs = _parallel_folds(dataset, recognizers, folds, settings, classes, n_jobs, bar)
-        for out in outputs:
-            for k, v in out.cols.items():
-                cols[k].extend(v)
-            for name in methods:
-                preds[name].append(out.preds[name])
-                if keep_scores:
-                    scores[name].append(out.scores[name])
-                for key in ("fit_s", "predict_s"):
-                    timings[name][key].append(out.timings[name][key])
-            skipped.extend(out.skipped)
-    finally:
-        if bar is not None:
-            bar.close()
+    for out in outputs:
+        for k, v in out.cols.items():
+            cols[k].extend(v)
+        for name in methods:
+            preds[name].append(out.preds[name])
+            if st.keep_scores:
+                scores[name].append(out.scores[name])
+            for key in ("fit_s", "predict_s"):
+                timings[name][key].append(out.timings[name][key])
+        skipped.extend(out.skipped)
 
     def cat(parts, shape_tail=()):
         return np.concatenate(parts) if parts else np.zeros((0,) + shape_tail)
@@ -333,7 +406,7 @@ def leave_one_out(
         methods=methods,
         classes=classes,
         class_names=[o.name for o in dataset.objects],
-        touches=touches,
+        touches=st.touches,
         folds=list(folds),
         fold=np.asarray(cols["fold"], dtype=np.int64),
         object_id=np.asarray(cols["object_id"], dtype=np.int64),
@@ -341,13 +414,13 @@ def leave_one_out(
         repeat=np.asarray(cols["repeat"], dtype=np.int64),
         size=np.asarray(cols["size"], dtype=np.int64),
         predictions={k: cat(v).astype(np.int64) for k, v in preds.items()},
-        scores={k: cat(v, (len(classes),)) for k, v in scores.items()} if keep_scores else {},
+        scores={k: cat(v, (len(classes),)) for k, v in scores.items()} if st.keep_scores else {},
         timings=timings,
         settings={
-            "repeats": repeats,
-            "seed": int(seed),
-            "sampling": sampling,
-            "too_short": too_short,
+            "repeats": st.repeats,
+            "seed": st.seed,
+            "sampling": st.sampling,
+            "too_short": st.too_short,
             "protocol": "leave-one-exploration-out",
         },
         skipped=skipped,
