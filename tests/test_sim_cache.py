@@ -3,6 +3,7 @@ several processes missing the same dataset at once (sweep jobs) simulating it on
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import subprocess
@@ -112,8 +113,9 @@ def test_concurrent_misses_simulate_once(tmp_path):
 
 
 def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
-    """cache_worlds simulates the uncached worlds in worker processes: each world is the one a sequential run
-    simulates (same frames and positions), and a cached world is not simulated again."""
+    """cache_worlds simulates the uncached worlds in worker processes, one object per task: each world is the
+    one a sequential run simulates (every field of every exploration, the objects and the meta), and a
+    cached world is not simulated again."""
     dcfg = {"kind": "simulated", **SMALL}
     paths = cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2)
     assert [p.name.split("_s")[1].split("_")[0] for p in paths] == ["3", "5"]
@@ -121,8 +123,14 @@ def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
     for seed in (3, 5):
         par = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "par")
         seq = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "seq")
+        assert par.objects == seq.objects and par.meta == seq.meta and par.sensor == seq.sensor
         for a, b in zip(par.explorations, seq.explorations, strict=True):
-            assert np.array_equal(a.frames, b.frames) and np.array_equal(a.positions, b.positions)
+            for field in dataclasses.fields(a):
+                va, vb = getattr(a, field.name), getattr(b, field.name)
+                if isinstance(va, np.ndarray) or isinstance(vb, np.ndarray):
+                    assert va is not None and vb is not None and np.array_equal(va, vb), field.name
+                else:
+                    assert va == vb, field.name
     stamp = [(p / "dataset.json").stat().st_mtime_ns for p in paths]
     assert cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2) == paths
     assert [(p / "dataset.json").stat().st_mtime_ns for p in paths] == stamp  # found, not simulated again

@@ -189,32 +189,42 @@ def cached_simulation(
         if (path / "dataset.json").exists():  # simulated by the process that held the lock
             log.info("dataset: cached %s (simulated by another process)", path)
             return load_dataset(path)
-        from .simulator import ExplorationConfig, simulate_dataset
-
         log.info("dataset: simulating %s (cached afterwards in %s)", settings, path)
         t0 = time.perf_counter()
-        kwargs = {k: v for k, v in settings.items() if k != "exploration"}
-        if "sensor" in kwargs:
-            from ..data import SensorSpec
-
-            sj = kwargs["sensor"]
-            kwargs["sensor"] = SensorSpec(sj["name"], sj["rows"], sj["cols"], tuple(sj["pitch_mm"]), sj["full_scale"])
-        ds = simulate_dataset(config=ExplorationConfig(**settings["exploration"]), **kwargs)
+        ds = _simulate(settings)
         log.info("dataset: simulated in %.1f s", time.perf_counter() - t0)
-        tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
-        try:
-            save_dataset(ds, tmp, overwrite=True)
-            (tmp / "settings.json").write_text(json.dumps(settings, indent=1, sort_keys=True))
-            os.rename(tmp, path)
-        except OSError:
-            if not (path / "dataset.json").exists():
-                raise
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
+        _write(ds, settings, path)
         return ds
     finally:
         lock.release()
+
+
+def _simulate(settings: dict, object_ids: Sequence[int] | None = None) -> TactileDataset:
+    """``simulate_dataset`` of ``settings`` (from :func:`simulation_settings`), optionally of some objects only."""
+    from .simulator import ExplorationConfig, simulate_dataset
+
+    kwargs = {k: v for k, v in settings.items() if k != "exploration"}
+    if "sensor" in kwargs:
+        from ..data import SensorSpec
+
+        sj = kwargs["sensor"]
+        kwargs["sensor"] = SensorSpec(sj["name"], sj["rows"], sj["cols"], tuple(sj["pitch_mm"]), sj["full_scale"])
+    return simulate_dataset(config=ExplorationConfig(**settings["exploration"]), object_ids=object_ids, **kwargs)
+
+
+def _write(ds: TactileDataset, settings: dict, path: Path) -> None:
+    """Save ``ds`` as the cache entry ``path``: written beside it, then renamed (readers never see half a dataset)."""
+    tmp = Path(tempfile.mkdtemp(dir=path.parent, prefix=f".{path.name}."))
+    try:
+        save_dataset(ds, tmp, overwrite=True)
+        (tmp / "settings.json").write_text(json.dumps(settings, indent=1, sort_keys=True))
+        os.rename(tmp, path)
+    except OSError:
+        if not (path / "dataset.json").exists():
+            raise
+    finally:
+        if tmp.exists():
+            shutil.rmtree(tmp, ignore_errors=True)
 
 
 def dataset_from_config(
@@ -251,21 +261,21 @@ def dataset_from_config(
     return ds
 
 
-def _cache_world(settings: dict, data_dir: str, threads: int) -> str:
+def _simulate_part(settings: dict, object_ids: list[int]) -> TactileDataset:
+    """One task of :func:`cache_simulations` in a worker process (one torch thread): some objects of a world."""
     from ..runtime import configure_threads
 
-    configure_threads(threads)
-    cached_simulation(settings, data_dir)
-    return str(cache_path(settings, data_dir))
+    configure_threads(1)
+    return _simulate(settings, object_ids)
 
 
 def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int], n_jobs: int = 1) -> list[Path]:
     """Simulate (or find cached) the independent worlds ``seeds`` of a simulated ``dataset`` config, in parallel.
 
     The worlds that are not cached yet are simulated by up to ``n_jobs`` worker processes (joblib's loky
-    backend; -1: one per CPU core), one world per process with one torch thread, through
-    :func:`cached_simulation`, so every world is exactly the one a sequential run simulates (each world's
-    seed fixes it) and concurrent runs share the cache safely. Afterwards :func:`dataset_from_config` with
+    backend; -1: one per CPU core), one object per task with one torch thread (:func:`cache_simulations`),
+    so every world is exactly the one a sequential run simulates (each world's seed fixes it) and
+    concurrent runs share the cache safely. Afterwards :func:`dataset_from_config` with
     ``seed`` set loads each world from the cache.
 
     Args:
@@ -287,18 +297,49 @@ def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_j
     """:func:`cached_simulation` of several datasets (``simulation_settings`` dicts), the uncached ones
     simulated by up to ``n_jobs`` worker processes (loky; -1: one per CPU core) with one torch thread each.
 
+    Every object of every uncached dataset is one task of one pool (each object depends only on the
+    world's seed, its id and the settings, :func:`~iclap_torch.sim.simulator.simulated_object_ids`), so
+    the workers stay busy whatever the number of worlds; each dataset is assembled in object order and is
+    exactly the one :func:`cached_simulation` simulates in one process. A dataset that another process
+    cached meanwhile is kept (not overwritten).
+
     Returns the cache folders, in the order of ``settings``.
     """
     from ..runtime import resolve_jobs
 
     jobs = resolve_jobs(n_jobs)
     todo = [st for st in settings if not (cache_path(st, data_dir) / "dataset.json").exists()]
-    jobs = min(jobs, len(todo))
-    if jobs > 1:
-        from joblib import Parallel, delayed
-
-        Parallel(n_jobs=jobs, backend="loky")(delayed(_cache_world)(st, str(data_dir), 1) for st in todo)
-    else:
+    if jobs == 1 or not todo:
         for st in todo:
             cached_simulation(st, data_dir)
+        return [cache_path(st, data_dir) for st in settings]
+    from joblib import Parallel, delayed
+
+    from .simulator import simulated_object_ids
+
+    tasks = [
+        (w, [oid])
+        for w, st in enumerate(todo)
+        for oid in simulated_object_ids(st["objects"], st.get("num_objects"), st["seed"])
+    ]
+    log.info("dataset: simulating %d world(s), %d objects, in %d processes", len(todo), len(tasks), jobs)
+    t0 = time.perf_counter()
+    parts: list[list[TactileDataset]] = [[] for _ in todo]
+    out = Parallel(n_jobs=min(jobs, len(tasks)), backend="loky", return_as="generator")(
+        delayed(_simulate_part)(todo[w], ids) for w, ids in tasks
+    )
+    for (w, _), part in zip(tasks, out):
+        parts[w].append(part)
+    log.info("dataset: simulated in %.1f s", time.perf_counter() - t0)
+    from filelock import FileLock
+
+    for st, ps in zip(todo, parts):
+        path = cache_path(st, data_dir)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        ds = TactileDataset(
+            ps[0].sensor, [o for p in ps for o in p.objects], [e for p in ps for e in p.explorations], ps[0].meta
+        )
+        with FileLock(str(path.parent / f"{path.name}.lock")):
+            if not (path / "dataset.json").exists():
+                _write(ds, st, path)
     return [cache_path(st, data_dir) for st in settings]

@@ -60,6 +60,7 @@ __all__ = [
     "Contacts",
     "simulate_exploration",
     "simulate_dataset",
+    "simulated_object_ids",
     "sample_surface",
     "reachable_area",
     "object_rng",
@@ -681,6 +682,27 @@ def _resolve_objects(objects, num_objects, seed) -> list:
     return objs
 
 
+def _ids_of(objects, objs) -> list[int]:
+    if not isinstance(objects, str) and all(isinstance(o, str) for o in objects):
+        ids = [PAPER20_NAMES.index(o.name) + 1 for o in objs]  # keep the paper's ids
+        if len(set(ids)) != len(ids):
+            raise ValueError("objects: duplicate object names")
+        return ids
+    return list(range(1, len(objs) + 1))
+
+
+def simulated_object_ids(
+    objects: str | Sequence[SimObject] = "paper20", num_objects: int | None = None, seed: int = 0
+) -> list[int]:
+    """The object ids that :func:`simulate_dataset` gives ``objects`` (and ``num_objects``), in its order.
+
+    Every object of a simulated dataset depends only on (seed, object id) and the settings, so
+    ``simulate_dataset(..., object_ids=chunk)`` over chunks of these ids, concatenated in this order,
+    is the whole dataset (how :func:`iclap_torch.sim.cache.cache_simulations` simulates in parallel).
+    """
+    return _ids_of(objects, _resolve_objects(objects, num_objects, seed))
+
+
 def _object_pool(obj, oid, seed, explorations, config):
     """(reachable area cm^2, pool points (M, 3), pool normals (M, 3)) of one object of ``simulate_dataset``.
 
@@ -757,12 +779,7 @@ def simulate_dataset(
     if num_objects is not None and int(num_objects) < 1:
         raise ValueError(f"num_objects: must be >= 1, got {num_objects}")
     objs = _resolve_objects(objects, num_objects, seed)
-    if not isinstance(objects, str) and all(isinstance(o, str) for o in objects):
-        ids = [PAPER20_NAMES.index(o.name) + 1 for o in objs]  # keep the paper's ids
-        if len(set(ids)) != len(ids):
-            raise ValueError("objects: duplicate object names")
-    else:
-        ids = list(range(1, len(objs) + 1))
+    ids = _ids_of(objects, objs)
     if object_ids is not None:
         keep = set(int(i) for i in object_ids)
         bad = keep - set(ids)
