@@ -51,7 +51,8 @@ __all__ = [
 
 def _rownorm(x: np.ndarray) -> np.ndarray:
     """Euclidean norm of each row of (N, D), faster than np.linalg.norm(axis=1)."""
-    return np.sqrt(np.einsum("ij,ij->i", x, x))
+    out = np.einsum("ij,ij->i", x, x)
+    return np.sqrt(out, out=out)
 
 
 def _points(p: ArrayLike) -> np.ndarray:
@@ -107,13 +108,16 @@ def circle_sdf2d(q: np.ndarray, center: Sequence[float], r: float) -> np.ndarray
 
 
 def _segments_distance(q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance from q (N, 2) to segments a->b (E, 2): (N, E)."""
-    ab = b - a  # (E, 2)
-    aq = q[:, None, :] - a[None, :, :]  # (N, E, 2)
-    denom = np.maximum((ab * ab).sum(-1), 1e-12)
-    t = np.clip(np.einsum("nek,ek->ne", aq, ab) / denom, 0.0, 1.0)
-    d = aq - t[..., None] * ab[None]
-    return np.sqrt(np.einsum("nek,nek->ne", d, d))
+    """Distance from q (N, 2) to segments a->b (E, 2): (E, N) (segments first, so that the
+    reductions over them run along the long axis)."""
+    abx, aby = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]  # (E,)
+    aqx = q[None, :, 0] - a[:, 0, None]  # (E, N)
+    aqy = q[None, :, 1] - a[:, 1, None]
+    denom = np.maximum(abx * abx + aby * aby, 1e-12)
+    t = np.clip((aqx * abx[:, None] + aqy * aby[:, None]) / denom[:, None], 0.0, 1.0)
+    dx = aqx - t * abx[:, None]
+    dy = aqy - t * aby[:, None]
+    return np.sqrt(dx * dx + dy * dy)
 
 
 def polygon_sdf2d(q: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -121,23 +125,23 @@ def polygon_sdf2d(q: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     v = np.asarray(vertices, dtype=np.float64)
     a = v
     b = np.roll(v, -1, axis=0)
-    dist = _segments_distance(q, a, b).min(axis=1)
+    dist = _segments_distance(q, a, b).min(axis=0)
     # even-odd crossing rule
-    qy = q[:, 1:2]
-    qx = q[:, 0:1]
-    ay, by = a[None, :, 1], b[None, :, 1]
-    ax, bx = a[None, :, 0], b[None, :, 0]
+    qy = q[None, :, 1]
+    qx = q[None, :, 0]
+    ay, by = a[:, 1, None], b[:, 1, None]
+    ax, bx = a[:, 0, None], b[:, 0, None]
     cond = (ay > qy) != (by > qy)
     with np.errstate(divide="ignore", invalid="ignore"):
         xint = ax + (qy - ay) * (bx - ax) / (by - ay)
-    inside = (np.sum(cond & (qx < xint), axis=1) % 2) == 1
+    inside = (np.sum(cond & (qx < xint), axis=0) % 2) == 1
     return np.where(inside, -dist, dist)
 
 
 def polyline_sdf2d(q: np.ndarray, vertices: np.ndarray, half_width: float) -> np.ndarray:
     """2D SDF of a thick open polyline (vertices (V, 2) mm) with half width mm (round caps)."""
     v = np.asarray(vertices, dtype=np.float64)
-    return _segments_distance(q, v[:-1], v[1:]).min(axis=1) - half_width
+    return _segments_distance(q, v[:-1], v[1:]).min(axis=0) - half_width
 
 
 # ----------------------------------------------------------------------------- 3D primitives
@@ -151,8 +155,16 @@ class Box(SDF):
         self.h = np.asarray(half, dtype=np.float64)
 
     def eval(self, p: np.ndarray) -> np.ndarray:
-        d = np.abs(p - self.c) - self.h
-        return _rownorm(np.maximum(d, 0.0)) + np.minimum(d.max(axis=1), 0.0)
+        d = p - self.c  # in place from here on: the same operations as |p - c| - h, fewer temporaries
+        np.abs(d, out=d)
+        d -= self.h
+        inner = np.maximum(d[:, 0], d[:, 1])
+        np.maximum(inner, d[:, 2], out=inner)
+        np.minimum(inner, 0.0, out=inner)
+        np.maximum(d, 0.0, out=d)
+        out = _rownorm(d)
+        out += inner
+        return out
 
 
 class Sphere(SDF):
@@ -379,8 +391,10 @@ class Bounded(SDF):
         self.margin = float(margin)
 
     def eval(self, p: np.ndarray) -> np.ndarray:
-        d = np.abs(p - self.c) - self.h
-        out = _rownorm(np.maximum(d, 0.0))
+        d = p - self.c
+        np.abs(d, out=d)
+        d -= self.h
+        out = _rownorm(np.maximum(d, 0.0, out=d))
         near = out < self.margin
         if np.all(near):
             return self.base.eval(p)

@@ -272,7 +272,7 @@ def press_pad(
         if box is None:
             sel: Any = slice(None)
         else:  # the SDF is positive outside the bounding box: no compression there
-            sel = np.all((q >= box[0]) & (q <= box[1]), axis=1)
+            sel = _in_box(q, box[0], box[1])
         if np.any(sel):
             out[sel] = np.maximum(0.0, -sdf(q[sel]))
         return out.reshape(len(cc), -1)
@@ -316,6 +316,19 @@ def press_pad(
     return PressResult(comp, c, R, table_hit, f_out)
 
 
+def _in_box(q: np.ndarray, lo, hi) -> np.ndarray:
+    """(M,) bool: lo <= q <= hi in every coordinate of q (M, 3) (columns: faster than all(axis=1))."""
+    lo, hi = np.broadcast_to(lo, (3,)), np.broadcast_to(hi, (3,))
+    return (
+        (q[:, 0] >= lo[0])
+        & (q[:, 0] <= hi[0])
+        & (q[:, 1] >= lo[1])
+        & (q[:, 1] <= hi[1])
+        & (q[:, 2] >= lo[2])
+        & (q[:, 2] <= hi[2])
+    )
+
+
 def _settle_force(sdf, box, c_first, rel, z, f_target, foam, sensor, s, iterations):
     """Push the pad in from first contact until the foam force equals ``f_target`` (or it bottoms out).
 
@@ -344,7 +357,7 @@ def _settle_force(sdf, box, c_first, rel, z, f_target, foam, sensor, s, iteratio
         lo, hi = box
         a = q0[live]
         b = a + t_max * zz[live]
-        inside = np.all((np.maximum(a, b) >= lo) & (np.minimum(a, b) <= hi), axis=1)
+        inside = _in_box(np.maximum(a, b), lo, np.inf) & _in_box(np.minimum(a, b), -np.inf, hi)
         t[live[~inside]] = np.inf
         live = live[inside]
     for _ in range(max(1, iterations)):
