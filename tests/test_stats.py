@@ -171,6 +171,22 @@ def test_pairing_over_separate_runs_and_refusal_of_other_draws():
         check_paired(run_a, leave_one_out(ds, {"bad": ShiftedMean(4.0)}, **{**kw, "repeats": 4}))
 
 
+def _check_fold_rates_against_masks(res: EvaluationResult) -> None:
+    """fold_rates equals the mean of each (world, fold, m) cell's correct flags, cells in world-major order."""
+    got = res.fold_rates()
+    for method in res.methods:
+        ok = res.correct(method)
+        want = {}
+        for m in res.touches:
+            cells = [(res.world == w) & (res.fold == f) & (res.m == m) for w in res.worlds for f in res.folds]
+            vals = [ok[c].mean() for c in cells if c.any()]
+            if vals:
+                want[m] = np.array(vals)
+        assert list(got[method]) == list(want)
+        for m in want:
+            np.testing.assert_array_equal(got[method][m], want[m])
+
+
 def test_concat_worlds_rates_json_and_world_result(tmp_path):
     kw = dict(touches=[1, 3], repeats=3, seed=0, progress=False)
     worlds = [
@@ -187,6 +203,15 @@ def test_concat_worlds_rates_json_and_world_result(tmp_path):
         for m in (1, 3):
             assert res.rates()[method][m] == pytest.approx(np.mean([w.rates()[method][m] for w in worlds]))
         assert len(res.fold_rates()[method][1]) == 9  # 3 worlds x 3 folds
+    _check_fold_rates_against_masks(res)
+    # a cell without draws (world 11, fold 0, m = 3) is left out, the other cells keep their order
+    doc = res.to_dict()
+    drop = (res.world == 11) & (res.fold == 0) & (res.m == 3)
+    doc["draws"] = {k: [x for x, d in zip(v, drop) if not d] for k, v in doc["draws"].items()}
+    doc["predictions"] = {k: [x for x, d in zip(v, drop) if not d] for k, v in doc["predictions"].items()}
+    holed = EvaluationResult.from_dict(doc)
+    assert len(holed.fold_rates()["icp"][3]) == 8 and len(holed.fold_rates()["icp"][1]) == 9
+    _check_fold_rates_against_masks(holed)
     back = EvaluationResult.from_json(res.to_json(tmp_path / "r.json"))
     assert back.to_dict() == res.to_dict()
     np.testing.assert_array_equal(back.world, res.world)

@@ -179,14 +179,31 @@ class EvaluationResult:
         (world-major order). Touch counts without any draw are left out.
         """
         out: dict[str, dict[int, np.ndarray]] = {}
-        masks = {}
-        worlds = self.worlds
-        for m in self.touches:
-            masks[m] = [(self.world == w) & (self.fold == f) & (self.m == m) for w in worlds for f in self.folds]
-            masks[m] = [mk for mk in masks[m] if mk.any()]
+        worlds = np.asarray(self.worlds, dtype=np.int64)
+        folds = np.asarray(self.folds, dtype=np.int64)
+        touches = np.asarray(self.touches, dtype=np.int64)
+        W, F, M = len(worlds), len(folds), len(touches)
+        # one cell per (world, fold, m), world-major: the rows' cell ids, then counts and sums per cell
+        # (sums of 0/1 are exact, so sum / count is bit for bit the mean of the cell's rows)
+        wi, fi, mi = (np.searchsorted(v, x) for v, x in ((worlds, self.world), (folds, self.fold), (touches, self.m)))
+        keep = (
+            (wi < W)
+            & (fi < F)
+            & (mi < M)
+            & (worlds[np.minimum(wi, W - 1)] == self.world)
+            & (folds[np.minimum(fi, F - 1)] == self.fold)
+            & (touches[np.minimum(mi, M - 1)] == self.m)
+        )
+        cell = ((wi * F + fi) * M + mi)[keep]
+        counts = np.bincount(cell, minlength=W * F * M).reshape(W * F, M)
         for method in self.methods:
-            ok = self.correct(method)
-            out[method] = {m: np.array([ok[mk].mean() for mk in masks[m]]) for m in self.touches if masks[m]}
+            ok = self.correct(method)[keep].astype(np.float64)
+            sums = np.bincount(cell, weights=ok, minlength=W * F * M).reshape(W * F, M)
+            out[method] = {
+                int(m): sums[counts[:, j] > 0, j] / counts[counts[:, j] > 0, j]
+                for j, m in enumerate(touches)
+                if counts[:, j].any()
+            }
         return out
 
     def rates(self) -> dict[str, dict[int, float]]:
