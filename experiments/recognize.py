@@ -72,6 +72,7 @@ from iclap_torch.evaluation import (
     write_tensorboard,
 )
 from iclap_torch.profiling import profile, stage
+from iclap_torch.registration import build_kernel_in_background
 from iclap_torch.runtime import configure_threads
 from iclap_torch.sim.cache import cache_worlds, dataset_from_config
 
@@ -351,6 +352,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     ev = cfg.eval
     summaries: list[str] = []
     n_jobs = int(ev.get("n_jobs") or 1)
+    build_kernel_in_background()  # a fresh machine compiles the C kernel while the worlds are simulated
     if seeds and len(seeds) > 1 and n_jobs != 1:
         with stage("dataset (simulated or cached)"):  # the uncached worlds, one per worker process
             cache_worlds(cfg.dataset, cfg.data_dir, seeds, n_jobs=n_jobs)

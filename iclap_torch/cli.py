@@ -18,6 +18,7 @@ _COMMAND_MODULES = (
     "iclap_torch.sim.cli",  # simulate, show
     "iclap_torch.data.importers.cli",  # import images|csv|rosbag
     "iclap_torch.features.cli",  # features-figure
+    "iclap_torch.registration.cli",  # build-kernel
     "iclap_torch.sensors.cli",  # emulate-wts, record, recover, recognize
 )
 

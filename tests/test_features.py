@@ -443,6 +443,31 @@ class TestInterface:
             describe(d, [])
         assert describe("raw", exps[:1]).shape == (len(exps[0]), 6)
 
+    @pytest.mark.parametrize("name", NAMES)
+    def test_batch_invariant_descriptors_and_describe_of_repeated_readings(self, name, sim_explorations):
+        """A descriptor that declares batch_invariant gives every image the same bits in batches of any size
+        (1 to all), for every parameter set "auto" chooses from; describe of test sets that repeat readings
+        (as a leave-one-out fold's draws do) equals describing every row, and equals it bit for bit."""
+        cls = type(get_descriptor(name))
+        exps = list(sim_explorations)
+        frames = np.concatenate([e.frames for e in exps])
+        base = np.concatenate([np.broadcast_to(e.baseline, e.frames.shape) for e in exps])
+        rng = np.random.default_rng(0)
+        draws = [e.subset(np.sort(rng.choice(len(e), m, replace=False))) for e in exps for m in (1, 3, 5, 5, 9)]
+        for params in cls.auto_candidates(14, 6)[:3]:
+            d = get_descriptor(name, **params)
+            every_row = torch.cat([d(s.frames, s.baseline) for s in draws])
+            out = describe(d, draws)
+            if cls.batch_invariant:
+                full = d(frames, base)
+                for bs in (1, 2, 7, 64):
+                    parts = torch.cat([d(frames[i : i + bs], base[i : i + bs]) for i in range(0, len(frames), bs)])
+                    assert torch.equal(parts, full), (params, bs)
+                assert torch.equal(out, every_row), params
+            else:
+                torch.testing.assert_close(out, every_row)
+        assert {n for n in NAMES if type(get_descriptor(n)).batch_invariant} == {"zernike", "hu", "raw"}
+
     def test_gradient_flows_through_preprocess(self, blob_frames):
         x = torch.tensor(blob_frames[:4].astype(np.float64), requires_grad=True)
         for name in NAMES:

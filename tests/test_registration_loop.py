@@ -148,3 +148,28 @@ def test_kabsch3_declines_rank_one_and_zero():
     r, ok = _fused_nn.kabsch3(m)
     assert not ok.any()
     assert not r.any()
+
+
+def test_build_kernel_command_reports_the_library_or_why_not(capsys):
+    """`iclap build-kernel` builds (or finds) the kernel and names its file; with the kernel disabled it
+    exits 1 and says why; build_kernel_in_background leaves the kernel loaded once its thread ends."""
+    import os
+    import subprocess
+    import sys
+
+    from iclap_torch import cli
+    from iclap_torch.registration import _fused_nn, build_kernel_in_background
+
+    build_kernel_in_background().join(timeout=600)
+    assert _fused_nn._TRIED
+    code = cli.main(["build-kernel"])
+    out = capsys.readouterr().out
+    if _fused_nn.available():
+        assert code == 0 and str(_fused_nn.library_path()) in out and "ready in" in out
+    else:  # a machine without a C compiler: the reason is printed
+        assert code == 1 and str(_fused_nn.unavailable_reason()) in out
+    env = {**os.environ, "ICLAP_TORCH_NO_FUSED": "1"}
+    r = subprocess.run(
+        [sys.executable, "-m", "iclap_torch.cli", "build-kernel"], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert r.returncode == 1 and "disabled by the environment variable ICLAP_TORCH_NO_FUSED" in r.stdout

@@ -255,6 +255,10 @@ class Descriptor(nn.Module):
     #: them inside :func:`iclap_torch.fit_cache.shared_fits`; False for descriptors with state loaded from
     #: elsewhere (a checkpoint that may change between calls)
     deterministic: bool = True
+    #: True when each image's descriptor is bit for bit the same whatever else is in the batch (no batched
+    #: matrix products whose blocking depends on N): :func:`describe` then describes each distinct reading
+    #: once (the test sets of a leave-one-out fold repeat each held-out reading about 12 times)
+    batch_invariant: bool = False
 
     def __init__(self, upsample: float | None = 1, mode: str = "bicubic", dtype: torch.dtype = torch.float32) -> None:
         super().__init__()
@@ -420,6 +424,15 @@ def describe(
         axis=0,
     )
     n = frames.shape[0]
+    if getattr(desc, "batch_invariant", False) and n > 1:
+        first, inverse = _distinct_readings(frames, base)
+        if len(first) < n:  # the same descriptors as describing every row (batch_invariant), computed once each
+            return _describe_chunked(desc, frames[first], base[first], full_scale)[torch.from_numpy(inverse)]
+    return _describe_chunked(desc, frames, base, full_scale)
+
+
+def _describe_chunked(desc: Descriptor, frames: np.ndarray, base: np.ndarray, full_scale: float) -> torch.Tensor:
+    n = frames.shape[0]
     if n <= _DESCRIBE_CHUNK:
         return desc(frames, base, full_scale)
     return torch.cat(
@@ -428,3 +441,18 @@ def describe(
             for i in range(0, n, _DESCRIBE_CHUNK)
         ]
     )
+
+
+def _distinct_readings(frames: np.ndarray, base: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(first (U,) indices of the distinct (frame, baseline) pairs in order of appearance, inverse (N,) int64
+    with ``rows[first][inverse] == rows``) of frames and baselines (N, rows, cols)."""
+    n = frames.shape[0]
+    rows = np.ascontiguousarray(
+        np.concatenate([frames.reshape(n, -1), base.reshape(n, -1).astype(frames.dtype, copy=False)], axis=1)
+    )
+    keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
+    _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)
+    order = np.argsort(first, kind="stable")  # unique ids in order of first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return first[order], rank[inverse.reshape(-1)].astype(np.int64)

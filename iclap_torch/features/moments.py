@@ -124,6 +124,7 @@ class RawMoments(Descriptor):
     """
 
     name = "raw"
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
     compute_dtype = torch.float64
 
     def compute(self, images: torch.Tensor) -> torch.Tensor:
@@ -146,6 +147,7 @@ class HuMoments(Descriptor):
     """
 
     name = "hu"
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
     compute_dtype = torch.float64
 
     def __init__(

@@ -141,6 +141,7 @@ class ZernikeMoments(Descriptor):
     """
 
     name = "zernike"
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
     compute_dtype = torch.float64
 
     def __init__(

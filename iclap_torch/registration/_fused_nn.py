@@ -719,6 +719,14 @@ def available() -> bool:
     return _LIB is not None
 
 
+def build_in_background() -> threading.Thread:
+    """Start building and loading the kernel in a daemon thread (the compiler runs as a subprocess, so
+    the caller goes on, e.g. simulating); :func:`available` later waits for it. Returns the thread."""
+    t = threading.Thread(target=_ensure_loaded, name="iclap-build-kernel", daemon=True)
+    t.start()
+    return t
+
+
 def unavailable_reason() -> str | None:
     """Why the compiled kernel cannot be used (None when it can); builds and loads it on first call."""
     _ensure_loaded()
