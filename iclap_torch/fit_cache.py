@@ -41,18 +41,31 @@ _active: list[FitCache] = []
 
 
 def explorations_digest(explorations: Sequence) -> str:
-    """Hex BLAKE2b digest of the frames (shape, dtype, values) and baselines of a list of explorations, in order."""
+    """Hex BLAKE2b digest of the frames (shape, dtype, values) and baselines of a list of explorations, in order.
+
+    The values go in as they come; the shapes and dtypes (which fix where each array's bytes end, so the
+    digest stays unambiguous) go in once at the end, packed, as formatting them per exploration cost more
+    than hashing the values of a fold's thousands of small test sets.
+    """
     h = hashlib.blake2b(digest_size=16)
+    dims: list[int] = []
+    dtypes: list[str] = []
     for e in explorations:
-        f = np.ascontiguousarray(e.frames)
-        h.update(f"{f.shape}{f.dtype}".encode())
+        f = e.frames if e.frames.flags.c_contiguous else np.ascontiguousarray(e.frames)
+        dims.append(f.ndim)
+        dims.extend(f.shape)
+        dtypes.append(f.dtype.str)
         h.update(f.data)
         if e.baseline is None:
-            h.update(b"-")
+            dims.append(-1)
         else:
-            b = np.ascontiguousarray(e.baseline)
-            h.update(f"{b.shape}{b.dtype}".encode())
+            b = e.baseline if e.baseline.flags.c_contiguous else np.ascontiguousarray(e.baseline)
+            dims.append(b.ndim)
+            dims.extend(b.shape)
+            dtypes.append(b.dtype.str)
             h.update(b.data)
+    h.update(np.asarray(dims, dtype=np.int64).tobytes())
+    h.update(",".join(dtypes).encode())
     return h.hexdigest()
 
 
