@@ -55,13 +55,12 @@ from iclap_torch.evaluation import (
     PAPER_TABLE1,
     EvaluationResult,
     bootstrap_rates,
+    confusion_images,
     format_differences_markdown,
     format_rate_intervals_markdown,
     format_table1_markdown,
     leave_one_out_many,
-    plot_confusion,
     plot_rates,
-    render_figure,
     save_figure,
     save_image,
     table1_pairs,
@@ -296,8 +295,7 @@ def write_outputs(
         files.append(save_figure(fig, out_dir / f"{stem}.png"))
     if cfg.confusion.enabled:
         m = cfg.confusion.m if cfg.confusion.m is not None else result.touches[-1]
-        for method in result.methods:
-            img = render_figure(plot_confusion(result, method, m))
+        for method, img in confusion_images(result, m=m).items():  # = render_figure(plot_confusion(...))
             files.append(save_image(img, out_dir / "confusion" / f"{tag_safe(method)}_m{m}.png"))
             if images is not None and m == result.touches[-1]:
                 images[method] = img

@@ -172,6 +172,21 @@ def test_confusion_drawn_once_for_png_and_tensorboard(dataset, tmp_path, monkeyp
     assert ea.Images("confusion/icp")[0].width == img.shape[1]
 
 
+def test_confusion_images_equal_drawing_each_figure(dataset):
+    """confusion_images (one background, blitted image + frame + title per method) gives every method the
+    pixels of render_figure(plot_confusion(...)), also at another m and dpi."""
+    from iclap_torch.evaluation import confusion_images, plot_confusion, render_figure
+
+    res = leave_one_out(dataset, _methods(), touches=[1, 3], repeats=2, progress=False)
+    for m, dpi in ((None, 120), (1, 80)):
+        fast = confusion_images(res, m=m, dpi=dpi)
+        assert list(fast) == res.methods
+        for method in res.methods:
+            slow = render_figure(plot_confusion(res, method, m), dpi=dpi)
+            np.testing.assert_array_equal(fast[method], slow)
+    assert list(confusion_images(res, ["bow/raw"])) == ["bow/raw"] and confusion_images(res, []) == {}
+
+
 def test_fit_cache_clear_and_memory_bound():
     cache = fit_cache.FitCache(max_mb=1)
     big = torch.zeros(2**18 + 1)  # just over 1 MB: returned, not kept

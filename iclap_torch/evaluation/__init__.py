@@ -20,7 +20,15 @@ from .fold_checkpoints import (
     learned_recognizers,
 )
 from .naming import DESCRIPTOR_TITLES, descriptor_title, method_name, parse_method_name, tag_safe
-from .plots import method_label, plot_confusion, plot_rates, render_figure, save_figure, save_image
+from .plots import (
+    confusion_images,
+    method_label,
+    plot_confusion,
+    plot_rates,
+    render_figure,
+    save_figure,
+    save_image,
+)
 from .protocol import SAMPLINGS, draw_key, draw_rng, draw_test_sets, leave_one_out, leave_one_out_many
 from .result import (
     EvaluationResult,
@@ -79,6 +87,7 @@ __all__ = [
     "write_rates_csv",
     "plot_rates",
     "plot_confusion",
+    "confusion_images",
     "save_figure",
     "render_figure",
     "save_image",

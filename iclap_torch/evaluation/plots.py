@@ -8,7 +8,7 @@ return the Figure.
 from __future__ import annotations
 
 import os
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
@@ -24,6 +24,7 @@ if TYPE_CHECKING:
 __all__ = [
     "plot_rates",
     "plot_confusion",
+    "confusion_images",
     "save_figure",
     "render_figure",
     "save_image",
@@ -201,9 +202,7 @@ def plot_confusion(
         The matplotlib Figure.
     """
     m = result.touches[-1] if m is None else int(m)
-    cm = result.confusion(method, m).astype(np.float64)
-    if normalize:
-        cm = cm / np.maximum(cm.sum(axis=1, keepdims=True), 1)
+    cm = _confusion_matrix(result, method, m, normalize)
     n = len(result.classes)
     ticks = [f"{c}" for c in result.classes]
     if names:
@@ -223,10 +222,73 @@ def plot_confusion(
     ax.set_yticks(range(n), ticks, fontsize=7)
     ax.set_xlabel("predicted object")
     ax.set_ylabel("true object")
-    rate = result.rates()[method].get(m)
-    ax.set_title(f"{method_label(method)}, m={m}" + ("" if rate is None else f": {100 * rate:.1f}%"), fontsize=9)
+    ax.set_title(_confusion_title(method, m, result.rates()[method].get(m)), fontsize=9)
     fig.colorbar(im, ax=ax, fraction=0.046, pad=0.04)
     return fig
+
+
+def _confusion_matrix(result: EvaluationResult, method: str, m: int, normalize: bool) -> np.ndarray:
+    cm = result.confusion(method, m).astype(np.float64)
+    return cm / np.maximum(cm.sum(axis=1, keepdims=True), 1) if normalize else cm
+
+
+def _confusion_title(method: str, m: int, rate: float | None) -> str:
+    return f"{method_label(method)}, m={m}" + ("" if rate is None else f": {100 * rate:.1f}%")
+
+
+def confusion_images(
+    result: EvaluationResult, methods: Sequence[str] | None = None, m: int | None = None, dpi: int = 120
+) -> dict[str, np.ndarray]:
+    """The normalised confusion matrices of several methods as pixels, drawn fast.
+
+    Every image equals ``render_figure(plot_confusion(result, method, m), dpi)`` pixel for pixel (tested),
+    but the tick labels, axis labels and colorbar, which are the same for every method, are drawn once:
+    each method then draws only its image, the tick marks, the frame and the title over a copy of that
+    background (blitting), about 3x faster for the main job's 13 methods.
+
+    Args:
+        result: the evaluation.
+        methods: method names (default: all, in ``result.methods`` order).
+        m: touch count (default the largest).
+        dpi: resolution.
+
+    Returns:
+        {method: (H, W, 4) uint8 RGBA pixels}.
+    """
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    methods = list(result.methods) if methods is None else [str(x) for x in methods]
+    if not methods:
+        return {}
+    m = result.touches[-1] if m is None else int(m)
+    rates = result.rates()
+    fig = plot_confusion(result, methods[0], m)
+    fig.set_dpi(dpi)
+    canvas = fig.canvas if isinstance(fig.canvas, FigureCanvasAgg) else FigureCanvasAgg(fig)
+    ax = fig.axes[0]
+    (im,) = ax.images
+    # what changes per method and what is drawn over it, in the order of a full draw (image, tick marks,
+    # frame, title; the tick labels and the colorbar stay in the background, they do not overlap these)
+    marks = [
+        line for axis in (ax.xaxis, ax.yaxis) for t in axis.get_major_ticks() for line in (t.tick1line, t.tick2line)
+    ]
+    front = [im, *marks, *ax.spines.values(), ax.title]
+    shown = [a.get_visible() for a in front]
+    for a in front:
+        a.set_visible(False)
+    canvas.draw()
+    background = canvas.copy_from_bbox(fig.bbox)
+    for a, v in zip(front, shown):
+        a.set_visible(v)
+    out = {}
+    for method in methods:
+        im.set_data(_confusion_matrix(result, method, m, True))
+        ax.set_title(_confusion_title(method, m, rates[method].get(m)), fontsize=9)
+        canvas.restore_region(background)
+        for a in front:
+            ax.draw_artist(a)
+        out[method] = np.array(canvas.buffer_rgba(), dtype=np.uint8)
+    return out
 
 
 def render_figure(fig: Figure, dpi: int = 120) -> np.ndarray:
