@@ -212,6 +212,10 @@ def test_folds_in_worker_processes_give_identical_results(dataset):
         np.testing.assert_array_equal(two.predictions[name], one.predictions[name])
         np.testing.assert_array_equal(two.scores[name], one.scores[name])
         assert len(two.timings[name]["fit_s"]) == len(one.folds)
+    # the last round's folds ran as groups of the methods that share features (merged back per fold)
+    from iclap_torch.evaluation.protocol import _sharing_groups
+
+    assert _sharing_groups(_methods()) == [["bow/hu", "iclap/hu", "iclap-ordered/hu"], ["bow/raw"]]
     fits = {p: v for p, v in prof.totals.items() if p[-1] == "fit"}
     assert sum(v[1] for v in fits.values()) == len(one.methods) * len(one.folds)  # every fold's fits, merged
     assert prof.worker_cpu_s > 0 and prof.cpu_s >= prof.worker_cpu_s

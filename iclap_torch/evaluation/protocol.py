@@ -182,9 +182,9 @@ def _fold_in_worker(dataset, recognizers, f: int, st: _FoldSettings, classes, th
     return out._replace(profile=prof.to_dict())
 
 
-def _parallel_folds(tasks, recognizers, st: _FoldSettings, n_jobs: int, bar):
-    """The outputs of ``tasks`` [(dataset, fold, classes)], in task order, computed by ``n_jobs`` worker
-    processes (joblib's loky backend), each with ``torch.get_num_threads() // n_jobs`` threads."""
+def _parallel_folds(tasks, st: _FoldSettings, n_jobs: int, bar):
+    """The outputs of ``tasks`` [(dataset, fold, classes, recognizers)], in task order, computed by ``n_jobs``
+    worker processes (joblib's loky backend), each with ``torch.get_num_threads() // n_jobs`` threads."""
     import torch
     from joblib import Parallel, delayed
 
@@ -192,13 +192,40 @@ def _parallel_folds(tasks, recognizers, st: _FoldSettings, n_jobs: int, bar):
 
     threads = max(1, torch.get_num_threads() // n_jobs)
     profiled = profiling()
-    jobs = (delayed(_fold_in_worker)(ds, recognizers, f, st, classes, threads, profiled) for ds, f, classes in tasks)
+    jobs = (delayed(_fold_in_worker)(ds, recs, f, st, classes, threads, profiled) for ds, f, classes, recs in tasks)
     for out in Parallel(n_jobs=n_jobs, backend="loky", return_as="generator")(jobs):
         if out.profile is not None:
             merge_profile(out.profile)
         if bar is not None:
             bar.update(len(out.preds))
         yield out
+
+
+def _sharing_groups(recognizers: Mapping[str, object]) -> list[list[str]]:
+    """The method names grouped by the descriptor they would share features and codebooks of
+    (:func:`~iclap_torch.fit_cache.shared_fits`: a descriptor given by name), in first-appearance order;
+    every other method is a group of its own."""
+    groups: dict[object, list[str]] = {}
+    for name, est in recognizers.items():
+        d = getattr(est, "descriptor", None)
+        groups.setdefault(("descriptor", d) if isinstance(d, str) else ("method", name), []).append(name)
+    return list(groups.values())
+
+
+def _merge_outputs(parts: list[_FoldOutput]) -> _FoldOutput:
+    """One fold's output from the outputs of its method groups (the same draws in each)."""
+    if len(parts) == 1:
+        return parts[0]
+    first = parts[0]
+    preds, scores, timings = {}, {}, {}
+    for p in parts:
+        if p.cols["draw_key"] != first.cols["draw_key"]:  # pragma: no cover - the draws are deterministic
+            raise RuntimeError("leave_one_out: the method groups of one fold drew different test sets")
+        preds.update(p.preds)
+        scores.update(p.scores)
+        timings.update(p.timings)
+    profile = None
+    return _FoldOutput(first.cols, preds, scores, timings, first.skipped, profile)
 
 
 def _check_recognizers(recognizers) -> list[str]:
@@ -364,12 +391,26 @@ def _evaluate(datasets, names, recognizers, settings: _FoldSettings, folds, prog
             outputs: Iterable[_FoldOutput] = (
                 _run_fold(datasets[i], recognizers, f, settings, class_lists[i], bar=bar) for i, f in tasks
             )
+            for (i, _), out in zip(tasks, outputs):
+                per_dataset[i].append(out)
         else:
+            # the last round's folds are split into groups of the methods that share features, so that the
+            # workers finish together instead of one of them running a whole fold alone at the end
+            groups = _sharing_groups(recognizers)
+            split = set(tasks[-n_jobs:]) if len(groups) > 1 and len(tasks) > 1 else set()
+            jobs = [
+                (t, sub)
+                for t in tasks
+                for sub in ([{k: recognizers[k] for k in g} for g in groups] if t in split else [recognizers])
+            ]
             outputs = _parallel_folds(
-                [(datasets[i], f, class_lists[i]) for i, f in tasks], recognizers, settings, n_jobs, bar
+                [(datasets[i], f, class_lists[i], sub) for (i, f), sub in jobs], settings, n_jobs, bar
             )
-        for (i, _), out in zip(tasks, outputs):
-            per_dataset[i].append(out)
+            parts: dict[tuple[int, int], list[_FoldOutput]] = {}
+            for (t, _), out in zip(jobs, outputs):
+                parts.setdefault(t, []).append(out)
+            for i, f in tasks:
+                per_dataset[i].append(_merge_outputs(parts[(i, f)]))
     finally:
         if bar is not None:
             bar.close()

@@ -167,6 +167,10 @@ def cached_simulation(
     from filelock import FileLock, Timeout
 
     path = cache_path(settings, data_dir)
+    handed = _HANDOFF.pop(str(path), None)
+    if handed is not None and (path / "dataset.json").exists():
+        log.info("dataset: simulated just now, %s", path)
+        return handed
     if (path / "dataset.json").exists():
         log.info("dataset: cached %s", path)
         return load_dataset(path)
@@ -197,6 +201,12 @@ def cached_simulation(
         return ds
     finally:
         lock.release()
+
+
+# Datasets that cache_simulations just simulated and wrote, for the one next cached_simulation of each
+# (equal to reading them back, field for field and dtype for dtype; tested), so that a job that simulates
+# its worlds does not read them again.
+_HANDOFF: dict[str, TactileDataset] = {}
 
 
 def _simulate(settings: dict, object_ids: Sequence[int] | None = None) -> TactileDataset:
@@ -342,4 +352,5 @@ def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_j
         with FileLock(str(path.parent / f"{path.name}.lock")):
             if not (path / "dataset.json").exists():
                 _write(ds, st, path)
+                _HANDOFF[str(path)] = ds  # the next cached_simulation of it takes it instead of reading it back
     return [cache_path(st, data_dir) for st in settings]
