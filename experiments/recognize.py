@@ -219,6 +219,21 @@ def descriptor_embedding(dataset: TactileDataset, recognizers: dict, samples: in
 
 
 # -- outputs ------------------------------------------------------------------------------
+def protocol_settings(cfg: DictConfig) -> dict:
+    """The ``leave_one_out`` keyword arguments of ``cfg.eval`` (touches, repeats, seed, sampling, too_short,
+    folds) and ``cfg.progress``; ``n_jobs`` is the caller's."""
+    ev = cfg.eval
+    return {
+        "touches": list(ev.touches),
+        "repeats": int(ev.repeats),
+        "seed": int(ev.seed),
+        "sampling": str(ev.sampling),
+        "too_short": str(ev.too_short),
+        "folds": None if ev.folds is None else list(ev.folds),
+        "progress": bool(cfg.progress),
+    }
+
+
 def stats_settings(cfg: DictConfig) -> dict:
     """Keyword arguments of the bootstrap (``stats`` config) and the m of its tables."""
     st = OmegaConf.to_container(cfg.get("stats") or {}, resolve=True)
@@ -362,18 +377,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
         datasets.append(dataset)
         summaries.append(dataset.summary())
     # every (world, fold) is one task of one pool of n_jobs workers (results as world by world)
-    results = leave_one_out_many(
-        datasets,
-        recognizers,
-        touches=list(ev.touches),
-        repeats=int(ev.repeats),
-        seed=int(ev.seed),
-        sampling=str(ev.sampling),
-        too_short=str(ev.too_short),
-        folds=None if ev.folds is None else list(ev.folds),
-        progress=bool(cfg.progress),
-        n_jobs=n_jobs,
-    )
+    results = leave_one_out_many(datasets, recognizers, **protocol_settings(cfg), n_jobs=n_jobs)
     if seeds is None:
         result = results[0]
     else:

@@ -200,19 +200,9 @@ def run_sensitivity(cfg: DictConfig, out_dir: str | Path) -> dict:
     cache_simulations([base_settings(cfg, s) for s in seeds], cfg.data_dir, n_jobs=n_jobs)
     log.info("sensitivity: datasets ready after %.1f s", time.perf_counter() - t0)
     datasets = [world_dataset(cfg, c, s) for c, s in tasks]
-    ev = cfg.eval
     # every (condition, world, fold) is one task of one pool of n_jobs workers (library code only)
     worlds = leave_one_out_many(
-        datasets,
-        recognize.build_recognizers(cfg.methods),
-        touches=list(ev.touches),
-        repeats=int(ev.repeats),
-        seed=int(ev.seed),
-        sampling=str(ev.sampling),
-        too_short=str(ev.too_short),
-        folds=None if ev.folds is None else list(ev.folds),
-        progress=bool(cfg.progress),
-        n_jobs=n_jobs,
+        datasets, recognize.build_recognizers(cfg.methods), **recognize.protocol_settings(cfg), n_jobs=n_jobs
     )
     rows, diff_rows, per_cond = [], [], []
     for ci, c in enumerate(conds):

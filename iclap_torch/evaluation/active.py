@@ -31,8 +31,9 @@ import numpy as np
 from sklearn.base import clone
 
 from ..data import TactileDataset
-from ..data.folds import exploration_indices, fold_split
+from ..data.folds import fold_split
 from .calibration import expected_calibration_error, stopping_rule, stopping_summary
+from .protocol import _check_folds
 
 if TYPE_CHECKING:  # imported where they are used
     from ..active import TouchPolicy
@@ -332,19 +333,6 @@ class ActiveResult:
         }
 
 
-def _fold_parts(dataset: TactileDataset, folds: Iterable[int] | None) -> list[int]:
-    all_folds = exploration_indices(dataset.explorations)
-    if len(all_folds) < 2:
-        raise ValueError(f"dataset: leave-one-out needs >= 2 exploration indices, found {all_folds}")
-    if folds is None:
-        return all_folds
-    folds = sorted({int(f) for f in folds})
-    missing = [f for f in folds if f not in all_folds]
-    if missing or not folds:
-        raise ValueError(f"folds: exploration indices {missing or folds} not in the dataset {all_folds}")
-    return folds
-
-
 def active_leave_one_out(
     dataset: TactileDataset,
     recognizers: Mapping[str, object],
@@ -399,7 +387,7 @@ def active_leave_one_out(
     if repeats < 1:
         raise ValueError(f"repeats: expected >= 1, got {repeats}")
     settings = settings_from_meta(dataset.meta)
-    folds = _fold_parts(dataset, folds)
+    folds = _check_folds(dataset, folds)
     keep = None if object_ids is None else {int(i) for i in object_ids}
     cols: dict[str, list[Any]] = {k: [] for k in (*ROW_COLUMNS, "proba")}
     timings: dict[str, list[float]] = {}
