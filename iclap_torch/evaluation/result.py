@@ -185,12 +185,13 @@ class EvaluationResult:
         W, F, M = len(worlds), len(folds), len(touches)
         # one cell per (world, fold, m), world-major: the rows' cell ids, then counts and sums per cell
         # (sums of 0/1 are exact, so sum / count is bit for bit the mean of the cell's rows)
-        wi, fi, mi = (np.searchsorted(v, x) for v, x in ((worlds, self.world), (folds, self.fold), (touches, self.m)))
+        world = cast(np.ndarray, self.world)  # set by __post_init__
+        wi, fi, mi = (np.searchsorted(v, x) for v, x in ((worlds, world), (folds, self.fold), (touches, self.m)))
         keep = (
             (wi < W)
             & (fi < F)
             & (mi < M)
-            & (worlds[np.minimum(wi, W - 1)] == self.world)
+            & (worlds[np.minimum(wi, W - 1)] == world)
             & (folds[np.minimum(fi, F - 1)] == self.fold)
             & (touches[np.minimum(mi, M - 1)] == self.m)
         )
