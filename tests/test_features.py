@@ -447,7 +447,8 @@ class TestInterface:
     def test_batch_invariant_descriptors_and_describe_of_repeated_readings(self, name, sim_explorations):
         """A descriptor that declares batch_invariant gives every image the same bits in batches of any size
         (1 to all), for every parameter set "auto" chooses from; describe of test sets that repeat readings
-        (as a leave-one-out fold's draws do) equals describing every row, and equals it bit for bit."""
+        (as a leave-one-out fold's draws do), which describes each distinct reading once, equals describing
+        every row: bit for bit for those, within 1e-6 for Tactile-SIFT (per image, not batch invariant)."""
         cls = type(get_descriptor(name))
         exps = list(sim_explorations)
         frames = np.concatenate([e.frames for e in exps])
@@ -464,9 +465,11 @@ class TestInterface:
                     parts = torch.cat([d(frames[i : i + bs], base[i : i + bs]) for i in range(0, len(frames), bs)])
                     assert torch.equal(parts, full), (params, bs)
                 assert torch.equal(out, every_row), params
-            else:
-                torch.testing.assert_close(out, every_row)
+            else:  # described once per distinct reading: equal up to the rounding of batched products
+                assert cls.per_image
+                torch.testing.assert_close(out, every_row, rtol=0, atol=1e-6)
         assert {n for n in NAMES if type(get_descriptor(n)).batch_invariant} == {"zernike", "hu", "raw"}
+        assert all(type(get_descriptor(n)).per_image for n in NAMES)
 
     def test_gradient_flows_through_preprocess(self, blob_frames):
         x = torch.tensor(blob_frames[:4].astype(np.float64), requires_grad=True)

@@ -255,9 +255,13 @@ class Descriptor(nn.Module):
     #: them inside :func:`iclap_torch.fit_cache.shared_fits`; False for descriptors with state loaded from
     #: elsewhere (a checkpoint that may change between calls)
     deterministic: bool = True
-    #: True when each image's descriptor is bit for bit the same whatever else is in the batch (no batched
-    #: matrix products whose blocking depends on N): :func:`describe` then describes each distinct reading
-    #: once (the test sets of a leave-one-out fold repeat each held-out reading about 12 times)
+    #: True when each image's descriptor depends on that image only (no statistics over the batch), so that
+    #: :func:`describe` may describe each distinct reading once (the test sets of a leave-one-out fold repeat
+    #: each held-out reading about 12 times); equal to describing every row up to the rounding of batched
+    #: matrix products, whose blocking depends on the batch
+    per_image: bool = False
+    #: True when moreover each image's descriptor is bit for bit the same whatever else is in the batch
+    #: (tested for the registered descriptors that declare it)
     batch_invariant: bool = False
 
     def __init__(self, upsample: float | None = 1, mode: str = "bicubic", dtype: torch.dtype = torch.float32) -> None:
@@ -424,9 +428,9 @@ def describe(
         axis=0,
     )
     n = frames.shape[0]
-    if getattr(desc, "batch_invariant", False) and n > 1:
+    if getattr(desc, "per_image", False) and n > 1:
         first, inverse = _distinct_readings(frames, base)
-        if len(first) < n:  # the same descriptors as describing every row (batch_invariant), computed once each
+        if len(first) < n:  # each distinct reading described once (bit-identical when batch_invariant)
             return _describe_chunked(desc, frames[first], base[first], full_scale)[torch.from_numpy(inverse)]
     return _describe_chunked(desc, frames, base, full_scale)
 

@@ -124,7 +124,8 @@ class RawMoments(Descriptor):
     """
 
     name = "raw"
-    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
+    per_image = True
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..all)
     compute_dtype = torch.float64
 
     def compute(self, images: torch.Tensor) -> torch.Tensor:
@@ -147,7 +148,8 @@ class HuMoments(Descriptor):
     """
 
     name = "hu"
-    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
+    per_image = True
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..all)
     compute_dtype = torch.float64
 
     def __init__(

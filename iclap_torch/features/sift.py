@@ -369,6 +369,7 @@ class TactileSIFT(Descriptor):
     """
 
     name = "tactile_sift"
+    per_image = True  # not batch_invariant: batched matrix products round differently (<= 2e-7)
     compute_dtype = torch.float32
 
     def __init__(

@@ -141,7 +141,8 @@ class ZernikeMoments(Descriptor):
     """
 
     name = "zernike"
-    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..1000)
+    per_image = True
+    batch_invariant = True  # per-image arithmetic only (tests/test_features.py checks batch sizes 1..all)
     compute_dtype = torch.float64
 
     def __init__(
