@@ -224,8 +224,7 @@ def _merge_outputs(parts: list[_FoldOutput]) -> _FoldOutput:
         preds.update(p.preds)
         scores.update(p.scores)
         timings.update(p.timings)
-    profile = None
-    return _FoldOutput(first.cols, preds, scores, timings, first.skipped, profile)
+    return _FoldOutput(first.cols, preds, scores, timings, first.skipped, None)
 
 
 def _check_recognizers(recognizers) -> list[str]:
@@ -351,9 +350,10 @@ def leave_one_out_many(
     """:func:`leave_one_out` of several datasets (independent worlds, conditions) with one pool of workers.
 
     Every (dataset, fold) pair is one task, so ``n_jobs`` workers stay busy across the datasets
-    (5 folds of each of 3 worlds on 2 workers: 8 rounds of work instead of 3 x 3); each result is
-    identical to ``leave_one_out`` of that dataset alone with the same arguments (the draws depend only
-    on seed, fold, object and m).
+    (5 folds of each of 3 worlds on 2 workers: 8 rounds of work instead of 3 x 3), and the folds of the
+    last round run as groups of the methods that share features (one descriptor each), so that the
+    workers finish together; each result is identical to ``leave_one_out`` of that dataset alone with
+    the same arguments (the draws depend only on seed, fold, object and m; every fit is deterministic).
 
     Args:
         datasets: the datasets, each as ``dataset`` of :func:`leave_one_out` (non-empty sequence).
