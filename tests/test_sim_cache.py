@@ -120,7 +120,8 @@ def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
     paths = cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2)
     assert [p.name.split("_s")[1].split("_")[0] for p in paths] == ["3", "5"]
     assert all((p / "dataset.json").exists() for p in paths)
-    assert set(cache._HANDOFF) == {str(p) for p in paths}  # handed to the next load, not read back
+    mine = {str(p) for p in paths}
+    assert mine <= set(cache._HANDOFF)  # handed to the next load, not read back
     for seed in (3, 5):
         par = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "par")
         again = cache.dataset_from_config({**dcfg, "seed": seed}, tmp_path / "par")  # now read from disk
@@ -141,7 +142,7 @@ def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
                     assert va is not None and vb is not None and np.array_equal(va, vb), field.name
                 else:
                     assert va == vb, field.name
-    assert not cache._HANDOFF
+    assert not mine & set(cache._HANDOFF)  # each handed over once (other tests of this process may hold others)
     stamp = [(p / "dataset.json").stat().st_mtime_ns for p in paths]
     assert cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2) == paths
     assert [(p / "dataset.json").stat().st_mtime_ns for p in paths] == stamp  # found, not simulated again
