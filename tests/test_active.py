@@ -376,3 +376,126 @@ def test_active_result_round_trips_and_concatenates(tmp_path):
     for k in ROW_COLUMNS:
         np.testing.assert_array_equal(getattr(both, k), np.concatenate([getattr(a, k), getattr(b, k)]))
     np.testing.assert_array_equal(both.proba, np.concatenate([a.proba, b.proba]))
+
+
+@pytest.fixture(scope="module")
+def step_models():
+    """Object 1: a 40 x 40 mm plate at z = 10. Object 2: the same plate with its half x > 22 raised to z = 15."""
+    grid = np.arange(0.0, 41.0, 4.0)
+    low, high = grid[grid < 22], grid[grid > 22]
+    exps = []
+    for index in (0, 1):
+        exps.append(_plate(grid, grid, oid=1, index=index))
+        lo = _plate(low, grid, oid=2, index=index)
+        hi = _plate(high, grid, z=15.0, oid=2, index=index)
+        exps.append(
+            Exploration(
+                object_id=2,
+                index=index,
+                frames=np.concatenate([lo.frames, hi.frames]),
+                positions=np.concatenate([lo.positions, hi.positions]),
+                timestamps=np.arange(len(lo) + len(hi), dtype=float),
+                orientations=np.concatenate([lo.orientations, hi.orientations]),
+            )
+        )
+    return ICPRecognizer(temperature=0.05).fit(exps)
+
+
+def _probe_policy(rec, **kw):
+    return ActiveTouches(
+        rec, top_k=2, criterion="probe", approach_mm=15.0, max_travel_mm=15.0, candidates_per_model=300, seed=0, **kw
+    ).reset(0)
+
+
+def test_guarded_probe_depths_and_the_separating_probe(step_models):
+    """criterion='probe': each model predicts where a guarded touch meets it along the commanded line (its
+    reference pads as discs of probe_radius_mm); the probe where the models put the surface at different
+    depths is chosen, and one where they agree scores 0."""
+    policy = _probe_policy(step_models, probe_radius_mm=3.0)
+    readings = _plate(np.array([4.0, 12.0]), np.array([12.0, 24.0]), oid=-1)  # on the shared low half
+    hyp = policy.hypotheses(readings)
+    assert sorted(hyp.ids.tolist()) == [1, 2]
+    R, t = np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3))
+    up = np.tile([0.0, 0.0, 1.0], (4, 1))
+    pts = np.array([[12.0, 20.0, 12.0], [32.0, 20.0, 12.0], [32.0, 20.0, 40.0], [80.0, 20.0, 12.0]])
+    d = policy.predicted_depths(R, t, pts, up)
+    # from 2 mm above the low plate: -2 for both; above the step: -2 (object 1) and +3 (object 2)
+    np.testing.assert_allclose(d[:, 0], [-2.0, -2.0], atol=1e-9)
+    np.testing.assert_allclose(d[:, 1], [-2.0, 3.0], atol=1e-9)
+    assert np.all(np.isnan(d[:, 2:]))  # 30 mm above (beyond the 15 mm travel) and off the plates: no prediction
+    gains = policy.expected_probe_gain(hyp, pts[:2], up[:2])
+    # by hand: h's outcome is its own depth; L(o_h | g) = q N(d_h - d_g; sigma) + (1 - q) / W
+    q, sig, W = 0.8, 3.0, 30.0
+    dens = [q * np.exp(-0.5 * (x / sig) ** 2) / (np.sqrt(2 * np.pi) * sig) + (1 - q) / W for x in (0.0, 5.0)]
+    L = np.array([[dens[0], dens[1]], [dens[1], dens[0]]])
+    post = hyp.prior[None, :] * L
+    post /= post.sum(1, keepdims=True)
+    by_hand = entropy(hyp.prior) - (hyp.prior * entropy(post, axis=1)).sum()
+    assert gains[0] == pytest.approx(0.0, abs=1e-12) and gains[1] == pytest.approx(by_hand, rel=1e-12)
+    assert by_hand > 0.1
+    t = policy.propose(readings)
+    assert t.point[0] > 22.0 and t.approach_mm == 15.0 and t.max_travel_mm == 15.0, t
+    np.testing.assert_allclose(t.normal, [0, 0, 1], atol=1e-6)
+
+
+def test_probe_evidence_is_the_depth_likelihood_by_hand(step_models):
+    """A guarded touch at x = 32 from z = 12 that meets the surface at z = 15 (depth +3): object 2 predicts it,
+    object 1 predicts -2: the log-likelihood ratio is log(q N(0) + (1-q)/W) - log(q N(5) + (1-q)/W)."""
+    from iclap_torch.active import Touch
+    from iclap_torch.sim.loop import TouchReading
+
+    q, sig, W = 0.8, 3.0, 30.0
+    policy = _probe_policy(step_models, probe_radius_mm=3.0, touch_evidence=q, position_sigma_mm=sig)
+    probe = Touch(
+        np.array([32.0, 20.0, 12.0]), np.array([0.0, 0.0, 1.0]), frame="arm", approach_mm=15.0, max_travel_mm=15.0
+    )
+    policy.observe(probe, TouchReading(True, "contact", position=np.array([32.0, 20.0, 15.0])))
+    ll = policy._touch_log_likelihood(np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
+    j1, j2 = (int(np.flatnonzero(step_models.classes_ == c)[0]) for c in (1, 2))
+
+    def dens(delta):
+        return q * np.exp(-0.5 * (delta / sig) ** 2) / (np.sqrt(2 * np.pi) * sig) + (1 - q) / W
+
+    assert ll[j2] == pytest.approx(0.0) and ll[j2] - ll[j1] == pytest.approx(np.log(dens(0.0)) - np.log(dens(5.0)))
+    # a guarded miss there: both models expect a contact, so it tells them apart by nothing
+    policy.reset(1)
+    policy.observe(probe, TouchReading(False, "no contact"))
+    ll = policy._touch_log_likelihood(np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3)))
+    np.testing.assert_allclose(ll, [0.0, 0.0])
+    with pytest.raises(ValueError, match="approach_mm"):
+        ActiveTouches(step_models, approach_mm=-1.0)
+    with pytest.raises(ValueError, match="probe_radius_mm"):
+        ActiveTouches(step_models, probe_radius_mm=0.0)
+    with pytest.raises(ValueError, match="confident"):
+        ActiveTouches(step_models, confident=1.5)
+
+
+def test_active_leave_one_out_executes_guarded_probes(monkeypatch):
+    """The evaluation touches with the policy's guarded-move settings (approach_mm, max_travel_mm)."""
+    import iclap_torch.sim.loop as loop
+    from iclap_torch.evaluation.active import active_leave_one_out
+    from iclap_torch.recognizers import ICLAPRecognizer
+    from iclap_torch.sim import simulate_dataset
+
+    seen = []
+    real = loop.touch
+
+    def spy(*args, **kwargs):
+        seen.append((kwargs.get("frame"), kwargs.get("approach_mm"), kwargs.get("max_travel_mm")))
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(loop, "touch", spy)
+    ds = simulate_dataset("paper20", explorations=2, seed=0, object_ids=[11, 13])
+    params = {"criterion": "probe", "approach_mm": 15.0, "max_travel_mm": 15.0, "warmup": 1}
+    res = active_leave_one_out(
+        ds,
+        {"iclap": ICLAPRecognizer(k=6)},
+        policies=["active"],
+        touches=3,
+        folds=[0],
+        active_params=params,
+        progress=False,
+    )
+    assert res.pairs() == [("active", "iclap")] and set(res.m.tolist()) == {1, 2, 3}
+    assert ("world", None, 3.0) in seen  # the warm-up contact of the pool: a plain touch
+    assert ("arm", 15.0, 15.0) in seen  # planned probes: guarded moves in the arm frame

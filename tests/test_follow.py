@@ -54,3 +54,24 @@ def test_emulated_active_loop_ends_with_a_named_object(tmp_path):
     poses = ReloadingCsvPoses(tmp_path / "poses.csv")
     p, q = poses.poses_at(np.array([0.0]))
     assert p.shape == (1, 3) and q.shape == (1, 4)
+
+
+def test_a_guarded_suggestion_is_followed_as_a_guarded_move(tmp_path):
+    """A suggestion with approach_mm travels through the suggestion file, and the emulated arm executes it
+    as a guarded move: asked 6 mm in the air above a contact, it still meets the surface (a plain touch
+    there is a miss: max_travel_mm 3)."""
+    from iclap_torch.active import Touch
+
+    _, contacts, placed = dataset_exploration(11, 1, explorations=2, seed=0, config=CFG)
+    n = contacts.pad_normals[0] / np.linalg.norm(contacts.pad_normals[0])
+    above = contacts.points[0] + 6.0 * n
+    channel = SuggestionFile(tmp_path / "suggest.json")
+    for guarded, expect in ((None, False), (10.0, True)):
+        channel.put(Touch(above, n, float(contacts.angles[0]), approach_mm=guarded, max_travel_mm=10.0))
+        doc = channel.get()
+        assert (doc.get("approach_mm"), doc.get("max_travel_mm")) == ((None, None) if guarded is None else (10.0, 10.0))
+        script = FollowScript(placed, contacts, channel, step_ms=10, patience_steps=40)
+        script._extend()
+        src, r = script.touches[-1]
+        assert src == "suggested" and r.contact is expect, (guarded, r.reason)
+    assert abs(float((r.center - contacts.points[0]) @ n)) < 2.5  # pressed at the surface, not 6 mm above it

@@ -160,3 +160,34 @@ def test_a_touch_commanded_in_the_arm_frame_lands_where_the_arm_reported_it():
     assert np.median(off["arm"]) < 1.5 < np.median(off["world"])
     with pytest.raises(ValueError, match="frame"):
         touch(placed, exp.positions[0], [0, 0, 1], frame="model")
+
+
+def test_a_guarded_touch_meets_the_surface_where_it_is():
+    """approach_mm: the pad comes in along -normal from a stand-off and presses where it first meets the
+    object, so the reading is at the real surface whatever depth was asked (above or below the lid)."""
+    placed = place_object(make_object("wooden cuboid 1"), 1, 0, seed=0, **NOISE_FREE)
+    top = placed.hi.copy()
+    top[:2] = 0.5 * (placed.lo[:2] + placed.hi[:2])
+    on = touch(placed, top, [0, 0, 1])
+    assert on.contact
+    for dz in (8.0, -6.0, 0.0):  # asked 8 mm in the air, 6 mm inside the lid, on it
+        g = touch(placed, top + [0.0, 0.0, dz], [0, 0, 1], approach_mm=15.0, max_travel_mm=15.0)
+        assert g.contact and g.reason == "contact", dz
+        np.testing.assert_allclose(g.center, on.center, atol=0.05)  # the same press, up to the trace's 0.01 mm
+        np.testing.assert_allclose(g.position, on.position, atol=0.06)
+        assert np.abs(g.frame.astype(int) - on.frame.astype(int)).max() <= 0.02 * int(on.frame.max())
+    # without the guarded move a point 8 mm in the air is a miss (max_travel_mm 3)
+    assert not touch(placed, top + [0.0, 0.0, 8.0], [0, 0, 1]).contact
+    # not reachable within the travel: 8 mm above the lid with 5 mm stand-off and 2 mm reach
+    short = touch(placed, top + [0.0, 0.0, 8.0], [0, 0, 1], approach_mm=5.0, max_travel_mm=2.0)
+    assert not short.contact and short.reason == "no contact"
+    # beside the box, pad facing down: the pad reaches the table first
+    beside = np.array([placed.hi[0] + 40.0, top[1], 5.0])
+    t = touch(placed, beside, [0, 0, 1], approach_mm=15.0, max_travel_mm=15.0)
+    assert not t.contact and t.reason == "table"
+    # sideways into the air beside the box: nothing to meet
+    air = touch(placed, placed.hi + [60.0, 0.0, 20.0], [1, 0, 0], approach_mm=10.0, max_travel_mm=10.0)
+    assert not air.contact and air.reason == "no contact"
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="approach_mm"):
+            touch(placed, top, [0, 0, 1], approach_mm=bad)

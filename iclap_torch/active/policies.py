@@ -37,7 +37,7 @@ if TYPE_CHECKING:  # names for the hints only
     from ..sim.loop import TouchReading
 
 #: scores of :class:`ActiveTouches` (see the class)
-CRITERIA = ("replay", "entropy", "recognizer")
+CRITERIA = ("replay", "entropy", "recognizer", "probe")
 
 __all__ = ["CRITERIA", "Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
 
@@ -61,6 +61,11 @@ class Touch:
             contacts); ``"arm"``: the arm's measured frame, the frame of the
             readings and of the reference clouds built from them (what
             :class:`ActiveTouches` proposes; see ``iclap_torch.sim.loop.touch(frame=...)``).
+        approach_mm: None: the pad is sent to ``point``; a distance (mm): a
+            guarded move from ``approach_mm`` out along ``normal``, as
+            ``iclap_torch.sim.loop.touch(approach_mm=...)``.
+        max_travel_mm: how far beyond ``point`` (or, without a guarded move,
+            how far from the surface) the touch may reach before it is a miss, mm.
     """
 
     point: np.ndarray
@@ -71,6 +76,8 @@ class Touch:
     model: int | None = None
     pool_index: int | None = None
     frame: str = "world"
+    approach_mm: float | None = None
+    max_travel_mm: float = 3.0
 
     def describe(self) -> str:
         """One line: ``x y z mm, normal nx ny nz``."""
@@ -224,7 +231,7 @@ class Hypotheses:
 class ActiveTouches(TouchPolicy):
     """Propose the next touch from the current readings and a fitted registration recognizer.
 
-    Three criteria (``criterion``):
+    Four criteria (``criterion``):
 
     * ``"replay"`` (default): touch a reference reading of the most probable
       model, drawn at random from its cloud (away from earlier touches), mapped
@@ -245,6 +252,20 @@ class ActiveTouches(TouchPolicy):
     * ``"recognizer"``: :meth:`expected_truth_gain`, the expected gain of the
       recognizer's own log-probability of the true model with the predicted
       reading appended (scored by the recognizer with the transforms fixed).
+    * ``"probe"``: guarded probes (give ``approach_mm``, and a ``max_travel_mm``
+      beyond the 3 mm default): every touch is a guarded move (the pad comes
+      in along the commanded line and presses where it meets the object, so
+      the reading's depth along the line is the object's, not the one asked
+      for), scored by :meth:`expected_probe_gain`, the expected entropy
+      reduction under the honest outcome model "hypothesis h meets the line
+      at its predicted depth" (:meth:`predicted_depths`, reference pads as
+      discs of ``probe_radius_mm``); the measured depths are the evidence
+      (:meth:`_probe_log_likelihood`); once the planning posterior's top
+      model reaches ``confident`` it replays that model's cloud. Measured on
+      simulated paper20 it is *worse* than random and replay for iCLAP's
+      answer (docs/active.md, "Guarded probes"): the probes land where the
+      true model's reference readings are sparse, and guarded moves make
+      misses rare, which the default replay relies on.
 
     With a contact pool (``reset(episode, pool)``, e.g. the evaluation's
     operator contacts) the first ``warmup`` contact readings come from the
@@ -303,6 +324,13 @@ class ActiveTouches(TouchPolicy):
         touch_evidence: q of the touch-outcome likelihood (above), or None for the
             older miss-only model (``miss_evidence``, ``miss_likelihood``, ``miss_radius_mm``).
         evidence_radius_mm: a model expects a contact within this distance of its reference readings.
+        approach_mm: None (default): touches go to the planned point; a distance
+            (mm): every planned touch is a guarded move from this stand-off
+            (``Touch.approach_mm``, ``iclap_torch.sim.loop.touch(approach_mm=...)``).
+        max_travel_mm: how far a planned touch may reach beyond the planned point, mm.
+        probe_radius_mm: radius of the disc each reference pad stands for in
+            :meth:`predicted_depths`, mm.
+        confident: ``"probe"`` replays the favourite once its planning probability reaches this.
         initial: a policy for the touches before any reading exists (default:
             :class:`RandomTouches` with the same seed; needs a pool), or None
             to raise instead.
@@ -337,9 +365,26 @@ class ActiveTouches(TouchPolicy):
         touch_evidence: float | None = 0.8,
         evidence_radius_mm: float = 4.0,
         initial: TouchPolicy | None | str = "random",
+        approach_mm: float | None = None,
+        max_travel_mm: float = 3.0,
+        probe_radius_mm: float = 4.0,
+        confident: float = 0.9,
         seed: int = 0,
     ) -> None:
         super().__init__(seed)
+        if approach_mm is not None and not (np.isfinite(float(approach_mm)) and float(approach_mm) >= 0):
+            raise ValueError(f"approach_mm: expected None or a finite distance >= 0 mm, got {approach_mm!r}")
+        if not (np.isfinite(float(max_travel_mm)) and float(max_travel_mm) >= 0):
+            raise ValueError(f"max_travel_mm: expected a finite distance >= 0 mm, got {max_travel_mm!r}")
+        self.approach_mm = None if approach_mm is None else float(approach_mm)
+        self.max_travel_mm = float(max_travel_mm)
+        if not float(probe_radius_mm) > 0:
+            raise ValueError(f"probe_radius_mm: must be > 0 mm, got {probe_radius_mm!r}")
+        self.probe_radius_mm = float(probe_radius_mm)
+        if not 0.0 < float(confident) <= 1.0:
+            raise ValueError(f"confident: expected a probability in (0, 1], got {confident!r}")
+        self.confident = float(confident)
+        self._confident = False
         for attr in ("reference_clouds_", "reference_lengths_", "register", "classes_"):
             if not hasattr(recognizer, attr):
                 raise ValueError(
@@ -407,6 +452,9 @@ class ActiveTouches(TouchPolicy):
         self.evidence_radius_mm = float(evidence_radius_mm)
         self._missed: list[np.ndarray] = []  # planned touches that found no surface (observe), arm frame
         self._hits: list[np.ndarray] = []  # planned touches that gave a contact
+        self._probes: list[
+            tuple[np.ndarray, np.ndarray, float]
+        ] = []  # guarded touches: point, normal, depth (nan: miss)
         sensor = getattr(recognizer, "sensor_", None)
         rows, cols, pitch = (14, 6, (3.4, 3.4)) if sensor is None else (sensor.rows, sensor.cols, sensor.pitch_mm)
         hx, hy = 0.5 * cols * pitch[0], 0.5 * rows * pitch[1]
@@ -433,6 +481,7 @@ class ActiveTouches(TouchPolicy):
         super().reset(episode, pool)
         self._missed = []
         self._hits = []
+        self._probes = []
         if self.initial is not None:
             self.initial.reset(episode, pool)
         return self
@@ -441,10 +490,16 @@ class ActiveTouches(TouchPolicy):
         """Tell the policy what a touch gave (a miss is not proposed again)."""
         if touch.frame != self.command_frame:  # e.g. a world-frame warm-up touch of the pool: no evidence here
             return
-        if getattr(reading, "contact", True):
+        contact = bool(getattr(reading, "contact", True))
+        if contact:
             self._hits.append(np.asarray(touch.point, np.float64))
         else:
             self._missed.append(np.asarray(touch.point, np.float64))
+        if touch.approach_mm is not None:
+            c, n = np.asarray(touch.point, np.float64), np.asarray(touch.normal, np.float64)
+            n = n / np.linalg.norm(n)
+            depth = float((np.asarray(reading.position, np.float64) - c) @ n) if contact else float("nan")
+            self._probes.append((c, n, depth))
 
     # -- hypotheses ------------------------------------------------------------------
     def hypotheses(self, readings: Exploration, result: ICPResult | None = None) -> Hypotheses:
@@ -476,6 +531,7 @@ class ActiveTouches(TouchPolicy):
                 logw[j] = np.log(self.miss_likelihood) * float((d2 <= self.miss_radius_mm**2).sum())
             proba = proba * np.exp(logw - logw.max())
             proba = proba / proba.sum()
+        self._confident = bool(proba.max() >= self.confident)
         K = min(self.top_k, len(proba))
         idx = np.argsort(-proba, kind="stable")[:K]
         prior = proba[idx] / proba[idx].sum()
@@ -492,6 +548,8 @@ class ActiveTouches(TouchPolicy):
         """
         out = np.zeros(len(R_all))
         q = float(cast(float, self.touch_evidence))
+        if self._probes:
+            return self._probe_log_likelihood(R_all, t_all, q)
         for pts, contact in ((self._missed, False), (self._hits, True)):
             if not pts:
                 continue
@@ -503,6 +561,86 @@ class ActiveTouches(TouchPolicy):
                 agree = expects if contact else ~expects
                 out[j] += np.where(agree, math.log(q), math.log(1.0 - q)).sum()
         return out - out.max()
+
+    def predicted_depths(self, R_all: np.ndarray, t_all: np.ndarray, points: np.ndarray, normals: np.ndarray):
+        """(M, C) depth along the normal (mm) at which each model expects a guarded touch to meet it; NaN: a miss.
+
+        A guarded touch at ``points`` (C, 3) arm-frame mm, approaching along
+        ``-normals`` (C, 3), meets model j (under its transform ``R_all[j]``,
+        ``t_all[j]``: arm -> model frame) where its first reference reading lies
+        along the line: the reference pad centres within ``probe_radius_mm`` of
+        the line whose pad faces the same way (normals within 60 degrees),
+        between ``approach_mm`` out and ``max_travel_mm`` in; the outermost one.
+        """
+        C = len(points)
+        out = np.full((len(R_all), C), np.nan)
+        lo, hi = -self.max_travel_mm, float(self.approach_mm or 0.0)
+        r2 = self.probe_radius_mm**2
+        for j in range(len(R_all)):
+            c = points @ R_all[j].T + t_all[j]  # (C, 3) model frame
+            n = normals @ R_all[j].T
+            X = self._clouds[j][:, :3]
+            ref_n = -self._rot[j][:, :, 2]  # (N, 3) outward normals of the reference readings
+            cos = n @ ref_n.T  # (C, N)
+            # surfels: the pad plane of every reference reading, a disc of radius probe_radius_mm about its
+            # centre; the line c + s n meets the plane of reading i at s = (X_i - c) . n_i / (n . n_i)
+            v = X[None, :, :] - c[:, None, :]  # (C, N, 3)
+            s = (v * ref_n[None]).sum(-1) / np.where(cos > 0.5, cos, 1.0)
+            hitp = c[:, None, :] + s[:, :, None] * n[:, None, :] - X[None]  # (C, N, 3) hit point - centre
+            ok = (cos > 0.5) & ((hitp * hitp).sum(-1) <= r2) & (s >= lo) & (s <= hi)
+            best = np.where(ok, s, -np.inf).max(axis=1)
+            out[j] = np.where(np.isfinite(best), best, np.nan)
+        return out
+
+    def _probe_log_likelihood(self, R_all: np.ndarray, t_all: np.ndarray, q: float) -> np.ndarray:
+        """(M,) log-likelihood of this episode's guarded-touch outcomes under every model (depth evidence).
+
+        The depth d at which a guarded touch met the object is measured (arm
+        position along the commanded normal). Model j expects depth d_j
+        (:meth:`predicted_depths`) or a miss. Contact density
+        ``q N(d - d_j; sigma) + (1 - q) / W`` where j expects one, ``(1 - q) / W``
+        where it expects a miss (W: the travel window); a miss has probability
+        ``1 - q`` where j expects a contact, ``q`` where it expects none.
+        ``sigma = position_sigma_mm``.
+        """
+        P = np.stack([p[0] for p in self._probes])
+        N = np.stack([p[1] for p in self._probes])
+        d = np.array([p[2] for p in self._probes])
+        pred = self.predicted_depths(R_all, t_all, P, N)  # (M, T)
+        W = max(float(self.approach_mm or 0.0) + self.max_travel_mm, 1.0)
+        sig = self.position_sigma_mm
+        hit = np.isfinite(d)[None, :]
+        expects = np.isfinite(pred)
+        gauss = np.exp(-0.5 * ((d[None, :] - np.nan_to_num(pred)) / sig) ** 2) / (math.sqrt(2 * math.pi) * sig)
+        dens = np.where(expects, q * gauss + (1 - q) / W, 1.0 / W)  # no reference reading there: no prediction
+        miss = np.where(expects, 1 - q, 0.5)
+        out = np.where(hit, np.log(dens), np.log(miss)).sum(axis=1)
+        return out - out.max()
+
+    def expected_probe_gain(self, hyp: Hypotheses, points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """(C,) expected entropy reduction (nats) over the hypotheses of a guarded touch at each candidate.
+
+        Honest outcomes: under hypothesis h a guarded touch meets the object at
+        h's predicted depth along the commanded line (:meth:`predicted_depths`),
+        or misses; the likelihood of that outcome under g is the depth model of
+        :meth:`_probe_log_likelihood`. A place where the hypotheses put the
+        surface at different depths (or where some put none) is informative.
+        """
+        q = float(self.touch_evidence or 0.8)
+        pred = self.predicted_depths(hyp.rotation, hyp.translation, points, normals)  # (K, C)
+        W = max(float(self.approach_mm or 0.0) + self.max_travel_mm, 1.0)
+        sig = self.position_sigma_mm
+        e = np.isfinite(pred)
+        pz = np.nan_to_num(pred)
+        gauss = np.exp(-0.5 * ((pz[:, None] - pz[None, :]) / sig) ** 2) / (math.sqrt(2 * math.pi) * sig)  # (h, g, C)
+        both = e[:, None] & e[None, :]
+        # h's outcome is the contact it predicts; a model without a prediction there has the flat density 1 / W;
+        # where h has no prediction its outcome is unknown: no information (L = 1 for every g)
+        L = np.where(both, q * gauss + (1 - q) / W, np.where(e[:, None], 1.0 / W, 1.0))
+        p = hyp.prior
+        post = p[None, :, None] * L
+        post = post / post.sum(axis=1, keepdims=True)
+        return float(entropy(p)) - (p[:, None] * entropy(post, axis=1)).sum(axis=0)
 
     def _replay(self, hyp: Hypotheses, readings: Exploration) -> Touch:
         """A reference reading of the most probable hypothesis, drawn at random (see the class, ``criterion="replay"``)."""
@@ -525,6 +663,8 @@ class ActiveTouches(TouchPolicy):
             score=float(hyp.prior[k]),
             model=int(src[i]),
             frame=self.command_frame,
+            approach_mm=self.approach_mm,
+            max_travel_mm=self.max_travel_mm,
         )
 
     def _candidates(self, hyp: Hypotheses):
@@ -686,7 +826,7 @@ class ActiveTouches(TouchPolicy):
             self._used.append(-1)
             return t
         hyp = self.hypotheses(readings, result)
-        if self.criterion == "replay":
+        if self.criterion == "replay" or (self.criterion == "probe" and self._confident):
             return self._replay(hyp, readings)
         if self.candidates_from == "pool":
             pts, nrm, rots, src = self._pool_candidates()
@@ -707,6 +847,8 @@ class ActiveTouches(TouchPolicy):
             pts, nrm, rots, src = pts[clear], nrm[clear], rots[clear], src[clear]
         if self.criterion == "recognizer":
             gain = self.expected_truth_gain(hyp, pts, readings, result)
+        elif self.criterion == "probe":
+            gain = self.expected_probe_gain(hyp, pts, nrm)
         else:
             gain = self.expected_information_gain(hyp, pts)
         if self.coverage > 0:
@@ -727,7 +869,15 @@ class ActiveTouches(TouchPolicy):
             return t
         self._used.append(-1)
         return Touch(
-            pts[i].copy(), nrm[i].copy(), angle, None, score=float(gain[i]), model=int(src[i]), frame=self.command_frame
+            pts[i].copy(),
+            nrm[i].copy(),
+            angle,
+            None,
+            score=float(gain[i]),
+            model=int(src[i]),
+            frame=self.command_frame,
+            approach_mm=self.approach_mm,
+            max_travel_mm=self.max_travel_mm,
         )
 
     def support(self, hyp: Hypotheses, points: np.ndarray) -> np.ndarray:

@@ -547,7 +547,17 @@ def _run_episodes(
                 if pol == "active" and cur is not None:
                     timings[key]["propose_s"].append(time.perf_counter() - t0)
                 ep["attempts"] += 1
-                reading = touch(ep["placed"], t.point, t.normal, t.angle, t.depth_mm, ep["rng"], frame=t.frame)
+                reading = touch(
+                    ep["placed"],
+                    t.point,
+                    t.normal,
+                    t.angle,
+                    t.depth_mm,
+                    ep["rng"],
+                    frame=t.frame,
+                    approach_mm=t.approach_mm,
+                    max_travel_mm=t.max_travel_mm,
+                )
                 if hasattr(ep["policy"], "observe"):
                     ep["policy"].observe(t, reading)
                 if reading.contact:

@@ -50,7 +50,8 @@ class SuggestionFile:
     """A one-slot channel of suggested touches: ``put(touch)`` writes, ``get()`` reads the newest.
 
     Args:
-        path: the JSON file ({"id", "point", "normal", "angle"}; replaced atomically).
+        path: the JSON file ({"id", "point", "normal", "angle", "frame", and for a guarded move
+            "approach_mm" and "max_travel_mm"}; replaced atomically).
     """
 
     def __init__(self, path: str | os.PathLike) -> None:
@@ -69,6 +70,9 @@ class SuggestionFile:
                 "angle": float(touch.angle),
                 "frame": str(getattr(touch, "frame", "world")),
             }
+            if getattr(touch, "approach_mm", None) is not None:  # a guarded move (sim.loop.touch(approach_mm=...))
+                doc["approach_mm"] = float(touch.approach_mm)
+                doc["max_travel_mm"] = float(touch.max_travel_mm)
             tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(json.dumps(doc))
             os.replace(tmp, self.path)
@@ -154,10 +158,12 @@ class FollowScript:
         self.touches: list = []  # (source, TouchReading)
         self._rng = np.random.default_rng([self.seed, 0xF011])
 
-    def _touch(self, point, normal, angle, depth, source: str, frame: str = "world") -> None:
+    def _touch(
+        self, point, normal, angle, depth, source: str, frame: str = "world", guarded: dict | None = None
+    ) -> None:
         from ..sim.loop import touch
 
-        r = touch(self.placed, point, normal, angle, depth, self._rng, frame=frame)
+        r = touch(self.placed, point, normal, angle, depth, self._rng, frame=frame, **(guarded or {}))
         self.touches.append((source, r))
         here = np.asarray(point, np.float64) if not r.contact else r.position
         q = self._quat[-1] if not r.contact else r.orientation
@@ -190,8 +196,17 @@ class FollowScript:
         if s is not None and s.get("id") != self._last_id:
             self._last_id = s.get("id")
             self._waited = 0
+            guarded = None
+            if s.get("approach_mm") is not None:  # the suggestion asks for a guarded move
+                guarded = {"approach_mm": float(s["approach_mm"]), "max_travel_mm": float(s.get("max_travel_mm", 3.0))}
             self._touch(
-                s["point"], s["normal"], float(s.get("angle", 0.0)), None, "suggested", str(s.get("frame", "world"))
+                s["point"],
+                s["normal"],
+                float(s.get("angle", 0.0)),
+                None,
+                "suggested",
+                str(s.get("frame", "world")),
+                guarded,
             )
             return
         if not self.touches or self._waited >= self.patience_steps:

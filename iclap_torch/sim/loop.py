@@ -352,6 +352,7 @@ def touch(
     force_n: float | None = None,
     max_travel_mm: float = 3.0,
     frame: str = "world",
+    approach_mm: float | None = None,
 ) -> TouchReading:
     """Touch the placed object at a world point with a commanded pad pose and force.
 
@@ -371,6 +372,16 @@ def touch(
         rng: Generator of the sensor and arm noise (default: seeded 0).
         max_travel_mm: a point farther than this from the object's surface
             (in the air) is a miss: the arm reaches it without touching anything.
+        approach_mm: None (default): the pad goes to the requested point (a
+            point farther than ``max_travel_mm`` in the air is a miss; the
+            reading is where the pad was sent, up to the pad's settling along
+            the normal). A distance, mm: a **guarded move**, as a robot probes:
+            the pad starts ``approach_mm`` out along ``normal`` from the
+            requested point and moves along ``-normal`` until its face first
+            meets the object (or the table, ``reason="table"``), at most
+            ``max_travel_mm`` beyond the requested point (else "no contact"),
+            then presses there. The reading is then where the surface really
+            is along that line, whatever the requested depth was.
         frame: ``"world"`` (default): ``point``, ``normal`` and ``angle`` are
             true world coordinates (e.g. the simulated operator's contacts);
             ``"arm"``: they are in the arm's own, measured frame, the frame of
@@ -409,8 +420,15 @@ def touch(
         raise ValueError(f"frame: expected 'world' or 'arm', got {frame!r}")
     if rng is None:
         rng = np.random.default_rng(0)
+    if approach_mm is not None and not (np.isfinite(float(approach_mm)) and float(approach_mm) >= 0):
+        raise ValueError(f"approach_mm: expected None or a finite distance >= 0 mm, got {approach_mm!r}")
     if frame == "arm":
         p, n, angle = arm_to_world(placed, p, n, float(angle))
+    if approach_mm is not None:
+        s_hit, what = _first_contact(placed, p, n, float(angle), float(approach_mm), float(max_travel_mm))
+        if what != "contact":
+            return TouchReading(False, what)
+        p = p + s_hit * n  # where the pad face first meets the object (on the pad's axis)
     if by_force:
         res, ok = _press(
             placed.sdf,
@@ -439,7 +457,7 @@ def touch(
         )
     if bool(res.table_hit[0]):
         return TouchReading(False, "table")
-    if not bool(ok[0]) or float(placed.sdf(p[None])[0]) > float(max_travel_mm):
+    if not bool(ok[0]) or (approach_mm is None and float(placed.sdf(p[None])[0]) > float(max_travel_mm)):
         return TouchReading(False, "no contact")
     frames, pos, quats = _measure(
         res.compression,
@@ -455,6 +473,48 @@ def touch(
         calibration=placed.calibration,
     )
     return TouchReading(True, "contact", frames[0], pos[0], quats[0], res.centers[0].copy())
+
+
+def _first_contact(
+    placed: PlacedObject, p: np.ndarray, n: np.ndarray, angle: float, start_mm: float, reach_mm: float
+) -> tuple[float, str]:
+    """Guarded move of the pad face along ``-n`` from ``p + start_mm n`` down to ``p - reach_mm n``.
+
+    Every taxel centre of the pad face is sphere-traced against the placed
+    solid (its SDF), and the table plane z = 0 is intersected exactly.
+    Returns ``(s, "contact")`` with ``p + s n`` the pad centre at first
+    contact (s in mm along ``n``), or ``(nan, "table")`` / ``(nan, "no contact")``.
+    """
+    from .sensor_model import pad_frames_from_normals
+
+    R = pad_frames_from_normals(n[None], np.array([angle]))[0]
+    tc = placed.sensor.taxel_centers().reshape(-1, 2)
+    hx, hy = 0.5 * placed.sensor.cols * placed.sensor.pitch_mm[0], 0.5 * placed.sensor.rows * placed.sensor.pitch_mm[1]
+    face = np.concatenate([tc, [[hx, hy], [hx, -hy], [-hx, hy], [-hx, -hy]]])  # taxel centres and pad corners
+    rel = face[:, 0:1] * R[:, 0] + face[:, 1:2] * R[:, 1]  # (K, 3) offsets on the pad face, world mm
+    q0 = p + start_mm * n + rel
+    s = np.full(len(q0), start_mm)  # per column: the pad centre's offset along n
+    live = np.arange(len(q0))
+    for _ in range(200):
+        if len(live) == 0:
+            break
+        d = placed.sdf(q0[live] + (s[live] - start_mm)[:, None] * n)
+        hit = d < 0.01
+        s[live[~hit]] -= np.maximum(d[~hit], 0.01)
+        done = hit | (s[live] < -reach_mm)
+        live = live[~done]
+    s_obj = float(s.max()) if s.max() >= -reach_mm else -np.inf
+    # the table: face point z + (s - 0) n_z = 0 ... column k reaches z = 0 at s = -(p + rel_k)_z / n_z
+    s_table = -np.inf
+    if n[2] > 1e-9:
+        s_table = float((-(p[2] + rel[:, 2]) / n[2]).max())
+    elif float((p[2] + rel[:, 2]).min()) < 0.0:
+        s_table = np.inf  # the face starts below the table plane
+    if s_table > s_obj and s_table >= -reach_mm:
+        return float("nan"), "table"
+    if not np.isfinite(s_obj):
+        return float("nan"), "no contact"
+    return min(s_obj, start_mm), "contact"
 
 
 def arm_to_world(
