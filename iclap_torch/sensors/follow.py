@@ -70,8 +70,9 @@ class SuggestionFile:
                 "angle": float(touch.angle),
                 "frame": str(getattr(touch, "frame", "world")),
             }
-            if getattr(touch, "approach_mm", None) is not None:  # a guarded move (sim.loop.touch(approach_mm=...))
-                doc["approach_mm"] = float(touch.approach_mm)
+            approach = getattr(touch, "approach_mm", None)
+            if approach is not None:  # a guarded move (sim.loop.touch(approach_mm=...))
+                doc["approach_mm"] = float(approach)
                 doc["max_travel_mm"] = float(touch.max_travel_mm)
             tmp = self.path.with_suffix(f".{os.getpid()}.tmp")
             tmp.write_text(json.dumps(doc))
