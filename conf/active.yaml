@@ -32,7 +32,10 @@ active:
   seed: 0               # seed of the policies' streams
   folds: null           # held-out exploration indices (null: all)
   object_ids: null      # held-out objects (null: all)
-  params: {}            # ActiveTouches keyword arguments, e.g. {criterion: entropy, warmup: 1, touch_evidence: null} (the old criterion)
+  params: {}            # ActiveTouches keyword arguments, e.g. {criterion: entropy, warmup: 1, touch_evidence: null} (the old criterion);
+                        # {criterion: surface, surfaces: train} (dense contact surfaces of each fold's training explorations);
+                        # {criterion: probe, approach_mm: 15, max_travel_mm: 15} (guarded depth probes)
+  touch_posterior: false  # also report "<method>+touches": the recognizer's posterior times the touches' likelihood
 
 calibration:
   bins: 10

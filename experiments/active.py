@@ -107,6 +107,7 @@ def run(cfg: DictConfig, out_dir) -> dict:
         object_ids=None if a.object_ids is None else list(a.object_ids),
         active_params=OmegaConf.to_container(a.params, resolve=True) or {},
         progress=bool(cfg.progress),
+        touch_posterior=bool(a.get("touch_posterior", False)),
     )
     wall = time.perf_counter() - t0
     result.settings["config"] = OmegaConf.to_container(cfg, resolve=True)

@@ -91,9 +91,11 @@ def test_policies_are_deterministic_for_a_seed(two_models):
     np.testing.assert_array_equal(ta.point, tb.point)
     assert ta.angle == tb.angle
     assert a.propose(None).pool_index == b.propose(None).pool_index  # the initial policy too
+    extra = {"surface": {"surfaces": _plate_surfaces(two_models)}, "probe": {"approach_mm": 10.0}}
     for criterion in CRITERIA:  # planned touches (warmup=1: from the first reading on) of every criterion
-        a = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4).reset(1, pool)
-        b = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4).reset(1, pool)
+        kw = extra.get(criterion, {})
+        a = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4, **kw).reset(1, pool)
+        b = ActiveTouches(two_models, criterion=criterion, warmup=1, seed=4, **kw).reset(1, pool)
         ta, tb = a.propose(readings), b.propose(readings)
         assert ta.pool_index is None and ta.model in (1, 2)
         np.testing.assert_array_equal(ta.point, tb.point)
@@ -499,3 +501,131 @@ def test_active_leave_one_out_executes_guarded_probes(monkeypatch):
     assert res.pairs() == [("active", "iclap")] and set(res.m.tolist()) == {1, 2, 3}
     assert ("world", None, 3.0) in seen  # the warm-up contact of the pool: a plain touch
     assert ("arm", 15.0, 15.0) in seen  # planned probes: guarded moves in the arm frame
+
+
+def test_contact_points_are_the_pressed_taxels_on_the_pad_face():
+    from iclap_torch.active import ObjectSurfaces, contact_points
+    from iclap_torch.data.dataset import WTS_0614_34A
+
+    frames = np.full((2, 14, 6), 100, np.uint16)
+    frames[0, 3, 2] = frames[0, 10, 5] = 400  # two taxels of reading 0 pressed
+    frames[1, 0, 0] = 151  # just over the threshold (50 above the baseline of 100)
+    e = Exploration(
+        object_id=4,
+        index=0,
+        frames=frames,
+        positions=np.array([[10.0, 20.0, 5.0], [0.0, 0.0, 0.0]]),
+        timestamps=np.arange(2, dtype=float),
+        orientations=np.tile(DOWN, (2, 1)),  # R = diag(1, -1, -1)
+        baseline=np.full((14, 6), 100, np.uint16),
+    )
+    pts, nrm, idx = contact_points(e)
+    tc = WTS_0614_34A.taxel_centers()
+    want = [[10.0 + tc[3, 2, 0], 20.0 - tc[3, 2, 1], 5.0], [10.0 + tc[10, 5, 0], 20.0 - tc[10, 5, 1], 5.0]]
+    want.append([tc[0, 0, 0], -tc[0, 0, 1], 0.0])
+    np.testing.assert_allclose(pts, want, atol=1e-12)
+    np.testing.assert_allclose(nrm, np.tile([0.0, 0.0, 1.0], (3, 1)), atol=1e-12)
+    assert idx.tolist() == [0, 0, 1]
+    surf = ObjectSurfaces.from_explorations([e], [4])
+    q = np.random.default_rng(0).uniform(-30, 30, (50, 3))
+    brute = np.sqrt(((q[:, None] - pts[None]) ** 2).sum(-1)).min(1)
+    np.testing.assert_allclose(surf.distance(0, q), brute, rtol=1e-12)
+    np.testing.assert_allclose(surf.pad_rotations(0, np.array([2])), [np.diag([1.0, -1.0, -1.0])], atol=1e-12)
+    with pytest.raises(ValueError, match="explorations"):
+        ObjectSurfaces.from_explorations([e], [4, 5])
+
+
+def _plate_surfaces(rec):
+    """Dense surfaces of the two_models fixture: a 2 mm grid over each plate, pads facing down."""
+    from iclap_torch.active import ObjectSurfaces
+
+    fine = np.arange(0.0, 40.1, 2.0)
+    pts, rots, idx = [], [], []
+    for xs in (fine, np.arange(0.0, 60.1, 2.0)):  # object 1, object 2 (with the extension)
+        X, Y = np.meshgrid(xs, fine, indexing="ij")
+        P = np.stack([X.ravel(), Y.ravel(), np.full(X.size, 10.0)], 1)
+        pts.append(P)
+        rots.append(np.tile(np.diag([1.0, -1.0, -1.0]), (len(P), 1, 1)))
+        idx.append(np.arange(len(P)))
+    nrm = [np.tile([0.0, 0.0, 1.0], (len(P), 1)) for P in pts]
+    return ObjectSurfaces(pts, nrm, rec.classes_, rots, idx)
+
+
+def test_surface_criterion_plans_the_separating_touch_and_weighs_misses(two_models):
+    from iclap_torch.sim.loop import TouchReading
+
+    q = 0.8
+    surf = _plate_surfaces(two_models)
+    policy = ActiveTouches(
+        two_models, criterion="surface", surfaces=surf, top_k=2, candidates_per_model=400, touch_evidence=q, seed=0
+    ).reset(0)
+    readings = _plate(np.array([8.0, 20.0]), np.array([12.0, 24.0]), oid=-1)
+    hyp = policy.hypotheses(readings)
+    I, z = np.tile(np.eye(3), (2, 1, 1)), np.zeros((2, 3))
+    pc = policy.contact_probability(
+        hyp.index, I, z, np.array([[20.0, 20.0, 10.0], [52.0, 20.0, 10.0], [50.0, 20.0, 14.5]])
+    )
+    j2 = int(np.flatnonzero(hyp.ids == 2)[0])
+    np.testing.assert_allclose(pc[:, 0], [q, q])  # both have the plate there
+    np.testing.assert_allclose(pc[j2, 1], q)  # the extension: only object 2
+    np.testing.assert_allclose(pc[1 - j2, 1], 1 - q)
+    np.testing.assert_allclose(pc[j2, 2], q + (1 - 2 * q) * (4.5 - 3.0) / 3.0)  # 4.5 mm off: between the radii
+    gain = policy.expected_contact_gain(hyp, np.array([[20.0, 20.0, 10.0], [52.0, 20.0, 10.0]]))
+    p = hyp.prior
+    pcon = p[j2] * q + p[1 - j2] * (1 - q)
+    post_c = np.array([p[j2] * q, p[1 - j2] * (1 - q)]) / pcon
+    post_m = np.array([p[j2] * (1 - q), p[1 - j2] * q]) / (1 - pcon)
+    by_hand = entropy(p) - pcon * entropy(post_c) - (1 - pcon) * entropy(post_m)
+    assert gain[0] == pytest.approx(0.0, abs=1e-12) and gain[1] == pytest.approx(by_hand, rel=1e-12)
+    t = policy.propose(readings)
+    assert t.point[0] > 41.0 and t.model == 2, t  # on the extension only object 2 has
+    # a miss there: object 2 expected a contact (q), object 1 did not (1 - q): odds move by q / (1 - q)
+    before = policy.posterior(readings)
+    policy.observe(t, TouchReading(False, "no contact"))
+    after = policy.posterior(readings)
+    j1 = 1 - j2
+    odds = (after[hyp.index[j1]] / after[hyp.index[j2]]) / (before[hyp.index[j1]] / before[hyp.index[j2]])
+    assert odds == pytest.approx(q / (1 - q), rel=1e-9)
+    with pytest.raises(ValueError, match="surfaces"):
+        ActiveTouches(two_models, criterion="surface")
+    with pytest.raises(ValueError, match="surface_margin_mm"):
+        ActiveTouches(two_models, criterion="surface", surfaces=surf, surface_margin_mm=0.0)
+
+
+def test_touch_posterior_rows_for_every_policy():
+    from iclap_torch.evaluation.active import active_leave_one_out
+    from iclap_torch.recognizers import ICLAPRecognizer
+    from iclap_torch.sim import simulate_dataset
+
+    ds = simulate_dataset("paper20", explorations=2, seed=0, object_ids=[11, 13])
+    params = {"criterion": "surface", "surfaces": "train", "warmup": 1}
+    res = active_leave_one_out(
+        ds,
+        {"iclap": ICLAPRecognizer(k=6)},
+        policies=["random", "active"],
+        touches=3,
+        folds=[0],
+        active_params=params,
+        progress=False,
+        touch_posterior=True,
+    )
+    assert res.pairs() == [
+        ("random", "iclap"),
+        ("random", "iclap+touches"),
+        ("active", "iclap"),
+        ("active", "iclap+touches"),
+    ]
+    for pol in ("random", "active"):
+        a, b = (res.policy == pol) & (res.method == "iclap"), (res.policy == pol) & (res.method == "iclap+touches")
+        assert a.sum() == b.sum() and np.all(res.m[a] == res.m[b])
+        np.testing.assert_allclose(res.proba[b].sum(1), 1.0, atol=1e-5)
+    with pytest.raises(ValueError, match="surfaces"):
+        active_leave_one_out(
+            ds,
+            {"iclap": ICLAPRecognizer(k=6)},
+            policies=["active"],
+            touches=1,
+            folds=[0],
+            active_params={"surfaces": "test"},
+            progress=False,
+        )

@@ -30,6 +30,7 @@ import torch
 
 from ..data import Exploration
 from ..data.geometry import quaternion_to_matrix
+from .surfaces import ObjectSurfaces
 
 if TYPE_CHECKING:  # names for the hints only
     from ..recognizers import RecognizerBase
@@ -37,7 +38,7 @@ if TYPE_CHECKING:  # names for the hints only
     from ..sim.loop import TouchReading
 
 #: scores of :class:`ActiveTouches` (see the class)
-CRITERIA = ("replay", "entropy", "recognizer", "probe")
+CRITERIA = ("replay", "entropy", "recognizer", "probe", "surface")
 
 __all__ = ["CRITERIA", "Touch", "TouchPolicy", "RandomTouches", "PathTouches", "ActiveTouches", "Hypotheses", "entropy"]
 
@@ -369,6 +370,9 @@ class ActiveTouches(TouchPolicy):
         max_travel_mm: float = 3.0,
         probe_radius_mm: float = 4.0,
         confident: float = 0.9,
+        surfaces: ObjectSurfaces | None = None,
+        surface_contact_mm: float = 3.0,
+        surface_margin_mm: float = 3.0,
         seed: int = 0,
     ) -> None:
         super().__init__(seed)
@@ -385,6 +389,19 @@ class ActiveTouches(TouchPolicy):
             raise ValueError(f"confident: expected a probability in (0, 1], got {confident!r}")
         self.confident = float(confident)
         self._confident = False
+        if surfaces is not None:
+            if not isinstance(surfaces, ObjectSurfaces):
+                raise ValueError(f"surfaces: expected ObjectSurfaces, got {type(surfaces).__name__}")
+            if not np.array_equal(surfaces.ids, np.asarray(recognizer.classes_, np.int64)):
+                raise ValueError("surfaces: its object ids must be the recognizer's classes_, in that order")
+        if criterion == "surface" and surfaces is None:
+            raise ValueError("surfaces: criterion='surface' needs ObjectSurfaces of the training explorations")
+        self.surfaces = surfaces
+        for nm, v in (("surface_contact_mm", surface_contact_mm), ("surface_margin_mm", surface_margin_mm)):
+            if not (np.isfinite(float(v)) and float(v) > 0):
+                raise ValueError(f"{nm}: must be a finite distance > 0 mm, got {v!r}")
+        self.surface_contact_mm = float(surface_contact_mm)
+        self.surface_margin_mm = float(surface_margin_mm)
         for attr in ("reference_clouds_", "reference_lengths_", "register", "classes_"):
             if not hasattr(recognizer, attr):
                 raise ValueError(
@@ -519,7 +536,10 @@ class ActiveTouches(TouchPolicy):
         R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
         t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
         missed = getattr(self, "_missed", None)
-        if self.touch_evidence is not None:
+        if self.criterion == "surface":
+            proba = proba * np.exp(self._surface_log_likelihood(R_all, t_all, readings.positions))
+            proba = proba / proba.sum()
+        elif self.touch_evidence is not None:
             proba = proba * np.exp(self._touch_log_likelihood(R_all, t_all))
             proba = proba / proba.sum()
         elif self.miss_evidence and missed:
@@ -562,7 +582,9 @@ class ActiveTouches(TouchPolicy):
                 out[j] += np.where(agree, math.log(q), math.log(1.0 - q)).sum()
         return out - out.max()
 
-    def predicted_depths(self, R_all: np.ndarray, t_all: np.ndarray, points: np.ndarray, normals: np.ndarray):
+    def predicted_depths(
+        self, R_all: np.ndarray, t_all: np.ndarray, points: np.ndarray, normals: np.ndarray
+    ) -> np.ndarray:
         """(M, C) depth along the normal (mm) at which each model expects a guarded touch to meet it; NaN: a miss.
 
         A guarded touch at ``points`` (C, 3) arm-frame mm, approaching along
@@ -641,6 +663,84 @@ class ActiveTouches(TouchPolicy):
         post = p[None, :, None] * L
         post = post / post.sum(axis=1, keepdims=True)
         return float(entropy(p)) - (p[:, None] * entropy(post, axis=1)).sum(axis=0)
+
+    def contact_probability(self, index: np.ndarray, R: np.ndarray, t: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(K, C) probability that a touch at ``points`` (C, 3) arm-frame mm makes contact, under models ``index``.
+
+        From the dense contact surface of each model (``surfaces``) under its
+        transform (``R`` (K, 3, 3), ``t`` (K, 3): arm -> model frame): with d
+        the distance to the nearest surface point, ``q = touch_evidence`` where
+        ``d <= surface_contact_mm`` (the touch's reach), ``1 - q`` where
+        ``d >= surface_contact_mm + surface_margin_mm``, linear between.
+        """
+        surf = cast(ObjectSurfaces, self.surfaces)
+        q = float(self.touch_evidence or 0.8)
+        out = np.empty((len(index), len(points)))
+        for k, j in enumerate(np.asarray(index, np.int64)):
+            d = surf.distance(int(j), points @ R[k].T + t[k])
+            f = np.clip((d - self.surface_contact_mm) / self.surface_margin_mm, 0.0, 1.0)
+            out[k] = q + (1.0 - 2.0 * q) * f
+        return out
+
+    def _surface_log_likelihood(self, R_all: np.ndarray, t_all: np.ndarray, positions: np.ndarray) -> np.ndarray:
+        """(M,) log-likelihood of the readings and of this episode's planned misses (:meth:`contact_probability`).
+
+        Every contact reading at ``positions`` (T, 3) arm-frame mm says "surface
+        here" (probability ``contact_probability`` of the model there); every
+        planned touch that missed says "no surface within reach here".
+        """
+        out = np.zeros(len(R_all))
+        idx = np.arange(len(R_all))
+        P = np.asarray(positions, np.float64).reshape(-1, 3)
+        if len(P):
+            out += np.log(self.contact_probability(idx, R_all, t_all, P)).sum(axis=1)
+        if self._missed:
+            out += np.log(1.0 - self.contact_probability(idx, R_all, t_all, np.stack(self._missed))).sum(axis=1)
+        return out - out.max()
+
+    def posterior(self, readings: Exploration, result: ICPResult | None = None) -> np.ndarray:
+        """(M,) the policy's posterior over ``recognizer.classes_``: the recognizer's times the touch evidence.
+
+        The evidence is that of the criterion (``"surface"``: the readings and
+        the planned misses against the dense surfaces; otherwise ``touch_evidence``).
+        """
+        rec = self.recognizer
+        if result is None:
+            result = rec.register([readings])
+        proba = np.asarray(rec.proba_from_registration(result, [len(readings)])[0], np.float64)
+        R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
+        t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
+        if self.criterion == "surface":
+            proba = proba * np.exp(self._surface_log_likelihood(R_all, t_all, readings.positions))
+        elif self.touch_evidence is not None:
+            proba = proba * np.exp(self._touch_log_likelihood(R_all, t_all))
+        return proba / proba.sum()
+
+    def _surface_candidates(self, hyp: Hypotheses):
+        """Arm-frame candidates from the dense surfaces of the hypotheses: points, normals, pad rotations, model ids."""
+        surf = cast(ObjectSurfaces, self.surfaces)
+        pts, nrm, rots, src = [], [], [], []
+        for k, j in enumerate(hyp.index):
+            P = surf.points[int(j)]
+            pick = self._rng.choice(len(P), size=min(self.candidates_per_model, len(P)), replace=False)
+            Rk, tk = hyp.rotation[k], hyp.translation[k]
+            pts.append((P[pick] - tk) @ Rk)
+            Rp = np.einsum("ji,njk->nik", Rk, surf.pad_rotations(int(j), pick))
+            rots.append(Rp)
+            nrm.append(-Rp[:, :, 2])
+            src.append(np.full(len(pick), int(hyp.ids[k])))
+        return np.concatenate(pts), np.concatenate(nrm), np.concatenate(rots), np.concatenate(src)
+
+    def expected_contact_gain(self, hyp: Hypotheses, points: np.ndarray) -> np.ndarray:
+        """(C,) expected entropy reduction (nats) over the hypotheses of the contact-or-miss outcome at ``points``."""
+        pc = self.contact_probability(hyp.index, hyp.rotation, hyp.translation, points)  # (K, C)
+        p = hyp.prior[:, None]
+        gain = np.full(len(points), float(entropy(hyp.prior)))
+        for lik in (pc, 1.0 - pc):
+            joint = p * lik
+            po = joint.sum(axis=0)
+            gain -= po * entropy(joint / np.maximum(po, 1e-300), axis=0)
+        return gain
 
     def _replay(self, hyp: Hypotheses, readings: Exploration) -> Touch:
         """A reference reading of the most probable hypothesis, drawn at random (see the class, ``criterion="replay"``)."""
@@ -826,9 +926,11 @@ class ActiveTouches(TouchPolicy):
             self._used.append(-1)
             return t
         hyp = self.hypotheses(readings, result)
-        if self.criterion == "replay" or (self.criterion == "probe" and self._confident):
+        if self.criterion == "replay" or (self.criterion in ("probe", "surface") and self._confident):
             return self._replay(hyp, readings)
-        if self.candidates_from == "pool":
+        if self.criterion == "surface":
+            pts, nrm, rots, src = self._surface_candidates(hyp)
+        elif self.candidates_from == "pool":
             pts, nrm, rots, src = self._pool_candidates()
         else:
             pts, nrm, rots, src = self._candidates(hyp)
@@ -849,6 +951,8 @@ class ActiveTouches(TouchPolicy):
             gain = self.expected_truth_gain(hyp, pts, readings, result)
         elif self.criterion == "probe":
             gain = self.expected_probe_gain(hyp, pts, nrm)
+        elif self.criterion == "surface":
+            gain = self.expected_contact_gain(hyp, pts)
         else:
             gain = self.expected_information_gain(hyp, pts)
         if self.coverage > 0:

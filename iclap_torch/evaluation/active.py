@@ -347,6 +347,7 @@ def active_leave_one_out(
     max_attempts_factor: int = 3,
     progress: bool = True,
     on_fold: Callable | None = None,
+    touch_posterior: bool = False,
 ) -> ActiveResult:
     """Leave-one-exploration-out with touch policies and the simulator in the loop.
 
@@ -367,6 +368,15 @@ def active_leave_one_out(
             its last answer then stands for the larger m (rates at every m use every episode).
         progress: tqdm bar over folds x methods x policies.
         on_fold: called as ``on_fold(fold, partial ActiveResult)`` after each fold.
+        touch_posterior: also record the posterior of ``ActiveTouches.posterior``
+            (the recognizer's times the likelihood of the touches' outcomes) as
+            method ``"<name>+touches"``: for the active policy its own, for the
+            random and path policies that of an ActiveTouches with the same
+            ``active_params`` that sees their readings (no planned misses).
+
+    ``active_params={"surfaces": "train", ...}`` builds
+    :class:`~iclap_torch.active.ObjectSurfaces` from each fold's training
+    explorations (the dense contact surfaces ``criterion="surface"`` needs).
 
     Returns:
         :class:`ActiveResult`.
@@ -436,6 +446,8 @@ def active_leave_one_out(
                         touch,
                         touches_to_exploration,
                         np.asarray(dataset.object_ids, np.int64),
+                        _fold_active_params(active_params or {}, pol, est, train, dataset.sensor),
+                        touch_posterior,
                     )
                     if bar is not None:
                         bar.update(1)
@@ -487,6 +499,17 @@ def _posteriors(est, explorations):
     return np.asarray(est.predict_proba(explorations), np.float64), None
 
 
+def _fold_active_params(params: dict, pol: str, est, train, sensor) -> dict:
+    """The ActiveTouches keywords of one fold: ``surfaces="train"`` becomes the fold's training surfaces."""
+    if params.get("surfaces") is None or not hasattr(est, "reference_clouds_"):
+        return params
+    if params["surfaces"] != "train":
+        raise ValueError(f"active_params: surfaces must be 'train' (or absent), got {params['surfaces']!r}")
+    from ..active import ObjectSurfaces
+
+    return dict(params, surfaces=ObjectSurfaces.from_explorations(train, est.classes_, sensor))
+
+
 def _run_episodes(
     est,
     classes,
@@ -504,6 +527,8 @@ def _run_episodes(
     touch,
     to_exploration,
     all_classes,
+    fold_params=None,
+    touch_posterior=False,
 ):
     """All episodes of one (fold, method, policy) in lockstep."""
     import torch
@@ -511,7 +536,8 @@ def _run_episodes(
     episodes = []
     for oid, contacts, placed in envs:
         for r in range(repeats):
-            policy = make_policy(pol, est, seed, **(active_params if pol == "active" else {}))
+            params = active_params if fold_params is None else fold_params
+            policy = make_policy(pol, est, seed, **(params if pol == "active" else {}))
             policy.reset(episode=(fold * 1000 + int(oid)) * 100 + r, pool=contacts)
             rng = np.random.default_rng([int(seed), int(fold), int(oid), int(r), 0x7C])
             episodes.append(
@@ -527,6 +553,9 @@ def _run_episodes(
                     "done": False,
                 }
             )
+    scorer = None
+    if touch_posterior and hasattr(est, "reference_clouds_"):
+        scorer = make_policy("active", est, seed, **(active_params if fold_params is None else fold_params))
     key = f"{pol}/{name}"
     timings.setdefault(key, {"propose_s": [], "register_s_per_episode": []})
     for step in range(touches):
@@ -565,14 +594,16 @@ def _run_episodes(
                     break
         for ep in live:
             if ep["done"] and ep.get("last") is not None:  # out of tries: its last answer stands for this m
-                row = dict(ep["last"], m=step + 1, attempts=ep["attempts"])
-                for k, v in row.items():
-                    cols[k].append(v)
+                for last in ep["last"]:
+                    row = dict(last, m=step + 1, attempts=ep["attempts"])
+                    for k, v in row.items():
+                        cols[k].append(v)
         for ep in episodes:
             if ep["done"] and ep not in live and ep.get("last") is not None:
-                row = dict(ep["last"], m=step + 1, attempts=ep["attempts"])
-                for k, v in row.items():
-                    cols[k].append(v)
+                for last in ep["last"]:
+                    row = dict(last, m=step + 1, attempts=ep["attempts"])
+                    for k, v in row.items():
+                        cols[k].append(v)
         live = [ep for ep in live if not ep["done"] and len(ep["readings"]) == step + 1]
         if not live:
             continue
@@ -583,24 +614,29 @@ def _run_episodes(
         for b, ep in enumerate(live):
             if res is not None:
                 ep["result"] = type(res)(*(x[b : b + 1] if isinstance(x, torch.Tensor) else x for x in res))
-            p = proba[b]
-            j = int(np.argmax(p))
-            truth = np.searchsorted(classes, ep["oid"])
-            full = np.zeros(len(all_classes))
-            full[np.searchsorted(all_classes, classes)] = p
-            row = {
-                "policy": pol,
-                "method": name,
-                "fold": int(fold),
-                "object_id": ep["oid"],
-                "repeat": ep["r"],
-                "m": step + 1,
-                "prediction": int(classes[j]),
-                "p_top": float(p[j]),
-                "p_true": float(p[truth]) if truth < len(classes) and classes[truth] == ep["oid"] else 0.0,
-                "attempts": ep["attempts"],
-                "proba": full,
-            }
-            ep["last"] = row
-            for k, v in row.items():
-                cols[k].append(v)
+            answers = [(name, proba[b])]
+            if scorer is not None:  # the active policy's own posterior; the same model for the other policies
+                own = ep["policy"] if pol == "active" else scorer
+                answers.append((f"{name}+touches", own.posterior(exps[b], result=ep["result"])))
+            ep["last"] = []
+            for method, p in answers:
+                j = int(np.argmax(p))
+                truth = np.searchsorted(classes, ep["oid"])
+                full = np.zeros(len(all_classes))
+                full[np.searchsorted(all_classes, classes)] = p
+                row = {
+                    "policy": pol,
+                    "method": method,
+                    "fold": int(fold),
+                    "object_id": ep["oid"],
+                    "repeat": ep["r"],
+                    "m": step + 1,
+                    "prediction": int(classes[j]),
+                    "p_top": float(p[j]),
+                    "p_true": float(p[truth]) if truth < len(classes) and classes[truth] == ep["oid"] else 0.0,
+                    "attempts": ep["attempts"],
+                    "proba": full,
+                }
+                ep["last"].append(row)
+                for k, v in row.items():
+                    cols[k].append(v)
