@@ -529,34 +529,13 @@ class ActiveTouches(TouchPolicy):
         the recognizers see contact readings only, but a touch in the air says
         that the models which put a surface there are wrong.
         """
-        rec = self.recognizer
-        if result is None:
-            result = rec.register([readings])
-        proba = np.asarray(rec.proba_from_registration(result, [len(readings)])[0], np.float64)
-        R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
-        t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
-        missed = getattr(self, "_missed", None)
-        if self.criterion == "surface":
-            proba = proba * np.exp(self._surface_log_likelihood(R_all, t_all, readings.positions))
-            proba = proba / proba.sum()
-        elif self.touch_evidence is not None:
-            proba = proba * np.exp(self._touch_log_likelihood(R_all, t_all))
-            proba = proba / proba.sum()
-        elif self.miss_evidence and missed:
-            pts = np.stack(missed)
-            logw = np.zeros(len(proba))
-            for j in range(len(proba)):
-                local = pts @ R_all[j].T + t_all[j]  # world (arm frame) -> model frame
-                d2 = ((local[:, None, :] - self._clouds[j][None, :, :3]) ** 2).sum(-1).min(axis=1)
-                logw[j] = np.log(self.miss_likelihood) * float((d2 <= self.miss_radius_mm**2).sum())
-            proba = proba * np.exp(logw - logw.max())
-            proba = proba / proba.sum()
+        proba, R_all, t_all = self._evidence_posterior(readings, result)
         self._confident = bool(proba.max() >= self.confident)
         K = min(self.top_k, len(proba))
         idx = np.argsort(-proba, kind="stable")[:K]
         prior = proba[idx] / proba[idx].sum()
         prior = (1.0 - self.prior_mixing) * prior + self.prior_mixing / K  # planning prior (see the class)
-        return Hypotheses(np.asarray(rec.classes_)[idx], idx, prior, R_all[idx], t_all[idx])
+        return Hypotheses(np.asarray(self.recognizer.classes_)[idx], idx, prior, R_all[idx], t_all[idx])
 
     def _touch_log_likelihood(self, R_all: np.ndarray, t_all: np.ndarray) -> np.ndarray:
         """(M,) log-likelihood of the outcomes of this episode's planned touches under every model, up to a constant.
@@ -702,19 +681,38 @@ class ActiveTouches(TouchPolicy):
         """(M,) the policy's posterior over ``recognizer.classes_``: the recognizer's times the touch evidence.
 
         The evidence is that of the criterion (``"surface"``: the readings and
-        the planned misses against the dense surfaces; otherwise ``touch_evidence``).
+        the planned misses against the dense surfaces; otherwise
+        ``touch_evidence``, or the miss-only model); :meth:`hypotheses` plans with it.
         """
+        return self._evidence_posterior(readings, result)[0]
+
+    def _evidence_posterior(
+        self, readings: Exploration, result: ICPResult | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The posterior of :meth:`posterior`, (M,), and the transforms (M, 3, 3), (M, 3) of one registration."""
         rec = self.recognizer
         if result is None:
             result = rec.register([readings])
         proba = np.asarray(rec.proba_from_registration(result, [len(readings)])[0], np.float64)
         R_all = result.rotation[0, :, :3, :3].detach().cpu().to(torch.float64).numpy()
         t_all = result.translation[0, :, :3].detach().cpu().to(torch.float64).numpy()
+        missed = getattr(self, "_missed", None)
         if self.criterion == "surface":
             proba = proba * np.exp(self._surface_log_likelihood(R_all, t_all, readings.positions))
+            proba = proba / proba.sum()
         elif self.touch_evidence is not None:
             proba = proba * np.exp(self._touch_log_likelihood(R_all, t_all))
-        return proba / proba.sum()
+            proba = proba / proba.sum()
+        elif self.miss_evidence and missed:
+            pts = np.stack(missed)
+            logw = np.zeros(len(proba))
+            for j in range(len(proba)):
+                local = pts @ R_all[j].T + t_all[j]  # world (arm frame) -> model frame
+                d2 = ((local[:, None, :] - self._clouds[j][None, :, :3]) ** 2).sum(-1).min(axis=1)
+                logw[j] = np.log(self.miss_likelihood) * float((d2 <= self.miss_radius_mm**2).sum())
+            proba = proba * np.exp(logw - logw.max())
+            proba = proba / proba.sum()
+        return proba, R_all, t_all
 
     def _surface_candidates(self, hyp: Hypotheses):
         """Arm-frame candidates from the dense surfaces of the hypotheses: points, normals, pad rotations, model ids."""
