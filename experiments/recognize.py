@@ -366,9 +366,10 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     summaries: list[str] = []
     n_jobs = int(ev.get("n_jobs") or 1)
     build_kernel_in_background()  # a fresh machine compiles the C kernel while the worlds are simulated
-    if seeds and len(seeds) > 1 and n_jobs != 1:
-        with stage("dataset (simulated or cached)"):  # the uncached worlds, one per worker process
-            cache_worlds(cfg.dataset, cfg.data_dir, seeds, n_jobs=n_jobs)
+    if n_jobs != 1 and cfg.dataset.get("kind") == "simulated":
+        with stage("dataset (simulated or cached)"):  # the uncached worlds' objects, spread over the workers
+            world_seeds = seeds or [int(cfg.dataset.seed)]
+            cache_worlds(cfg.dataset, cfg.data_dir, world_seeds, n_jobs=n_jobs, progress=bool(cfg.progress))
     datasets = []
     for seed in seeds or [None]:
         with stage("dataset (simulated or cached)"):

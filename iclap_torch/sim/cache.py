@@ -279,7 +279,9 @@ def _simulate_part(settings: dict, object_ids: list[int]) -> TactileDataset:
     return _simulate(settings, object_ids)
 
 
-def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int], n_jobs: int = 1) -> list[Path]:
+def cache_worlds(
+    dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int], n_jobs: int = 1, progress: bool = False
+) -> list[Path]:
     """Simulate (or find cached) the independent worlds ``seeds`` of a simulated ``dataset`` config, in parallel.
 
     The worlds that are not cached yet are simulated by up to ``n_jobs`` worker processes (joblib's loky
@@ -293,6 +295,7 @@ def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int
         data_dir: cache root.
         seeds: the worlds' simulator seeds.
         n_jobs: worker processes (>= 1, or -1).
+        progress: a tqdm bar (objects simulated, with an ETA).
 
     Returns:
         The cache folders of the worlds, in the order of ``seeds``.
@@ -300,10 +303,14 @@ def cache_worlds(dcfg: Mapping, data_dir: str | os.PathLike, seeds: Sequence[int
     d = _plain(dcfg)
     if d.get("kind") != "simulated":
         raise ValueError(f"dcfg: only a simulated dataset has worlds, got kind={d.get('kind')!r}")
-    return cache_simulations([simulation_settings({**d, "seed": int(s)}) for s in seeds], data_dir, n_jobs)
+    return cache_simulations(
+        [simulation_settings({**d, "seed": int(s)}) for s in seeds], data_dir, n_jobs, progress=progress
+    )
 
 
-def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_jobs: int = 1) -> list[Path]:
+def cache_simulations(
+    settings: Sequence[dict], data_dir: str | os.PathLike, n_jobs: int = 1, progress: bool = False
+) -> list[Path]:
     """:func:`cached_simulation` of several datasets (``simulation_settings`` dicts), the uncached ones
     simulated by up to ``n_jobs`` worker processes (loky; -1: one per CPU core) with one torch thread each.
 
@@ -311,7 +318,7 @@ def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_j
     world's seed, its id and the settings, :func:`~iclap_torch.sim.simulator.simulated_object_ids`), so
     the workers stay busy whatever the number of worlds; each dataset is assembled in object order and is
     exactly the one :func:`cached_simulation` simulates in one process. A dataset that another process
-    cached meanwhile is kept (not overwritten).
+    cached meanwhile is kept (not overwritten). ``progress``: a tqdm bar over the objects (with an ETA).
 
     Returns the cache folders, in the order of ``settings``.
     """
@@ -338,8 +345,19 @@ def cache_simulations(settings: Sequence[dict], data_dir: str | os.PathLike, n_j
     out = Parallel(n_jobs=min(jobs, len(tasks)), backend="loky", return_as="generator")(
         delayed(_simulate_part)(todo[w], ids) for w, ids in tasks
     )
-    for (w, _), part in zip(tasks, out):
-        parts[w].append(part)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(tasks), desc="simulating objects", unit="object")
+    try:
+        for (w, _), part in zip(tasks, out):
+            parts[w].append(part)
+            if bar is not None:
+                bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     log.info("dataset: simulated in %.1f s", time.perf_counter() - t0)
     from filelock import FileLock
 
