@@ -117,7 +117,7 @@ def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
     one a sequential run simulates (every field of every exploration, the objects and the meta), and a
     cached world is not simulated again."""
     dcfg = {"kind": "simulated", **SMALL}
-    paths = cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2)
+    paths = cache.cache_worlds(dcfg, tmp_path / "par", [3, 5], n_jobs=2, progress=True)
     assert [p.name.split("_s")[1].split("_")[0] for p in paths] == ["3", "5"]
     assert all((p / "dataset.json").exists() for p in paths)
     mine = {str(p) for p in paths}
