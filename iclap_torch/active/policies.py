@@ -232,7 +232,7 @@ class Hypotheses:
 class ActiveTouches(TouchPolicy):
     """Propose the next touch from the current readings and a fitted registration recognizer.
 
-    Four criteria (``criterion``):
+    Five criteria (``criterion``):
 
     * ``"replay"`` (default): touch a reference reading of the most probable
       model, drawn at random from its cloud (away from earlier touches), mapped
@@ -267,6 +267,13 @@ class ActiveTouches(TouchPolicy):
       answer (docs/active.md, "Guarded probes"): the probes land where the
       true model's reference readings are sparse, and guarded moves make
       misses rare, which the default replay relies on.
+    * ``"surface"``: plans against the dense contact surfaces of the training
+      readings (``surfaces``, :class:`~iclap_torch.active.ObjectSurfaces`: every
+      pressed taxel is a surface point): :meth:`expected_contact_gain`, the
+      expected entropy reduction of the contact-or-miss outcome
+      (:meth:`contact_probability`); the evidence is every reading and every
+      planned miss (:meth:`_surface_log_likelihood`); replay once confident.
+      Measured: no better than random (docs/active.md).
 
     With a contact pool (``reset(episode, pool)``, e.g. the evaluation's
     operator contacts) the first ``warmup`` contact readings come from the
@@ -331,7 +338,13 @@ class ActiveTouches(TouchPolicy):
         max_travel_mm: how far a planned touch may reach beyond the planned point, mm.
         probe_radius_mm: radius of the disc each reference pad stands for in
             :meth:`predicted_depths`, mm.
-        confident: ``"probe"`` replays the favourite once its planning probability reaches this.
+        confident: ``"probe"`` and ``"surface"`` replay the favourite once its
+            posterior (evidence included) reaches this.
+        surfaces: dense contact surfaces of the recognizer's objects (ids = ``recognizer.classes_``);
+            needed by ``"surface"``.
+        surface_contact_mm, surface_margin_mm: a touch within ``surface_contact_mm`` of a model's
+            surface makes contact with probability ``touch_evidence`` q under that model, one
+            farther than their sum with 1 - q, linear between (mm).
         initial: a policy for the touches before any reading exists (default:
             :class:`RandomTouches` with the same seed; needs a pool), or None
             to raise instead.
@@ -469,9 +482,8 @@ class ActiveTouches(TouchPolicy):
         self.evidence_radius_mm = float(evidence_radius_mm)
         self._missed: list[np.ndarray] = []  # planned touches that found no surface (observe), arm frame
         self._hits: list[np.ndarray] = []  # planned touches that gave a contact
-        self._probes: list[
-            tuple[np.ndarray, np.ndarray, float]
-        ] = []  # guarded touches: point, normal, depth (nan: miss)
+        # guarded touches: commanded point, normal, measured depth along it (nan: a miss)
+        self._probes: list[tuple[np.ndarray, np.ndarray, float]] = []
         sensor = getattr(recognizer, "sensor_", None)
         rows, cols, pitch = (14, 6, (3.4, 3.4)) if sensor is None else (sensor.rows, sensor.cols, sensor.pitch_mm)
         hx, hy = 0.5 * cols * pitch[0], 0.5 * rows * pitch[1]
