@@ -191,3 +191,30 @@ def test_a_guarded_touch_meets_the_surface_where_it_is():
     for bad in (-1.0, float("nan")):
         with pytest.raises(ValueError, match="approach_mm"):
             touch(placed, top, [0, 0, 1], approach_mm=bad)
+
+
+def test_an_object_that_gives_too_few_contacts_keeps_what_it_gave(monkeypatch, caplog):
+    """An exploration that cannot find num_readings contacts in its 100 rounds stops with the readings it has
+    (a warning names the object), so one awkward mesh does not end a 999-object simulation; none at all raises."""
+    import logging
+
+    import iclap_torch.sim.simulator as simulator
+
+    real = simulator._press
+    budget = {"left": 5}
+
+    def stingy(*args, **kwargs):
+        res, ok = real(*args, **kwargs)
+        keep = np.cumsum(ok) <= budget["left"]
+        budget["left"] -= int((ok & keep).sum())
+        return res, ok & keep
+
+    monkeypatch.setattr(simulator, "_press", stingy)
+    obj = make_object("wooden cuboid 1")
+    with caplog.at_level(logging.WARNING, logger="iclap_torch.sim.simulator"):
+        exp = simulate_exploration(obj, 3, 1, seed=5, num_readings=12, **NOISE_FREE)
+    assert len(exp) == 5 and exp.frames.shape == (5, 14, 6) and len(exp.timestamps) == 5
+    assert "wooden cuboid 1" in caplog.text and "only 5 of 12" in caplog.text
+    budget["left"] = 0
+    with pytest.raises(RuntimeError, match="none of the tried touches"):
+        simulate_exploration(obj, 3, 1, seed=5, num_readings=12, **NOISE_FREE)

@@ -33,6 +33,7 @@ surface area (``touches_per_cm2``) times a per-exploration factor
 
 from __future__ import annotations
 
+import logging
 import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -54,6 +55,8 @@ from .errors import (
 from .objects import PAPER20_NAMES, SimObject, make_object, paper20_objects
 from .sdf import SDF, Transformed, rotation_z, sdf_normals
 from .sensor_model import FoamPad, SensorModel, matrix_to_quaternion, press_pad
+
+log = logging.getLogger(__name__)
 
 __all__ = [
     "ExplorationConfig",
@@ -630,8 +633,19 @@ def simulate_exploration(
         have += len(idx)
         if len(idx):
             last_point = P[idx[-1]]
-    if have < num_readings:
-        raise RuntimeError(f"simulate_exploration: {obj.name}: only {have} of {num_readings} touches gave a contact")
+    if have == 0:
+        raise RuntimeError(f"simulate_exploration: {obj.name}: none of the tried touches gave a contact")
+    if have < num_readings:  # an operator who finds no more contacts stops with what the object gave
+        log.warning(
+            "simulate_exploration: %s (exploration %d): only %d of %d touches gave a contact in 100 rounds; "
+            "the exploration keeps %d readings",
+            obj.name,
+            index,
+            have,
+            num_readings,
+            have,
+        )
+        num_readings = have
 
     centers = np.concatenate(c_all)
     R = np.concatenate(R_all)
