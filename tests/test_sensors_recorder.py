@@ -360,7 +360,7 @@ def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
         )
         assert rc == 0
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(10) == 0
+        assert proc.wait(60) == 0  # a bound, not a timing: a loaded 2-core machine took over 10 s once
     finally:
         if proc.poll() is None:
             proc.kill()
