@@ -257,3 +257,37 @@ def test_leave_one_out_many_rejects_bad_datasets(dataset):
 def test_leave_one_out_rejects_bad_n_jobs(dataset, bad):
     with pytest.raises(ValueError, match="^n_jobs: expected a positive integer or -1"):
         leave_one_out(dataset, _methods(), touches=[1], repeats=1, n_jobs=bad, progress=False)
+
+
+def test_confusion_of_many_objects_has_a_fixed_size():
+    """999 objects at one labelled row each would be a 38,000-pixel square image (several GB, it killed the
+    999-object study); above MAX_LABELLED_CLASSES the figure has a fixed size, the blitted images still equal
+    drawing each figure, and the matrix is the counts' (every true object's row sums to 1)."""
+    from iclap_torch.evaluation import EvaluationResult, confusion_images, plot_confusion, render_figure
+    from iclap_torch.evaluation.plots import MAX_LABELLED_CLASSES, _confusion_matrix
+
+    n = 300
+    assert n > MAX_LABELLED_CLASSES
+    rng = np.random.default_rng(0)
+    truth = np.repeat(np.arange(n), 2)
+    preds = {"a": np.where(rng.random(2 * n) < 0.7, truth, rng.integers(0, n, 2 * n)), "b": truth.copy()}
+    res = EvaluationResult(
+        methods=["a", "b"],
+        classes=np.arange(n),
+        class_names=[f"random_{i}" for i in range(n)],
+        touches=[5],
+        folds=[0],
+        fold=np.zeros(2 * n, np.int64),
+        object_id=truth,
+        m=np.full(2 * n, 5),
+        repeat=np.tile([0, 1], n),
+        size=np.full(2 * n, 5),
+        predictions=preds,
+    )
+    fast = confusion_images(res, dpi=60)
+    for method in ("a", "b"):
+        slow = render_figure(plot_confusion(res, method), dpi=60)
+        assert slow.shape[:2] == (600, 660)  # 10 x 11 in at 60 dpi, whatever n is
+        np.testing.assert_array_equal(fast[method], slow)
+    np.testing.assert_allclose(_confusion_matrix(res, "a", 5, True).sum(1), 1.0)
+    np.testing.assert_array_equal(_confusion_matrix(res, "b", 5, True), np.eye(n))

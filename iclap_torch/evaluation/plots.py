@@ -179,6 +179,10 @@ def plot_rates(
     return fig
 
 
+#: above this many objects a confusion matrix is drawn at a fixed size, not one labelled row per object
+MAX_LABELLED_CLASSES = 60
+
+
 def plot_confusion(
     result: EvaluationResult,
     method: str,
@@ -198,16 +202,25 @@ def plot_confusion(
         normalize: show row fractions (each true object sums to 1) instead of counts.
         names: label the axes with object names (else ids).
 
+    With more than ``MAX_LABELLED_CLASSES`` objects the figure has a fixed
+    size (11 x 10 in) and every ``ceil(n / 20)``-th id is labelled (999
+    objects at 0.32 in each would be a 38,000-pixel square image, several GB).
+
     Returns:
         The matplotlib Figure.
     """
     m = result.touches[-1] if m is None else int(m)
     cm = _confusion_matrix(result, method, m, normalize)
     n = len(result.classes)
-    ticks = [f"{c}" for c in result.classes]
-    if names:
+    many = n > MAX_LABELLED_CLASSES  # e.g. the 999 random meshes: a fixed-size image, every k-th id labelled
+    at = list(range(0, n, int(np.ceil(n / 20)))) if many else list(range(n))
+    ticks = [f"{result.classes[i]}" for i in at]
+    if names and not many:
         ticks = [f"{c} {nm}" for c, nm in zip(result.classes, result.class_names)]
-    if ax is None:
+    if ax is None and many:
+        fig, ax = new_figure((11.0, 10.0), layout=None)  # about 1 pixel per class at 120 dpi, not n x 0.32 in
+        fig.subplots_adjust(left=0.1, right=0.95, bottom=0.07, top=0.95)
+    elif ax is None:
         # Fixed margins sized from the longest tick label (7 pt: ~0.075 in per character): the constrained
         # layout engine measured every label several times and took most of the main job's figure time.
         size = max(4.0, 0.32 * n + 2.5)
@@ -218,8 +231,8 @@ def plot_confusion(
     else:
         fig = figure_of(ax)
     im = ax.imshow(cm, cmap="Blues", vmin=0, vmax=1 if normalize else None)
-    ax.set_xticks(range(n), [str(c) for c in result.classes], fontsize=7)
-    ax.set_yticks(range(n), ticks, fontsize=7)
+    ax.set_xticks(at, [str(result.classes[i]) for i in at], fontsize=7, rotation=90 if many else 0)
+    ax.set_yticks(at, ticks, fontsize=7)
     ax.set_xlabel("predicted object")
     ax.set_ylabel("true object")
     ax.set_title(_confusion_title(method, m, result.rates()[method].get(m)), fontsize=9)
