@@ -360,7 +360,9 @@ def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
         )
         assert rc == 0
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(60) == 0  # a bound, not a timing: a loaded 2-core machine took over 10 s once
+        # communicate drains both pipes while waiting (an undrained stderr pipe that fills blocks the exit)
+        _, err = proc.communicate(timeout=60)  # a bound, not a timing
+        assert proc.returncode == 0, err[-2000:]
     finally:
         if proc.poll() is None:
             proc.kill()

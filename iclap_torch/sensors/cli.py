@@ -187,26 +187,28 @@ def _cmd_emulate(args) -> int:
         return _err(str(exc))
     path = emu.start_pty()
     pose_file = sim_pose_file(path)
-    if args.follow:
-        channel.path = suggestion_file(path)
-        channel.clear()
-        script.pose_file = pose_file
-        print(f"suggestions: {channel.path}", flush=True)
-    script.write_pose_csv(pose_file)
-    print(f"device: {path}", flush=True)
-    print(f"poses: {pose_file}", flush=True)
-    print(
-        (
-            f"serving {name!r} exploration {exp.index}, following suggested touches (simulator in the loop); Ctrl-C to stop"
-            if args.follow
-            else f"serving {name!r} exploration {exp.index}: {len(exp)} touches over {script.duration_s:.1f} s "
-            f"(restarts at every start-periodic); Ctrl-C to stop"
-        ),
-        file=sys.stderr,
-        flush=True,
-    )
+    # Ctrl-C / SIGTERM stop the emulator cleanly from the moment it exists (also while it announces itself)
     signal.signal(signal.SIGTERM, lambda *_: (_ for _ in ()).throw(KeyboardInterrupt()))
     try:
+        if args.follow:
+            channel.path = suggestion_file(path)
+            channel.clear()
+            script.pose_file = pose_file
+            print(f"suggestions: {channel.path}", flush=True)
+        script.write_pose_csv(pose_file)
+        print(f"device: {path}", flush=True)
+        print(f"poses: {pose_file}", flush=True)
+        print(
+            (
+                f"serving {name!r} exploration {exp.index}, following suggested touches (simulator in the loop); "
+                "Ctrl-C to stop"
+                if args.follow
+                else f"serving {name!r} exploration {exp.index}: {len(exp)} touches over {script.duration_s:.1f} s "
+                f"(restarts at every start-periodic); Ctrl-C to stop"
+            ),
+            file=sys.stderr,
+            flush=True,
+        )
         emu.wait()
     except KeyboardInterrupt:
         pass
