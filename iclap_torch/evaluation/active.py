@@ -422,6 +422,8 @@ def active_leave_one_out(
             for name, est0 in recognizers.items():
                 est = clone(est0).fit(train)
                 classes = np.asarray(est.classes_)
+                # the fold's ActiveTouches keywords, built once for every policy of this (fold, method)
+                fold_params = _fold_active_params(active_params or {}, est, train, dataset.sensor)
                 for pol in policies:
                     if pol == "active" and not hasattr(est, "reference_clouds_"):
                         if bar is not None:
@@ -439,14 +441,13 @@ def active_leave_one_out(
                         touches,
                         repeats,
                         seed,
-                        active_params or {},
+                        fold_params,
                         max_attempts_factor,
                         cols,
                         timings,
                         touch,
                         touches_to_exploration,
                         np.asarray(dataset.object_ids, np.int64),
-                        _fold_active_params(active_params or {}, pol, est, train, dataset.sensor),
                         touch_posterior,
                     )
                     if bar is not None:
@@ -499,7 +500,7 @@ def _posteriors(est, explorations):
     return np.asarray(est.predict_proba(explorations), np.float64), None
 
 
-def _fold_active_params(params: dict, pol: str, est, train, sensor) -> dict:
+def _fold_active_params(params: dict, est, train, sensor) -> dict:
     """The ActiveTouches keywords of one fold: ``surfaces="train"`` becomes the fold's training surfaces."""
     if params.get("surfaces") is None or not hasattr(est, "reference_clouds_"):
         return params
@@ -527,7 +528,6 @@ def _run_episodes(
     touch,
     to_exploration,
     all_classes,
-    fold_params=None,
     touch_posterior=False,
 ):
     """All episodes of one (fold, method, policy) in lockstep."""
@@ -536,8 +536,7 @@ def _run_episodes(
     episodes = []
     for oid, contacts, placed in envs:
         for r in range(repeats):
-            params = active_params if fold_params is None else fold_params
-            policy = make_policy(pol, est, seed, **(params if pol == "active" else {}))
+            policy = make_policy(pol, est, seed, **(active_params if pol == "active" else {}))
             policy.reset(episode=(fold * 1000 + int(oid)) * 100 + r, pool=contacts)
             rng = np.random.default_rng([int(seed), int(fold), int(oid), int(r), 0x7C])
             episodes.append(
@@ -555,7 +554,7 @@ def _run_episodes(
             )
     scorer = None
     if touch_posterior and hasattr(est, "reference_clouds_"):
-        scorer = make_policy("active", est, seed, **(active_params if fold_params is None else fold_params))
+        scorer = make_policy("active", est, seed, **active_params)
     key = f"{pol}/{name}"
     timings.setdefault(key, {"propose_s": [], "register_s_per_episode": []})
     for step in range(touches):
