@@ -77,33 +77,54 @@ def load_obj(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _inside_by_parity(V: np.ndarray, F: np.ndarray, gx: np.ndarray, gy: np.ndarray, gz: np.ndarray) -> np.ndarray:
-    """Boolean (nx, ny, nz): grid nodes inside the closed mesh (odd crossings of a +z ray from below)."""
+    """Boolean (nx, ny, nz): grid nodes inside the closed mesh (odd crossings of a +z ray from below).
+
+    For every non-vertical triangle and every (x, y) grid column in its xy bounding box, the
+    barycentric coordinates of the column (l1, l2 and l3 = 1 - l1 - l2, float64) decide a hit; a
+    hit at height z counts one crossing in the first node interval above it. Vectorised over the
+    (triangle, column) pairs, about ``_PARITY_PAIRS`` at a time, with the expressions of a
+    per-triangle loop evaluated element by element (the same float64 results); the counts are
+    integers, so their order does not matter.
+    """
     nx, ny, nz = len(gx), len(gy), len(gz)
     h = gx[1] - gx[0]
-    counts = np.zeros((nx, ny, nz + 1), dtype=np.int32)
-    tri = V[F]  # (F, 3, 3)
-    for a, b, c in tri:
-        xmin, xmax = min(a[0], b[0], c[0]), max(a[0], b[0], c[0])
-        ymin, ymax = min(a[1], b[1], c[1]), max(a[1], b[1], c[1])
-        i0, i1 = np.searchsorted(gx, xmin), np.searchsorted(gx, xmax, side="right")
-        j0, j1 = np.searchsorted(gy, ymin), np.searchsorted(gy, ymax, side="right")
-        if i0 >= i1 or j0 >= j1:
-            continue
-        X, Y = np.meshgrid(gx[i0:i1], gy[j0:j1], indexing="ij")
-        d = (b[1] - c[1]) * (a[0] - c[0]) + (c[0] - b[0]) * (a[1] - c[1])
-        if abs(d) < 1e-14:
-            continue  # vertical triangle: parallel to the ray
-        l1 = ((b[1] - c[1]) * (X - c[0]) + (c[0] - b[0]) * (Y - c[1])) / d
-        l2 = ((c[1] - a[1]) * (X - c[0]) + (a[0] - c[0]) * (Y - c[1])) / d
+    tri = V[F]  # (F, 3, 3): triangles, corners a, b, c, coordinates
+    lo, hi = tri.min(axis=1), tri.max(axis=1)  # (F, 3) xy bounding boxes (z unused)
+    i0, i1 = np.searchsorted(gx, lo[:, 0]), np.searchsorted(gx, hi[:, 0], side="right")  # (F,) column ranges
+    j0, j1 = np.searchsorted(gy, lo[:, 1]), np.searchsorted(gy, hi[:, 1], side="right")
+    a, b, c = tri[:, 0], tri[:, 1], tri[:, 2]  # (F, 3) each
+    d = (b[:, 1] - c[:, 1]) * (a[:, 0] - c[:, 0]) + (c[:, 0] - b[:, 0]) * (a[:, 1] - c[:, 1])  # (F,)
+    # vertical triangles (parallel to the ray) and those between grid columns never count
+    keep = np.flatnonzero((i0 < i1) & (j0 < j1) & ~(np.abs(d) < 1e-14))
+    ni, nj = (i1 - i0)[keep], (j1 - j0)[keep]
+    crossings = []  # per chunk: flat (i, j, k) index of each crossing, k its node interval in column (i, j)
+    pairs = ni * nj  # (T,) columns per kept triangle
+    ends = np.cumsum(pairs)
+    start = 0
+    while start < len(keep):  # chunks of about _PARITY_PAIRS (triangle, column) pairs
+        stop = max(start + 1, int(np.searchsorted(ends, ends[start] - pairs[start] + _PARITY_PAIRS, side="right")))
+        pt = pairs[start:stop]
+        t = np.repeat(keep[start:stop], pt)  # (P,) triangle of each pair
+        r = np.arange(pt.sum()) - np.repeat(np.cumsum(pt) - pt, pt)  # (P,) pair number within its triangle
+        nj_t = np.repeat(nj[start:stop], pt)
+        ii = i0[t] + r // nj_t  # (P,) column indices
+        jj = j0[t] + r % nj_t
+        X, Y = gx[ii], gy[jj]
+        at, bt, ct = a[t], b[t], c[t]
+        l1 = ((bt[:, 1] - ct[:, 1]) * (X - ct[:, 0]) + (ct[:, 0] - bt[:, 0]) * (Y - ct[:, 1])) / d[t]
+        l2 = ((ct[:, 1] - at[:, 1]) * (X - ct[:, 0]) + (at[:, 0] - ct[:, 0]) * (Y - ct[:, 1])) / d[t]
         l3 = 1.0 - l1 - l2
-        hit = (l1 >= 0) & (l2 >= 0) & (l3 > 0)
-        if not np.any(hit):
-            continue
-        z = l1 * a[2] + l2 * b[2] + l3 * c[2]
-        ii, jj = np.nonzero(hit)
-        k = np.clip(np.ceil((z[ii, jj] - gz[0]) / h).astype(np.int64), 0, nz)
-        np.add.at(counts, (ii + i0, jj + j0, k), 1)
+        hit = np.flatnonzero((l1 >= 0) & (l2 >= 0) & (l3 > 0))
+        z = l1[hit] * at[hit, 2] + l2[hit] * bt[hit, 2] + l3[hit] * ct[hit, 2]
+        k = np.clip(np.ceil((z - gz[0]) / h).astype(np.int64), 0, nz)
+        crossings.append((ii[hit] * ny + jj[hit]) * (nz + 1) + k)
+        start = stop
+    flat = np.concatenate(crossings) if crossings else np.zeros(0, dtype=np.int64)
+    counts = np.bincount(flat, minlength=nx * ny * (nz + 1)).reshape(nx, ny, nz + 1)
     return (np.cumsum(counts, axis=2)[:, :, :nz] % 2) == 1
+
+
+_PARITY_PAIRS = 1 << 16  # (triangle, grid column) pairs per chunk of _inside_by_parity
 
 
 def mesh_to_sdf_grid(
@@ -136,9 +157,16 @@ def mesh_to_sdf_grid(
     gy = np.arange(lo[1] + off * 0.77, hi[1], spacing_mm)
     gz = np.arange(lo[2] + off * 0.55, hi[2], spacing_mm)
     inside = _inside_by_parity(V, F, gx, gy, gz)
-    d_out = distance_transform_edt(~inside) * spacing_mm
-    d_in = distance_transform_edt(inside) * spacing_mm
-    sdf = np.where(inside, -(d_in - 0.5 * spacing_mm), d_out - 0.5 * spacing_mm)
+    # sdf = where(inside, -(d_in - h / 2), d_out - h / 2), in place on the (nx, ny, nz) float64 transforms
+    sdf = distance_transform_edt(~inside)  # d_out in voxels
+    sdf *= spacing_mm
+    sdf -= 0.5 * spacing_mm
+    d_in = distance_transform_edt(inside)  # in voxels
+    d_in *= spacing_mm
+    d_in -= 0.5 * spacing_mm
+    np.negative(d_in, out=d_in)
+    np.copyto(sdf, d_in, where=inside)
+    del d_in
     if smooth > 0:
         sdf = gaussian_filter(sdf, smooth, mode="nearest")
     if band_voxels > 0:

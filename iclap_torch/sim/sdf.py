@@ -310,7 +310,8 @@ class GridSDF(SDF):
     """A sampled SDF on a regular grid (trilinear interpolation).
 
     Args:
-        values: (nx, ny, nz) signed distances in mm at grid nodes (float32 or float64).
+        values: (nx, ny, nz) signed distances in mm at grid nodes (float32 or float64;
+            stored C-contiguous).
         origin: (3,) position of node (0, 0, 0) in mm.
         spacing: grid step in mm.
 
@@ -319,29 +320,66 @@ class GridSDF(SDF):
     """
 
     def __init__(self, values: np.ndarray, origin: ArrayLike, spacing: float) -> None:
-        self.values = np.asarray(values)
+        self.values = np.ascontiguousarray(values)
         if self.values.dtype not in (np.float32, np.float64):
             self.values = self.values.astype(np.float64)
         self.origin = np.asarray(origin, dtype=np.float64)
         self.spacing = float(spacing)
         self.shape = np.asarray(self.values.shape)
 
+    _CHUNK = 8192  # points per chunk of ``eval``: the (chunk,) temporaries stay in the CPU caches
+
     def eval(self, p: np.ndarray) -> np.ndarray:
-        g = (p - self.origin) / self.spacing
-        gc = np.clip(g, 0.0, self.shape - 1 - 1e-9)
-        outside = np.linalg.norm(g - gc, axis=1) * self.spacing
-        i0 = np.floor(gc).astype(np.int64)
-        f = gc - i0
-        v = self.values
+        if len(p) <= self._CHUNK:
+            return self._eval_chunk(p)
+        out = np.empty(len(p))
+        for start in range(0, len(p), self._CHUNK):
+            out[start : start + self._CHUNK] = self._eval_chunk(p[start : start + self._CHUNK])
+        return out
+
+    def _eval_chunk(self, p: np.ndarray) -> np.ndarray:
+        """``eval`` of (N, 3) points mm -> (N,) mm.
+
+        The arithmetic of the textbook formula, operation for operation (the results are
+        bit-identical to it), on contiguous (N,) arrays: per axis the grid coordinate
+        g = (p - origin) / spacing, clamped into [0, n - 1 - 1e-9], its lower node
+        i = floor(g) and the weights 1 - f (lower node) and f = g - i (upper node); then,
+        for the corners in the order (0,0,0), (0,0,1), ..., (1,1,1),
+        out += ((wx * wy) * wz) * value, starting from zeros; plus, where g was clamped,
+        the distance to the grid box.
+        """
+        v = self.values.ravel()  # a view (C-contiguous): node (i, j, k) is v[(i * ny + j) * nz + k]
+        n = [int(k) for k in self.shape]
+        strides = (n[1] * n[2], n[2], 1)
+        base = np.zeros(len(p), dtype=np.intp)  # flat index of the lower corner
+        w = []  # per axis: (lower-node weight, upper-node weight), (N,) float64 each
+        g, gc = [], []  # per axis: unclamped and clamped grid coordinates, (N,) float64 each
+        for axis in range(3):
+            c = p[:, axis] - self.origin[axis]
+            c /= self.spacing
+            cc = np.clip(c, 0.0, (n[axis] - 1) - 1e-9)
+            g.append(c)
+            gc.append(cc)
+            lower = np.floor(cc)
+            base += lower.astype(np.intp) * strides[axis]
+            f = cc - lower
+            w.append((1 - f, f))
         out = np.zeros(len(p))
         for dx in (0, 1):
-            wx = f[:, 0] if dx else 1 - f[:, 0]
             for dy in (0, 1):
-                wy = f[:, 1] if dy else 1 - f[:, 1]
+                wxy = w[0][dx] * w[1][dy]
                 for dz in (0, 1):
-                    wz = f[:, 2] if dz else 1 - f[:, 2]
-                    out += wx * wy * wz * v[i0[:, 0] + dx, i0[:, 1] + dy, i0[:, 2] + dz]
-        return out + outside
+                    term = wxy * w[2][dz]
+                    term *= v[dx * strides[0] + dy * strides[1] + dz :].take(base)  # the corner's values
+                    out += term
+        # plus the distance to the grid box: the norm of the (M, 3) rows g - gc, as the formula computes
+        # it, where a coordinate was clamped; elsewhere it is 0.0, and adding it changes nothing (out,
+        # summed from +0.0, is never -0.0)
+        rows = np.flatnonzero((g[0] != gc[0]) | (g[1] != gc[1]) | (g[2] != gc[2]))
+        if len(rows):
+            diff = np.stack([g[a][rows] - gc[a][rows] for a in range(3)], axis=1)
+            out[rows] += np.linalg.norm(diff, axis=1) * self.spacing
+        return out
 
 
 # ----------------------------------------------------------------------------- utilities
