@@ -335,7 +335,15 @@ def test_emulate_wts_command_with_bare_sim_poses(tmp_path):
         "--faults",
         "garbage=0.05",
     ]
-    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C as at a terminal: a process started in the background by a non-interactive shell (nohup, `&`)
+    # inherits SIGINT ignored, and Python then leaves it ignored, so the child gets the default disposition
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         dev = proc.stdout.readline().split()[1]
         poses_line = proc.stdout.readline()
