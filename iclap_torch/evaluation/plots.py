@@ -204,7 +204,8 @@ def plot_confusion(
 
     With more than ``MAX_LABELLED_CLASSES`` objects the figure has a fixed
     size (11 x 10 in) and every ``ceil(n / 20)``-th id is labelled (999
-    objects at 0.32 in each would be a 38,000-pixel square image, several GB).
+    objects at 0.32 in each would be a 38,000-pixel square image, several GB);
+    ``names`` is then ignored (the sampled ticks show ids).
 
     Returns:
         The matplotlib Figure.
