@@ -16,6 +16,7 @@ estimator:
   max_iterations: ${icp.max_iterations}
   tolerance: ${icp.tolerance}
   relative_tolerance: ${icp.relative_tolerance}
+  pose_prior_mm: ${icp.pose_prior_mm}
   n_init: ${codebook.n_init}
   standardize: ${codebook.standardize}
   seed: ${codebook.seed}

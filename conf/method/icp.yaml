@@ -8,5 +8,6 @@ estimator:
   max_iterations: ${icp.max_iterations}
   tolerance: ${icp.tolerance}
   relative_tolerance: ${icp.relative_tolerance}
+  pose_prior_mm: ${icp.pose_prior_mm}
   device: ${device}
   dtype: ${dtype}

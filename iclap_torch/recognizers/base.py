@@ -299,6 +299,8 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         fixed: dict[str, Any] = {"temperature": 1.0}
         if hasattr(self, "label_scale_"):
             fixed["label_scale"] = self.label_scale_  # already chosen on the same data
+        if "pose_prior_mm" in self.get_params(deep=False) and hasattr(self, "pose_prior_mm_"):
+            fixed["pose_prior_mm"] = self.pose_prior_mm_  # idem ("auto" resolved)
         if getattr(self, "descriptor_params_", None) is not None:
             fixed["descriptor_params"] = self.descriptor_params_  # idem ("auto" resolved)
         grid = np.asarray(self._calibration_grid, dtype=np.float64)

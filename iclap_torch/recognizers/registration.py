@@ -22,6 +22,7 @@ from ..features import Descriptor
 from ..profiling import stage
 from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors, select_best_hypothesis, yaw_hypotheses
 from ..registration.argmin import batched_icp_argmin
+from ..registration.pose_prior import cloud_moments, pose_penalized_errors, reference_displacement
 from ._tactile import TactileWordsMixin
 from .base import RecognizerBase, check_explorations
 
@@ -37,6 +38,12 @@ class _RegistrationRecognizer(RecognizerBase):
     #: (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`); False: full registration (same winners;
     #: for side-by-side benchmarks)
     argmin_fast_path: bool = True
+    #: ``pose_prior_mm="auto"``: the candidate prior widths (mm), searched with "no prior" (None) first and then
+    #: from the widest to the narrowest, so that a tie keeps the weakest prior; test sets of ``_pose_prior_touches``
+    #: readings, ``_pose_prior_draws`` draws per held-out exploration and m
+    pose_prior_grid: tuple = (0.25, 0.5, 1.0, 2.0, 3.0, 5.0, 8.0, 13.0, 20.0)
+    _pose_prior_touches = (5, 10)
+    _pose_prior_draws = 3
 
     # -- points -------------------------------------------------------------------
     def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
@@ -74,9 +81,67 @@ class _RegistrationRecognizer(RecognizerBase):
         points = self._points(exps, fitting=True)
         self.classes_, self.reference_clouds_, self.reference_lengths_ = self._references(exps, points)
         self.reference_orientations_ = self._reference_orientations(exps)
+        self._set_moments()
         self._remember_names(explorations)
+        with stage("pose prior auto" if getattr(self, "pose_prior_mm", None) == "auto" else "pose prior"):
+            self.pose_prior_mm_ = self._resolve_pose_prior(exps, points)
         self.temperature_ = self._fit_temperature(exps)
         return self
+
+    # -- pose prior (iclap_torch.registration.pose_prior) --------------------------------------
+    def _set_moments(self) -> None:
+        self.reference_centroids_, self.reference_covariances_ = cloud_moments(
+            self.reference_clouds_.detach().cpu(), self.reference_lengths_
+        )
+
+    def _penalized(self, result: ICPResult, sizes, moments=None) -> torch.Tensor:
+        """(B, M) float64 registration errors plus the pose prior's cost per reading (none without a prior)."""
+        err = result.error.detach().to(torch.float64).cpu()
+        scale = getattr(self, "pose_prior_mm_", None)
+        if scale is None:
+            return err
+        c, S = moments if moments is not None else (self.reference_centroids_, self.reference_covariances_)
+        d = reference_displacement(result.rotation.detach().cpu(), result.translation.detach().cpu(), c, S)
+        return pose_penalized_errors(err, torch.as_tensor(np.asarray(sizes), dtype=torch.float64), d, scale)
+
+    def _resolve_pose_prior(self, exps, points) -> float | None:
+        """``pose_prior_mm_``: None, the given width, or with ``"auto"`` the inner search's choice."""
+        value = getattr(self, "pose_prior_mm", None)
+        if value is None:
+            return None
+        if not isinstance(value, str):
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and np.isfinite(value) and value > 0):
+                raise ValueError(f"pose_prior_mm: expected None, a positive number of mm or 'auto', got {value!r}")
+            return float(value)
+        if value != "auto":
+            raise ValueError(f"pose_prior_mm: expected None, a positive number of mm or 'auto', got {value!r}")
+        grid = [float(g) for g in self.pose_prior_grid]
+        if not grid or not all(np.isfinite(g) and g > 0 for g in grid):
+            raise ValueError(f"pose_prior_grid: expected positive numbers of mm, got {self.pose_prior_grid!r}")
+        candidates: list[float | None] = [None, *sorted(grid, reverse=True)]
+        rng = np.random.default_rng(int(getattr(self, "seed", 0)))
+        correct, total = np.zeros(len(candidates)), 0
+        for fold in inner_folds(exps, "pose_prior_mm: 'auto'"):
+            sets = inner_draws(exps, fold.test, self._pose_prior_touches, self._pose_prior_draws, rng)
+            if not sets:
+                continue
+            truth = np.asarray([exps[i].object_id for i, _ in sets])
+            classes, target, tlen = self._references([exps[i] for i in fold.train], [points[i] for i in fold.train])
+            src = [points[i][idx] for i, idx in sets]
+            res = self._register_points(src, target, tlen)
+            moments = cloud_moments(target.detach().cpu(), tlen)
+            sizes = np.array([len(idx) for _, idx in sets])
+            err = res.error.detach().to(torch.float64).cpu()
+            d = reference_displacement(res.rotation.detach().cpu(), res.translation.detach().cpu(), *moments)
+            n = torch.as_tensor(sizes, dtype=torch.float64)
+            for g, scale in enumerate(candidates):
+                best = pose_penalized_errors(err, n, d, scale).argmin(1).numpy()
+                correct[g] += np.sum(classes[best] == truth)
+            total += len(sets)
+        if total == 0:
+            raise ValueError("pose_prior_mm: 'auto' found no inner test sets (explorations shorter than 5 readings?)")
+        self.pose_prior_scores_ = {("none" if c is None else c): float(k / total) for c, k in zip(candidates, correct)}
+        return candidates[int(np.argmax(correct))]
 
     def _reference_orientations(self, exps) -> np.ndarray:
         """(M, P, 4) pad orientations (w, x, y, z) of the reference points (NaN where unknown or padding)."""
@@ -178,18 +243,25 @@ class _RegistrationRecognizer(RecognizerBase):
         The same as ``classes_[argmax(decision_function(test_sets))]``, through the exact-argmin fast path
         (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`): pairs stop once they provably cannot
         win. float64 recognizers use the full registration (normalising float64 errors could round two
-        of them to a tie that ``argmax`` breaks differently).
+        of them to a tie that ``argmax`` breaks differently), and so do recognizers with a pose prior
+        (the fast path's bound is on the error alone).
         """
         tests = self._check_tests(test_sets, "test_sets")
         _, dtype = self._torch()
-        if dtype != torch.float32:
+        if dtype != torch.float32 or getattr(self, "pose_prior_mm_", None) is not None:
             return super().predict(tests)
         best = self._best_models(self._points(tests, fitting=False), self.reference_clouds_, self.reference_lengths_)
         return self.classes_[best.cpu().numpy()]
 
     def errors(self, test_sets: Sequence[Exploration]) -> np.ndarray:
-        """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better."""
-        return normalize_errors(self.register(test_sets).error.detach().to(torch.float64)).cpu().numpy()
+        """ICP errors normalised to unit sum of squares per test, (B, n_classes); lower is better.
+
+        With a pose prior (``pose_prior_mm_`` not None) the errors are first penalised by the prior's
+        cost per reading (:func:`~iclap_torch.registration.pose_prior.pose_penalized_errors`).
+        """
+        tests = self._check_tests(test_sets, "test_sets")
+        res = self.register(tests)
+        return normalize_errors(self._penalized(res, [len(e) for e in tests])).numpy()
 
     def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Minus the normalised errors, (B, n_classes): higher is better (scikit-learn convention)."""
@@ -202,7 +274,7 @@ class _RegistrationRecognizer(RecognizerBase):
             result: ICPResult of ``register(test_sets)``.
             sizes: (B,) readings per test set.
         """
-        err = normalize_errors(result.error.detach().to(torch.float64)).cpu().numpy()
+        err = normalize_errors(self._penalized(result, sizes)).numpy()
         return self.proba_from_scores(-err, sizes)
 
     def predict_proba(self, test_sets: Sequence[Exploration]) -> np.ndarray:
@@ -221,6 +293,7 @@ class _RegistrationRecognizer(RecognizerBase):
             "reference_clouds": self.reference_clouds_.detach().cpu().numpy(),
             "reference_lengths": self.reference_lengths_.cpu().numpy(),
             "reference_orientations": np.asarray(self.reference_orientations_, dtype=np.float64),
+            "pose_prior_mm": np.float64(np.nan if self.pose_prior_mm_ is None else self.pose_prior_mm_),
         }
 
     def _set_state(self, arrays, meta):
@@ -231,6 +304,9 @@ class _RegistrationRecognizer(RecognizerBase):
             self.reference_orientations_ = np.asarray(arrays["reference_orientations"], dtype=np.float64)
         else:  # files saved before the orientations were kept
             self.reference_orientations_ = np.full(tuple(self.reference_clouds_.shape[:2]) + (4,), np.nan)
+        prior = float(arrays["pose_prior_mm"]) if "pose_prior_mm" in arrays else float("nan")
+        self.pose_prior_mm_ = None if np.isnan(prior) else prior  # files saved before the prior: none
+        self._set_moments()
 
 
 class ICPRecognizer(_RegistrationRecognizer):
@@ -249,6 +325,18 @@ class ICPRecognizer(_RegistrationRecognizer):
             units), or ``"auto"``: calibrated on the training data (lowest
             negative log-likelihood in an inner leave-one-exploration-out);
             the value used is ``temperature_``.
+        pose_prior_mm: None (the paper: the error alone decides), or the
+            standard deviation s in mm of a Gaussian prior on how far the
+            fitted transform moves the reference model (its RMS point
+            displacement d): a model is scored by ``error + d^2 / (n s^2)``
+            for n readings (:mod:`iclap_torch.registration.pose_prior`). It
+            assumes what the rig's explorations share: one world frame and an
+            object put back near its spot. ``"auto"``: chosen from
+            ``pose_prior_grid`` or no prior by an inner leave-one-exploration-
+            out rate on the training explorations only (test sets of 5 and
+            10 readings, 3 draws; one registration per inner fold serves every
+            candidate); the value used is ``pose_prior_mm_`` (None: no prior)
+            and the inner rates ``pose_prior_scores_``.
         device, dtype: where and in which precision the registration runs.
     """
 
@@ -261,6 +349,7 @@ class ICPRecognizer(_RegistrationRecognizer):
         tolerance: float = 1e-9,
         relative_tolerance: float = 1e-6,
         temperature: float | str = 0.05,
+        pose_prior_mm: float | str | None = None,
         device: str = "cpu",
         dtype: str = "float32",
     ) -> None:
@@ -321,7 +410,9 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             full scale or position dimensionality differ from the training
             data's (``frame_shape_``, ``full_scale_``, ``position_dim_``).
         transform, init, n_hypotheses, max_iterations, tolerance,
-        relative_tolerance, temperature, device, dtype: as for :class:`ICPRecognizer`.
+        relative_tolerance, temperature, pose_prior_mm, device, dtype: as for
+        :class:`ICPRecognizer` (the pose prior is searched after ``label_scale``,
+        on the clouds of the chosen scale).
     """
 
     def __init__(
@@ -344,6 +435,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         tolerance: float = 1e-9,
         relative_tolerance: float = 1e-6,
         temperature: float | str = 0.05,
+        pose_prior_mm: float | str | None = None,
         n_init: int = 4,
         standardize: bool = True,
         seed: int = 0,

@@ -81,6 +81,7 @@ class TrainedCodebookICLAPRecognizer(ICLAPRecognizer):
         tolerance: float = 1e-9,
         relative_tolerance: float = 1e-6,
         temperature: float | str = 0.05,
+        pose_prior_mm: float | str | None = None,
         n_init: int = 4,
         standardize: bool = True,
         seed: int = 0,
