@@ -312,6 +312,45 @@ def test_recognizer_scored_criterion_picks_the_separating_touch(two_models):
     assert t.point[0] > 42.0 and t.model == 2
 
 
+def test_recognizer_scored_criterion_scores_with_the_pose_prior(two_models):
+    """With a pose prior the criterion re-scores the models as the recognizer does: penalised errors,
+    ``e'_g + D_g^2 / ((n + 1) s^2)`` against ``e_g + D_g^2 / (n s^2)`` (transforms fixed)."""
+    from iclap_torch.registration.pose_prior import reference_displacement
+
+    train = [_plate(np.arange(0.0, 41.0, 4.0), np.arange(0.0, 41.0, 4.0), oid=1, index=i) for i in (0, 1)]
+    both = np.concatenate([np.arange(0.0, 41.0, 4.0), np.arange(44.0, 61.0, 4.0)])
+    train += [_plate(both, np.arange(0.0, 41.0, 4.0), oid=2, index=i) for i in (0, 1)]
+    rec = ICPRecognizer(temperature=0.05, pose_prior_mm=0.5).fit(train)
+    readings = _plate(np.array([9.0, 21.0]), np.array([13.0, 25.0]), oid=-1)  # 1 mm off the grid: ICP moves them
+    policy = ActiveTouches(rec, top_k=2, candidates_per_model=200, criterion="recognizer", prior_mixing=0.0, seed=0)
+    policy.reset(0)
+    hyp = policy.hypotheses(readings)
+    gains = policy.expected_truth_gain(hyp, np.array([[52.0, 20.0, 10.0]]), readings)
+    res = rec.register([readings])
+    n, err = len(readings), res.error[0].double().numpy()
+    D = reference_displacement(res.rotation, res.translation, rec.reference_centroids_, rec.reference_covariances_)
+    D = D[0].numpy()
+    assert (D > 0.5).all(), D  # the prior's cost is not negligible here
+    # under object 2 the touch lands on the extension: the nearest point of model 2 (transform fixed)
+    local = (
+        np.array([52.0, 20.0, 10.0]) @ res.rotation[0, 1].double().numpy().T + res.translation[0, 1].double().numpy()
+    )
+    cloud2 = rec.reference_clouds_[1].double().numpy()
+    d2 = ((cloud2 - local) ** 2).sum(1).min()
+    local1 = (
+        np.array([52.0, 20.0, 10.0]) @ res.rotation[0, 0].double().numpy().T + res.translation[0, 0].double().numpy()
+    )
+    L1 = int(rec.reference_lengths_[0])
+    d1 = ((rec.reference_clouds_[0, :L1].double().numpy() - local1) ** 2).sum(1).min()
+    new = (n * err + np.array([d1, d2])) / (n + 1) + D**2 / ((n + 1) * 0.25)
+    now = err + D**2 / (n * 0.25)
+    p_after = rec.proba_from_scores(-(new / np.linalg.norm(new))[None], [n + 1])[0]
+    p_now = rec.proba_from_scores(-(now / np.linalg.norm(now))[None], [n])[0]
+    np.testing.assert_allclose(p_now, rec.proba_from_registration(res, [n])[0], rtol=1e-9)
+    by_hand = hyp.prior[list(hyp.ids).index(2)] * (np.log(p_after[1]) - np.log(p_now[1]))
+    assert gains[0] == pytest.approx(by_hand, rel=1e-6)
+
+
 def test_oracle_candidates_from_the_true_cloud_land_on_the_object():
     """Oracle case (issue 13): candidates from the true object's reference cloud under its true transform
     (the exploration the model was fitted on: identity), commanded in the arm frame, touch the object and give

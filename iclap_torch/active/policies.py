@@ -30,6 +30,7 @@ import torch
 
 from ..data import Exploration
 from ..data.geometry import quaternion_to_matrix
+from ..registration.pose_prior import reference_displacement
 from .surfaces import ObjectSurfaces
 
 if TYPE_CHECKING:  # names for the hints only
@@ -868,7 +869,9 @@ class ActiveTouches(TouchPolicy):
         model g is re-scored with its current transform fixed,
         ``e'_g = (n e_g + d_g^2) / (n + 1)`` (d_g the recognizer's own
         nearest-neighbour distance, label axes included), then normalised and
-        softmin-ed as ``proba_from_registration`` does. A miss leaves the
+        softmin-ed as ``proba_from_registration`` does (with the recognizer's
+        pose prior, if any: ``+ D_g^2 / ((n + 1) s^2)``, D_g the displacement of
+        g's reference cloud under its fixed transform). A miss leaves the
         recognizer's posterior unchanged (it sees contacts only). The score is
 
             sum_h p_h [log p'(h | o_h) - log p(h)]
@@ -909,9 +912,20 @@ class ActiveTouches(TouchPolicy):
             cg = self._clouds[g][:, :D]
             d2 = (local**2).sum(1)[:, None] - 2.0 * local @ cg.T + (cg**2).sum(1)[None, :]
             new[:, g] = (n * err[g] + np.maximum(d2.min(axis=1), 0.0)) / (n + 1)
+        cur_pen = err
+        scale = getattr(rec, "pose_prior_mm_", None)
+        if scale is not None:  # the recognizer's pose prior: the transforms are fixed, the readings one more
+            disp = reference_displacement(
+                result.rotation[:1].detach().cpu(),
+                result.translation[:1].detach().cpu(),
+                rec.reference_centroids_,
+                rec.reference_covariances_,
+            )[0].numpy()  # (M,) mm
+            new = new + disp[None, :] ** 2 / ((n + 1) * scale * scale)
+            cur_pen = err + disp**2 / (n * scale * scale)
         norm = normalize_errors(torch.as_tensor(new)).numpy()
         proba = rec.proba_from_scores(-norm, np.full(K * C, n + 1)).reshape(K, C, M)
-        cur_err = normalize_errors(torch.as_tensor(err[None])).numpy()
+        cur_err = normalize_errors(torch.as_tensor(cur_pen[None])).numpy()
         cur = rec.proba_from_scores(-cur_err, np.array([n]))[0]  # (M,)
         tiny = 1e-300
         after = np.where(hit, np.log(proba[np.arange(K), :, hyp.index] + tiny), np.log(cur[hyp.index] + tiny)[:, None])
