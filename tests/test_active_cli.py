@@ -40,3 +40,28 @@ def test_suggestion_file_round_trip(tmp_path):
         from iclap_torch.sensors.follow import FollowScript
 
         FollowScript(None, None, object())
+
+
+def test_recognize_surfaces_and_posterior_flags(capsys, tmp_path):
+    from iclap_torch.data import save_dataset
+    from iclap_torch.recognizers import ICPRecognizer
+    from iclap_torch.sim import ExplorationConfig, simulate_dataset
+
+    p = build_parser()
+    a = p.parse_args(["recognize", "--model", "m.npz", "--sensor", "s", "--poses", "sim", "--suggest"])
+    assert a.surfaces is None and a.posterior == "recognizer"
+    ds = simulate_dataset(
+        "paper20", explorations=2, seed=0, object_ids=[3, 11], config=ExplorationConfig(min_readings=6, max_readings=6)
+    )
+    save_dataset(ds, tmp_path / "d")
+    model = ICPRecognizer().fit(ds).save(tmp_path / "m.npz")
+    base = ["recognize", "--model", str(model), "--sensor", "/nonexistent/tty", "--poses", "sim"]
+    # the surfaces and the policy's posterior belong to the suggesting policy
+    assert main([*base, "--surfaces", str(tmp_path / "d")]) == 2
+    assert "need --suggest" in capsys.readouterr().err
+    assert main([*base, "--posterior", "policy"]) == 2
+    assert "need --suggest" in capsys.readouterr().err
+    assert main([*base, "--suggest", "--surfaces", str(tmp_path / "nowhere")]) == 2
+    assert "--surfaces" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        p.parse_args([*base, "--posterior", "both"])

@@ -75,3 +75,49 @@ def test_a_guarded_suggestion_is_followed_as_a_guarded_move(tmp_path):
         src, r = script.touches[-1]
         assert src == "suggested" and r.contact is expect, (guarded, r.reason)
     assert abs(float((r.center - contacts.points[0]) @ n)) < 2.5  # pressed at the surface, not 6 mm above it
+
+
+def test_live_loop_plans_on_surfaces_and_reports_the_policys_posterior(tmp_path):
+    """recognize_live(posterior="policy") prints and stops on ActiveTouches.posterior (criterion="surface")."""
+    from iclap_torch.active import ObjectSurfaces
+
+    ds = simulate_dataset("paper20", explorations=2, seed=0, object_ids=OBJECTS, config=CFG)
+    train = ds.filter(indices=[0])
+    rec = ICLAPRecognizer(k=6, pose_prior_mm=1.0).fit(train)
+    surfaces = ObjectSurfaces.from_explorations(train.explorations, rec.classes_, ds.sensor)
+    policy = ActiveTouches(rec, initial=None, criterion="surface", surfaces=surfaces)
+    seen = []
+    own = policy.posterior
+
+    def spy(readings, result=None):
+        p = own(readings, result=result)
+        seen.append((len(readings), p.copy()))
+        return p
+
+    policy.posterior = spy  # type: ignore[method-assign]
+    _, contacts, placed = dataset_exploration(11, 1, explorations=2, seed=0, config=CFG)
+    channel = SuggestionFile(tmp_path / "suggest.json")
+    script = FollowScript(placed, contacts, channel, step_ms=10, pose_file=tmp_path / "poses.csv", patience_steps=40)
+    buf = io.StringIO()
+    with WTSEmulator(script, ds.sensor) as emu, WTSSensor(emu.start_url()) as s:
+        res = recognize_live(
+            s,
+            SimulatedPoses(script),
+            rec,
+            threshold=1.0,
+            max_touches=4,
+            rate_hz=100,
+            out=buf,
+            progress=None,
+            suggest=policy,
+            on_suggest=channel.put,
+            posterior="policy",
+        )
+    assert res.touches == 4 and len(res.history) == 4, buf.getvalue()
+    printed = [(n, p) for n, p in seen if n >= 1]
+    for top, (_, p) in zip(res.history, printed[-4:], strict=True):  # every printed line is the policy's
+        j = int(np.argmax(p))
+        assert top[0][0] == rec.classes_[j] and abs(top[0][1] - p[j]) < 1e-12
+    assert "suggested" in [src for src, _ in script.touches]
+    with np.testing.assert_raises(ValueError):
+        recognize_live(None, None, rec, posterior="policy")  # needs a suggesting policy

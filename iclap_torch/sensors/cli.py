@@ -116,6 +116,20 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         metavar="PATH",
         help="also write suggestions here (default with --suggest: the file `emulate-wts --follow` on --sensor reads)",
     )
+    p.add_argument(
+        "--surfaces",
+        default=None,
+        metavar="DIR",
+        help="plan against the dense contact surfaces of this dataset's explorations (the model's training "
+        "data): ActiveTouches(criterion='surface'); default: replay the favourite's reference readings",
+    )
+    p.add_argument(
+        "--posterior",
+        choices=("recognizer", "policy"),
+        default="recognizer",
+        help="probabilities printed and stopped on: the recognizer's (default) or the suggesting policy's own "
+        "(recognizer x evidence of the planned touches; needs --suggest)",
+    )
     _add_segmentation(p, "--contact-threshold")
     p.set_defaults(func=_cmd_recognize)
 
@@ -347,13 +361,23 @@ def _cmd_recognize(args) -> int:
         ds = load_dataset(args.dataset)
         names = {o.id: o.name for o in ds.objects}
     suggest = on_suggest = None
+    if (args.surfaces or args.posterior == "policy") and not (args.suggest or args.suggest_file):
+        return _err("--surfaces and --posterior policy need --suggest (they are the suggesting policy's)")
     if args.suggest or args.suggest_file:
         try:
             from ..active import ActiveTouches
 
-            suggest = ActiveTouches(model, initial=None)
-        except ValueError as exc:
-            return _err(f"--suggest: {exc}")
+            if args.surfaces:
+                from ..active import ObjectSurfaces
+                from ..data import load_dataset
+
+                sds = load_dataset(args.surfaces)
+                surfaces = ObjectSurfaces.from_explorations(sds.explorations, model.classes_, sds.sensor)
+                suggest = ActiveTouches(model, initial=None, criterion="surface", surfaces=surfaces)
+            else:
+                suggest = ActiveTouches(model, initial=None)
+        except (ValueError, FileNotFoundError) as exc:
+            return _err(f"--surfaces: {exc}" if args.surfaces else f"--suggest: {exc}")
         from .follow import SuggestionFile, suggestion_file
 
         on_suggest = SuggestionFile(args.suggest_file or suggestion_file(args.sensor)).put
@@ -372,6 +396,7 @@ def _cmd_recognize(args) -> int:
             names=names,
             suggest=suggest,
             on_suggest=on_suggest,
+            posterior=args.posterior,
             **_acq_kwargs(args, threshold_key="contact_threshold"),
         )
     except (ValueError, WTSError) as exc:

@@ -66,6 +66,7 @@ def recognize_live(
     k: int = 3,
     suggest: TouchPolicy | None = None,
     on_suggest: Callable[[Touch], object] | None = None,
+    posterior: str = "recognizer",
     **acquire_kwargs: Any,
 ) -> LiveResult:
     """Explore an object with the sensor and print the top-k guesses after every contact.
@@ -92,6 +93,11 @@ def recognize_live(
             touch is printed (world mm, pad normal) and kept in ``suggestions``.
         on_suggest: ``on_suggest(touch)`` called with every suggestion (e.g. to
             steer an arm or the emulator, :mod:`iclap_torch.sensors.follow`).
+        posterior: ``"recognizer"`` (default): the printed probabilities and the
+            stopping rule are the recognizer's; ``"policy"``: those of the
+            ``suggest`` policy's own posterior (``ActiveTouches.posterior``: the
+            recognizer's times the evidence of the planned touches; with
+            ``criterion="surface"`` measured better calibrated, docs/active.md).
         **acquire_kwargs: rate_hz, duration_s, baseline_frames, threshold of
             contact segmentation as ``contact_threshold``, min_taxels, mode, progress.
     """
@@ -107,6 +113,10 @@ def recognize_live(
         names = dict(getattr(recognizer, "object_names_", None) or {})
     if suggest is not None and not hasattr(suggest, "propose"):
         raise ValueError(f"suggest: expected a touch policy with propose(readings), got {type(suggest).__name__}")
+    if posterior not in ("recognizer", "policy"):
+        raise ValueError(f"posterior: expected 'recognizer' or 'policy', got {posterior!r}")
+    if posterior == "policy" and not hasattr(suggest, "posterior"):
+        raise ValueError("posterior: 'policy' needs a suggest policy with posterior(readings) (ActiveTouches)")
     classes = np.asarray(recognizer.classes_)
     state = LiveResult(None, 0.0, 0)
     if "contact_threshold" in acquire_kwargs:
@@ -120,6 +130,8 @@ def recognize_live(
         if suggest is not None and hasattr(recognizer, "proba_from_registration"):
             result = recognizer.register([e])  # one registration for the posterior and the suggestion
             proba = recognizer.proba_from_registration(result, [len(e)])
+            if posterior == "policy":
+                proba = np.asarray(suggest.posterior(e, result=result), np.float64)[None, :]
         else:
             proba = np.asarray(recognizer.predict_proba([e]), np.float64)
         top = top_k(proba[0], classes, k)
