@@ -5,7 +5,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import IO, TYPE_CHECKING, Any, Literal
+from typing import IO, TYPE_CHECKING, Any, Literal, cast
 
 import numpy as np
 
@@ -131,7 +131,8 @@ def recognize_live(
             result = recognizer.register([e])  # one registration for the posterior and the suggestion
             proba = recognizer.proba_from_registration(result, [len(e)])
             if posterior == "policy":
-                proba = np.asarray(suggest.posterior(e, result=result), np.float64)[None, :]
+                own = cast(Any, suggest).posterior  # checked above: the policy has one
+                proba = np.asarray(own(e, result=result), np.float64)[None, :]
         else:
             proba = np.asarray(recognizer.predict_proba([e]), np.float64)
         top = top_k(proba[0], classes, k)
