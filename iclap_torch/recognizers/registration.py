@@ -94,14 +94,18 @@ class _RegistrationRecognizer(RecognizerBase):
             self.reference_clouds_.detach().cpu(), self.reference_lengths_
         )
 
-    def _penalized(self, result: ICPResult, sizes, moments=None) -> torch.Tensor:
+    def _penalized(self, result: ICPResult, sizes) -> torch.Tensor:
         """(B, M) float64 registration errors plus the pose prior's cost per reading (none without a prior)."""
         err = result.error.detach().to(torch.float64).cpu()
         scale = getattr(self, "pose_prior_mm_", None)
         if scale is None:
             return err
-        c, S = moments if moments is not None else (self.reference_centroids_, self.reference_covariances_)
-        d = reference_displacement(result.rotation.detach().cpu(), result.translation.detach().cpu(), c, S)
+        d = reference_displacement(
+            result.rotation.detach().cpu(),
+            result.translation.detach().cpu(),
+            self.reference_centroids_,
+            self.reference_covariances_,
+        )
         return pose_penalized_errors(err, torch.as_tensor(np.asarray(sizes), dtype=torch.float64), d, scale)
 
     def _resolve_pose_prior(self, exps, points) -> float | None:
