@@ -15,6 +15,30 @@ OBJECTS = [3, 11]  # scissors 1, wooden cuboid 1
 CFG = ExplorationConfig(min_readings=25, max_readings=25)
 
 
+def _follow_loop(tmp_path, ds, model, policy, touches, **kwargs):
+    """``recognize_live`` through the emulator while the emulated arm follows ``policy``'s suggestions
+    (object 11, exploration 1): (LiveResult, printed text, the FollowScript)."""
+    _, contacts, placed = dataset_exploration(11, 1, explorations=2, seed=0, config=CFG)
+    channel = SuggestionFile(tmp_path / "suggest.json")
+    script = FollowScript(placed, contacts, channel, step_ms=10, pose_file=tmp_path / "poses.csv", patience_steps=40)
+    buf = io.StringIO()
+    with WTSEmulator(script, ds.sensor) as emu, WTSSensor(emu.start_url()) as s:
+        res = recognize_live(
+            s,
+            SimulatedPoses(script),
+            model,
+            threshold=1.0,
+            max_touches=touches,
+            rate_hz=100,
+            out=buf,
+            progress=None,
+            suggest=policy,
+            on_suggest=channel.put,
+            **kwargs,
+        )
+    return res, buf.getvalue(), script
+
+
 def test_emulated_active_loop_ends_with_a_named_object(tmp_path):
     ds = simulate_dataset("paper20", explorations=2, seed=0, object_ids=OBJECTS, config=CFG)
     rec = ICLAPRecognizer(k=6).fit(ds.filter(indices=[0]))  # a TactileDataset: the names are kept
@@ -24,24 +48,7 @@ def test_emulated_active_loop_ends_with_a_named_object(tmp_path):
     e = ds.explorations[-1]
     assert loaded.predict_names([e])[0] in rec.object_names_.values()
 
-    _, contacts, placed = dataset_exploration(11, 1, explorations=2, seed=0, config=CFG)
-    channel = SuggestionFile(tmp_path / "suggest.json")
-    script = FollowScript(placed, contacts, channel, step_ms=10, pose_file=tmp_path / "poses.csv", patience_steps=40)
-    buf = io.StringIO()
-    with WTSEmulator(script, ds.sensor) as emu, WTSSensor(emu.start_url()) as s:
-        res = recognize_live(
-            s,
-            SimulatedPoses(script),
-            loaded,
-            threshold=1.0,
-            max_touches=5,
-            rate_hz=100,
-            out=buf,
-            progress=None,
-            suggest=ActiveTouches(loaded, initial=None),
-            on_suggest=channel.put,
-        )
-    text = buf.getvalue()
+    res, text, script = _follow_loop(tmp_path, ds, loaded, ActiveTouches(loaded, initial=None), 5)
     assert res.touches == 5 and res.name in ("scissors 1", "wooden cuboid 1"), text
     assert f"result: {res.name} (id {res.object_id})" in text
     assert text.count("next touch: (") == 5 and "pad normal" in text  # one after every contact
@@ -95,25 +102,8 @@ def test_live_loop_plans_on_surfaces_and_reports_the_policys_posterior(tmp_path)
         return p
 
     policy.posterior = spy  # type: ignore[method-assign]
-    _, contacts, placed = dataset_exploration(11, 1, explorations=2, seed=0, config=CFG)
-    channel = SuggestionFile(tmp_path / "suggest.json")
-    script = FollowScript(placed, contacts, channel, step_ms=10, pose_file=tmp_path / "poses.csv", patience_steps=40)
-    buf = io.StringIO()
-    with WTSEmulator(script, ds.sensor) as emu, WTSSensor(emu.start_url()) as s:
-        res = recognize_live(
-            s,
-            SimulatedPoses(script),
-            rec,
-            threshold=1.0,
-            max_touches=4,
-            rate_hz=100,
-            out=buf,
-            progress=None,
-            suggest=policy,
-            on_suggest=channel.put,
-            posterior="policy",
-        )
-    assert res.touches == 4 and len(res.history) == 4, buf.getvalue()
+    res, text, script = _follow_loop(tmp_path, ds, rec, policy, 4, posterior="policy")
+    assert res.touches == 4 and len(res.history) == 4, text
     printed = [(n, p) for n, p in seen if n >= 1]
     for top, (_, p) in zip(res.history, printed[-4:], strict=True):  # every printed line is the policy's
         j = int(np.argmax(p))

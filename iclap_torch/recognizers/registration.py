@@ -31,6 +31,16 @@ __all__ = ["ICLAPRecognizer", "ICPRecognizer"]
 _INITS = ("identity", "multi")
 
 
+def _inner_test_sets(exps, touches, draws, rng, what: str):
+    """(inner fold, its test sets [(exploration position, reading indices)], (S,) true ids) of the inner
+    leave-one-exploration-out searches; folds without a test set are skipped (``rng`` consumed as
+    :func:`~iclap_torch.data.folds.inner_draws` always has)."""
+    for fold in inner_folds(exps, what):
+        sets = inner_draws(exps, fold.test, touches, draws, rng)
+        if sets:
+            yield fold, sets, np.asarray([exps[i].object_id for i, _ in sets])
+
+
 class _RegistrationRecognizer(RecognizerBase):
     """Shared fit/registration logic; subclasses define how readings become points."""
 
@@ -125,11 +135,8 @@ class _RegistrationRecognizer(RecognizerBase):
         candidates: list[float | None] = [None, *sorted(grid, reverse=True)]
         rng = np.random.default_rng(int(getattr(self, "seed", 0)))
         correct, total = np.zeros(len(candidates)), 0
-        for fold in inner_folds(exps, "pose_prior_mm: 'auto'"):
-            sets = inner_draws(exps, fold.test, self._pose_prior_touches, self._pose_prior_draws, rng)
-            if not sets:
-                continue
-            truth = np.asarray([exps[i].object_id for i, _ in sets])
+        inner = _inner_test_sets(exps, self._pose_prior_touches, self._pose_prior_draws, rng, "pose_prior_mm: 'auto'")
+        for fold, sets, truth in inner:
             classes, target, tlen = self._references([exps[i] for i in fold.train], [points[i] for i in fold.train])
             src = [points[i][idx] for i, idx in sets]
             res = self._register_points(src, target, tlen)
@@ -499,11 +506,8 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         rng = np.random.default_rng(self.seed)
         points = self._stack(exps, w, torch.float64)  # per exploration, unscaled label column
         correct, total = np.zeros(len(grid)), 0
-        for fold in inner_folds(exps, "label_scale: 'auto'"):
-            sets = inner_draws(exps, fold.test, self.label_scale_touches, self.label_scale_draws, rng)
-            if not sets:
-                continue
-            truth = np.asarray([exps[i].object_id for i, _ in sets])
+        inner = _inner_test_sets(exps, self.label_scale_touches, self.label_scale_draws, rng, "label_scale: 'auto'")
+        for fold, sets, truth in inner:
             # padded once in float64, scaled per candidate, then rounded: the same values as scaling each cloud
             classes, target64, tlen = self._references(
                 [exps[i] for i in fold.train], [points[i] for i in fold.train], dtype=torch.float64
