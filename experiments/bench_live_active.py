@@ -3,9 +3,9 @@
     python experiments/bench_live_active.py            # simulated paper20 world 0, fold 0 held out
 
 Fits iCLAP (Zernike, k = 50, label_scale / temperature / pose_prior_mm "auto") on explorations 1-4,
-then for 10 held-out explorations and m = 1..10 readings times what ``iclap recognize --suggest``
-does after each contact: one registration of the readings, the recognizer's posterior, the
-proposal and the policy's posterior (``--posterior policy``). Prints mean / max seconds per
+then for 10 held-out explorations and m = 1..10 readings times what ``iclap recognize --suggest
+--posterior policy`` does after each contact: one registration of the readings, the policy's
+posterior and the proposal. Prints mean / max seconds per
 contact for ``ActiveTouches()`` (replay) and ``ActiveTouches(criterion="surface")`` and their
 ratio; the live budget at 5 touches/s is 0.2 s.
 """
@@ -53,10 +53,9 @@ def main() -> None:
             for name, make in policies.items():
                 policy = make().reset(0)
                 t0 = time.perf_counter()
-                res = rec.register([readings])
-                rec.proba_from_registration(res, [m])
-                policy.propose(readings, result=res)
+                res = rec.register([readings])  # as recognize_live(posterior="policy") after each contact
                 policy.posterior(readings, result=res)
+                policy.propose(readings, result=res)
                 times[name].append(time.perf_counter() - t0)
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores; {len(times['replay'])} contacts each")
     for name, v in times.items():

@@ -30,7 +30,7 @@ import torch
 
 from ..data import Exploration
 from ..data.geometry import quaternion_to_matrix
-from ..registration.pose_prior import reference_displacement
+from ..registration.pose_prior import pose_penalized_errors
 from .surfaces import ObjectSurfaces
 
 if TYPE_CHECKING:  # names for the hints only
@@ -913,16 +913,13 @@ class ActiveTouches(TouchPolicy):
             d2 = (local**2).sum(1)[:, None] - 2.0 * local @ cg.T + (cg**2).sum(1)[None, :]
             new[:, g] = (n * err[g] + np.maximum(d2.min(axis=1), 0.0)) / (n + 1)
         cur_pen = err
-        scale = getattr(rec, "pose_prior_mm_", None)
-        if scale is not None:  # the recognizer's pose prior: the transforms are fixed, the readings one more
-            disp = reference_displacement(
-                result.rotation[:1].detach().cpu(),
-                result.translation[:1].detach().cpu(),
-                rec.reference_centroids_,
-                rec.reference_covariances_,
-            )[0].numpy()  # (M,) mm
-            new = new + disp[None, :] ** 2 / ((n + 1) * scale * scale)
-            cur_pen = err + disp**2 / (n * scale * scale)
+        disp = rec.pose_displacement(result) if hasattr(rec, "pose_displacement") else None
+        if disp is not None:  # the recognizer's pose prior: the transforms are fixed, the readings one more
+            scale = rec.pose_prior_mm_
+            new = pose_penalized_errors(
+                torch.as_tensor(new), torch.full((K * C,), n + 1), disp.expand(K * C, M), scale
+            ).numpy()
+            cur_pen = pose_penalized_errors(torch.as_tensor(err[None]), torch.tensor([n]), disp, scale)[0].numpy()
         norm = normalize_errors(torch.as_tensor(new)).numpy()
         proba = rec.proba_from_scores(-norm, np.full(K * C, n + 1)).reshape(K, C, M)
         cur_err = normalize_errors(torch.as_tensor(cur_pen[None])).numpy()

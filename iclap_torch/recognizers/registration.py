@@ -104,19 +104,25 @@ class _RegistrationRecognizer(RecognizerBase):
             self.reference_clouds_.detach().cpu(), self.reference_lengths_
         )
 
-    def _penalized(self, result: ICPResult, sizes) -> torch.Tensor:
-        """(B, M) float64 registration errors plus the pose prior's cost per reading (none without a prior)."""
-        err = result.error.detach().to(torch.float64).cpu()
-        scale = getattr(self, "pose_prior_mm_", None)
-        if scale is None:
-            return err
-        d = reference_displacement(
+    def pose_displacement(self, result: ICPResult) -> torch.Tensor | None:
+        """(B, M) float64 RMS displacement (mm) of every reference cloud under the transforms of a
+        :meth:`register` result, or None without a pose prior (``pose_prior_mm_`` None)."""
+        if getattr(self, "pose_prior_mm_", None) is None:
+            return None
+        return reference_displacement(
             result.rotation.detach().cpu(),
             result.translation.detach().cpu(),
             self.reference_centroids_,
             self.reference_covariances_,
         )
-        return pose_penalized_errors(err, torch.as_tensor(np.asarray(sizes), dtype=torch.float64), d, scale)
+
+    def _penalized(self, result: ICPResult, sizes) -> torch.Tensor:
+        """(B, M) float64 registration errors plus the pose prior's cost per reading (none without a prior)."""
+        err = result.error.detach().to(torch.float64).cpu()
+        d = self.pose_displacement(result)
+        if d is None:
+            return err
+        return pose_penalized_errors(err, torch.as_tensor(np.asarray(sizes)), d, self.pose_prior_mm_)
 
     def _resolve_pose_prior(self, exps, points) -> float | None:
         """``pose_prior_mm_``: None, the given width, or with ``"auto"`` the inner search's choice."""

@@ -66,7 +66,7 @@ def recognize_live(
     k: int = 3,
     suggest: TouchPolicy | None = None,
     on_suggest: Callable[[Touch], object] | None = None,
-    posterior: str = "recognizer",
+    posterior: Literal["recognizer", "policy"] = "recognizer",
     **acquire_kwargs: Any,
 ) -> LiveResult:
     """Explore an object with the sensor and print the top-k guesses after every contact.
@@ -129,10 +129,11 @@ def recognize_live(
         result = None
         if suggest is not None and hasattr(recognizer, "proba_from_registration"):
             result = recognizer.register([e])  # one registration for the posterior and the suggestion
-            proba = recognizer.proba_from_registration(result, [len(e)])
             if posterior == "policy":
                 own = cast(Any, suggest).posterior  # checked above: the policy has one
                 proba = np.asarray(own(e, result=result), np.float64)[None, :]
+            else:
+                proba = recognizer.proba_from_registration(result, [len(e)])
         else:
             proba = np.asarray(recognizer.predict_proba([e]), np.float64)
         top = top_k(proba[0], classes, k)
