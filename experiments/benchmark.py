@@ -200,16 +200,35 @@ def nn_search_rate(rows: int, points: int, dim: int, budget_mb: float = 512.0, r
 # ----------------------------------------------------------------------------- workloads
 
 
-def time_indexed(sets, models, dim, transform, budget_mb, min_points=2048):
-    """time_batched with the (opt-in) grid index of the compiled kernel on for targets of >= min_points points."""
+def time_brute_force(sets, models, dim, transform, budget_mb):
+    """time_batched with the k-d tree index of the compiled kernel off (every target brute-forced)."""
     from iclap_torch.registration import _fused_nn
 
-    saved = _fused_nn.GRID_MIN_POINTS
-    _fused_nn.GRID_MIN_POINTS = min_points
+    saved = _fused_nn.INDEX_MIN_POINTS
+    _fused_nn.INDEX_MIN_POINTS = None
     try:
         return time_batched(sets, models, dim, transform, budget_mb)
     finally:
-        _fused_nn.GRID_MIN_POINTS = saved
+        _fused_nn.INDEX_MIN_POINTS = saved
+
+
+def time_indexed(sets, models, dim, transform, budget_mb):
+    """time_batched with the k-d tree index on for every target (whatever its size)."""
+    from iclap_torch.registration import _fused_nn
+
+    saved = _fused_nn.INDEX_MIN_POINTS
+    _fused_nn.INDEX_MIN_POINTS = 1
+    try:
+        return time_batched(sets, models, dim, transform, budget_mb)
+    finally:
+        _fused_nn.INDEX_MIN_POINTS = saved
+
+
+def _index_default(models) -> bool:
+    from iclap_torch.registration import _fused_nn
+
+    lim = _fused_nn.INDEX_MIN_POINTS
+    return lim is not None and min(m.shape[0] for m in models) >= lim
 
 
 def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use_open3d, compare_brute=False):
@@ -244,11 +263,19 @@ def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use
         row["speedup_vs_open3d"] = t_o3d / sample * n_pairs / t_batch
         row["open3d_error_within_1e-3"] = float(np.mean(np.abs(err_o - err_r) <= 1e-3 * np.maximum(err_r, 1e-12)))
     if compare_brute:
+        # the engine's default (the tree from INDEX_MIN_POINTS points) against both fixed choices, same call
+        t_brute, res_brute, _ = time_brute_force(sets, models, dim, transform, budget_mb)
         t_index, res_index, _ = time_indexed(sets, models, dim, transform, budget_mb)
+        row["brute_force_s"] = t_brute
         row["index_s"] = t_index
-        row["index_speedup_vs_brute_force"] = t_batch / t_index
+        row["index_speedup_vs_brute_force"] = t_brute / t_index
+        row["default_uses_index"] = bool(_index_default(models))
         row["index_identical_to_brute_force"] = bool(
-            torch.equal(res.error, res_index.error) and torch.equal(res.iterations, res_index.iterations)
+            all(
+                torch.equal(getattr(res_brute, f), getattr(other, f))
+                for other in (res, res_index)
+                for f in ("error", "rotation", "translation", "iterations")
+            )
         )
     row["peak_rss_mb"] = peak_rss_mb()
     return row
@@ -265,7 +292,9 @@ def main(argv=None) -> int:
     parser.add_argument("--no-open3d", action="store_true")
     parser.add_argument("--points-only", action="store_true", help="only the points-per-model series")
     parser.add_argument("--sample", type=int, default=0, help="baseline pairs sampled per workload (0: defaults)")
-    parser.add_argument("--no-index", action="store_true", help="do not time the opt-in grid index")
+    parser.add_argument(
+        "--no-index", action="store_true", help="do not time the k-d tree index against the brute force"
+    )
     args = parser.parse_args(argv)
     if args.threads:
         configure_threads(args.threads)
@@ -410,8 +439,9 @@ def print_table(summary) -> None:
     for r in summary["workloads"]:
         if "index_s" in r:
             print(
-                f"{r['workload']:24s} grid index (opt-in) {r['index_s']:.2f} s vs brute force {r['batched_s']:.2f} s: "
-                f"x{r['index_speedup_vs_brute_force']:.2f}, identical results: {r['index_identical_to_brute_force']}"
+                f"{r['workload']:24s} k-d tree {r['index_s']:.2f} s vs brute force {r['brute_force_s']:.2f} s: "
+                f"x{r['index_speedup_vs_brute_force']:.2f} (default: {'tree' if r['default_uses_index'] else 'brute'}),"
+                f" identical results: {r['index_identical_to_brute_force']}"
             )
     for name, e in summary.get("exponents", {}).items():
         if e["batched"] is None:

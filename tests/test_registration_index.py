@@ -1,6 +1,6 @@
-"""Exactness of the indexed (uniform grid) nearest-neighbour search of the compiled kernel.
+"""Exactness of the indexed (k-d tree) nearest-neighbour search of the compiled kernel.
 
-The grid search must return exactly the brute-force answer (same expanded distance, ties to the lowest index)
+The tree search must return exactly the brute-force answer (same expanded distance, ties to the lowest index)
 on adversarial clouds, agree with scipy's cKDTree in distance, and leave batched ICP results unchanged.
 """
 
@@ -75,10 +75,16 @@ def _check(target: torch.Tensor, queries: torch.Tensor, dtype, name: str) -> Non
     t = target.to(dtype)
     prep = prepare_target(t)
     xc = queries.to(dtype) - prep.center
-    grid = _fused_nn.Grid(prep.neg2_qt)
+    tree = _fused_nn.Tree(prep.neg2_qt, prep.sq_norm)
     brute = _fused_nn.nearest_indices_fused(xc, prep.neg2_qt, prep.sq_norm)
-    indexed = _fused_nn.nearest_indices_grid(xc, prep.neg2_qt, prep.sq_norm, grid)
+    indexed = _fused_nn.nearest_indices_tree(xc, prep.neg2_qt, prep.sq_norm, tree)
     assert torch.equal(indexed, brute), f"{name} ({dtype}): {int((indexed != brute).sum())} differ"
+    # started from any point (as from the previous ICP step's match): the same answer
+    gen = torch.Generator().manual_seed(len(name))
+    warm = torch.randint(-1, t.shape[0], (xc.shape[0],), generator=gen)
+    warm[: min(len(warm), 5)] = brute[: min(len(warm), 5)]  # and from the answer itself
+    started = _fused_nn.nearest_indices_tree(xc, prep.neg2_qt, prep.sq_norm, tree, warm=warm)
+    assert torch.equal(started, brute), f"{name} ({dtype}), warm start: {int((started != brute).sum())} differ"
     if dtype == F64:
         # and the true nearest distance (cKDTree, float64); ties in the expansion are far below these tolerances
         d_ref, _ = cKDTree(target.numpy()).query(queries.numpy(), k=1)
@@ -88,7 +94,7 @@ def _check(target: torch.Tensor, queries: torch.Tensor, dtype, name: str) -> Non
 
 
 @pytest.mark.parametrize("dtype", [F64, torch.float32])
-def test_grid_equals_brute_force_on_adversarial_3d_clouds(dtype):
+def test_tree_equals_brute_force_on_adversarial_3d_clouds(dtype):
     gen = torch.Generator().manual_seed(40)
     for name, target, queries in _cases(gen):
         _check(target, queries, dtype, name)
@@ -96,44 +102,62 @@ def test_grid_equals_brute_force_on_adversarial_3d_clouds(dtype):
 
 @pytest.mark.parametrize("scale", LABEL_SCALES)
 @pytest.mark.parametrize("dtype", [F64, torch.float32])
-def test_grid_equals_brute_force_with_label_axis(scale, dtype):
-    """4-D (x, y, z, w) with w = label_scale * (label + 1): the grid is over x, y, z, the label axis exact."""
+def test_tree_equals_brute_force_with_label_axis(scale, dtype):
+    """4-D (x, y, z, w) with w = label_scale * (label + 1): the tree is over x, y, z, the label axis exact."""
     gen = torch.Generator().manual_seed(41)
     for name, target, queries in _cases(gen):
         _check(_with_labels(target, scale, gen), _with_labels(queries, scale, gen), dtype, f"{name}, scale {scale}")
 
 
-def test_grid_exact_ties_go_to_the_lowest_index():
+def test_tree_exact_ties_go_to_the_lowest_index():
     t = torch.tensor([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [5.0, 5.0, 5.0], [1.0, 0.0, 0.0]] * 300)
     q = torch.tensor([[0.9, 0.1, 0.0], [1.0, 0.0, 0.0], [5.0, 5.0, 5.0]]).repeat(5, 1)
     prep = prepare_target(t)
-    got = _fused_nn.nearest_indices_grid(q - prep.center, prep.neg2_qt, prep.sq_norm)
+    got = _fused_nn.nearest_indices_tree(q - prep.center, prep.neg2_qt, prep.sq_norm)
+    assert got.tolist() == [1, 1, 2] * 5
+    # from a later duplicate of the answer: still the lowest index
+    warm = torch.tensor([1199, 1197, 1198] * 5)  # duplicates of the answers at the end
+    got = _fused_nn.nearest_indices_tree(q - prep.center, prep.neg2_qt, prep.sq_norm, warm=warm)
     assert got.tolist() == [1, 1, 2] * 5
 
 
-def test_grid_structure():
+def test_tree_structure():
     gen = torch.Generator().manual_seed(42)
     t = torch.randn(5000, 4, generator=gen, dtype=F64) * 30
-    grid = _fused_nn.Grid(prepare_target(t).neg2_qt)
-    assert grid.cells <= _fused_nn.GRID_MAX_CELLS_PER_POINT * 5000 + 8
-    assert int(grid.start[-1]) == 5000 and torch.equal(torch.sort(grid.order).values, torch.arange(5000))
-    # every point lies in the box of its cell
-    qc = t - t.mean(0)
-    for c in torch.randint(0, grid.cells, (200,), generator=gen).tolist():
-        members = grid.order[grid.start[c] : grid.start[c + 1]]
-        if members.numel():
-            box = grid.box[c]
-            assert (qc[members, :3] >= box[:3] - 1e-12).all() and (qc[members, :3] <= box[3:] + 1e-12).all()
-            assert torch.equal(members, torch.sort(members).values)  # increasing within a cell
-    one = _fused_nn.Grid(prepare_target(torch.ones(1, 3, dtype=F64)).neg2_qt)
-    assert one.cells == 1 and one.order.tolist() == [0]
+    prep = prepare_target(t)
+    tree = _fused_nn.Tree(prep.neg2_qt, prep.sq_norm)
+    assert torch.equal(torch.sort(tree.perm).values, torch.arange(5000))  # a permutation
+    qc = (t - t.mean(0))[:, :3]
+    nodes, boxes = tree.nodes, tree.boxes
+    leaves = nodes[:, 2] < 0
+    assert int((nodes[leaves, 1] - nodes[leaves, 0]).max()) <= _fused_nn.TREE_LEAF
+    # the leaves tile the points; every node's box is the exact box of its points; children split the parent
+    spans = sorted((int(b), int(e)) for b, e in nodes[leaves, :2])
+    assert spans[0][0] == 0 and spans[-1][1] == 5000 and all(x[1] == y[0] for x, y in zip(spans, spans[1:]))
+    for k in range(nodes.shape[0]):
+        b, e, left, right = (int(v) for v in nodes[k])
+        pts = qc[tree.perm[b:e]]
+        assert torch.equal(boxes[k, :3], pts.min(0).values) and torch.equal(boxes[k, 3:], pts.max(0).values)
+        if left >= 0:
+            assert (
+                int(nodes[left, 0]) == b and int(nodes[left, 1]) == int(nodes[right, 0]) and int(nodes[right, 1]) == e
+            )
+    # the leaves' copies are the kernel's values, (D + 1) rows per leaf
+    for b, e in spans:
+        block = tree.pts[5 * b : 5 * e].view(5, e - b)
+        assert torch.equal(block[0], prep.sq_norm[0, tree.perm[b:e]])
+        assert torch.equal(block[1:], prep.neg2_qt[:, tree.perm[b:e]])
+    one = _fused_nn.Tree(*(lambda p: (p.neg2_qt, p.sq_norm))(prepare_target(torch.ones(1, 3, dtype=F64))))
+    assert one.nodes.tolist() == [[0, 1, -1, -1]] and one.perm.tolist() == [0]
+    with pytest.raises(ValueError, match="neg2_qt"):
+        _fused_nn.Tree(torch.zeros(2, 5, dtype=F64), torch.zeros(1, 5, dtype=F64))
 
 
 @pytest.mark.parametrize("dtype", [F64, torch.float32])
 @pytest.mark.parametrize("dim", [3, 4])
 def test_batched_icp_identical_with_and_without_the_index(dim, dtype, monkeypatch):
-    """ICP through the grid (forced on every target) gives bit-identical results to the brute-force search,
-    including NaN in the target padding."""
+    """ICP through the tree (forced on every target, warm-started from each step's matches) gives bit-identical
+    results to the brute-force search, including NaN in the target padding."""
     gen = torch.Generator().manual_seed(43)
     models, p = 3, 600
     target = torch.randn(models, p, dim, generator=gen, dtype=F64) * 15
@@ -149,10 +173,43 @@ def test_batched_icp_identical_with_and_without_the_index(dim, dtype, monkeypatc
     for m in range(models):
         target[m, tlen[m] :] = float("nan")
     kwargs = dict(transform="se3", engine="compiled", return_correspondences=True)
+    monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", None)
     brute = batched_icp(source, target, slen, tlen, **kwargs)
-    monkeypatch.setattr(_fused_nn, "GRID_MIN_POINTS", 1)
+    monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", 1)
     packed = _fused_nn.PackedTargets([prepare_target(target[m, : tlen[m]].contiguous()) for m in range(models)])
-    assert all(g is not None for g in packed.grids)
+    assert all(tr is not None for tr in packed.trees)
     indexed = batched_icp(source, target, slen, tlen, **kwargs)
     for field in ("error", "rotation", "translation", "converged", "iterations", "correspondences"):
         assert torch.equal(getattr(indexed, field), getattr(brute, field)), field
+
+
+def test_default_threshold_indexes_large_targets_only(monkeypatch):
+    """With the default INDEX_MIN_POINTS the large target gets a tree, the small one not, and ICP equals the
+    brute force bit for bit (float32, 3-D and 4-D)."""
+    gen = torch.Generator().manual_seed(44)
+    lim = _fused_nn.INDEX_MIN_POINTS
+    assert lim is not None
+    sizes = [lim + 500, max(1, lim // 4)]
+    for dim in (3, 4):
+        pts = []
+        for n in sizes:
+            d = torch.randn(n, 3, generator=gen, dtype=F64)
+            xyz = 40 * d / d.norm(dim=1, keepdim=True)  # points on a sphere of 40 mm
+            cols = [xyz] if dim == 3 else [xyz, 0.1 * (torch.randint(0, 50, (n, 1), generator=gen) + 1).to(F64)]
+            pts.append(torch.cat(cols, 1).float())
+        packed = _fused_nn.PackedTargets([prepare_target(p) for p in pts])
+        assert packed.trees[0] is not None and packed.trees[1] is None
+        target = torch.full((2, sizes[0], dim), float("nan"))
+        for m, p in enumerate(pts):
+            target[m, : len(p)] = p
+        tlen = torch.tensor(sizes)
+        pick = torch.randint(0, sizes[1], (8, 20), generator=gen)
+        source = pts[0][pick] + 2 * torch.randn(8, 20, dim, generator=gen)
+        slen = torch.tensor([20, 1, 5, 12, 20, 3, 20, 9])
+        kwargs = dict(transform="se3", engine="compiled", return_correspondences=True)
+        default = batched_icp(source, target, slen, tlen, **kwargs)
+        monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", None)
+        brute = batched_icp(source, target, slen, tlen, **kwargs)
+        monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", lim)
+        for field in ("error", "rotation", "translation", "iterations", "correspondences"):
+            assert torch.equal(getattr(default, field), getattr(brute, field)), (dim, field)

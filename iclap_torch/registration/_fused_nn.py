@@ -95,72 +95,138 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
     }                                                                                           \
 }
 
-/* Exact nearest target of one centred query xi (D values) through a uniform grid over the first three
-   coordinates: the same expanded value v_j = sq_j + x . a_j as NN_ROWS for every candidate and the same tie rule
-   (lowest index among equal v), so the answer is the brute-force one. g = (origin[3], h, max_j sq_j), dims = cells
-   per axis, start = ncell + 1 offsets into order (original indices, increasing within a cell), box = per cell
-   (min[3], max[3]) of its points' coordinates. Rings of cells at Chebyshev distance r = 0, 1, ... from the
-   query's (clamped) cell are visited; a cell is skipped, and the search stopped at ring r >= 2, when its lower
-   bound on v (squared distance in x, y, z minus ||x||^2; the label axes only add) exceeds the best v by more
-   than a rounding slack. After GRID_RINGS rings (a query far outside the model) the brute-force search of
-   NN_ROWS answers instead. */
-#define GRID_RINGS 12
-#define GRID_NN(NAME, ROWS, T, D, EPS)                                                          \
-static int64_t NAME(const T* x, const T* a, const T* sq, int64_t p, const T* g, const int64_t* dims, \
-                    const int64_t* start, const int64_t* order, const T* box) {                 \
+/* k-d tree over the x, y, z of the first n points of one centred target, given as a = -2 q (D rows of stride p):
+   nodes split at the median point of their widest axis (by count, so duplicates and zero extents need no care)
+   down to at most `leaf` points. KD_BUILD writes perm (n original indices, in tree order), nodes (4 int64 per
+   node: begin, end into perm / pts; left, right child, -1 for a leaf), boxes (6 T per node: the exact min x, y,
+   z and max x, y, z of its points' q = -a / 2) and pts (D + 1 T per point, in tree order: sq, a_0 .. a_{D-1},
+   copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..); nodes[4 * k + 0, 1] are offset by base_pt and children by base_node, so that
+   the trees of several targets can share one buffer. Returns the node count (at most 4 n / leaf + 1). */
+#define KD_BUILD(NAME, T, D)                                                                    \
+static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int64_t k) {       \
+    while (e - b > 1) {                                                                         \
+        int64_t m = b + (e - b) / 2;                                                            \
+        T x = key[perm[b]], y = key[perm[m]], z = key[perm[e - 1]];                             \
+        T piv = x < y ? (y < z ? y : (x < z ? z : x)) : (x < z ? x : (y < z ? z : y));          \
+        int64_t i = b, j = e - 1;                                                               \
+        while (i <= j) {                                                                        \
+            while (key[perm[i]] < piv) ++i;                                                     \
+            while (key[perm[j]] > piv) --j;                                                     \
+            if (i <= j) { int64_t t = perm[i]; perm[i] = perm[j]; perm[j] = t; ++i; --j; }      \
+        }                                                                                       \
+        if (k <= j) e = j + 1; else if (k >= i) b = i; else return;                             \
+    }                                                                                           \
+}                                                                                               \
+static int64_t NAME##_node(const T* a, int64_t p, int64_t* perm, int64_t b, int64_t e, int64_t leaf, \
+                           int64_t* nodes, T* boxes, int64_t* count, int64_t base_pt, int64_t base_node) { \
+    int64_t id = (*count)++;                                                                    \
+    T lo[3], hi[3];                                                                             \
+    for (int k = 0; k < 3; ++k) lo[k] = hi[k] = (T)-0.5 * a[k * p + perm[b]];                   \
+    for (int64_t q = b + 1; q < e; ++q)                                                         \
+        for (int k = 0; k < 3; ++k) {                                                           \
+            T v = (T)-0.5 * a[k * p + perm[q]];                                                 \
+            lo[k] = v < lo[k] ? v : lo[k]; hi[k] = v > hi[k] ? v : hi[k];                       \
+        }                                                                                       \
+    for (int k = 0; k < 3; ++k) { boxes[6 * id + k] = lo[k]; boxes[6 * id + 3 + k] = hi[k]; }   \
+    nodes[4 * id] = base_pt + b; nodes[4 * id + 1] = base_pt + e;                               \
+    nodes[4 * id + 2] = nodes[4 * id + 3] = -1;                                                 \
+    if (e - b <= leaf) return id;                                                               \
+    int ax = 0;                                                                                 \
+    for (int k = 1; k < 3; ++k) if (hi[k] - lo[k] > hi[ax] - lo[ax]) ax = k;                    \
+    int64_t mid = b + (e - b) / 2;                                                              \
+    NAME##_select(a + ax * p, perm, b, e, mid);                                                 \
+    int64_t l = NAME##_node(a, p, perm, b, mid, leaf, nodes, boxes, count, base_pt, base_node);  \
+    int64_t r = NAME##_node(a, p, perm, mid, e, leaf, nodes, boxes, count, base_pt, base_node);  \
+    nodes[4 * id + 2] = base_node + l; nodes[4 * id + 3] = base_node + r;                       \
+    return id;                                                                                  \
+}                                                                                               \
+int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_t base_pt, int64_t base_node, \
+             int64_t* perm, int64_t* nodes, T* boxes, T* pts) {                                 \
+    if (n < 1) return 0;                                                                        \
+    for (int64_t i = 0; i < n; ++i) perm[i] = i;                                                \
+    int64_t count = 0;                                                                          \
+    NAME##_node(a, p, perm, 0, n, leaf < 1 ? 1 : leaf, nodes, boxes, &count, base_pt, base_node); \
+    for (int64_t k = 0; k < count; ++k) {                                                       \
+        if (nodes[4 * k + 2] >= 0) continue;                                                    \
+        int64_t b = nodes[4 * k] - base_pt, e = nodes[4 * k + 1] - base_pt, len = e - b;        \
+        T* blk = pts + (D + 1) * b;                                                             \
+        for (int64_t q = 0; q < len; ++q) {                                                     \
+            blk[q] = sq[perm[b + q]];                                                           \
+            for (int d = 0; d < D; ++d) blk[(d + 1) * len + q] = a[d * p + perm[b + q]];        \
+        }                                                                                       \
+    }                                                                                           \
+    return count;                                                                               \
+}
+
+/* Exact nearest target of one centred query x (D values) through the k-d tree of KD_BUILD (root node `root` of
+   the shared buffers nodes, boxes, perm, pts; max_sq = max_j sq_j): the same expanded value v_j = sq_j + x . a_j
+   as NN_ROWS for every point it evaluates and the same tie rule (lowest index among equal v), so the answer is
+   the brute-force one. Depth first, the nearer child first; a node is skipped when its box's squared x, y, z
+   distance to x (the label axes only add) minus ||x||^2 exceeds the best v by more than a rounding slack.
+   warm >= 0 (a point index, e.g. the query's match of the previous ICP step) bounds the search from the start by
+   that point's v plus the slack (its own leaf is never pruned by it; the answer still comes from the leaves'
+   evaluations only, so it does not depend on warm). A query with a NaN coordinate is answered by NN_ROWS. */
+#define TREE_LEAF_MAX 256
+#define TREE_NN(NAME, ROWS, T, D, BIG, EPS)                                                          \
+static int64_t NAME(const T* x, const T* a, const T* sq, int64_t p, T max_sq, int64_t root,     \
+                    const int64_t* nodes, const T* boxes, const int64_t* perm, const T* pts, int64_t warm) { \
     T xx = 0;                                                                                   \
     for (int d = 0; d < D; ++d) xx += x[d] * x[d];                                              \
-    double nx = sqrt((double)xx), ms = (double)g[4];                                            \
-    T slack = (T)(16.0 * (D + 2) * EPS * (ms + (double)xx + 2.0 * nx * sqrt(ms)));              \
-    T h = g[3]; int64_t c[3], rmax = 0;                                                         \
-    for (int k = 0; k < 3; ++k) {                                                               \
-        double f = floor(((double)x[k] - (double)g[k]) / (double)h);                            \
-        f = f < 0 ? 0 : (f > (double)(dims[k] - 1) ? (double)(dims[k] - 1) : f);                 \
-        c[k] = (int64_t)f;                                                                      \
-        int64_t span = c[k] > dims[k] - 1 - c[k] ? c[k] : dims[k] - 1 - c[k];                    \
-        rmax = span > rmax ? span : rmax;                                                       \
-    }                                                                                           \
-    T best = 0; int64_t bj = -1;                                                                \
-    for (int64_t r = 0; r <= rmax; ++r) {                                                       \
-        if (r >= 2 && bj >= 0) { T rb = (T)(r - 1) * h; if (rb * rb - xx > best + slack) break; } \
-        if (r > GRID_RINGS) { bj = -1; break; }                                                 \
-        int64_t x0 = c[0] - r < 0 ? 0 : c[0] - r, x1 = c[0] + r > dims[0] - 1 ? dims[0] - 1 : c[0] + r; \
-        int64_t y0 = c[1] - r < 0 ? 0 : c[1] - r, y1 = c[1] + r > dims[1] - 1 ? dims[1] - 1 : c[1] + r; \
-        for (int64_t ix = x0; ix <= x1; ++ix)                                                   \
-            for (int64_t iy = y0; iy <= y1; ++iy) {                                             \
-                int64_t dx = ix > c[0] ? ix - c[0] : c[0] - ix, dy = iy > c[1] ? iy - c[1] : c[1] - iy; \
-                int inner = dx < r && dy < r;                                                   \
-                int64_t zs[2] = {c[2] - r, c[2] + r}; int nz = r ? 2 : 1;                       \
-                int64_t z0 = c[2] - r < 0 ? 0 : c[2] - r, z1 = c[2] + r > dims[2] - 1 ? dims[2] - 1 : c[2] + r; \
-                int64_t iz = inner ? 0 : z0, zend = inner ? nz - 1 : z1;                        \
-                for (; iz <= zend; ++iz) {                                                      \
-                    int64_t z = inner ? zs[iz] : iz;                                            \
-                    if (z < 0 || z > dims[2] - 1) continue;                                     \
-                    int64_t cell = (ix * dims[1] + iy) * dims[2] + z;                           \
-                    int64_t s = start[cell], e = start[cell + 1];                               \
-                    if (s == e) continue;                                                       \
-                    const T* bx = box + 6 * cell;                                               \
-                    T dd = 0;                                                                   \
-                    for (int k = 0; k < 3; ++k) {                                               \
-                        T lo = bx[k] - x[k], hi = x[k] - bx[3 + k];                             \
-                        T t = lo > 0 ? lo : (hi > 0 ? hi : 0);                                  \
-                        dd += t * t;                                                            \
-                    }                                                                           \
-                    if (bj >= 0 && dd - xx > best + slack) continue;                            \
-                    for (int64_t q = s; q < e; ++q) {                                           \
-                        int64_t j = order[q];                                                   \
-                        T v = sq[j];                                                            \
-                        for (int d = 0; d < D; ++d) v += x[d] * a[d * p + j];                   \
-                        if (bj < 0 || v < best || (v == best && j < bj)) { best = v; bj = j; }  \
-                    }                                                                           \
-                }                                                                               \
-            }                                                                                   \
-    }                                                                                           \
-    if (bj < 0) {                                                                               \
+    if (xx != xx) {                                                                             \
         T xr[RB][D]; int64_t o[RB];                                                             \
         for (int k = 0; k < RB; ++k) for (int d = 0; d < D; ++d) xr[k][d] = x[d];               \
         ROWS(xr, 1, a, sq, p, o);                                                               \
-        bj = o[0];                                                                              \
+        return o[0];                                                                            \
+    }                                                                                           \
+    double nx = sqrt((double)xx), ms = (double)max_sq;                                          \
+    T slack = (T)(16.0 * (D + 2) * EPS * (ms + (double)xx + 2.0 * nx * sqrt(ms)));              \
+    T best = 0, lim = BIG; int64_t bj = -1;                                                     \
+    if (warm >= 0) {  /* a bound only: every candidate is evaluated by the leaf loop below */    \
+        T v = sq[warm];                                                                         \
+        for (int d = 0; d < D; ++d) v += x[d] * a[d * p + warm];                                \
+        lim = v + slack;                                                                        \
+    }                                                                                           \
+    int64_t stack[160]; T sdd[160]; int sp = 0;  /* nodes to visit and their boxes' squared distance */ \
+    stack[sp] = root; sdd[sp++] = 0;                                                            \
+    while (sp) {                                                                                \
+        --sp;                                                                                   \
+        if (sdd[sp] - xx > lim + slack) continue;                                               \
+        const int64_t* nn = nodes + 4 * stack[sp];                                              \
+        if (nn[2] < 0) {  /* the leaf's v in one vectorised pass, then its minimum, ties to the lowest index */ \
+            const int64_t b = nn[0], len = nn[1] - nn[0];                                      \
+            const T* blk = pts + (D + 1) * b;                                                   \
+            T vv[TREE_LEAF_MAX];                                                                \
+            for (int64_t q = 0; q < len; ++q) {                                                 \
+                T v = blk[q];                                                                   \
+                for (int d = 0; d < D; ++d) v += x[d] * blk[(d + 1) * len + q];                 \
+                vv[q] = v;                                                                      \
+            }                                                                                   \
+            T mv = vv[0];                                                                       \
+            for (int64_t q = 1; q < len; ++q) mv = vv[q] < mv ? vv[q] : mv;                     \
+            if (bj < 0 || mv <= best) {                                                         \
+                int64_t mj = -1;                                                                \
+                for (int64_t q = 0; q < len; ++q)                                               \
+                    if (vv[q] == mv && (mj < 0 || perm[b + q] < mj)) mj = perm[b + q];          \
+                if (mj >= 0 && (bj < 0 || mv < best || mj < bj)) { best = mv; bj = mj; }       \
+            }                                                                                   \
+            lim = best < lim ? best : lim;                                                      \
+            continue;                                                                           \
+        }                                                                                       \
+        int64_t l = nn[2], r = nn[3];                                                           \
+        const T* bl = boxes + 6 * l;                                                            \
+        const T* br = boxes + 6 * r;                                                            \
+        T dl = 0, dr = 0;                                                                       \
+        for (int k = 0; k < 3; ++k) {                                                           \
+            T u = bl[k] - x[k], w = x[k] - bl[3 + k], tl = u > 0 ? u : (w > 0 ? w : 0);         \
+            u = br[k] - x[k]; w = x[k] - br[3 + k];                                             \
+            T tr = u > 0 ? u : (w > 0 ? w : 0);                                                 \
+            dl += tl * tl; dr += tr * tr;                                                       \
+        }                                                                                       \
+        if (dl <= dr) {                                                                         \
+            stack[sp] = r; sdd[sp++] = dr; stack[sp] = l; sdd[sp++] = dl;                       \
+        } else {                                                                                \
+            stack[sp] = l; sdd[sp++] = dl; stack[sp] = r; sdd[sp++] = dr;                       \
+        }                                                                                       \
     }                                                                                           \
     return bj;                                                                                  \
 }
@@ -180,15 +246,15 @@ void NAME(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, int64_t*
 
 /* The correspondence step of one pair: the first np rows p of a source (row-major, D columns), moved by
    x = R p + t (R: D x D row-major), matched to target m (points tgt + m * t_stride; search data at p_off[m],
-   centre centers[m]) by the search of NN_ROWS (or GRID where the target has one), on coordinates centred at the
+   centre centers[m]) by the search of NN_ROWS (or TREE where the target has one), on coordinates centred at the
    target centre. Writes the match indices to jj (np + RB entries), and, in double: pb, qb = mean p, mean q_j;
    h = sum (q_j - qb)(p - pb)^T (D x D). Returns mean ||x - q_j||^2. */
-#define ICP_PAIR(NAME, ROWS, GRID, T, D)                                                        \
+#define ICP_PAIR(NAME, ROWS, TREE, T, D)                                                        \
 static inline double NAME(const T* p, int64_t np, int64_t m, const T* R, const T* t, const T* tgt, \
                           int64_t t_stride, const T* centers, const T* a, const T* sq,            \
-                          const int64_t* p_off, const int64_t* p_len, const T* g_par,             \
-                          const int64_t* g_dims, const int64_t* g_cell, const int64_t* g_start,   \
-                          const int64_t* g_order, const T* g_box, int64_t* jj,                   \
+                          const int64_t* p_off, const int64_t* p_len, const T* t_par,             \
+                          const int64_t* t_meta, const int64_t* t_nodes, const T* t_boxes,         \
+                          const int64_t* t_perm, const T* t_pts, int warm, int64_t* jj,            \
                           double* pb, double* qb, double* h) {                                    \
     const T* q = tgt + m * t_stride; const T* c = centers + m * D;                              \
     double e = 0.0;                                                                             \
@@ -203,10 +269,10 @@ static inline double NAME(const T* p, int64_t np, int64_t m, const T* R, const T
                 xs[k][d] = v + t[d]; xi[k][d] = xs[k][d] - c[d];                                \
             }                                                                                   \
         }                                                                                       \
-        if (D >= 3 && g_dims && g_dims[3 * m] > 0)                                              \
+        if (D >= 3 && t_meta && t_meta[m] >= 0)                                                  \
             for (int k = 0; k < r; ++k)                                                         \
-                jj[i0 + k] = GRID(xi[k], a + D * p_off[m], sq + p_off[m], p_len[m], g_par + 5 * m, \
-                                  g_dims + 3 * m, g_start + g_cell[m], g_order, g_box + 6 * g_cell[m]); \
+                jj[i0 + k] = TREE(xi[k], a + D * p_off[m], sq + p_off[m], p_len[m], t_par[m], t_meta[m], \
+                                  t_nodes, t_boxes, t_perm, t_pts, warm ? jj[i0 + k] : -1);     \
         else                                                                                    \
             ROWS(xi, r, a + D * p_off[m], sq + p_off[m], p_len[m], jj + i0);                    \
         for (int k = 0; k < r; ++k)                                                             \
@@ -236,16 +302,16 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
           int64_t n_pairs, const T* rot, const T* trans, const T* tgt, int64_t t_stride,          \
           const T* centers, const T* a, const T* sq, const int64_t* p_off, const int64_t* p_len,  \
           int64_t* idx, const int64_t* orow, int64_t i_stride, T* err, T* pbar, T* qbar, T* cov,  \
-          const T* g_par, const int64_t* g_dims, const int64_t* g_cell, const int64_t* g_start,   \
-          const int64_t* g_order, const T* g_box) {                                               \
+          const T* t_par, const int64_t* t_meta, const int64_t* t_nodes, const T* t_boxes,        \
+          const int64_t* t_perm, const T* t_pts) {                                                \
     int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
     if (!jj) return;                                                                            \
     for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
         const int64_t np = n[i];                                                                \
         double pb[D], qb[D], h[D * D];                                                          \
         double e = PAIR(src + sb[i] * s_stride, np, tm[i], rot + i * D * D, trans + i * D, tgt, t_stride, \
-                        centers, a, sq, p_off, p_len, g_par, g_dims, g_cell, g_start, g_order, g_box, \
-                        jj, pb, qb, h);                                                         \
+                        centers, a, sq, p_off, p_len, t_par, t_meta, t_nodes, t_boxes, t_perm, t_pts, \
+                        0, jj, pb, qb, h);                                                      \
         err[i] = (T)e;                                                                          \
         for (int d = 0; d < D; ++d) {                                                           \
             pbar[i * D + d] = (T)pb[d]; qbar[i * D + d] = (T)qb[d];                             \
@@ -273,19 +339,20 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
           int64_t* idx0, int64_t* idx1, const int64_t* orow, int64_t i_stride, T* err, T* pbar,   \
           T* qbar, T* cov, int64_t* iters, uint8_t* status, int64_t transform, int64_t max_it,    \
           double tol, double rtol, double eps, int64_t steps,                                     \
-          const T* g_par, const int64_t* g_dims, const int64_t* g_cell, const int64_t* g_start,   \
-          const int64_t* g_order, const T* g_box) {                                               \
+          const T* t_par, const int64_t* t_meta, const int64_t* t_nodes, const T* t_boxes,        \
+          const int64_t* t_perm, const T* t_pts) {                                                \
     int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
     if (!jj) return;                                                                            \
     const T ttol = (T)tol, trtol = (T)rtol;                                                     \
     for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
         const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
         T* R = rot + i * D * D; T* t = trans + i * D;                                           \
-        int64_t it = iters[i]; T eprev = err[i];                                                \
+        int64_t it = iters[i]; T eprev = err[i]; int warm = 0;                                  \
         for (;;) {                                                                              \
             double pb[D], qb[D], h[D * D];                                                      \
-            double e = PAIR(p, np, m, R, t, tgt, t_stride, centers, a, sq, p_off, p_len, g_par, g_dims, \
-                            g_cell, g_start, g_order, g_box, jj, pb, qb, h);                    \
+            double e = PAIR(p, np, m, R, t, tgt, t_stride, centers, a, sq, p_off, p_len, t_par, t_meta, \
+                            t_nodes, t_boxes, t_perm, t_pts, warm, jj, pb, qb, h);              \
+            warm = 1;                                                                           \
             T enew = (T)e;                                                                      \
             if (idx0) {                                                                         \
                 int64_t* dst = (it % 2 ? idx1 : idx0) + orow[i] * i_stride;                     \
@@ -520,15 +587,17 @@ static POLAR_LANES(polar1_f64, double, 1)
 
 #define ALL(T, IT, TN, D, BIG, EPS)                                                             \
 NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
-GRID_NN(grid_##TN##_##D, rows_##TN##_##D, T, D, EPS)                                            \
+KD_BUILD(kdb_##TN##_##D, T, D)                                                                  \
+TREE_NN(tree_##TN##_##D, rows_##TN##_##D, T, D, BIG, EPS)                                            \
 KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
-ICP_PAIR(pair_##TN##_##D, rows_##TN##_##D, grid_##TN##_##D, T, D)                               \
+ICP_PAIR(pair_##TN##_##D, rows_##TN##_##D, tree_##TN##_##D, T, D)                               \
 ICP_STEP(icp_##TN##_##D, pair_##TN##_##D, T, D)                                                 \
 ICP_RUN(run_##TN##_##D, pair_##TN##_##D, polar1_##TN, T, D)                                      \
-void gnn_##TN##_##D(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, const T* g,   \
-                    const int64_t* dims, const int64_t* start, const int64_t* order, const T* box, \
-                    int64_t* out) {                                                             \
-    for (int64_t i = 0; i < rows; ++i) out[i] = grid_##TN##_##D(x + i * D, a, sq, p, g, dims, start, order, box); \
+void tnn_##TN##_##D(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, T max_sq,        \
+                    const int64_t* nodes, const T* boxes, const int64_t* perm, const T* pts,     \
+                    const int64_t* warm, int64_t* out) {                                        \
+    for (int64_t i = 0; i < rows; ++i)                                                          \
+        out[i] = tree_##TN##_##D(x + i * D, a, sq, p, max_sq, 0, nodes, boxes, perm, pts, warm ? warm[i] : -1); \
 }
 ALL(float, int32_t, f32, 1, FLT_MAX, FLT_EPSILON)
 ALL(float, int32_t, f32, 2, FLT_MAX, FLT_EPSILON)
@@ -669,9 +738,13 @@ def _declare(lib: ctypes.CDLL) -> None:
                 + [i64, i64, ctypes.c_double, ctypes.c_double, ctypes.c_double, i64]
                 + [ptr] * 6
             )
-            fn = getattr(lib, f"gnn_{dt}_{d}")
+            fn = getattr(lib, f"tnn_{dt}_{d}")
             fn.restype = None
-            fn.argtypes = [ptr, i64, ptr, ptr, i64] + [ptr] * 6
+            real = ctypes.c_float if dt == "f32" else ctypes.c_double
+            fn.argtypes = [ptr, i64, ptr, ptr, i64, real] + [ptr] * 6
+            fn = getattr(lib, f"kdb_{dt}_{d}")
+            fn.restype = i64
+            fn.argtypes = [ptr, ptr, i64, i64, i64, i64, i64] + [ptr] * 4
         fn = getattr(lib, f"kabsch3_{dt}")
         fn.restype = None
         fn.argtypes = [ptr, i64, ctypes.c_double, ptr, ptr]
@@ -717,6 +790,13 @@ def available() -> bool:
     """True when the compiled kernel can be used (builds and loads it on first call)."""
     _ensure_loaded()
     return _LIB is not None
+
+
+def _lib() -> ctypes.CDLL:
+    """The loaded library (built on first use); RuntimeError naming the reason where it is unavailable."""
+    if not available():
+        raise RuntimeError(f"the compiled kernel is unavailable: {_REASON}")
+    return cast(ctypes.CDLL, _LIB)
 
 
 def build_in_background() -> threading.Thread:
@@ -791,82 +871,59 @@ def nearest_indices_fused(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm:
     return out
 
 
-GRID_MIN_POINTS: int | None = None
-"""Targets with at least this many points (and D >= 3) are searched through the uniform grid (:class:`Grid`);
-None (the default): the index is off and every target is brute-forced. Opt-in for now: the search is exact
-(tested), but inside ICP most queries lie far from the wrong models' surfaces, where the ring search visits up
-to 12 rings of cells before its brute-force fallback; measured in docs/benchmarks.md, 0.13x the brute force at
-P = 3000 in ICP (while 5-10x faster at 30,000 points for queries near the surface)."""
-GRID_POINTS_PER_CELL = 2.0
-GRID_MAX_CELLS_PER_POINT = 4
+INDEX_MIN_POINTS: int | None = 1500
+"""Targets with at least this many points (and D >= 3) are searched through a k-d tree (:class:`Tree`, built per
+call in C, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and every target is
+brute-forced. The results are identical either way (tested). Measured inside ICP (``experiments/benchmark.py``,
+docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread): the tree is 0.5x the brute force at 300
+points, 0.85x at 1,000, 1.2-1.3x at 2,000, 1.5-1.9x at 3,000, 3.3-3.7x at 10,000 and 6.7-8x at 30,000; the
+brute force (16 SIMD lanes, 4 query rows sharing every load) wins below about 1,500."""
+TREE_LEAF = 128
+"""Points per leaf of :class:`Tree` (at most; <= 256). Leaves are evaluated in one vectorised pass, so large leaves
+and few nodes pay: 128 was the fastest of 8-256 at 340, 3,000 and 30,000 points."""
 
 
-class Grid:
-    """Uniform grid over the x, y, z columns of one centred target cloud, for the exact search of the kernel.
+class Tree:
+    """k-d tree over the x, y, z columns of one centred target cloud, for the exact search of the kernel
+    (``KD_BUILD`` / ``TREE_NN`` in the C source), built in C in O(P log P).
 
-    Built from ``qc = -a / 2`` (exactly the centred coordinates the kernel's distance expansion uses). Cells of
-    size ``h`` from ``origin``: about :data:`GRID_POINTS_PER_CELL` points per cell of the bounding box, at most
-    :data:`GRID_MAX_CELLS_PER_POINT` cells per point; each point goes into the cell of
-    ``floor((q - origin) / h)`` (clamped), and each cell keeps the exact bounding box of its points, so the
-    search's lower bounds hold whatever the rounding of the cell assignment.
+    Built from the kernel's own arrays (``a = -2 (q - center)^T``, ``sq = ||q - center||^2``): nodes split at the
+    median point of their widest axis down to :data:`TREE_LEAF` points, every node with the exact box of its
+    points, the leaves' values copied in tree order. The search evaluates the same expanded distance as the
+    brute force for every point it looks at and prunes a node only when its box is farther than the best
+    point by more than a rounding slack, so it returns the brute-force index, ties to the lowest index.
 
     Attributes:
-        params: (5,) ``origin x, y, z, h, max_j ||q_j - center||^2`` (all D columns).
-        dims: (3,) int64 cells per axis; start: (ncell + 1,) int64 offsets into ``order``; order: (P,) int64
-            point indices sorted by cell (increasing within a cell); box: (ncell + 1, 6) per-cell
-            (min xyz, max xyz) (the last row unused).
+        size: P, points; nodes: (K, 4) int64 (begin, end into ``perm``; left, right child or -1);
+        boxes: (K, 6) (min xyz, max xyz); perm: (P,) int64 original indices in tree order;
+        pts: (P * (D + 1),) the values sq, a_0 .. a_{D-1} in tree order, per leaf as (D + 1) rows of its
+        length (the leaf's points starting at ``b`` are ``pts[(D + 1) * b :].view(D + 1, len)``); max_sq: max_j sq_j.
     """
 
-    def __init__(self, neg2_qt: torch.Tensor) -> None:
-        qc = (-0.5 * neg2_qt).T  # exact: a = -2 qc
-        xyz = qc[:, :3].double()
-        n = xyz.shape[0]
-        lo, hi = xyz.min(0).values, xyz.max(0).values
-        ext = hi - lo
-        longest = float(ext.max())
-        if longest <= 0:
-            h, dims = 1.0, torch.ones(3, dtype=torch.int64)
-        else:
-            eff = ext.clamp_min(longest * 1e-3)
-            h = float((eff.prod() * GRID_POINTS_PER_CELL / n) ** (1 / 3))
-            # Surfaces fill few cells of their box: shrink the cells (a few times, as the cell budget allows)
-            # until the occupied cells hold about GRID_POINTS_PER_CELL points each.
-            for _ in range(4):
-                occupied = torch.unique(torch.floor((xyz - lo) / h).to(torch.int64), dim=0).shape[0]
-                fill = n / occupied
-                if fill <= 2 * GRID_POINTS_PER_CELL:
-                    break
-                smaller = h / math.sqrt(fill / GRID_POINTS_PER_CELL)
-                if float((torch.floor(ext / smaller) + 1).prod()) > GRID_MAX_CELLS_PER_POINT * n + 8:
-                    break
-                h = smaller
-            while True:
-                dims = (torch.floor(ext / h).to(torch.int64) + 1).clamp(1, 1 << 20)
-                if int(dims.prod()) <= GRID_MAX_CELLS_PER_POINT * n + 8:
-                    break
-                h *= 1.25
-        cell3 = torch.floor((xyz - lo) / h).to(torch.int64).clamp_min(0).minimum(dims - 1)
-        cell = (cell3[:, 0] * dims[1] + cell3[:, 1]) * dims[2] + cell3[:, 2]
-        ncell = int(dims.prod())
-        self.order = torch.sort(cell, stable=True).indices.contiguous()
-        counts = torch.bincount(cell, minlength=ncell)
-        self.start = torch.cat([torch.zeros(1, dtype=torch.int64), torch.cumsum(counts, 0)]).contiguous()
-        dtype = neg2_qt.dtype
-        big = torch.finfo(dtype).max
-        pts = qc[:, :3]
-        box = torch.empty(ncell + 1, 6, dtype=dtype)
-        box[:, :3], box[:, 3:] = big, -big
-        idx = cell.unsqueeze(1).expand(-1, 3)
-        box[:, :3] = box[:, :3].scatter_reduce(0, idx, pts, "amin")
-        box[:, 3:] = box[:, 3:].scatter_reduce(0, idx, pts, "amax")
-        self.box = box.contiguous()
-        self.dims = dims.contiguous()
-        max_sq = float((qc * qc).sum(1).max())
-        self.params = torch.tensor([float(lo[0]), float(lo[1]), float(lo[2]), h, max_sq], dtype=dtype)
-
-    @property
-    def cells(self) -> int:
-        return int(self.dims.prod())
+    def __init__(self, neg2_qt: torch.Tensor, sq_norm: torch.Tensor, leaf: int | None = None) -> None:
+        a = neg2_qt.contiguous()
+        sq = sq_norm.reshape(-1).contiguous()
+        dim, n = a.shape
+        if dim < 3 or n < 1:
+            raise ValueError(f"neg2_qt: a tree needs D >= 3 and P >= 1, got shape {tuple(a.shape)}")
+        leaf = TREE_LEAF if leaf is None else int(leaf)
+        if not 1 <= leaf <= 256:
+            raise ValueError(f"leaf: expected 1..256 points per leaf (TREE_LEAF_MAX of the C source), got {leaf}")
+        dtype = a.dtype
+        cap = 4 * (n // max(1, leaf) + 1) + 1
+        self.size = n
+        self.perm = torch.empty(n, dtype=torch.int64)
+        nodes = torch.empty(cap, 4, dtype=torch.int64)
+        boxes = torch.empty(cap, 6, dtype=dtype)
+        self.pts = torch.empty(n * (dim + 1), dtype=dtype)
+        fn = getattr(_lib(), f"kdb_{'f32' if dtype == torch.float32 else 'f64'}_{dim}")
+        count = fn(
+            a.data_ptr(), sq.data_ptr(), n, n, leaf, 0, 0,
+            self.perm.data_ptr(), nodes.data_ptr(), boxes.data_ptr(), self.pts.data_ptr(),
+        )  # fmt: skip
+        self.nodes = nodes[:count].contiguous()
+        self.boxes = boxes[:count].contiguous()
+        self.max_sq = float(sq.max())
 
 
 class PackedTargets:
@@ -877,13 +934,13 @@ class PackedTargets:
         a: concatenated (D, P'_m) blocks of ``-2 (q - center)^T``; sq: concatenated ``||q - center||^2``;
             P'_m = P_m rounded up to a multiple of LANES, the padding has a = 0 and a huge sq (never chosen).
         p_off, p_len: (M,) int64 offsets and padded sizes P'_m.
-        g_*: the concatenated :class:`Grid` of the targets with at least ``grid_min_points`` points (D >= 3;
-            ``g_dims`` is 0 for the others, which the brute force searches).
+        trees: the :class:`Tree` of each target with at least :data:`INDEX_MIN_POINTS` points (D >= 3), else None;
+        t_*: their buffers concatenated for the kernel (``t_meta[m]``: root node of target m, -1 for none).
     """
 
     LANES = 16  # W of the C source
 
-    def __init__(self, prepared, grid_min_points: int | None = None) -> None:
+    def __init__(self, prepared) -> None:
         self.centers = torch.stack([t.center for t in prepared])
         dtype = self.centers.dtype
         big = torch.finfo(dtype).max
@@ -897,69 +954,70 @@ class PackedTargets:
         self.sq = torch.cat(sq).contiguous()
         self.p_len = torch.tensor(sizes, dtype=torch.int64)
         self.p_off = (torch.cumsum(self.p_len, 0) - self.p_len).contiguous()
-        min_points = GRID_MIN_POINTS if grid_min_points is None else int(grid_min_points)
-        dim = self.centers.shape[1]
-        use = min_points is not None and dim >= 3
-        grids = [Grid(t.neg2_qt) if use and t.size >= min_points else None for t in prepared]
-        self.grids = grids
-        self.has_grid = any(g is not None for g in grids)
-        if not self.has_grid:
+        lim, dim = INDEX_MIN_POINTS, self.centers.shape[1]
+        self.trees = [
+            Tree(t.neg2_qt, t.sq_norm) if lim is not None and dim >= 3 and t.size >= lim else None for t in prepared
+        ]
+        self.has_index = any(tr is not None for tr in self.trees)
+        if not self.has_index:
             return
-        par, dims, cell_off, starts, orders, boxes = [], [], [], [], [], []
-        n_cells, n_pts = 0, 0
-        for g in grids:
-            if g is None:
-                par.append(torch.zeros(5, dtype=dtype))
-                dims.append(torch.zeros(3, dtype=torch.int64))
-                cell_off.append(n_cells)
+        meta, par, nodes, boxes, perms, pts = [], [], [], [], [], []
+        n_nodes, n_pts = 0, 0
+        for tr in self.trees:
+            if tr is None:
+                meta.append(-1)
+                par.append(0.0)
                 continue
-            par.append(g.params)
-            dims.append(g.dims)
-            cell_off.append(n_cells)
-            starts.append(g.start + n_pts)
-            orders.append(g.order)
-            boxes.append(g.box)
-            n_cells += g.cells + 1
-            n_pts += g.order.numel()
-        self.g_par = torch.stack(par).contiguous()
-        self.g_dims = torch.stack(dims).contiguous()
-        self.g_cell = torch.tensor(cell_off, dtype=torch.int64)
-        self.g_start = torch.cat(starts).contiguous()
-        self.g_order = torch.cat(orders).contiguous()
-        self.g_box = torch.cat(boxes).contiguous()
+            meta.append(n_nodes)
+            par.append(tr.max_sq)
+            nd = tr.nodes.clone()
+            nd[:, :2] += n_pts
+            nd[:, 2:] += torch.where(nd[:, 2:] >= 0, n_nodes, 0)
+            nodes.append(nd)
+            boxes.append(tr.boxes)
+            perms.append(tr.perm)
+            pts.append(tr.pts)
+            n_nodes += tr.nodes.shape[0]
+            n_pts += tr.size
+        self.t_par = torch.tensor(par, dtype=dtype)
+        self.t_meta = torch.tensor(meta, dtype=torch.int64)
+        self.t_nodes = torch.cat(nodes).contiguous()
+        self.t_boxes = torch.cat(boxes).contiguous()
+        self.t_perm = torch.cat(perms).contiguous()
+        self.t_pts = torch.cat(pts).contiguous()
 
-    def grid_pointers(self) -> list[int | None]:
-        """The six grid arguments of the C ``icp_*`` step (NULL when no target has a grid)."""
-        if not self.has_grid:
+    def index_pointers(self) -> list[int | None]:
+        """The six index arguments of the C ``icp_*`` / ``run_*`` kernels (NULL when no target has a tree)."""
+        if not self.has_index:
             return [None] * 6
-        return [t.data_ptr() for t in (self.g_par, self.g_dims, self.g_cell, self.g_start, self.g_order, self.g_box)]
+        return [t.data_ptr() for t in (self.t_par, self.t_meta, self.t_nodes, self.t_boxes, self.t_perm, self.t_pts)]
 
 
-def nearest_indices_grid(
-    queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm: torch.Tensor, grid: Grid | None = None
+def nearest_indices_tree(
+    queries: torch.Tensor,
+    neg2_qt: torch.Tensor,
+    sq_norm: torch.Tensor,
+    tree: Tree | None = None,
+    warm: torch.Tensor | None = None,
 ) -> torch.Tensor:
-    """(Q,) int64 nearest indices of (Q, D >= 3) centred ``queries`` through a :class:`Grid` (the kernel's
-    indexed search, exposed for tests: the same answer as :func:`nearest_indices_fused`)."""
+    """(Q,) int64 nearest indices of (Q, D >= 3) centred ``queries`` through a :class:`Tree` (the kernel's indexed
+    search, exposed for tests: the same answer as :func:`nearest_indices_fused`). ``warm``: optional (Q,) int64
+    start points (any valid indices; -1: none), as the ICP's previous matches."""
     x = queries.contiguous()
     rows, dim = x.shape
-    grid = Grid(neg2_qt) if grid is None else grid
+    tree = Tree(neg2_qt, sq_norm) if tree is None else tree
     a = neg2_qt.contiguous()
     sq = sq_norm.reshape(-1).contiguous()
     out = torch.empty(rows, dtype=torch.int64)
-    fn = getattr(_LIB, f"gnn_{'f32' if x.dtype == torch.float32 else 'f64'}_{dim}")
+    w = None if warm is None else warm.to(torch.int64).contiguous()
+    if w is not None and (w.shape != (rows,) or bool(((w < -1) | (w >= a.shape[1])).any())):
+        raise ValueError(f"warm: expected ({rows},) indices in [-1, {a.shape[1]}), got {tuple(w.shape)}")
+    fn = getattr(_lib(), f"tnn_{'f32' if x.dtype == torch.float32 else 'f64'}_{dim}")
     fn(
-        x.data_ptr(),
-        rows,
-        a.data_ptr(),
-        sq.data_ptr(),
-        a.shape[1],
-        grid.params.data_ptr(),
-        grid.dims.data_ptr(),
-        grid.start.data_ptr(),
-        grid.order.data_ptr(),
-        grid.box.data_ptr(),
-        out.data_ptr(),
-    )
+        x.data_ptr(), rows, a.data_ptr(), sq.data_ptr(), a.shape[1], tree.max_sq,
+        tree.nodes.data_ptr(), tree.boxes.data_ptr(), tree.perm.data_ptr(), tree.pts.data_ptr(),
+        _ptr(w), out.data_ptr(),
+    )  # fmt: skip
     return out
 
 
@@ -1043,7 +1101,7 @@ def icp_step(
     rot, trans = rotation.contiguous(), translation.contiguous()
     orow = cast(torch.Tensor, idx_row).contiguous() if idx_out is not None else None  # given with idx_out
     pair_args, target_args = _pair_pointers(source, sb, n, tm), _target_pointers(target, packed)
-    grid = packed.grid_pointers()
+    index = packed.index_pointers()
 
     def call(i0, i1):
         fn(
@@ -1058,7 +1116,7 @@ def icp_step(
             _ptr(p_bar, i0),
             _ptr(q_bar, i0),
             _ptr(cov, i0),
-            *grid,
+            *index,
         )
 
     threads = max(1, min(torch.get_num_threads(), n_pairs // 64))
@@ -1136,7 +1194,7 @@ def icp_run(
     orow = cast(torch.Tensor, idx_row).contiguous() if idx_bufs is not None else None
     i_stride = 0 if i0_buf is None else i0_buf.shape[1]
     pair_args, target_args = _pair_pointers(source, sb, n, tm), _target_pointers(target, packed)
-    grid = packed.grid_pointers()
+    index = packed.index_pointers()
     eps = torch.finfo(dtype).eps
 
     def call(i0, i1):
@@ -1161,7 +1219,7 @@ def icp_run(
             float(relative_tolerance),
             float(eps),
             int(newton_steps),
-            *grid,
+            *index,
         )
 
     threads = max(1, min(torch.get_num_threads(), n_pairs // 16))
