@@ -8,7 +8,9 @@ Workloads are fixed in code so every run measures the same thing:
   (4D, "se3" with the label column untouched).
 * ``scale``: test sets of 20 touches against M = 20, 100, 300, 1000 models.
 * ``points``: test sets of 20 touches against M = 20 models of P = 300 ..
-  30,000 points (iCLAP 4D against the reference, ICP 3D also against Open3D).
+  30,000 points (iCLAP 4D against the reference, ICP 3D also against Open3D),
+  each also with the compiled kernel's k-d tree forced on and with the index
+  off (``_fused_nn.INDEX_MIN_POINTS``), in the same run, results compared.
 
 For each scaling series the exponent ``a`` of ``time per pair ~ size^a`` is
 fitted by least squares on the log-log points (0: flat, 1: linear).
