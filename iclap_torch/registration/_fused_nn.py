@@ -102,6 +102,7 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
    z and max x, y, z of its points' q = -a / 2) and pts (D + 1 T per point, in tree order: sq, a_0 .. a_{D-1},
    copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..); nodes[4 * k + 0, 1] are offset by base_pt and children by base_node, so that
    the trees of several targets can share one buffer. Returns the node count (at most 4 n / leaf + 1). */
+#define TREE_LEAF_MAX 256  /* points per leaf at most (the search's per-leaf buffer) */
 #define KD_BUILD(NAME, T, D)                                                                    \
 static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int64_t k) {       \
     while (e - b > 1) {                                                                         \
@@ -145,7 +146,8 @@ int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_
     if (n < 1) return 0;                                                                        \
     for (int64_t i = 0; i < n; ++i) perm[i] = i;                                                \
     int64_t count = 0;                                                                          \
-    NAME##_node(a, p, perm, 0, n, leaf < 1 ? 1 : leaf, nodes, boxes, &count, base_pt, base_node); \
+    leaf = leaf < 1 ? 1 : (leaf > TREE_LEAF_MAX ? TREE_LEAF_MAX : leaf);                       \
+    NAME##_node(a, p, perm, 0, n, leaf, nodes, boxes, &count, base_pt, base_node);           \
     for (int64_t k = 0; k < count; ++k) {                                                       \
         if (nodes[4 * k + 2] >= 0) continue;                                                    \
         int64_t b = nodes[4 * k] - base_pt, e = nodes[4 * k + 1] - base_pt, len = e - b;        \
@@ -166,7 +168,6 @@ int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_
    warm >= 0 (a point index, e.g. the query's match of the previous ICP step) bounds the search from the start by
    that point's v plus the slack (its own leaf is never pruned by it; the answer still comes from the leaves'
    evaluations only, so it does not depend on warm). A query with a NaN coordinate is answered by NN_ROWS. */
-#define TREE_LEAF_MAX 256
 #define TREE_NN(NAME, ROWS, T, D, BIG, EPS)                                                          \
 static int64_t NAME(const T* x, const T* a, const T* sq, int64_t p, T max_sq, int64_t root,     \
                     const int64_t* nodes, const T* boxes, const int64_t* perm, const T* pts, int64_t warm) { \
