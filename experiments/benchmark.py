@@ -409,6 +409,11 @@ def scaling_exponents(rows) -> dict:
             "sizes": sizes,
             "batched": _fit_exponent(sizes, [r["batched_s"] / r["pairs"] for r in sel]),
             "reference": _fit_exponent(sizes, [r["reference_s_extrapolated"] / r["pairs"] for r in sel]),
+            # the batched time per pair = time per alignment step x steps: both parts of the exponent
+            "batched_per_step": _fit_exponent(
+                sizes, [r["batched_s"] / r["pairs"] / max(r["mean_iterations"], 1e-12) for r in sel]
+            ),
+            "iterations": _fit_exponent(sizes, [max(r["mean_iterations"], 1e-12) for r in sel]),
         }
         if sel and all("open3d_s_extrapolated" in r for r in sel):
             entry["open3d"] = _fit_exponent(sizes, [r["open3d_s_extrapolated"] / r["pairs"] for r in sel])
@@ -448,7 +453,10 @@ def print_table(summary) -> None:
     for name, e in summary.get("exponents", {}).items():
         if e["batched"] is None:
             continue
-        parts = [f"batched {e['batched']:.2f}", f"reference {e['reference']:.2f}"]
+        parts = [
+            f"batched {e['batched']:.2f} (per alignment step {e['batched_per_step']:.2f}, steps {e['iterations']:.2f})",
+            f"reference {e['reference']:.2f}",
+        ]
         if e.get("open3d") is not None:
             parts.append(f"Open3D {e['open3d']:.2f}")
         print(f"exponent of time per pair, {name} ({min(e['sizes']):.0f}..{max(e['sizes']):.0f}): " + ", ".join(parts))
