@@ -876,9 +876,10 @@ INDEX_MIN_POINTS: int | None = 1500
 """Targets with at least this many points (and D >= 3) are searched through a k-d tree (:class:`Tree`, built per
 call in C, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and every target is
 brute-forced. The results are identical either way (tested). Measured inside ICP (``experiments/benchmark.py``,
-docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread): the tree is 0.5x the brute force at 300
-points, 0.85x at 1,000, 1.2-1.3x at 2,000, 1.5-1.9x at 3,000, 3.3-3.7x at 10,000 and 6.7-8x at 30,000; the
-brute force (16 SIMD lanes, 4 query rows sharing every load) wins below about 1,500."""
+docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread, 3 runs): the tree is 0.52-0.55x the brute
+force at 300 points, 0.76-0.88x at 1,000, 1.4-1.75x at 3,000, 2.7-3.9x at 10,000 and 5.3-6.8x at 30,000 (and
+1.2-1.3x at 2,000 in one run); the brute force (16 SIMD lanes, 4 query rows sharing every load) wins below about
+1,500."""
 TREE_LEAF = 128
 """Points per leaf of :class:`Tree` (at most; <= 256). Leaves are evaluated in one vectorised pass, so large leaves
 and few nodes pay: 128 was the fastest of 8-256 at 340, 3,000 and 30,000 points."""
