@@ -7,6 +7,9 @@ Workloads are fixed in code so every run measures the same thing:
   M = 20 reference models of ~340 points, for ICP (3D, "se3") and iCLAP
   (4D, "se3" with the label column untouched).
 * ``scale``: test sets of 20 touches against M = 20, 100, 300, 1000 models.
+* ``live``: one call per touch (test sets of 1..20 readings, iCLAP) against the paper's 20 models, 1000
+  (300 with ``--quick``) models of ~485 points and 20 models of 30,000 points, with the engine's target cache
+  (``icp.PACKED_CACHE_SIZE``) off and on, results compared.
 * ``points``: test sets of 20 touches against M = 20 models of P = 300 ..
   30,000 points (iCLAP 4D against the reference, ICP 3D also against Open3D),
   each also with the compiled kernel's k-d tree forced on and with the index
@@ -226,6 +229,37 @@ def time_indexed(sets, models, dim, transform, budget_mb):
         _fused_nn.INDEX_MIN_POINTS = saved
 
 
+def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> dict:
+    """A live exploration against ``models``: one ``batched_icp`` call per touch (test sets of 1..20 readings),
+    with the engine's target cache off and on, in the same run; per-call ms and the results compared."""
+    from iclap_torch.registration import icp as icp_mod
+
+    tgt, tlen = pad(models, dim)
+    sets = [pad(make_test_sets(models, 1, [m], seed=seed + m), dim) for m in touches]
+    saved = icp_mod.PACKED_CACHE_SIZE
+    out = {}
+    try:
+        for size in (0, saved or 4):
+            icp_mod.PACKED_CACHE_SIZE = size
+            icp_mod._TARGETS.clear()
+            batched_icp(sets[0][0], tgt, sets[0][1], tlen, transform="se3")  # warm-up (and the first, cold call)
+            t0 = time.perf_counter()
+            errs = [batched_icp(src, tgt, slen, tlen, transform="se3").error for src, slen in sets]
+            out[size] = ((time.perf_counter() - t0) / len(sets), errs)
+    finally:
+        icp_mod.PACKED_CACHE_SIZE = saved
+        icp_mod._TARGETS.clear()
+    (off, e_off), (on, e_on) = out[0], out[saved or 4]
+    return {
+        "models": len(models),
+        "model_points_mean": float(np.mean([m.shape[0] for m in models])),
+        "ms_per_call_cache_off": off * 1e3,
+        "ms_per_call_cache_on": on * 1e3,
+        "speedup": off / on,
+        "identical": all(torch.equal(a, b) for a, b in zip(e_off, e_on)),
+    }
+
+
 def _index_default(models) -> bool:
     from iclap_torch.registration import _fused_nn
 
@@ -357,6 +391,12 @@ def main(argv=None) -> int:
                 )
             )
             print(json.dumps(rows[-1]), flush=True)
+    live = [
+        time_live_calls(make_models(m, p, seed=1), 4)
+        for m, p in ((PAPER_MODELS, PAPER_POINTS), (1000 if not args.quick else 300, 485), (20, 30000))
+    ]
+    for r in live:
+        print(json.dumps({"live": r}), flush=True)
     gflops = matmul_gflops()
     nn = {}
     for dim in (3, 4):
@@ -372,6 +412,7 @@ def main(argv=None) -> int:
         "matmul_gflops_2048": gflops,
         "nn_search": nn,
         "workloads": rows,
+        "live": live,
         "exponents": scaling_exponents(rows),
         "peak_rss_mb": peak_rss_mb(),
         "memory_budget_mb": args.budget_mb,
@@ -450,6 +491,12 @@ def print_table(summary) -> None:
                 f"x{r['index_speedup_vs_brute_force']:.2f} (default: {'tree' if r['default_uses_index'] else 'brute'}),"
                 f" identical results: {r['index_identical_to_brute_force']}"
             )
+    for r in summary.get("live", []):
+        print(
+            f"live, one call per touch (1..20), iCLAP, M={r['models']} P~{r['model_points_mean']:.0f}: "
+            f"{r['ms_per_call_cache_off']:.1f} ms per call without the target cache, {r['ms_per_call_cache_on']:.1f} "
+            f"ms with it: x{r['speedup']:.1f}, identical results: {r['identical']}"
+        )
     for name, e in summary.get("exponents", {}).items():
         if e["batched"] is None:
             continue

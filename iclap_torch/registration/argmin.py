@@ -39,7 +39,7 @@ from . import _fused_nn
 from . import icp as _icp
 from .alignment import check_transform, procrustes_from_moments
 from .icp import _check_number, _Problem, _Stopping, _validate, batched_icp, resolve_engine, select_best_hypothesis
-from .knn import DEFAULT_MEMORY_BUDGET_MB, prepare_target
+from .knn import DEFAULT_MEMORY_BUDGET_MB
 
 __all__ = ["ArgminResult", "batched_icp_argmin", "label_lower_bounds"]
 
@@ -196,7 +196,7 @@ def batched_icp_argmin(
 def _run_pruned(prob: _Problem, rules: _Stopping, memory_budget_mb: float, lb: torch.Tensor, K: int, margin: float):
     """The compiled iteration of :func:`batched_icp` with the stopping test of losing pairs (target-major)."""
     dtype, dim = prob.src.dtype, prob.src.shape[-1]
-    packed = _fused_nn.PackedTargets([prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)])
+    packed = _icp._packed_targets(prob)
     per_pair = 3 * ((4 * dim * dim + 8 * dim + 8) * prob.src.element_size() + 64)
     block = max(1, int(memory_budget_mb * 2**20 // per_pair))
     n = prob.n_pairs

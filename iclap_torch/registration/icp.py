@@ -25,7 +25,9 @@ query rows.
 from __future__ import annotations
 
 import math
+import threading
 import warnings
+from collections import OrderedDict
 from collections.abc import Sequence
 from dataclasses import dataclass
 from numbers import Integral, Real
@@ -214,6 +216,7 @@ class _Problem:
     smask: torch.Tensor  # (B, N) bool
     tmask: torch.Tensor  # (M, P) bool
     init: tuple[torch.Tensor, torch.Tensor] | None  # (B, M, D, D), (B, M, D)
+    entry: _TargetEntry | None = None  # the cache entry of the target (:data:`PACKED_CACHE_SIZE`)
 
     @property
     def batch(self) -> int:
@@ -276,14 +279,76 @@ def _validate(source, target, source_lengths, target_lengths, init) -> _Problem:
     tlen = _check_lengths("target_lengths", target_lengths, models, p_max, device)
     smask = torch.arange(n_max, device=device) < slen.unsqueeze(1)
     tmask = torch.arange(p_max, device=device) < tlen.unsqueeze(1)
+    entry = _cached_target(target, tlen)
     with torch.no_grad():
         src = torch.where(smask.unsqueeze(-1), source.detach(), 0.0).contiguous()
-        tgt = torch.where(tmask.unsqueeze(-1), target.detach(), 0.0).contiguous()
         if not torch.isfinite(src).all():
             raise ValueError("source: valid points contain NaN or Inf")
-        if not torch.isfinite(tgt).all():
-            raise ValueError("target: valid points contain NaN or Inf")
-    return _Problem(src, tgt, slen, tlen, smask, tmask, _parse_init(init, batch, models, dim, source.dtype, device))
+        if entry is None:
+            tgt = torch.where(tmask.unsqueeze(-1), target.detach(), 0.0).contiguous()
+            if not torch.isfinite(tgt).all():
+                raise ValueError("target: valid points contain NaN or Inf")
+            entry = _cache_target(target, tlen, tgt)
+        tgt = entry.tgt
+    init_ = _parse_init(init, batch, models, dim, source.dtype, device)
+    return _Problem(src, tgt, slen, tlen, smask, tmask, init_, entry)
+
+
+PACKED_CACHE_SIZE = 4
+"""How many targets the engine keeps ready for reuse (validated and zero-padded, and for the compiled engine packed
+with their k-d trees, :class:`._fused_nn.PackedTargets`): a call with the same target tensor as a recent one
+(unchanged since: same version counter, same lengths) skips checking, padding, packing and indexing it again. That
+is most of a call with one test set (the live and active loops; docs/benchmarks.md). 0 turns the cache off."""
+
+
+class _TargetEntry:
+    """A cached target: the caller's tensor (held, so that its id is not reused while cached), its validated
+    zero-padded copy and its packed forms by index settings."""
+
+    def __init__(self, origin: torch.Tensor, tgt: torch.Tensor) -> None:
+        self.origin, self.tgt = origin, tgt
+        self.packed: dict[tuple, Any] = {}
+
+
+_TARGETS: OrderedDict[tuple, _TargetEntry] = OrderedDict()
+_TARGETS_LOCK = threading.Lock()
+
+
+def _target_key(target: torch.Tensor, tlen: torch.Tensor) -> tuple:
+    return (id(target), target._version, tuple(target.shape), target.dtype, str(target.device), tuple(tlen.tolist()))
+
+
+def _cached_target(target: torch.Tensor, tlen: torch.Tensor) -> _TargetEntry | None:
+    if PACKED_CACHE_SIZE <= 0:
+        return None
+    with _TARGETS_LOCK:
+        entry = _TARGETS.get(_target_key(target, tlen))
+        if entry is None or entry.origin is not target:
+            return None
+        _TARGETS.move_to_end(_target_key(target, tlen))
+        return entry
+
+
+def _cache_target(target: torch.Tensor, tlen: torch.Tensor, tgt: torch.Tensor) -> _TargetEntry:
+    entry = _TargetEntry(target, tgt)
+    if PACKED_CACHE_SIZE > 0:
+        with _TARGETS_LOCK:
+            _TARGETS[_target_key(target, tlen)] = entry
+            while len(_TARGETS) > PACKED_CACHE_SIZE:
+                _TARGETS.popitem(last=False)
+    return entry
+
+
+def _packed_targets(prob: _Problem):
+    """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, built once per cached target and index setting."""
+    settings = (_fused_nn.INDEX_MIN_POINTS, _fused_nn.TREE_LEAF)
+    entry = prob.entry
+    packed = None if entry is None else entry.packed.get(settings)
+    if packed is None:
+        packed = _fused_nn.PackedTargets([prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)])
+        if entry is not None:
+            entry.packed[settings] = packed
+    return packed
 
 
 # ----------------------------------------------------------------------------- compiled engine
@@ -298,7 +363,7 @@ def _run_compiled(prob: _Problem, rules: _Stopping, memory_budget_mb: float, kee
     writes its correspondences to buffer ``i % 2`` of two (K, N) buffers.
     """
     dtype, dim, n_max = prob.src.dtype, prob.src.shape[-1], prob.src.shape[1]
-    packed = _fused_nn.PackedTargets([prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)])
+    packed = _packed_targets(prob)
     # Per-pair state: a few (D, D) and (D,) tensors (x 3 for the temporaries of the alignment).
     per_pair = 3 * ((4 * dim * dim + 8 * dim + 8) * prob.src.element_size() + 64)
     block = max(1, int(memory_budget_mb * 2**20 // per_pair))
