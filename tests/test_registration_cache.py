@@ -92,3 +92,16 @@ def test_cache_size_bounds_and_zero_turns_it_off(packs, monkeypatch):
     batched_icp(source, others[-1], slen, tlen, engine="compiled")
     batched_icp(source, others[-1], slen, tlen, engine="compiled")
     assert len(packs) == n + 2
+
+
+def test_targets_that_require_grad_or_are_inference_tensors_are_not_cached(packs):
+    source, target, slen, tlen = _clouds()
+    leaf = target.clone().requires_grad_(True)
+    batched_icp(source, leaf, slen, tlen, engine="compiled")
+    batched_icp(source, leaf, slen, tlen, engine="compiled")
+    assert len(packs) == 2 and not icp_mod._TARGETS
+    with torch.inference_mode():
+        frozen = target.clone()
+        batched_icp(source, frozen, slen, tlen, engine="compiled")
+        batched_icp(source, frozen, slen, tlen, engine="compiled")
+    assert len(packs) == 4 and not icp_mod._TARGETS

@@ -314,26 +314,37 @@ _TARGETS: OrderedDict[tuple, _TargetEntry] = OrderedDict()
 _TARGETS_LOCK = threading.Lock()
 
 
-def _target_key(target: torch.Tensor, tlen: torch.Tensor) -> tuple:
-    return (id(target), target._version, tuple(target.shape), target.dtype, str(target.device), tuple(tlen.tolist()))
+def _target_key(target: torch.Tensor, tlen: torch.Tensor) -> tuple | None:
+    """The cache key of a target, None for one that is not cached: the cache is off, the target requires grad (a
+    fresh tensor of a training step, whose graph the cache would keep alive) or has no version counter (an
+    inference-mode tensor, whose changes the cache could not see)."""
+    if PACKED_CACHE_SIZE <= 0 or target.requires_grad:
+        return None
+    try:
+        version = target._version
+    except RuntimeError:
+        return None
+    return (id(target), version, tuple(target.shape), target.dtype, str(target.device), tuple(tlen.tolist()))
 
 
 def _cached_target(target: torch.Tensor, tlen: torch.Tensor) -> _TargetEntry | None:
-    if PACKED_CACHE_SIZE <= 0:
+    key = _target_key(target, tlen)
+    if key is None:
         return None
     with _TARGETS_LOCK:
-        entry = _TARGETS.get(_target_key(target, tlen))
+        entry = _TARGETS.get(key)
         if entry is None or entry.origin is not target:
             return None
-        _TARGETS.move_to_end(_target_key(target, tlen))
+        _TARGETS.move_to_end(key)
         return entry
 
 
 def _cache_target(target: torch.Tensor, tlen: torch.Tensor, tgt: torch.Tensor) -> _TargetEntry:
     entry = _TargetEntry(target, tgt)
-    if PACKED_CACHE_SIZE > 0:
+    key = _target_key(target, tlen)
+    if key is not None:
         with _TARGETS_LOCK:
-            _TARGETS[_target_key(target, tlen)] = entry
+            _TARGETS[key] = entry
             while len(_TARGETS) > PACKED_CACHE_SIZE:
                 _TARGETS.popitem(last=False)
     return entry
