@@ -205,24 +205,13 @@ def nn_search_rate(rows: int, points: int, dim: int, budget_mb: float = 512.0, r
 # ----------------------------------------------------------------------------- workloads
 
 
-def time_brute_force(sets, models, dim, transform, budget_mb):
-    """time_batched with the k-d tree index of the compiled kernel off (every target brute-forced)."""
+def time_with_index(sets, models, dim, transform, budget_mb, min_points):
+    """time_batched with the compiled kernel's k-d tree on for targets of >= ``min_points`` points (None: off,
+    every target brute-forced; 1: every target indexed)."""
     from iclap_torch.registration import _fused_nn
 
     saved = _fused_nn.INDEX_MIN_POINTS
-    _fused_nn.INDEX_MIN_POINTS = None
-    try:
-        return time_batched(sets, models, dim, transform, budget_mb)
-    finally:
-        _fused_nn.INDEX_MIN_POINTS = saved
-
-
-def time_indexed(sets, models, dim, transform, budget_mb):
-    """time_batched with the k-d tree index on for every target (whatever its size)."""
-    from iclap_torch.registration import _fused_nn
-
-    saved = _fused_nn.INDEX_MIN_POINTS
-    _fused_nn.INDEX_MIN_POINTS = 1
+    _fused_nn.INDEX_MIN_POINTS = min_points
     try:
         return time_batched(sets, models, dim, transform, budget_mb)
     finally:
@@ -237,9 +226,10 @@ def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> di
     tgt, tlen = pad(models, dim)
     sets = [pad(make_test_sets(models, 1, [m], seed=seed + m), dim) for m in touches]
     saved = icp_mod.PACKED_CACHE_SIZE
+    on = saved if saved > 0 else 4  # the engine's setting, or 4 where it is off
     out = {}
     try:
-        for size in (0, saved or 4):
+        for size in (0, on):
             icp_mod.PACKED_CACHE_SIZE = size
             icp_mod._TARGETS.clear()
             batched_icp(sets[0][0], tgt, sets[0][1], tlen, transform="se3")  # warm-up (and the first, cold call)
@@ -249,13 +239,13 @@ def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> di
     finally:
         icp_mod.PACKED_CACHE_SIZE = saved
         icp_mod._TARGETS.clear()
-    (off, e_off), (on, e_on) = out[0], out[saved or 4]
+    (t_off, e_off), (t_on, e_on) = out[0], out[on]
     return {
         "models": len(models),
         "model_points_mean": float(np.mean([m.shape[0] for m in models])),
-        "ms_per_call_cache_off": off * 1e3,
-        "ms_per_call_cache_on": on * 1e3,
-        "speedup": off / on,
+        "ms_per_call_cache_off": t_off * 1e3,
+        "ms_per_call_cache_on": t_on * 1e3,
+        "speedup": t_off / t_on,
         "identical": all(torch.equal(a, b) for a, b in zip(e_off, e_on)),
     }
 
@@ -300,8 +290,8 @@ def run_workload(name, sets, models, dim, transform, rng, sample, budget_mb, use
         row["open3d_error_within_1e-3"] = float(np.mean(np.abs(err_o - err_r) <= 1e-3 * np.maximum(err_r, 1e-12)))
     if compare_brute:
         # the engine's default (the tree from INDEX_MIN_POINTS points) against both fixed choices, same call
-        t_brute, res_brute, _ = time_brute_force(sets, models, dim, transform, budget_mb)
-        t_index, res_index, _ = time_indexed(sets, models, dim, transform, budget_mb)
+        t_brute, res_brute, _ = time_with_index(sets, models, dim, transform, budget_mb, None)
+        t_index, res_index, _ = time_with_index(sets, models, dim, transform, budget_mb, 1)
         row["brute_force_s"] = t_brute
         row["index_s"] = t_index
         row["index_speedup_vs_brute_force"] = t_brute / t_index

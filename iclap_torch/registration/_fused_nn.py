@@ -100,8 +100,8 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
    down to at most `leaf` points. KD_BUILD writes perm (n original indices, in tree order), nodes (4 int64 per
    node: begin, end into perm / pts; left, right child, -1 for a leaf), boxes (6 T per node: the exact min x, y,
    z and max x, y, z of its points' q = -a / 2) and pts (D + 1 T per point, in tree order: sq, a_0 .. a_{D-1},
-   copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..); nodes[4 * k + 0, 1] are offset by base_pt and children by base_node, so that
-   the trees of several targets can share one buffer. Returns the node count (at most 4 n / leaf + 1). */
+   copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..). Returns the
+   node count (at most 4 n / leaf + 1); PackedTargets offsets the indices when several trees share one buffer. */
 #define TREE_LEAF_MAX 256  /* points per leaf at most (the search's per-leaf buffer) */
 #define KD_BUILD(NAME, T, D)                                                                    \
 static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int64_t k) {       \
@@ -119,7 +119,7 @@ static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int
     }                                                                                           \
 }                                                                                               \
 static int64_t NAME##_node(const T* a, int64_t p, int64_t* perm, int64_t b, int64_t e, int64_t leaf, \
-                           int64_t* nodes, T* boxes, int64_t* count, int64_t base_pt, int64_t base_node) { \
+                           int64_t* nodes, T* boxes, int64_t* count) {                        \
     int64_t id = (*count)++;                                                                    \
     T lo[3], hi[3];                                                                             \
     for (int k = 0; k < 3; ++k) lo[k] = hi[k] = (T)-0.5 * a[k * p + perm[b]];                   \
@@ -129,28 +129,28 @@ static int64_t NAME##_node(const T* a, int64_t p, int64_t* perm, int64_t b, int6
             lo[k] = v < lo[k] ? v : lo[k]; hi[k] = v > hi[k] ? v : hi[k];                       \
         }                                                                                       \
     for (int k = 0; k < 3; ++k) { boxes[6 * id + k] = lo[k]; boxes[6 * id + 3 + k] = hi[k]; }   \
-    nodes[4 * id] = base_pt + b; nodes[4 * id + 1] = base_pt + e;                               \
+    nodes[4 * id] = b; nodes[4 * id + 1] = e;                                                   \
     nodes[4 * id + 2] = nodes[4 * id + 3] = -1;                                                 \
     if (e - b <= leaf) return id;                                                               \
     int ax = 0;                                                                                 \
     for (int k = 1; k < 3; ++k) if (hi[k] - lo[k] > hi[ax] - lo[ax]) ax = k;                    \
     int64_t mid = b + (e - b) / 2;                                                              \
     NAME##_select(a + ax * p, perm, b, e, mid);                                                 \
-    int64_t l = NAME##_node(a, p, perm, b, mid, leaf, nodes, boxes, count, base_pt, base_node);  \
-    int64_t r = NAME##_node(a, p, perm, mid, e, leaf, nodes, boxes, count, base_pt, base_node);  \
-    nodes[4 * id + 2] = base_node + l; nodes[4 * id + 3] = base_node + r;                       \
+    int64_t l = NAME##_node(a, p, perm, b, mid, leaf, nodes, boxes, count);                     \
+    int64_t r = NAME##_node(a, p, perm, mid, e, leaf, nodes, boxes, count);                     \
+    nodes[4 * id + 2] = l; nodes[4 * id + 3] = r;                                               \
     return id;                                                                                  \
 }                                                                                               \
-int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_t base_pt, int64_t base_node, \
-             int64_t* perm, int64_t* nodes, T* boxes, T* pts) {                                 \
+int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_t* perm, int64_t* nodes,   \
+             T* boxes, T* pts) {                                                                \
     if (n < 1) return 0;                                                                        \
     for (int64_t i = 0; i < n; ++i) perm[i] = i;                                                \
     int64_t count = 0;                                                                          \
     leaf = leaf < 1 ? 1 : (leaf > TREE_LEAF_MAX ? TREE_LEAF_MAX : leaf);                       \
-    NAME##_node(a, p, perm, 0, n, leaf, nodes, boxes, &count, base_pt, base_node);           \
+    NAME##_node(a, p, perm, 0, n, leaf, nodes, boxes, &count);                                 \
     for (int64_t k = 0; k < count; ++k) {                                                       \
         if (nodes[4 * k + 2] >= 0) continue;                                                    \
-        int64_t b = nodes[4 * k] - base_pt, e = nodes[4 * k + 1] - base_pt, len = e - b;        \
+        int64_t b = nodes[4 * k], e = nodes[4 * k + 1], len = e - b;                            \
         T* blk = pts + (D + 1) * b;                                                             \
         for (int64_t q = 0; q < len; ++q) {                                                     \
             blk[q] = sq[perm[b + q]];                                                           \
@@ -745,7 +745,7 @@ def _declare(lib: ctypes.CDLL) -> None:
             fn.argtypes = [ptr, i64, ptr, ptr, i64, real] + [ptr] * 6
             fn = getattr(lib, f"kdb_{dt}_{d}")
             fn.restype = i64
-            fn.argtypes = [ptr, ptr, i64, i64, i64, i64, i64] + [ptr] * 4
+            fn.argtypes = [ptr, ptr, i64, i64, i64] + [ptr] * 4
         fn = getattr(lib, f"kabsch3_{dt}")
         fn.restype = None
         fn.argtypes = [ptr, i64, ctypes.c_double, ptr, ptr]
@@ -873,8 +873,8 @@ def nearest_indices_fused(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm:
 
 
 INDEX_MIN_POINTS: int | None = 1500
-"""Targets with at least this many points (and D >= 3) are searched through a k-d tree (:class:`Tree`, built per
-call in C, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and every target is
+"""Targets with at least this many points (and D >= 3) are searched through a k-d tree (:class:`Tree`, built in C
+when the target is packed, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and every target is
 brute-forced. The results are identical either way (tested). Measured inside ICP (``experiments/benchmark.py``,
 docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread, 3 runs): the tree is 0.52-0.55x the brute
 force at 300 points, 0.76-0.88x at 1,000, 1.4-1.75x at 3,000, 2.7-3.9x at 10,000 and 5.3-6.8x at 30,000 (and
@@ -920,7 +920,7 @@ class Tree:
         self.pts = torch.empty(n * (dim + 1), dtype=dtype)
         fn = getattr(_lib(), f"kdb_{'f32' if dtype == torch.float32 else 'f64'}_{dim}")
         count = fn(
-            a.data_ptr(), sq.data_ptr(), n, n, leaf, 0, 0,
+            a.data_ptr(), sq.data_ptr(), n, n, leaf,
             self.perm.data_ptr(), nodes.data_ptr(), boxes.data_ptr(), self.pts.data_ptr(),
         )  # fmt: skip
         self.nodes = nodes[:count].contiguous()

@@ -216,7 +216,7 @@ class _Problem:
     smask: torch.Tensor  # (B, N) bool
     tmask: torch.Tensor  # (M, P) bool
     init: tuple[torch.Tensor, torch.Tensor] | None  # (B, M, D, D), (B, M, D)
-    entry: _TargetEntry | None = None  # the cache entry of the target (:data:`PACKED_CACHE_SIZE`)
+    entry: _TargetEntry  # tgt and what the engines derive from it (cached: :data:`PACKED_CACHE_SIZE`)
 
     @property
     def batch(self) -> int:
@@ -279,34 +279,31 @@ def _validate(source, target, source_lengths, target_lengths, init) -> _Problem:
     tlen = _check_lengths("target_lengths", target_lengths, models, p_max, device)
     smask = torch.arange(n_max, device=device) < slen.unsqueeze(1)
     tmask = torch.arange(p_max, device=device) < tlen.unsqueeze(1)
-    entry = _cached_target(target, tlen)
     with torch.no_grad():
         src = torch.where(smask.unsqueeze(-1), source.detach(), 0.0).contiguous()
         if not torch.isfinite(src).all():
             raise ValueError("source: valid points contain NaN or Inf")
-        if entry is None:
-            tgt = torch.where(tmask.unsqueeze(-1), target.detach(), 0.0).contiguous()
-            if not torch.isfinite(tgt).all():
-                raise ValueError("target: valid points contain NaN or Inf")
-            entry = _cache_target(target, tlen, tgt)
-        tgt = entry.tgt
+    entry = _target_entry(target, tlen, tmask)
     init_ = _parse_init(init, batch, models, dim, source.dtype, device)
-    return _Problem(src, tgt, slen, tlen, smask, tmask, init_, entry)
+    return _Problem(src, entry.tgt, slen, tlen, smask, tmask, init_, entry)
 
 
 PACKED_CACHE_SIZE = 4
-"""How many targets the engine keeps ready for reuse (validated and zero-padded, and for the compiled engine packed
-with their k-d trees, :class:`._fused_nn.PackedTargets`): a call with the same target tensor as a recent one
-(unchanged since: same version counter, same lengths) skips checking, padding, packing and indexing it again. That
-is most of a call with one test set (the live and active loops; docs/benchmarks.md). 0 turns the cache off."""
+"""How many targets the engine keeps ready for reuse (validated and zero-padded, prepared for the search and, for
+the compiled engine, packed with their k-d trees, :class:`._fused_nn.PackedTargets`): a call with the same target
+tensor as a recent one (unchanged since: same version counter, same lengths) skips checking, padding, packing and
+indexing it again. That is most of a call with one test set (the live and active loops; docs/benchmarks.md). 0
+turns the cache off."""
 
 
 class _TargetEntry:
-    """A cached target: the caller's tensor (held, so that its id is not reused while cached), its validated
-    zero-padded copy and its packed forms by index settings."""
+    """A target of one call (cached or not): the caller's tensor (held while cached, so that its id is not reused),
+    its validated zero-padded copy, and what the engines derive from it, each made once: the prepared targets
+    of the search and the packed forms of the compiled kernel by index settings."""
 
     def __init__(self, origin: torch.Tensor, tgt: torch.Tensor) -> None:
         self.origin, self.tgt = origin, tgt
+        self.prepared: list | None = None
         self.packed: dict[tuple, Any] = {}
 
 
@@ -327,21 +324,21 @@ def _target_key(target: torch.Tensor, tlen: torch.Tensor) -> tuple | None:
     return (id(target), version, tuple(target.shape), target.dtype, str(target.device), tuple(tlen.tolist()))
 
 
-def _cached_target(target: torch.Tensor, tlen: torch.Tensor) -> _TargetEntry | None:
+def _target_entry(target: torch.Tensor, tlen: torch.Tensor, tmask: torch.Tensor) -> _TargetEntry:
+    """The :class:`_TargetEntry` of ``target`` with valid rows ``tlen`` (mask ``tmask``): the cached one when the
+    same unchanged tensor came recently, else a new one, checked (ValueError on NaN / Inf) and cached."""
     key = _target_key(target, tlen)
-    if key is None:
-        return None
-    with _TARGETS_LOCK:
-        entry = _TARGETS.get(key)
-        if entry is None or entry.origin is not target:
-            return None
-        _TARGETS.move_to_end(key)
-        return entry
-
-
-def _cache_target(target: torch.Tensor, tlen: torch.Tensor, tgt: torch.Tensor) -> _TargetEntry:
+    if key is not None:
+        with _TARGETS_LOCK:
+            entry = _TARGETS.get(key)
+            if entry is not None and entry.origin is target:
+                _TARGETS.move_to_end(key)
+                return entry
+    with torch.no_grad():
+        tgt = torch.where(tmask.unsqueeze(-1), target.detach(), 0.0).contiguous()
+        if not torch.isfinite(tgt).all():
+            raise ValueError("target: valid points contain NaN or Inf")
     entry = _TargetEntry(target, tgt)
-    key = _target_key(target, tlen)
     if key is not None:
         with _TARGETS_LOCK:
             _TARGETS[key] = entry
@@ -350,15 +347,20 @@ def _cache_target(target: torch.Tensor, tlen: torch.Tensor, tgt: torch.Tensor) -
     return entry
 
 
-def _packed_targets(prob: _Problem):
-    """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, built once per cached target and index setting."""
-    settings = (_fused_nn.INDEX_MIN_POINTS, _fused_nn.TREE_LEAF)
+def _prepared_targets(prob: _Problem) -> list:
+    """The :func:`~.knn.prepare_target` of each of ``prob``'s targets (its valid rows), made once per entry."""
     entry = prob.entry
-    packed = None if entry is None else entry.packed.get(settings)
+    if entry.prepared is None:
+        entry.prepared = [prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)]
+    return entry.prepared
+
+
+def _packed_targets(prob: _Problem):
+    """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, made once per entry and index setting."""
+    settings = (_fused_nn.INDEX_MIN_POINTS, _fused_nn.TREE_LEAF)
+    packed = prob.entry.packed.get(settings)
     if packed is None:
-        packed = _fused_nn.PackedTargets([prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)])
-        if entry is not None:
-            entry.packed[settings] = packed
+        packed = prob.entry.packed[settings] = _fused_nn.PackedTargets(_prepared_targets(prob))
     return packed
 
 
@@ -526,7 +528,7 @@ def _run_torch(prob: _Problem, rules: _Stopping, memory_budget_mb: float, keep_i
     """
     device, dtype = prob.src.device, prob.src.dtype
     n_max, dim = prob.src.shape[1], prob.src.shape[-1]
-    prepared = [prepare_target(prob.tgt[j, : int(prob.tlen[j])]) for j in range(prob.models)]
+    prepared = _prepared_targets(prob)
     per_pair = n_max * (dim * prob.src.element_size() * 12 + 8 * 4) + dim * dim * prob.src.element_size() * 4 + 64
     block = max(1, int(memory_budget_mb * 2**19 // per_pair))
     out = _empty_flat(prob.n_pairs, dim, dtype, device)
