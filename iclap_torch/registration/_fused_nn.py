@@ -46,14 +46,27 @@ _SOURCE = r"""
 #include <stdlib.h>
 #include <math.h>
 #include <float.h>
-#define RB 4   /* query rows per pass: every target value loaded is used RB times */
-#define W 16   /* lanes of the running minimum (one or two SIMD registers) */
+#include <string.h>
+static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only */
+    uint64_t u; memcpy(&u, &x, sizeof u); return (u & 0x7ff0000000000000ULL) != 0x7ff0000000000000ULL;
+}
+/* RB: query rows per pass (every target value loaded is used RB times); W: lanes of the running minimum. Their
+   state, RB x W (value, index) pairs, must stay in registers: one 16-float register per row with AVX-512's 32,
+   two 8-float registers per row with AVX2's 16 (docs/benchmarks.md). Neither changes a result: every value is
+   the same expression and the tie rule does not depend on the lanes. */
+#if defined(__AVX512F__)
+#define RB 4
+#define W 16
+#else
+#define RB 2
+#define W 8
+#endif
 
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
    and sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
    indices j = l (mod W) in increasing order and keeps its first strict minimum; the final reduction over the
    lanes takes the lowest index among equal minima. NN_ROWS defines one function per R = 1..RB (so a short
-   last group does no wasted work) and NAME(xi, r, ...) dispatching on r. */
+   last group does no wasted work) and NAME(xi, r, ...) dispatching on r (1 <= r <= RB). */
 #define NN_ROWS_R(NAME, T, IT, D, BIG, R)                                                       \
 static inline void NAME(T xi[RB][D], const T* a, const T* sq, int64_t p, int64_t* out) {        \
     T bv[R][W]; IT bj[R][W];                                                                    \
@@ -84,16 +97,24 @@ static inline void NAME(T xi[RB][D], const T* a, const T* sq, int64_t p, int64_t
 #define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
 NN_ROWS_R(NAME##_r1, T, IT, D, BIG, 1)                                                          \
 NN_ROWS_R(NAME##_r2, T, IT, D, BIG, 2)                                                          \
-NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3)                                                          \
-NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)                                                          \
+NN_ROWS_WIDE(NAME, T, IT, D, BIG)                                                               \
 static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
     switch (r) {                                                                                \
         case 1: NAME##_r1(xi, a, sq, p, out); break;                                            \
-        case 2: NAME##_r2(xi, a, sq, p, out); break;                                            \
-        case 3: NAME##_r3(xi, a, sq, p, out); break;                                            \
-        default: NAME##_r4(xi, a, sq, p, out); break;                                           \
+        NN_ROWS_WIDE_CASES(NAME)                                                                \
+        default: NAME##_r2(xi, a, sq, p, out); break;                                           \
     }                                                                                           \
 }
+#if RB == 4
+#define NN_ROWS_WIDE(NAME, T, IT, D, BIG) NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3) NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)
+#define NN_ROWS_WIDE_CASES(NAME) case 3: NAME##_r3(xi, a, sq, p, out); break; \
+                                 case 4: NAME##_r4(xi, a, sq, p, out); break;
+#elif RB == 2
+#define NN_ROWS_WIDE(NAME, T, IT, D, BIG)
+#define NN_ROWS_WIDE_CASES(NAME)
+#else
+#error "RB: 2 or 4"
+#endif
 
 /* k-d tree over the x, y, z of the first n points of one centred target, given as a = -2 q (D rows of stride p):
    nodes split at the median point of their widest axis (by count, so duplicates and zero extents need no care)
@@ -342,8 +363,9 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
           double tol, double rtol, double eps, int64_t steps,                                     \
           const T* t_par, const int64_t* t_meta, const int64_t* t_nodes, const T* t_boxes,        \
           const int64_t* t_perm, const T* t_pts) {                                                \
-    int64_t* jj = (int64_t*)malloc((size_t)(s_stride / D + RB) * sizeof(int64_t));             \
+    int64_t* jj = (int64_t*)malloc((size_t)(2 * (s_stride / D + RB)) * sizeof(int64_t));       \
     if (!jj) return;                                                                            \
+    int64_t* jp = jj + s_stride / D + RB;  /* the previous step's matches */                    \
     const T ttol = (T)tol, trtol = (T)rtol;                                                     \
     for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
         const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
@@ -353,7 +375,6 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
             double pb[D], qb[D], h[D * D];                                                      \
             double e = PAIR(p, np, m, R, t, tgt, t_stride, centers, a, sq, p_off, p_len, t_par, t_meta, \
                             t_nodes, t_boxes, t_perm, t_pts, warm, jj, pb, qb, h);              \
-            warm = 1;                                                                           \
             T enew = (T)e;                                                                      \
             if (idx0) {                                                                         \
                 int64_t* dst = (it % 2 ? idx1 : idx0) + orow[i] * i_stride;                     \
@@ -364,6 +385,17 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
                 int stop = enew < ttol || diff <= lim;                                          \
                 if (stop || it >= max_it) { err[i] = enew; iters[i] = it; status[i] = stop ? 1 : 2; break; } \
             } else if (max_it <= 0) { err[i] = enew; iters[i] = 0; status[i] = 2; break; }     \
+            if (warm && finite_d((double)enew) && !memcmp(jj, jp, (size_t)np * sizeof(int64_t))) { \
+                /* the matches of the last step again: the same moments, so the next alignment is the current   \
+                   transform and its step repeats this one (same matches and error: converged, eprev - e = 0) */ \
+                if (idx0) {                                                                     \
+                    int64_t* dst = ((it + 1) % 2 ? idx1 : idx0) + orow[i] * i_stride;           \
+                    for (int64_t k = 0; k < np; ++k) dst[k] = jj[k];                            \
+                }                                                                               \
+                err[i] = enew; iters[i] = it + 1; status[i] = 1; break;                         \
+            }                                                                                   \
+            memcpy(jp, jj, (size_t)np * sizeof(int64_t));                                       \
+            warm = 1;                                                                           \
             eprev = enew;                                                                       \
             T pbt[D], qbt[D];                                                                   \
             for (int d = 0; d < D; ++d) { pbt[d] = (T)pb[d]; qbt[d] = (T)qb[d]; }              \
