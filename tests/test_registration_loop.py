@@ -173,3 +173,27 @@ def test_build_kernel_command_reports_the_library_or_why_not(capsys):
         [sys.executable, "-m", "iclap_torch.cli", "build-kernel"], env=env, capture_output=True, text=True, timeout=300
     )
     assert r.returncode == 1 and "disabled by the environment variable ICLAP_TORCH_NO_FUSED" in r.stdout
+
+
+@pytest.mark.parametrize("dtype", [F64, torch.float32])
+def test_polar3_lanes_do_not_depend_on_each_other(dtype):
+    """Each lane of the Newton solve stops on its own change: a matrix's rotation is the same bits whether it is
+    solved alone or beside matrices that converge faster or slower (the whole loop solves its pairs in lanes)."""
+    m = _matrices(3, 64, (-3, 0), (-6, 0), dtype)
+    m[::7] = torch.eye(3, dtype=dtype) * 5.0  # converges at once, beside slower lanes
+    r, ok = _fused_nn.polar3(m, 12)
+    for i in range(0, 64, 5):
+        ri, oki = _fused_nn.polar3(m[i : i + 1].clone(), 12)
+        assert torch.equal(ri[0], r[i]) and bool(oki[0]) == bool(ok[i])
+
+
+@pytest.mark.parametrize("dim", [3, 4])
+def test_whole_loop_pairs_do_not_depend_on_their_batch(dim, monkeypatch):
+    """The whole loop iterates several pairs in lockstep (their rotation solves as lanes); each pair's result is
+    bit-identical whichever pairs share its lanes: every source alone against the targets, and the batch."""
+    src, tgt, slen, tlen = degenerate_clouds(7, dim, torch.float32)
+    full = run(True, monkeypatch, src, tgt, slen, tlen, transform="se3")
+    for b in range(src.shape[0]):
+        one = run(True, monkeypatch, src[b : b + 1], tgt, slen[b : b + 1], tlen, transform="se3")
+        for field in ("error", "rotation", "translation", "iterations", "converged", "correspondences"):
+            assert torch.equal(getattr(one, field)[0], getattr(full, field)[b]), (b, field)

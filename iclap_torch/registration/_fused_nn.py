@@ -50,25 +50,29 @@ _SOURCE = r"""
 static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only */
     uint64_t u; memcpy(&u, &x, sizeof u); return (u & 0x7ff0000000000000ULL) != 0x7ff0000000000000ULL;
 }
-/* RB: query rows per pass (every target value loaded is used RB times); W: lanes of the running minimum. Their
-   state, RB x W (value, index) pairs, must stay in registers: one 16-float register per row with AVX-512's 32,
-   two 8-float registers per row with AVX2's 16 (docs/benchmarks.md). Neither changes a result: every value is
-   the same expression and the tie rule does not depend on the lanes. */
+#define RB 4   /* query rows per pass at most: every target value loaded is used by each row of the pass */
+/* Lanes of the running minimum and rows per pass of the brute force, by point dimension: their state, rows x
+   lanes (value, index) pairs, must stay in registers. AVX-512 (32 registers of 16 floats): 16 lanes, 4 rows.
+   Otherwise (AVX2: 16 registers of 8 floats) 8 lanes and 2 rows for D >= 4, while D = 3 keeps 16 lanes and 4
+   rows (GCC's code for it with 8 lanes is 2-4x slower; docs/benchmarks.md). Neither changes a result: every
+   value is the same expression and the tie rule does not depend on the lanes. */
 #if defined(__AVX512F__)
-#define RB 4
-#define W 16
+#define NN_LANES(D) 16
+#define NN_ROWS_PER_PASS(D) 4
 #else
-#define RB 2
-#define W 8
+#define NN_LANES(D) ((D) >= 4 ? 8 : 16)
+#define NN_ROWS_PER_PASS(D) ((D) >= 4 ? 2 : 4)
 #endif
 
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
    and sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
    indices j = l (mod W) in increasing order and keeps its first strict minimum; the final reduction over the
-   lanes takes the lowest index among equal minima. NN_ROWS defines one function per R = 1..RB (so a short
-   last group does no wasted work) and NAME(xi, r, ...) dispatching on r (1 <= r <= RB). */
+   lanes takes the lowest index among equal minima. NN_ROWS defines one function per R = 1..4 (so a short
+   last group does no wasted work) and NAME(xi, r, ...) for 1 <= r <= RB rows, in passes of
+   NN_ROWS_PER_PASS(D) rows. */
 #define NN_ROWS_R(NAME, T, IT, D, BIG, R)                                                       \
-static inline void NAME(T xi[RB][D], const T* a, const T* sq, int64_t p, int64_t* out) {        \
+static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
+    enum { W = NN_LANES(D) };                                                                   \
     T bv[R][W]; IT bj[R][W];                                                                    \
     for (int k = 0; k < R; ++k) for (int l = 0; l < W; ++l) { bv[k][l] = BIG; bj[k][l] = 0; }  \
     int64_t full = p - p % W;                                                                   \
@@ -97,24 +101,19 @@ static inline void NAME(T xi[RB][D], const T* a, const T* sq, int64_t p, int64_t
 #define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
 NN_ROWS_R(NAME##_r1, T, IT, D, BIG, 1)                                                          \
 NN_ROWS_R(NAME##_r2, T, IT, D, BIG, 2)                                                          \
-NN_ROWS_WIDE(NAME, T, IT, D, BIG)                                                               \
+NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3)                                                          \
+NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)                                                          \
 static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
-    switch (r) {                                                                                \
-        case 1: NAME##_r1(xi, a, sq, p, out); break;                                            \
-        NN_ROWS_WIDE_CASES(NAME)                                                                \
-        default: NAME##_r2(xi, a, sq, p, out); break;                                           \
+    for (int k = 0; k < r; k += NN_ROWS_PER_PASS(D)) {                                          \
+        int g = r - k < NN_ROWS_PER_PASS(D) ? r - k : NN_ROWS_PER_PASS(D);                      \
+        switch (g) {                                                                            \
+            case 1: NAME##_r1(xi + k, a, sq, p, out + k); break;                                \
+            case 2: NAME##_r2(xi + k, a, sq, p, out + k); break;                                \
+            case 3: NAME##_r3(xi + k, a, sq, p, out + k); break;                                \
+            default: NAME##_r4(xi + k, a, sq, p, out + k); break;                               \
+        }                                                                                       \
     }                                                                                           \
 }
-#if RB == 4
-#define NN_ROWS_WIDE(NAME, T, IT, D, BIG) NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3) NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)
-#define NN_ROWS_WIDE_CASES(NAME) case 3: NAME##_r3(xi, a, sq, p, out); break; \
-                                 case 4: NAME##_r4(xi, a, sq, p, out); break;
-#elif RB == 2
-#define NN_ROWS_WIDE(NAME, T, IT, D, BIG)
-#define NN_ROWS_WIDE_CASES(NAME)
-#else
-#error "RB: 2 or 4"
-#endif
 
 /* k-d tree over the x, y, z of the first n points of one centred target, given as a = -2 q (D rows of stride p):
    nodes split at the median point of their widest axis (by count, so duplicates and zero extents need no care)
@@ -354,6 +353,7 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
    eligible (polar3's ok = 0): err, pbar, qbar, cov, iters hold the moments of the last step (the caller solves
    the rotation, sets rot, trans, iters + 1 and calls again). Indices of the step after s alignment steps go to
    row orow[i] of idx0 (s even) or idx1 (s odd) when idx0 is not NULL. */
+#define LN 4  /* pairs ICP_RUN iterates in lockstep: their rotation solves run as independent lanes of POLAR */
 #define ICP_RUN(NAME, PAIR, POLAR, T, D)                                                        \
 void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, const int64_t* tm, \
           int64_t n_pairs, T* rot, T* trans, const T* tgt, int64_t t_stride,                     \
@@ -363,73 +363,91 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
           double tol, double rtol, double eps, int64_t steps,                                     \
           const T* t_par, const int64_t* t_meta, const int64_t* t_nodes, const T* t_boxes,        \
           const int64_t* t_perm, const T* t_pts) {                                                \
-    int64_t* jj = (int64_t*)malloc((size_t)(2 * (s_stride / D + RB)) * sizeof(int64_t));       \
-    if (!jj) return;                                                                            \
-    int64_t* jp = jj + s_stride / D + RB;  /* the previous step's matches */                    \
+    const int64_t js = s_stride / D + RB;                                                       \
+    int64_t* jbuf = (int64_t*)malloc((size_t)(2 * LN * js) * sizeof(int64_t));                 \
+    if (!jbuf) return;                                                                          \
     const T ttol = (T)tol, trtol = (T)rtol;                                                     \
-    for (int64_t i = 0; i < n_pairs; ++i) {                                                     \
-        const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];                \
-        T* R = rot + i * D * D; T* t = trans + i * D;                                           \
-        int64_t it = iters[i]; T eprev = err[i]; int warm = 0;                                  \
-        for (;;) {                                                                              \
-            double pb[D], qb[D], h[D * D];                                                      \
+    int64_t li[LN], it[LN]; T eprev[LN]; int warm[LN];                                          \
+    int64_t next = 0;                                                                           \
+    for (int l = 0; l < LN; ++l) li[l] = -1;                                                    \
+    for (;;) {                                                                                  \
+        int active = 0;                                                                         \
+        for (int l = 0; l < LN; ++l) {  /* refill: lane l takes the next pair */                \
+            if (li[l] < 0 && next < n_pairs) {                                                  \
+                li[l] = next++; it[l] = iters[li[l]]; eprev[l] = err[li[l]]; warm[l] = 0;       \
+            }                                                                                   \
+            active += li[l] >= 0;                                                               \
+        }                                                                                       \
+        if (!active) break;                                                                     \
+        T m3[LN * 9], r3[LN * 9], pbt[LN][D], qbt[LN][D]; uint8_t ok[LN]; int lane[LN], cnt = 0;  \
+        double hl[LN][D * D];                                                                   \
+        for (int l = 0; l < LN; ++l) {  /* one step of each pair: match, error, moments, stop */ \
+            const int64_t i = li[l];                                                            \
+            if (i < 0) continue;                                                                \
+            const T* p = src + sb[i] * s_stride; const int64_t np = n[i], m = tm[i];            \
+            const T* R = rot + i * D * D; const T* t = trans + i * D;                           \
+            int64_t* jj = jbuf + 2 * l * js; int64_t* jp = jj + js;  /* matches, previous ones */ \
+            double pb[D], qb[D];                                                                \
             double e = PAIR(p, np, m, R, t, tgt, t_stride, centers, a, sq, p_off, p_len, t_par, t_meta, \
-                            t_nodes, t_boxes, t_perm, t_pts, warm, jj, pb, qb, h);              \
+                            t_nodes, t_boxes, t_perm, t_pts, warm[l], jj, pb, qb, hl[l]);       \
             T enew = (T)e;                                                                      \
             if (idx0) {                                                                         \
-                int64_t* dst = (it % 2 ? idx1 : idx0) + orow[i] * i_stride;                     \
+                int64_t* dst = (it[l] % 2 ? idx1 : idx0) + orow[i] * i_stride;                  \
                 for (int64_t k = 0; k < np; ++k) dst[k] = jj[k];                                \
             }                                                                                   \
-            if (it >= 1) {                                                                      \
-                T diff = eprev - enew, lim = trtol * eprev;                                     \
+            if (it[l] >= 1) {                                                                   \
+                T diff = eprev[l] - enew, lim = trtol * eprev[l];                               \
                 int stop = enew < ttol || diff <= lim;                                          \
-                if (stop || it >= max_it) { err[i] = enew; iters[i] = it; status[i] = stop ? 1 : 2; break; } \
-            } else if (max_it <= 0) { err[i] = enew; iters[i] = 0; status[i] = 2; break; }     \
-            if (warm && finite_d((double)enew) && !memcmp(jj, jp, (size_t)np * sizeof(int64_t))) { \
+                if (stop || it[l] >= max_it) {                                                  \
+                    err[i] = enew; iters[i] = it[l]; status[i] = stop ? 1 : 2; li[l] = -1; continue; \
+                }                                                                               \
+            } else if (max_it <= 0) { err[i] = enew; iters[i] = 0; status[i] = 2; li[l] = -1; continue; } \
+            if (warm[l] && finite_d((double)enew) && !memcmp(jj, jp, (size_t)np * sizeof(int64_t))) { \
                 /* the matches of the last step again: the same moments, so the next alignment is the current   \
                    transform and its step repeats this one (same matches and error: converged, eprev - e = 0) */ \
                 if (idx0) {                                                                     \
-                    int64_t* dst = ((it + 1) % 2 ? idx1 : idx0) + orow[i] * i_stride;           \
+                    int64_t* dst = ((it[l] + 1) % 2 ? idx1 : idx0) + orow[i] * i_stride;        \
                     for (int64_t k = 0; k < np; ++k) dst[k] = jj[k];                            \
                 }                                                                               \
-                err[i] = enew; iters[i] = it + 1; status[i] = 1; break;                         \
+                err[i] = enew; iters[i] = it[l] + 1; status[i] = 1; li[l] = -1; continue;       \
             }                                                                                   \
             memcpy(jp, jj, (size_t)np * sizeof(int64_t));                                       \
-            warm = 1;                                                                           \
-            eprev = enew;                                                                       \
-            T pbt[D], qbt[D];                                                                   \
-            for (int d = 0; d < D; ++d) { pbt[d] = (T)pb[d]; qbt[d] = (T)qb[d]; }              \
-            T r3[9]; uint8_t ok = 1;                                                            \
-            if (transform == 0) {                                                               \
-                T m3[9];                                                                        \
-                for (int u = 0; u < 3; ++u) for (int v = 0; v < 3; ++v) m3[3 * u + v] = (T)h[u * D + v]; \
-                POLAR(m3, 1, eps, steps, r3, &ok);                                              \
-                if (!ok) {  /* the SVD solution in C where at most one singular value is null */ \
-                    double md[9], rd[9];                                                        \
-                    for (int k = 0; k < 9; ++k) md[k] = (double)m3[k];                          \
-                    ok = (uint8_t)kabsch3(md, sqrt(eps), rd);                                   \
-                    if (ok) for (int k = 0; k < 9; ++k) r3[k] = (T)rd[k];                       \
+            warm[l] = 1; eprev[l] = enew;                                                       \
+            for (int d = 0; d < D; ++d) { pbt[l][d] = (T)pb[d]; qbt[l][d] = (T)qb[d]; }        \
+            for (int u = 0; u < 3; ++u) for (int v = 0; v < 3; ++v) m3[9 * cnt + 3 * u + v] = (T)hl[l][u * D + v]; \
+            lane[cnt++] = l;                                                                    \
+        }                                                                                       \
+        if (!cnt) continue;                                                                     \
+        if (transform == 0) POLAR(m3, cnt, eps, steps, r3, ok);  /* the pairs' rotations, one lane each */ \
+        else for (int c = 0; c < cnt; ++c) { ok[c] = 1; for (int k = 0; k < 9; ++k) r3[9 * c + k] = (T)(k % 4 == 0); } \
+        for (int c = 0; c < cnt; ++c) {  /* the next transform of each pair */                  \
+            const int l = lane[c]; const int64_t i = li[l];                                     \
+            T* R = rot + i * D * D; T* t = trans + i * D; T* rr = r3 + 9 * c;                   \
+            if (!ok[c]) {  /* the SVD solution in C where at most one singular value is null */ \
+                double md[9], rd[9];                                                            \
+                for (int k = 0; k < 9; ++k) md[k] = (double)m3[9 * c + k];                      \
+                ok[c] = (uint8_t)kabsch3(md, sqrt(eps), rd);                                    \
+                if (ok[c]) for (int k = 0; k < 9; ++k) rr[k] = (T)rd[k];                        \
+            }                                                                                   \
+            if (!ok[c]) {                                                                       \
+                err[i] = eprev[l]; iters[i] = it[l]; status[i] = 3;                             \
+                for (int d = 0; d < D; ++d) {                                                   \
+                    pbar[i * D + d] = pbt[l][d]; qbar[i * D + d] = qbt[l][d];                   \
+                    for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)hl[l][d * D + f]; \
                 }                                                                               \
-                if (!ok) {                                                                      \
-                    err[i] = eprev; iters[i] = it; status[i] = 3;                               \
-                    for (int d = 0; d < D; ++d) {                                               \
-                        pbar[i * D + d] = pbt[d]; qbar[i * D + d] = qbt[d];                     \
-                        for (int f = 0; f < D; ++f) cov[(i * D + d) * D + f] = (T)h[d * D + f]; \
-                    }                                                                           \
-                    break;                                                                      \
-                }                                                                               \
-            } else for (int k = 0; k < 9; ++k) r3[k] = (T)(k % 4 == 0);                        \
+                li[l] = -1; continue;                                                           \
+            }                                                                                   \
             for (int d = 0; d < D; ++d) for (int f = 0; f < D; ++f) R[d * D + f] = (T)(d == f); \
             for (int d = 0; d < 3; ++d) {                                                       \
                 T v = 0;                                                                        \
-                for (int f = 0; f < 3; ++f) { R[d * D + f] = r3[3 * d + f]; v += r3[3 * d + f] * pbt[f]; } \
-                t[d] = qbt[d] - v;                                                              \
+                for (int f = 0; f < 3; ++f) { R[d * D + f] = rr[3 * d + f]; v += rr[3 * d + f] * pbt[l][f]; } \
+                t[d] = qbt[l][d] - v;                                                           \
             }                                                                                   \
             for (int d = 3; d < D; ++d) t[d] = 0;                                               \
-            ++it;                                                                               \
+            ++it[l];                                                                            \
         }                                                                                       \
     }                                                                                           \
-    free(jj);                                                                                   \
+    free(jbuf);                                                                                 \
 }
 
 #define PL 8
@@ -499,9 +517,11 @@ void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {
             }                                                                                   \
             if (good[l] == 0 || good[l] == 2) for (int k = 0; k < 9; ++k) x[k][l] = (double)(k % 4 == 0); \
         }                                                                                       \
-        for (int64_t it = 0; it < steps; ++it) {                                                \
-            double change = 0;                                                                  \
+        int act[PL], left = PL;  /* each lane iterates until its own change is below 1e-20 */  \
+        for (int l = 0; l < PL; ++l) act[l] = 1;                                                \
+        for (int64_t it = 0; it < steps && left; ++it) {                                        \
             for (int l = 0; l < PL; ++l) {                                                      \
+                if (!act[l]) continue;                                                          \
                 for (int a = 0; a < 3; ++a) {  /* row a of cof = row a+1 x row a+2 */           \
                     int u = 3 * ((a + 1) % 3), v = 3 * ((a + 2) % 3);                           \
                     cof[3 * a][l] = x[u + 1][l] * x[v + 2][l] - x[u + 2][l] * x[v + 1][l];      \
@@ -518,9 +538,8 @@ void NAME(const T* m, int64_t n, double eps, int64_t steps, T* r, uint8_t* ok) {
                     double y = hg * x[k][l] + hig * cof[k][l];                                  \
                     c += (y - x[k][l]) * (y - x[k][l]); x[k][l] = y;                            \
                 }                                                                               \
-                change = c > change ? c : change;                                               \
+                if (c < 1e-20) { act[l] = 0; --left; }                                          \
             }                                                                                   \
-            if (change < 1e-20) break;                                                          \
         }                                                                                       \
         for (int l = 0; l < cnt; ++l) {                                                         \
             double o = 0;                                                                       \
@@ -615,8 +634,8 @@ void NAME(const T* m, int64_t n, double tol, T* r, uint8_t* ok) {               
 KABSCH3(kabsch3_f32, float)
 KABSCH3(kabsch3_f64, double)
 
-static POLAR_LANES(polar1_f32, float, 1)
-static POLAR_LANES(polar1_f64, double, 1)
+static POLAR_LANES(polarln_f32, float, LN)
+static POLAR_LANES(polarln_f64, double, LN)
 
 #define ALL(T, IT, TN, D, BIG, EPS)                                                             \
 NN_ROWS(rows_##TN##_##D, T, IT, D, BIG)                                                         \
@@ -625,7 +644,7 @@ TREE_NN(tree_##TN##_##D, rows_##TN##_##D, T, D, BIG, EPS)                       
 KERNEL(nn_##TN##_##D, rows_##TN##_##D, T, D)                                                    \
 ICP_PAIR(pair_##TN##_##D, rows_##TN##_##D, tree_##TN##_##D, T, D)                               \
 ICP_STEP(icp_##TN##_##D, pair_##TN##_##D, T, D)                                                 \
-ICP_RUN(run_##TN##_##D, pair_##TN##_##D, polar1_##TN, T, D)                                      \
+ICP_RUN(run_##TN##_##D, pair_##TN##_##D, polarln_##TN, T, D)                                      \
 void tnn_##TN##_##D(const T* x, int64_t rows, const T* a, const T* sq, int64_t p, T max_sq,        \
                     const int64_t* nodes, const T* boxes, const int64_t* perm, const T* pts,     \
                     const int64_t* warm, int64_t* out) {                                        \
