@@ -481,13 +481,11 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
     def _stack(explorations, w: torch.Tensor, dtype) -> list[torch.Tensor]:
         """Per exploration (T_i, 3 + e) points: positions (mm) and the (N,) or (N, e) label coordinates."""
         w2 = (w[:, None] if w.ndim == 1 else w).to(torch.float64)
-        out, start = [], 0
-        for e in explorations:
-            n = len(e)
-            p = torch.as_tensor(e.positions, dtype=torch.float64)
-            out.append(torch.cat([p, w2[start : start + n]], dim=1).to(dtype))
-            start += n
-        return out
+        if not explorations:
+            return []
+        # one concatenation and one conversion for all readings (thousands of small test sets), then views
+        pos = torch.as_tensor(np.concatenate([np.asarray(e.positions, dtype=np.float64) for e in explorations]))
+        return list(torch.cat([pos, w2], dim=1).to(dtype).split([len(e) for e in explorations]))
 
     def _points(self, explorations, fitting):
         _, dtype = self._torch()
