@@ -51,7 +51,7 @@ if __name__ == "__main__":  # before torch is imported: idle OpenMP threads must
 import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
-from iclap_torch.registration import batched_icp, reference_icp  # noqa: E402
+from iclap_torch.registration import _fused_nn, batched_icp, reference_icp  # noqa: E402
 from iclap_torch.registration.knn import nearest_indices, prepare_target  # noqa: E402
 from iclap_torch.runtime import configure_threads  # noqa: E402
 
@@ -324,6 +324,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
     if args.threads:
         configure_threads(args.threads)
+    # build (or load) the compiled kernel before anything is timed: a first use compiles it (seconds)
+    if not _fused_nn.available():
+        print(f"compiled kernel unavailable ({_fused_nn.unavailable_reason()}): timing the torch engine")
     try:
         import open3d  # noqa: F401
 
