@@ -345,8 +345,13 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
 
 /* The whole ICP iteration of n_pairs pairs (transform se3 = 0 or translation = 1), each to its end, with the
    steps, rounding and stopping rules of icp._iterate_compiled_block: the error, centroids and cross-covariance
-   are rounded to T as ICP_STEP returns them; the rotation is POLAR1 of the 3 x 3 block (as polar3), the
+   are rounded to T as ICP_STEP returns them; the rotation is POLAR of the 3 x 3 block (as polar3), the
    translation t = qb - R pb in T; stop when e < tol or eprev - e <= rtol * eprev (in T), or at max_it steps.
+   A step whose matches equal the previous step's ends the pair there (converged, one more step counted, its
+   matches written for it): its moments are the previous step's, so the next transform would be the current one
+   and the next step this one again (eprev - e = 0). LN pairs run in lockstep, a finished pair's lane taking the
+   next pair, and their rotations are solved as the lanes of one POLAR call (each lane stops on its own change),
+   so every pair's result is the same bits whichever pairs share its lanes.
    State of pair i on entry: rot[i], trans[i] the transform to evaluate, iters[i] the alignment steps it took
    (0: the initial transform), err[i] the error before that step (iters[i] >= 1). On return status[i] = 1
    (converged) or 2 (stopped at max_it) with rot, trans, err, iters final; or 3 where the rotation solve was not
@@ -1294,7 +1299,11 @@ def kabsch3(m: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
 
 
 def polar3(m: torch.Tensor, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Scaled Newton orthogonal polar factor of (A, 3, 3) CPU ``m`` in double: ``(R (A, 3, 3), ok (A,) bool)``."""
+    """Scaled Newton orthogonal polar factor of (A, 3, 3) CPU ``m`` in double: ``(R (A, 3, 3), ok (A,) bool)``.
+
+    The matrices are iterated in SIMD lanes, each until its own change is below 1e-20 (at most ``steps``
+    steps), so a matrix's result does not depend on the others of the batch (the whole loop solves its pairs'
+    rotations with the same iteration, a few at a time)."""
     m = m.contiguous()
     n = m.shape[0]
     r = torch.empty_like(m)
