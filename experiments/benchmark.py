@@ -208,8 +208,6 @@ def nn_search_rate(rows: int, points: int, dim: int, budget_mb: float = 512.0, r
 def time_with_index(sets, models, dim, transform, budget_mb, min_points):
     """time_batched with the compiled kernel's k-d tree on for targets of >= ``min_points`` points (None: off,
     every target brute-forced; 1: every target indexed)."""
-    from iclap_torch.registration import _fused_nn
-
     saved = _fused_nn.INDEX_MIN_POINTS
     _fused_nn.INDEX_MIN_POINTS = min_points
     try:
@@ -251,8 +249,6 @@ def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> di
 
 
 def _index_default(models) -> bool:
-    from iclap_torch.registration import _fused_nn
-
     lim = _fused_nn.INDEX_MIN_POINTS
     return lim is not None and min(m.shape[0] for m in models) >= lim
 

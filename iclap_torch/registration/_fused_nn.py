@@ -934,8 +934,8 @@ when the target is packed, about 0.3 ms per 3,000 points) inside the compiled ke
 brute-forced. The results are identical either way (tested). Measured inside ICP (``experiments/benchmark.py``,
 docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread, 3 runs): the tree is 0.52-0.55x the brute
 force at 300 points, 0.76-0.88x at 1,000, 1.4-1.75x at 3,000, 2.7-3.9x at 10,000 and 5.3-6.8x at 30,000 (and
-1.2-1.3x at 2,000 in one run); the brute force (16 SIMD lanes, 4 query rows sharing every load) wins below about
-1,500."""
+1.2-1.3x at 2,000 in one run; on an AVX2 machine, tenth session: 0.47-0.52x at 300, 0.66-0.80x at 1,000, 1.2-1.55x
+at 3,000); the brute force (SIMD lanes, query rows sharing every load) wins below about 1,500."""
 TREE_LEAF = 128
 """Points per leaf of :class:`Tree` (at most; <= 256). Leaves are evaluated in one vectorised pass, so large leaves
 and few nodes pay: 128 was the fastest of 8-256 at 340, 3,000 and 30,000 points."""
@@ -996,7 +996,7 @@ class PackedTargets:
         t_*: their buffers concatenated for the kernel (``t_meta[m]``: root node of target m, -1 for none).
     """
 
-    LANES = 16  # W of the C source
+    LANES = 16  # a multiple of every NN_LANES of the C source (8 or 16): whole lane blocks, no remainder loop
 
     def __init__(self, prepared) -> None:
         self.centers = torch.stack([t.center for t in prepared])
