@@ -85,12 +85,14 @@ def make_models(n_models: int, points: int, seed: int) -> list[np.ndarray]:
     return models
 
 
-def make_test_sets(models: list[np.ndarray], n_sets: int, touches, seed: int) -> list[np.ndarray]:
-    """Partial test clouds: T readings of one model with 2 mm noise, 70% correct labels."""
+def make_test_sets(models: list[np.ndarray], n_sets: int, touches, seed: int, return_models: bool = False):
+    """Partial test clouds: T readings of one model with 2 mm noise, 70% correct labels; with ``return_models``
+    also the (n_sets,) index of the model each set was drawn from."""
     rng = np.random.default_rng(seed)
-    sets = []
+    sets, drawn = [], []
     for i in range(n_sets):
-        model = models[int(rng.integers(len(models)))]
+        k = int(rng.integers(len(models)))
+        model = models[k]
         t = int(touches[i % len(touches)])
         pick = rng.choice(model.shape[0], size=t, replace=False)
         x = model[pick].copy()
@@ -98,7 +100,8 @@ def make_test_sets(models: list[np.ndarray], n_sets: int, touches, seed: int) ->
         wrong = rng.random(t) > 0.7
         x[wrong, 3] = rng.integers(1, N_LABELS + 1, size=int(wrong.sum()))
         sets.append(x)
-    return sets
+        drawn.append(k)
+    return (sets, np.array(drawn)) if return_models else sets
 
 
 def pad(clouds: list[np.ndarray], dim: int, dtype=torch.float32) -> tuple[torch.Tensor, torch.Tensor]:
