@@ -10,6 +10,8 @@ Workloads are fixed in code so every run measures the same thing:
 * ``live``: one call per touch (test sets of 1..20 readings, iCLAP) against the paper's 20 models, 1000
   (300 with ``--quick``) models of ~485 points and 20 models of 30,000 points, with the engine's target cache
   (``icp.PACKED_CACHE_SIZE``) off and on, results compared.
+* ``threads``: the paper workloads with 1 thread and with every core (``os.cpu_count()``), side by side,
+  results compared (the per-pair ratios above are at ``--threads``; the targets are read at 1 thread).
 * ``points``: test sets of 20 touches against M = 20 models of P = 300 ..
   30,000 points (iCLAP 4D against the reference, ICP 3D also against Open3D),
   each also with the compiled kernel's k-d tree forced on and with the index
@@ -219,6 +221,36 @@ def time_with_index(sets, models, dim, transform, budget_mb, min_points):
         _fused_nn.INDEX_MIN_POINTS = saved
 
 
+def time_threads(sets, models, dim: int, threads: int, rounds: int = 3) -> dict:
+    """The same ``batched_icp`` call with 1 thread and with ``threads`` (best of ``rounds``, alternating), the
+    ratio and whether the results are identical (the compiled kernel splits the pairs over torch's threads)."""
+    src, slen = pad(sets, dim)
+    tgt, tlen = pad(models, dim)
+    saved = torch.get_num_threads()
+    times: dict[int, list[float]] = {1: [], threads: []}
+    out = {}
+    try:
+        batched_icp(src, tgt, slen, tlen, transform="se3")  # warm-up: target cache, thread pool
+        for _ in range(rounds):
+            for n in (1, threads):
+                torch.set_num_threads(n)
+                t0 = time.perf_counter()
+                out[n] = batched_icp(src, tgt, slen, tlen, transform="se3")
+                times[n].append(time.perf_counter() - t0)
+    finally:
+        torch.set_num_threads(saved)
+    identical = all(torch.equal(a, b) for a, b in zip(out[1], out[threads]) if isinstance(a, torch.Tensor))
+    return {
+        "dim": dim,
+        "pairs": len(sets) * len(models),
+        "threads": threads,
+        "one_thread_s": min(times[1]),
+        "threads_s": min(times[threads]),
+        "speedup": min(times[1]) / min(times[threads]),
+        "identical": identical,
+    }
+
+
 def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> dict:
     """A live exploration against ``models``: one ``batched_icp`` call per touch (test sets of 1..20 readings),
     with the engine's target cache off and on, in the same run; per-call ms and the results compared."""
@@ -353,6 +385,10 @@ def main(argv=None) -> int:
             )
         )
         print(json.dumps(rows[-1]), flush=True)
+    cores = os.cpu_count() or 1
+    threads = [] if args.points_only or cores < 2 else [time_threads(sets, models, d, cores) for d in (3, 4)]
+    for r in threads:
+        print(json.dumps({"threads": r}), flush=True)
     big = make_models(max(SCALE_MODELS), PAPER_POINTS, seed=3)
     for m in () if args.points_only else SCALE_MODELS:
         if args.quick and m > 300:
@@ -405,6 +441,7 @@ def main(argv=None) -> int:
         "nn_search": nn,
         "workloads": rows,
         "live": live,
+        "threads_scaling": threads,
         "exponents": scaling_exponents(rows),
         "peak_rss_mb": peak_rss_mb(),
         "memory_budget_mb": args.budget_mb,
@@ -483,6 +520,12 @@ def print_table(summary) -> None:
                 f"x{r['index_speedup_vs_brute_force']:.2f} (default: {'tree' if r['default_uses_index'] else 'brute'}),"
                 f" identical results: {r['index_identical_to_brute_force']}"
             )
+    for r in summary.get("threads_scaling", []):
+        print(
+            f"paper {'ICP' if r['dim'] == 3 else 'iCLAP'} ({r['dim']}D), {r['pairs']} pairs: 1 thread "
+            f"{r['one_thread_s']:.2f} s, {r['threads']} threads {r['threads_s']:.2f} s: x{r['speedup']:.2f}, "
+            f"identical results: {r['identical']}"
+        )
     for r in summary.get("live", []):
         print(
             f"live, one call per touch (1..20), iCLAP, M={r['models']} P~{r['model_points_mean']:.0f}: "
