@@ -213,3 +213,24 @@ def test_default_threshold_indexes_large_targets_only(monkeypatch):
         monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", lim)
         for field in ("error", "rotation", "translation", "iterations", "correspondences"):
             assert torch.equal(getattr(default, field), getattr(brute, field)), (dim, field)
+
+
+@pytest.mark.parametrize("dtype", [F64, torch.float32])
+@pytest.mark.parametrize("dim", [1, 2, 3, 4, 5])
+def test_brute_force_equals_exact_integer_reference_with_ties_across_lanes(dim, dtype):
+    """Small integer coordinates make every expanded value sq_j + x . a_j exact in both dtypes, so the answer
+    (smallest value, lowest index among equal ones) is known exactly: the kernel's brute force (lanes, rows per
+    pass and the remainder after the last whole lane block, whatever their counts for this D and CPU) equals
+    it. Duplicates sit at indices of every residue mod 8 and 16 and in the remainder."""
+    gen = torch.Generator().manual_seed(50 + dim)
+    for p in (1, 7, 8, 9, 15, 16, 17, 37, 100, 341):
+        base = torch.randint(-6, 7, (max(1, p // 3), dim), generator=gen)
+        t = base[torch.randint(0, base.shape[0], (p,), generator=gen)]  # many exact duplicates
+        q = torch.randint(-7, 8, (61, dim), generator=gen)
+        a = (-2 * t.T).to(dtype).contiguous()
+        sq = (t * t).sum(1, keepdim=True).T.to(dtype).contiguous()
+        got = _fused_nn.nearest_indices_fused(q.to(dtype), a, sq)
+        vals = (t * t).sum(1)[None, :] - 2 * q @ t.T  # exact int64 values, (61, p)
+        best = vals.min(1, keepdim=True).values
+        want = torch.where(vals == best, torch.arange(p), p).min(1).values  # lowest index among the minima
+        assert torch.equal(got, want), f"P = {p}: {int((got != want).sum())} of 61 differ"

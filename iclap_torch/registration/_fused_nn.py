@@ -53,15 +53,19 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
 #define RB 4   /* query rows per pass at most: every target value loaded is used by each row of the pass */
 /* Lanes of the running minimum and rows per pass of the brute force, by point dimension: their state, rows x
    lanes (value, index) pairs, must stay in registers. AVX-512 (32 registers of 16 floats): 16 lanes, 4 rows.
-   Otherwise (AVX2: 16 registers of 8 floats) 8 lanes and 2 rows for D >= 4, while D = 3 keeps 16 lanes and 4
-   rows (GCC's code for it with 8 lanes is 2-4x slower; docs/benchmarks.md). Neither changes a result: every
-   value is the same expression and the tie rule does not depend on the lanes. */
+   Otherwise (AVX2: 16 registers of 8 floats) 8 lanes and 2 rows for D >= 4, and for D = 3 8 lanes and 4 rows
+   written with explicit vector types (NN_EXPLICIT, NN_ROWS_RV): GCC leaves its own 8-lane loop for D = 3 scalar
+   (2-4x slower) and its 16-lane one spills (0.25 against 0.22 ns per distance at P = 340; docs/benchmarks.md).
+   None of this changes a result: every value is the same expression and the tie rule does not depend on the
+   lanes. */
 #if defined(__AVX512F__)
 #define NN_LANES(D) 16
 #define NN_ROWS_PER_PASS(D) 4
+#define NN_EXPLICIT(D) 0
 #else
-#define NN_LANES(D) ((D) >= 4 ? 8 : 16)
+#define NN_LANES(D) ((D) >= 4 ? 8 : NN_EXPLICIT(D) ? 8 : 16)
 #define NN_ROWS_PER_PASS(D) ((D) >= 4 ? 2 : 4)
+#define NN_EXPLICIT(D) ((D) == 3)
 #endif
 
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
@@ -98,11 +102,55 @@ static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* 
         out[k] = (int64_t)i;                                                                    \
     }                                                                                           \
 }
+/* NN_ROWS_R written with GCC's vector types (W lanes of T; the comparison's mask has IT's width) instead of
+   lane loops left to the auto-vectoriser: the same values (the same multiply-adds in the same order), the same
+   lane assignment and tie rule, hence the same answers. Used where NN_EXPLICIT(D) says it is faster. */
+#define NN_ROWS_RV(NAME, T, IT, D, BIG, R)                                                      \
+static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
+    enum { W = NN_LANES(D) };                                                                   \
+    typedef T VT __attribute__((vector_size(W * sizeof(T))));                                   \
+    typedef IT VI __attribute__((vector_size(W * sizeof(IT))));                                 \
+    VT bv[R]; VI bj[R]; VI lane;                                                                \
+    for (int l = 0; l < W; ++l) lane[l] = (IT)l;                                                \
+    _Pragma("GCC unroll 4") for (int k = 0; k < R; ++k) { bv[k] = (VT){0} + BIG; bj[k] = (VI){0}; } \
+    int64_t full = p - p % W;                                                                   \
+    for (int64_t j0 = 0; j0 < full; j0 += W) {                                                  \
+        VT s, ad[D];                                                                            \
+        memcpy(&s, sq + j0, sizeof s);                                                          \
+        _Pragma("GCC unroll 8") for (int d = 0; d < D; ++d) memcpy(&ad[d], a + d * p + j0, sizeof s); \
+        VI jj = lane + (IT)j0;                                                                  \
+        _Pragma("GCC unroll 4") for (int k = 0; k < R; ++k) {                                   \
+            VT v = s;                                                                           \
+            _Pragma("GCC unroll 8") for (int d = 0; d < D; ++d) v = v + xi[k][d] * ad[d];       \
+            VI c = v < bv[k];                                                                   \
+            bv[k] = (VT)(((VI)v & c) | ((VI)bv[k] & ~c));                                       \
+            bj[k] = (jj & c) | (bj[k] & ~c);                                                    \
+        }                                                                                       \
+    }                                                                                           \
+    for (int64_t j = full; j < p; ++j)                                                          \
+        for (int k = 0; k < R; ++k) {                                                           \
+            T v = sq[j];                                                                        \
+            for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
+            if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
+        }                                                                                       \
+    for (int k = 0; k < R; ++k) {                                                               \
+        T m = bv[k][0]; IT i = bj[k][0];                                                        \
+        for (int l = 1; l < W; ++l)                                                             \
+            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
+        out[k] = (int64_t)i;                                                                    \
+    }                                                                                           \
+}
+#define NN_ROWS_PICK(NAME, T, IT, D, BIG, R)                                                    \
+NN_ROWS_R(NAME##_auto, T, IT, D, BIG, R)                                                        \
+NN_ROWS_RV(NAME##_vec, T, IT, D, BIG, R)                                                        \
+static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
+    if (NN_EXPLICIT(D)) NAME##_vec(xi, a, sq, p, out); else NAME##_auto(xi, a, sq, p, out);     \
+}
 #define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
-NN_ROWS_R(NAME##_r1, T, IT, D, BIG, 1)                                                          \
-NN_ROWS_R(NAME##_r2, T, IT, D, BIG, 2)                                                          \
-NN_ROWS_R(NAME##_r3, T, IT, D, BIG, 3)                                                          \
-NN_ROWS_R(NAME##_r4, T, IT, D, BIG, 4)                                                          \
+NN_ROWS_PICK(NAME##_r1, T, IT, D, BIG, 1)                                                       \
+NN_ROWS_PICK(NAME##_r2, T, IT, D, BIG, 2)                                                       \
+NN_ROWS_PICK(NAME##_r3, T, IT, D, BIG, 3)                                                       \
+NN_ROWS_PICK(NAME##_r4, T, IT, D, BIG, 4)                                                       \
 static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, int64_t* out) { \
     for (int k = 0; k < r; k += NN_ROWS_PER_PASS(D)) {                                          \
         int g = r - k < NN_ROWS_PER_PASS(D) ? r - k : NN_ROWS_PER_PASS(D);                      \
