@@ -53,19 +53,21 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
 #define RB 4   /* query rows per pass at most: every target value loaded is used by each row of the pass */
 /* Lanes of the running minimum and rows per pass of the brute force, by point dimension: their state, rows x
    lanes (value, index) pairs, must stay in registers. AVX-512 (32 registers of 16 floats): 16 lanes, 4 rows.
-   Otherwise (AVX2: 16 registers of 8 floats) 8 lanes and 2 rows for D >= 4, and for D = 3 8 lanes and 4 rows
-   written with explicit vector types (NN_EXPLICIT, NN_ROWS_RV): GCC leaves its own 8-lane loop for D = 3 scalar
-   (2-4x slower) and its 16-lane one spills (0.25 against 0.22 ns per distance at P = 340; docs/benchmarks.md).
+   Otherwise (AVX2: 16 registers of 8 floats) 8 lanes and 2 rows for D >= 4, and for float D = 3 8 lanes and 4
+   rows written with explicit vector types (NN_EXPLICIT, NN_ROWS_RV): GCC leaves its own 8-lane loop for D = 3
+   scalar (2-4x slower) and its 16-lane one spills (0.25 against 0.22 ns per distance at P = 340;
+   docs/benchmarks.md). Double D = 3 keeps GCC's 16 x 4 (8 explicit double lanes are two registers each: 10x
+   slower).
    None of this changes a result: every value is the same expression and the tie rule does not depend on the
    lanes. */
 #if defined(__AVX512F__)
-#define NN_LANES(D) 16
+#define NN_EXPLICIT(D, T) 0
+#define NN_LANES(D, T) 16
 #define NN_ROWS_PER_PASS(D) 4
-#define NN_EXPLICIT(D) 0
 #else
-#define NN_LANES(D) ((D) >= 4 ? 8 : NN_EXPLICIT(D) ? 8 : 16)
+#define NN_EXPLICIT(D, T) ((D) == 3 && sizeof(T) == 4)
+#define NN_LANES(D, T) ((D) >= 4 || NN_EXPLICIT(D, T) ? 8 : 16)
 #define NN_ROWS_PER_PASS(D) ((D) >= 4 ? 2 : 4)
-#define NN_EXPLICIT(D) ((D) == 3)
 #endif
 
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
@@ -76,7 +78,7 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
    NN_ROWS_PER_PASS(D) rows. */
 #define NN_ROWS_R(NAME, T, IT, D, BIG, R)                                                       \
 static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
-    enum { W = NN_LANES(D) };                                                                   \
+    enum { W = NN_LANES(D, T) };                                                                \
     T bv[R][W]; IT bj[R][W];                                                                    \
     for (int k = 0; k < R; ++k) for (int l = 0; l < W; ++l) { bv[k][l] = BIG; bj[k][l] = 0; }  \
     int64_t full = p - p % W;                                                                   \
@@ -104,10 +106,10 @@ static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* 
 }
 /* NN_ROWS_R written with GCC's vector types (W lanes of T; the comparison's mask has IT's width) instead of
    lane loops left to the auto-vectoriser: the same values (the same multiply-adds in the same order), the same
-   lane assignment and tie rule, hence the same answers. Used where NN_EXPLICIT(D) says it is faster. */
+   lane assignment and tie rule, hence the same answers. Used where NN_EXPLICIT(D, T) says it is faster. */
 #define NN_ROWS_RV(NAME, T, IT, D, BIG, R)                                                      \
 static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
-    enum { W = NN_LANES(D) };                                                                   \
+    enum { W = NN_LANES(D, T) };                                                                \
     typedef T VT __attribute__((vector_size(W * sizeof(T))));                                   \
     typedef IT VI __attribute__((vector_size(W * sizeof(IT))));                                 \
     VT bv[R]; VI bj[R]; VI lane;                                                                \
@@ -144,7 +146,7 @@ static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* 
 NN_ROWS_R(NAME##_auto, T, IT, D, BIG, R)                                                        \
 NN_ROWS_RV(NAME##_vec, T, IT, D, BIG, R)                                                        \
 static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* out) {          \
-    if (NN_EXPLICIT(D)) NAME##_vec(xi, a, sq, p, out); else NAME##_auto(xi, a, sq, p, out);     \
+    if (NN_EXPLICIT(D, T)) NAME##_vec(xi, a, sq, p, out); else NAME##_auto(xi, a, sq, p, out); \
 }
 #define NN_ROWS(NAME, T, IT, D, BIG)                                                            \
 NN_ROWS_PICK(NAME##_r1, T, IT, D, BIG, 1)                                                       \
@@ -1044,7 +1046,7 @@ class PackedTargets:
         t_*: their buffers concatenated for the kernel (``t_meta[m]``: root node of target m, -1 for none).
     """
 
-    LANES = 16  # a multiple of every NN_LANES of the C source (8 or 16): whole lane blocks, no remainder loop
+    LANES = 16  # a multiple of every NN_LANES(D, T) of the C source (8 or 16): whole lane blocks, no remainder loop
 
     def __init__(self, prepared) -> None:
         self.centers = torch.stack([t.center for t in prepared])
