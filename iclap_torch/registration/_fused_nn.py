@@ -70,6 +70,23 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
 #define NN_ROWS_PER_PASS(D) ((D) >= 4 ? 2 : 4)
 #endif
 
+/* The end of NN_ROWS_R and NN_ROWS_RV (bv, bj: arrays or vectors of W lanes per row, subscripted alike): the
+   points after the last whole block of W (scalar, into lane j - full), then the reduction over the lanes, the
+   lowest index among equal minima. */
+#define NN_FINISH(T, IT, D, R, W)                                                               \
+    for (int64_t j = full; j < p; ++j)                                                          \
+        for (int k = 0; k < R; ++k) {                                                           \
+            T v = sq[j];                                                                        \
+            for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
+            if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
+        }                                                                                       \
+    for (int k = 0; k < R; ++k) {                                                               \
+        T m = bv[k][0]; IT i = bj[k][0];                                                        \
+        for (int l = 1; l < W; ++l)                                                             \
+            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
+        out[k] = (int64_t)i;                                                                    \
+    }
+
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
    and sq = ||q||^2: argmin_j (sq_j + x . a_j), ties to the lowest index. Lane l of the running minimum sees the
    indices j = l (mod W) in increasing order and keeps its first strict minimum; the final reduction over the
@@ -91,18 +108,7 @@ static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* 
                 bv[k][l] = c ? v : bv[k][l];                                                    \
                 bj[k][l] = c ? (IT)(j0 + l) : bj[k][l];                                         \
             }                                                                                   \
-    for (int64_t j = full; j < p; ++j)                                                          \
-        for (int k = 0; k < R; ++k) {                                                           \
-            T v = sq[j];                                                                        \
-            for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
-            if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
-        }                                                                                       \
-    for (int k = 0; k < R; ++k) {                                                               \
-        T m = bv[k][0]; IT i = bj[k][0];                                                        \
-        for (int l = 1; l < W; ++l)                                                             \
-            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
-        out[k] = (int64_t)i;                                                                    \
-    }                                                                                           \
+    NN_FINISH(T, IT, D, R, W)                                                                   \
 }
 /* NN_ROWS_R written with GCC's vector types (W lanes of T; the comparison's mask has IT's width) instead of
    lane loops left to the auto-vectoriser: the same values (the same multiply-adds in the same order), the same
@@ -129,18 +135,7 @@ static inline void NAME(T xi[][D], const T* a, const T* sq, int64_t p, int64_t* 
             bj[k] = (jj & c) | (bj[k] & ~c);                                                    \
         }                                                                                       \
     }                                                                                           \
-    for (int64_t j = full; j < p; ++j)                                                          \
-        for (int k = 0; k < R; ++k) {                                                           \
-            T v = sq[j];                                                                        \
-            for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
-            if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
-        }                                                                                       \
-    for (int k = 0; k < R; ++k) {                                                               \
-        T m = bv[k][0]; IT i = bj[k][0];                                                        \
-        for (int l = 1; l < W; ++l)                                                             \
-            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
-        out[k] = (int64_t)i;                                                                    \
-    }                                                                                           \
+    NN_FINISH(T, IT, D, R, W)                                                                   \
 }
 #define NN_ROWS_PICK(NAME, T, IT, D, BIG, R)                                                    \
 NN_ROWS_R(NAME##_auto, T, IT, D, BIG, R)                                                        \
