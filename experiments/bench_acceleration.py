@@ -235,16 +235,28 @@ def paired_interval(a: np.ndarray, b: np.ndarray, cluster: np.ndarray, n_boot: i
     return float(diff.sum() / size.sum()), float(lo), float(hi)
 
 
-def compare(work: Workload, settings=SETTINGS) -> list[dict]:
+def compare(work: Workload, settings=SETTINGS, progress: bool = False) -> list[dict]:
     """Plain ICP and each setting (dtheta_deg, guard, start) on every test set against every model; one row per
-    setting (the first: plain). Rates: share of test sets whose argmin model is the true one."""
+    setting (the first: plain). Rates: share of test sets whose argmin model is the true one. ``progress``: a
+    tqdm bar over the runs (stderr)."""
+    from tqdm.auto import tqdm
+
     sets, models = work.sets, work.models
-    plain = [[accelerated_icp(s, m, dtheta_deg=None) for m in models] for s in sets]
+    bar = tqdm(total=(1 + len(settings)) * len(sets), unit="test set", disable=not progress, leave=False)
+
+    def run(**kw):
+        out = []
+        for s in sets:
+            out.append([accelerated_icp(s, m, **kw) for m in models])
+            bar.update()
+        return out
+
+    plain = run(dtheta_deg=None)
     searches = sum(r.searches for row in plain for r in row)
     right0 = np.array([np.argmin([r.error for r in row]) for row in plain]) == work.truth
     rows = [{"setting": "plain", "searches_per_pair": searches / (len(sets) * len(models)), "rate": right0.mean()}]
     for dtheta, guard, start in settings:
-        acc = [[accelerated_icp(s, m, dtheta_deg=dtheta, guard=guard, start=start) for m in models] for s in sets]
+        acc = run(dtheta_deg=dtheta, guard=guard, start=start)
         pairs = [(a, b) for ra, rb in zip(plain, acc) for a, b in zip(ra, rb)]
         n = len(pairs)
         right = np.array([np.argmin([r.error for r in row]) for row in acc]) == work.truth
@@ -272,6 +284,7 @@ def compare(work: Workload, settings=SETTINGS) -> list[dict]:
                 "rate_difference": paired_interval(right0, right, work.cluster),
             }
         )
+    bar.close()
     return rows
 
 
@@ -304,13 +317,13 @@ def main(argv: Sequence[str] | None = None) -> None:
     if args.sets < 1:
         raise SystemExit(f"--sets: expected >= 1, got {args.sets}")
     for dim, name in ((3, "synthetic paper workload, ICP (3-D)"), (4, "synthetic paper workload, iCLAP (4-D)")):
-        print_table(f"{name}, {args.sets} test sets x 20 models", compare(synthetic(args.sets, dim)))
+        print_table(f"{name}, {args.sets} test sets x 20 models", compare(synthetic(args.sets, dim), progress=True))
     if not args.no_dataset:
         work = paper20(args.sets)
         print_table(
             f"simulated paper20 world 0 fold 0, ICP (3-D), {args.sets} test sets x {len(work.models)} models "
             "(SIMULATED data)",
-            compare(work),
+            compare(work, progress=True),
         )
 
 
