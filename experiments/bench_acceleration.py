@@ -24,8 +24,8 @@ The same script measures the classic initialisation, a start with the centroids 
 
 Workloads: ``synthetic`` = experiments/benchmark.py's paper workload (20 models of ~340 points, test sets of
 1..20 touches; 3-D ICP and 4-D iCLAP with labels 1..50), ``paper20`` = the simulated paper20 world 0,
-fold 0 (ICP on the pad positions; the models are the training explorations' positions, as ICPRecognizer
-fits them), test sets drawn from the held-out explorations.
+fold 0 (ICP on the pad positions; the models are ICPRecognizer's reference clouds fitted on the training
+explorations), test sets drawn from the held-out explorations.
 """
 
 from __future__ import annotations
@@ -204,13 +204,15 @@ def paper20(n_sets: int, seed: int = 1) -> Workload:
     from omegaconf import OmegaConf
 
     from iclap_torch.data.folds import fold_split
+    from iclap_torch.recognizers import ICPRecognizer
     from iclap_torch.sim.cache import dataset_from_config
 
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "dataset" / "paper20.yaml"))
     ds = dataset_from_config(cfg, os.environ.get("ICLAP_DATA_DIR", "~/.cache/iclap_torch"))
     train, test = fold_split(ds.explorations, 0)
-    ids = sorted({e.object_id for e in train})
-    models = [np.concatenate([e.positions for e in train if e.object_id == o]) for o in ids]
+    rec = ICPRecognizer(dtype="float64").fit(train)  # the reference clouds ICP registers against
+    ids = rec.classes_.tolist()
+    models = [c[:n].numpy() for c, n in zip(rec.reference_clouds_, rec.reference_lengths_.tolist())]
     rng = np.random.default_rng(seed)
     sets, truth, cluster = [], [], []
     for i in range(n_sets):
