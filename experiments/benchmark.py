@@ -15,7 +15,8 @@ Workloads are fixed in code so every run measures the same thing:
 * ``points``: test sets of 20 touches against M = 20 models of P = 300 ..
   30,000 points (iCLAP 4D against the reference, ICP 3D also against Open3D),
   each also with the compiled kernel's k-d tree forced on and with the index
-  off (``_fused_nn.INDEX_MIN_POINTS``), in the same run, results compared.
+  off (``_fused_nn.INDEX_MIN_POINTS``), in the same run, results compared; the engine's default there is the
+  threshold calibrated for this machine (``index_tuning``, printed first).
 
 For each scaling series the exponent ``a`` of ``time per pair ~ size^a`` is
 fitted by least squares on the log-log points (0: flat, 1: linear).
@@ -54,6 +55,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 
 from iclap_torch.registration import _fused_nn, batched_icp, reference_icp  # noqa: E402
+from iclap_torch.registration.index_tuning import calibration, index_min_points  # noqa: E402
 from iclap_torch.registration.knn import nearest_indices, prepare_target  # noqa: E402
 from iclap_torch.runtime import configure_threads  # noqa: E402
 
@@ -284,7 +286,7 @@ def time_live_calls(models, dim: int, touches=range(1, 21), seed: int = 7) -> di
 
 
 def _index_default(models) -> bool:
-    lim = _fused_nn.INDEX_MIN_POINTS
+    lim = index_min_points(max(m.shape[0] for m in models))
     return lim is not None and min(m.shape[0] for m in models) >= lim
 
 
@@ -356,8 +358,14 @@ def main(argv=None) -> int:
     if args.threads:
         configure_threads(args.threads)
     # build (or load) the compiled kernel before anything is timed: a first use compiles it (seconds)
+    index_cal = None
     if not _fused_nn.available():
         print(f"compiled kernel unavailable ({_fused_nn.unavailable_reason()}): timing the torch engine")
+    else:  # the k-d tree threshold of this machine, measured (once per machine) before anything is timed
+        index_cal = calibration()
+        print(
+            f"index: {index_cal.summary()} ({'measured now' if index_cal.source == 'measured' else index_cal.source})"
+        )
     try:
         import open3d  # noqa: F401
 
@@ -439,6 +447,7 @@ def main(argv=None) -> int:
         },
         "matmul_gflops_2048": gflops,
         "nn_search": nn,
+        "index_calibration": None if index_cal is None else index_cal._asdict(),
         "workloads": rows,
         "live": live,
         "threads_scaling": threads,

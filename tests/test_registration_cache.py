@@ -23,8 +23,8 @@ def packs(monkeypatch):
     built = []
     real = _fused_nn.PackedTargets
 
-    def counting(prepared):
-        built.append(real(prepared))
+    def counting(prepared, **kwargs):
+        built.append(real(prepared, **kwargs))
         return built[-1]
 
     monkeypatch.setattr(_fused_nn, "PackedTargets", counting)

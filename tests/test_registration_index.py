@@ -183,12 +183,12 @@ def test_batched_icp_identical_with_and_without_the_index(dim, dtype, monkeypatc
         assert torch.equal(getattr(indexed, field), getattr(brute, field)), field
 
 
-def test_default_threshold_indexes_large_targets_only(monkeypatch):
-    """With the default INDEX_MIN_POINTS the large target gets a tree, the small one not, and ICP equals the
+def test_threshold_indexes_large_targets_only(monkeypatch):
+    """With a threshold of INDEX_MIN_POINTS the large target gets a tree, the small one not, and ICP equals the
     brute force bit for bit (float32, 3-D and 4-D)."""
     gen = torch.Generator().manual_seed(44)
-    lim = _fused_nn.INDEX_MIN_POINTS
-    assert lim is not None
+    lim = 1500
+    monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", lim)
     sizes = [lim + 500, max(1, lim // 4)]
     for dim in (3, 4):
         pts = []

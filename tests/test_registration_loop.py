@@ -150,22 +150,38 @@ def test_kabsch3_declines_rank_one_and_zero():
     assert not r.any()
 
 
-def test_build_kernel_command_reports_the_library_or_why_not(capsys):
-    """`iclap build-kernel` builds (or finds) the kernel and names its file; with the kernel disabled it
-    exits 1 and says why; build_kernel_in_background leaves the kernel loaded once its thread ends."""
+def test_build_kernel_command_reports_the_library_or_why_not(capsys, monkeypatch, tmp_path):
+    """`iclap build-kernel` builds (or finds) the kernel and names its file, then the k-d tree threshold of this
+    machine (measured once, then read back; `--recalibrate` measures again); with the kernel disabled it exits 1
+    and says why; build_kernel_in_background leaves the kernel loaded once its thread ends."""
     import os
     import subprocess
     import sys
 
     from iclap_torch import cli
-    from iclap_torch.registration import _fused_nn, build_kernel_in_background
+    from iclap_torch.registration import _fused_nn, build_kernel_in_background, index_tuning
 
     build_kernel_in_background().join(timeout=600)
     assert _fused_nn._TRIED
+    measured = []
+
+    def fake_calibrate(*args, **kwargs):
+        measured.append(1)
+        return index_tuning.IndexCalibration(4242, (1500, 3000), (2.0, 4.0), (3.0, 2.0), True, 0.0)
+
+    monkeypatch.setattr(index_tuning, "calibrate", fake_calibrate)
+    monkeypatch.setattr(index_tuning, "calibration_path", lambda: tmp_path / "k.index.json")
+    monkeypatch.setattr(index_tuning, "_CACHED", None)
     code = cli.main(["build-kernel"])
     out = capsys.readouterr().out
     if _fused_nn.available():
         assert code == 0 and str(_fused_nn.library_path()) in out and "ready in" in out
+        assert "k-d tree from 4242 points" in out and "1500: x0.67, 3000: x2.00" in out and "measured in" in out
+        monkeypatch.setattr(index_tuning, "_CACHED", None)  # a later process reads the file
+        assert cli.main(["build-kernel"]) == 0 and f"read from {tmp_path / 'k.index.json'}" in capsys.readouterr().out
+        assert measured == [1]
+        assert cli.main(["build-kernel", "--recalibrate"]) == 0 and "measured in" in capsys.readouterr().out
+        assert measured == [1, 1]
     else:  # a machine without a C compiler: the reason is printed
         assert code == 1 and str(_fused_nn.unavailable_reason()) in out
     env = {**os.environ, "ICLAP_TORCH_NO_FUSED": "1"}

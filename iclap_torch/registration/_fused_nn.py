@@ -973,14 +973,16 @@ def nearest_indices_fused(queries: torch.Tensor, neg2_qt: torch.Tensor, sq_norm:
     return out
 
 
-INDEX_MIN_POINTS: int | None = 1500
+INDEX_MIN_POINTS: int | str | None = "auto"
 """Targets with at least this many points (and D >= 3) are searched through a k-d tree (:class:`Tree`, built in C
-when the target is packed, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and every target is
-brute-forced. The results are identical either way (tested). Measured inside ICP (``experiments/benchmark.py``,
-docs/benchmarks.md, 20 models, test sets of 20 touches, 1 thread, 3 runs): the tree is 0.52-0.55x the brute
-force at 300 points, 0.76-0.88x at 1,000, 1.4-1.75x at 3,000, 2.7-3.9x at 10,000 and 5.3-6.8x at 30,000 (and
-1.2-1.3x at 2,000 in one run; on an AVX2 machine, tenth session: 0.47-0.52x at 300, 0.66-0.80x at 1,000, 1.2-1.55x
-at 3,000); the brute force (SIMD lanes, query rows sharing every load) wins below about 1,500."""
+when the target is packed, about 0.3 ms per 3,000 points) inside the compiled kernel; None: the index is off and
+every target is brute-forced; ``"auto"`` (default): the environment variable ``ICLAP_TORCH_INDEX_MIN_POINTS`` if
+set, else the threshold measured once on this machine (:mod:`.index_tuning`). The results are identical either
+way (tested); only the speed changes. Measured inside ICP (``experiments/benchmark.py``, docs/benchmarks.md, 20
+models, test sets of 20 touches, 1 thread): the tree overtook the brute force at about 1,500 points on the ninth
+session's AVX-512 and the tenth's AVX2 machine (1.2-1.75x at 3,000, 5.3-6.8x at 30,000), but only at about 6,500
+on the twelfth's AVX-512 CPU with full-width vector units (0.6-0.8x at 3,000, 2.0-2.4x at 30,000), whose brute
+force runs at ~31 G distances/s per core: hence the per-machine calibration."""
 TREE_LEAF = 128
 """Points per leaf of :class:`Tree` (at most; <= 256). Leaves are evaluated in one vectorised pass, so large leaves
 and few nodes pay: 128 was the fastest of 8-256 at 340, 3,000 and 30,000 points."""
@@ -1037,13 +1039,23 @@ class PackedTargets:
         a: concatenated (D, P'_m) blocks of ``-2 (q - center)^T``; sq: concatenated ``||q - center||^2``;
             P'_m = P_m rounded up to a multiple of LANES, the padding has a = 0 and a huge sq (never chosen).
         p_off, p_len: (M,) int64 offsets and padded sizes P'_m.
-        trees: the :class:`Tree` of each target with at least :data:`INDEX_MIN_POINTS` points (D >= 3), else None;
+        min_points: the tree threshold used (points; None: no tree), ``index_tuning.index_min_points`` unless given;
+        trees: the :class:`Tree` of each target with at least ``min_points`` points (D >= 3), else None;
         t_*: their buffers concatenated for the kernel (``t_meta[m]``: root node of target m, -1 for none).
     """
 
     LANES = 16  # a multiple of every NN_LANES(D, T) of the C source (8 or 16): whole lane blocks, no remainder loop
 
-    def __init__(self, prepared) -> None:
+    def __init__(self, prepared, min_points: int | str | None = "auto") -> None:
+        """``prepared``: the :func:`~.knn.prepare_target` of each target; ``min_points``: the tree threshold
+        (points, None: no tree), ``"auto"``: :func:`.index_tuning.index_min_points` of the largest target."""
+        if min_points == "auto":
+            from .index_tuning import index_min_points
+
+            min_points = index_min_points(max((t.size for t in prepared), default=0))
+        if min_points is not None and (isinstance(min_points, (bool, str)) or int(min_points) < 1):
+            raise ValueError(f"min_points: expected an int >= 1, None or 'auto', got {min_points!r}")
+        self.min_points = min_points
         self.centers = torch.stack([t.center for t in prepared])
         dtype = self.centers.dtype
         big = torch.finfo(dtype).max
@@ -1057,7 +1069,7 @@ class PackedTargets:
         self.sq = torch.cat(sq).contiguous()
         self.p_len = torch.tensor(sizes, dtype=torch.int64)
         self.p_off = (torch.cumsum(self.p_len, 0) - self.p_len).contiguous()
-        lim, dim = INDEX_MIN_POINTS, self.centers.shape[1]
+        lim, dim = self.min_points, self.centers.shape[1]
         self.trees = [
             Tree(t.neg2_qt, t.sq_norm) if lim is not None and dim >= 3 and t.size >= lim else None for t in prepared
         ]

@@ -38,6 +38,7 @@ import torch
 from ..profiling import stage
 from . import _fused_nn
 from .alignment import NEWTON_STEPS, apply_transform, check_transform, procrustes, procrustes_from_moments
+from .index_tuning import index_min_points
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
 __all__ = [
@@ -356,11 +357,13 @@ def _prepared_targets(prob: _Problem) -> list:
 
 
 def _packed_targets(prob: _Problem):
-    """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, made once per entry and index setting."""
-    settings = (_fused_nn.INDEX_MIN_POINTS, _fused_nn.TREE_LEAF)
+    """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, made once per entry and index setting (the
+    threshold in effect, :func:`.index_tuning.index_min_points`, and the leaf size)."""
+    lim = index_min_points(int(prob.tlen.max()) if prob.models else 0)
+    settings = (lim, _fused_nn.TREE_LEAF)
     packed = prob.entry.packed.get(settings)
     if packed is None:
-        packed = prob.entry.packed[settings] = _fused_nn.PackedTargets(_prepared_targets(prob))
+        packed = prob.entry.packed[settings] = _fused_nn.PackedTargets(_prepared_targets(prob), min_points=lim)
     return packed
 
 

@@ -1,0 +1,311 @@
+"""From how many target points the compiled kernel's k-d tree beats its brute force, measured on this machine.
+
+The exact search of the compiled kernel (:mod:`._fused_nn`) has two paths with identical answers (tested bit
+for bit): a SIMD brute force over every target point and a k-d tree (:class:`._fused_nn.Tree`). Which one is
+faster depends on the target's size *and on the CPU*: inside ICP (test sets of 20 touches, mostly against
+wrong models) the tree overtook the brute force at about 1,500 points on the 2-core AVX2 and AVX-512 machines
+of the ninth and tenth sessions, but only at about 6,500 points on an AVX-512 CPU with full-width vector units
+(twelfth session: 31 G distances/s per core in the brute force; docs/benchmarks.md). A fixed threshold leaves
+up to 1.6x on the table on one of them, so the default, ``INDEX_MIN_POINTS = "auto"``, measures it once per
+machine:
+
+* :func:`calibrate` times :func:`~iclap_torch.registration.batched_icp` (compiled engine, ``se3``) on
+  synthetic workloads of the benchmark's kind (24 pairs: 6 test sets of 20 noisy touches x 4 bumpy
+  ellipsoids of 20-80 mm) at :data:`SIZES` target points, with the tree forced off and on (best of
+  ``repeats`` alternating calls, the same calls' results compared), and :func:`choose_threshold` puts the
+  threshold where the log time ratio crosses 1 (log-log interpolation between the sizes around the crossing);
+* :func:`calibration` keeps the result for the process and in a JSON file next to the compiled library
+  (:func:`calibration_path`: keyed, like the library, by its source, flags and machine), so it is measured once
+  per machine (about 0.1-1 s), at ``iclap build-kernel`` or on the first registration of a target of at least
+  :data:`AUTO_FLOOR` points, whichever comes first;
+* :func:`index_min_points` resolves the setting for a call: ``_fused_nn.INDEX_MIN_POINTS`` (an int: the tree
+  from that many points; None: never; ``"auto"``: the environment variable :data:`ENV` if set, else the
+  calibration). Targets below :data:`AUTO_FLOOR` points are brute-forced under ``"auto"`` without calibrating
+  (the tree lost there on every machine measured: 0.37-0.88x at 1,000 points).
+
+The choice changes speed only, never a result.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import platform
+import tempfile
+import threading
+import time
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import NamedTuple
+
+import torch
+
+from . import _fused_nn
+
+__all__ = [
+    "AUTO",
+    "AUTO_FLOOR",
+    "ENV",
+    "SIZES",
+    "IndexCalibration",
+    "calibrate",
+    "calibration",
+    "calibration_path",
+    "choose_threshold",
+    "index_min_points",
+]
+
+AUTO = "auto"
+ENV = "ICLAP_TORCH_INDEX_MIN_POINTS"
+"""Environment variable read under ``INDEX_MIN_POINTS = "auto"``: an integer >= 1 (the tree from that many
+points), ``off`` (never a tree) or ``auto`` (calibrate)."""
+AUTO_FLOOR = 1000
+"""Under ``"auto"``, targets of fewer points never get a tree (and do not trigger the calibration)."""
+SIZES = (1500, 3000, 6000, 12000, 24000)
+"""Target sizes (points) that :func:`calibrate` times by default."""
+_VERSION = 1
+_FORCED = threading.local()
+_LOCK = threading.Lock()
+_CACHED: IndexCalibration | None = None
+
+
+class IndexCalibration(NamedTuple):
+    """Result of :func:`calibrate`.
+
+    Attributes:
+        threshold: points from which the tree is used (>= the smallest size timed).
+        sizes: (S,) target sizes timed (points); brute_s, tree_s: (S,) best times of the same call with the
+            tree off and forced on (s); identical: whether every call's results were equal.
+        measured: Unix time of the measurement (s); source: ``"measured"`` or the JSON file it was read from.
+    """
+
+    threshold: int
+    sizes: tuple[int, ...]
+    brute_s: tuple[float, ...]
+    tree_s: tuple[float, ...]
+    identical: bool
+    measured: float
+    source: str = "measured"
+
+    def summary(self) -> str:
+        """One line: the threshold and the tree's speed-up at each size."""
+        ratios = ", ".join(f"{p}: x{b / t:.2f}" for p, b, t in zip(self.sizes, self.brute_s, self.tree_s))
+        return f"k-d tree from {self.threshold} points (tree vs brute force inside ICP, {ratios})"
+
+
+def choose_threshold(sizes: Sequence[int], brute_s: Sequence[float], tree_s: Sequence[float]) -> int:
+    """The target size from which the tree is at least as fast as the brute force.
+
+    Args:
+        sizes: (S,) increasing target sizes (points, >= 1); brute_s, tree_s: (S,) positive times (s) of the
+            same work with the brute force and with the tree.
+
+    Returns:
+        The smallest size from which the tree wins at every larger size timed, moved down to where the log
+        time ratio crosses 0 between it and the size before (log-log interpolation); ``sizes[0]`` when the
+        tree wins everywhere, ``2 * sizes[-1]`` when it wins nowhere (it always wins eventually: O(log P)
+        against O(P) per query).
+    """
+    n = len(sizes)
+    if n == 0 or len(brute_s) != n or len(tree_s) != n:
+        raise ValueError(
+            f"sizes, brute_s, tree_s: expected equal non-zero lengths, got {n}, {len(brute_s)}, {len(tree_s)}"
+        )
+    if any(int(p) < 1 for p in sizes) or any(int(b) >= int(a) for a, b in zip(sizes[1:], sizes)):
+        raise ValueError(f"sizes: expected increasing sizes >= 1, got {list(sizes)}")
+    if not all(math.isfinite(v) and v > 0 for v in (*brute_s, *tree_s)):
+        raise ValueError(f"brute_s, tree_s: expected positive finite times, got {list(brute_s)}, {list(tree_s)}")
+    gain = [math.log(b / t) for b, t in zip(brute_s, tree_s)]  # > 0: the tree is faster
+    k = n
+    while k > 0 and gain[k - 1] >= 0:
+        k -= 1
+    if k == n:
+        return 2 * int(sizes[-1])
+    if k == 0:
+        return int(sizes[0])
+    lo, hi = math.log(sizes[k - 1]), math.log(sizes[k])
+    frac = -gain[k - 1] / (gain[k] - gain[k - 1])  # gain[k - 1] < 0 <= gain[k]
+    return int(math.ceil(math.exp(lo + frac * (hi - lo))))
+
+
+@contextmanager
+def forced_index_min_points(value: int | None) -> Iterator[None]:
+    """Within the block, on this thread only, the compiled engine uses the tree from ``value`` points (None:
+    never), whatever ``INDEX_MIN_POINTS`` says (how :func:`calibrate` times both paths)."""
+    if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+        raise ValueError(f"value: expected an int >= 1 or None, got {value!r}")
+    saved = getattr(_FORCED, "value", AUTO)
+    _FORCED.value = value
+    try:
+        yield
+    finally:
+        _FORCED.value = saved
+
+
+def _synthetic(points: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
+    """4 bumpy ellipsoids (20-80 mm semi-axes) of ``points`` +-15 % points and 6 test sets of 20 of their points
+    with 2 mm noise (the benchmark's paper workload at another model size): src (6, 20, 3), tgt (4, P, 3),
+    slen, tlen."""
+    models = []
+    for _ in range(4):
+        p = int(torch.randint(int(points * 0.85), int(points * 1.15) + 1, (1,), generator=gen))
+        d = torch.randn(p, 3, generator=gen, dtype=torch.float64)
+        d = d / d.norm(dim=1, keepdim=True)
+        axes = 20.0 + 60.0 * torch.rand(3, generator=gen, dtype=torch.float64)
+        phase = 6.0 * float(torch.rand(1, generator=gen))
+        bump = 1.0 + 0.15 * torch.sin(3 * d[:, :1] + phase) * torch.cos(2 * d[:, 1:2])
+        models.append((d * axes * bump).float())
+    tlen = torch.tensor([m.shape[0] for m in models])
+    tgt = torch.zeros(4, int(tlen.max()), 3)
+    for m, x in enumerate(models):
+        tgt[m, : x.shape[0]] = x
+    src = torch.stack(
+        [models[i % 4][torch.randperm(models[i % 4].shape[0], generator=gen)[:20]] for i in range(6)]
+    ) + 2.0 * torch.randn(6, 20, 3, generator=gen)
+    return src, tgt, torch.full((6,), 20), tlen
+
+
+def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> IndexCalibration:
+    """Time the brute force against the tree inside ICP at ``sizes`` target points and choose the threshold.
+
+    Args:
+        sizes: (S,) increasing target sizes (points, >= 1).
+        repeats: alternating timed calls per path and size (>= 1); the best of each is kept.
+        seed: seed of the synthetic clouds.
+
+    Returns:
+        The :class:`IndexCalibration` (not stored: :func:`calibration` does that). RuntimeError where the
+        compiled kernel is unavailable (there is no tree to tune then).
+    """
+    from .icp import batched_icp  # icp imports this module's resolver through _fused_nn
+
+    if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
+        raise ValueError(f"repeats: expected an int >= 1, got {repeats!r}")
+    _fused_nn._lib()  # RuntimeError with the reason where the kernel cannot be built
+    gen = torch.Generator().manual_seed(seed)
+    brute_s, tree_s, identical = [], [], True
+    for points in sizes:
+        src, tgt, slen, tlen = _synthetic(int(points), gen)
+        best = {None: math.inf, 1: math.inf}
+        out = {}
+        for value in (None, 1):  # warm-up: packs the targets (and builds the trees) once per setting
+            with forced_index_min_points(value):
+                batched_icp(src, tgt, slen, tlen, transform="se3", engine="compiled")
+        for _ in range(repeats):
+            for value in (None, 1):
+                with forced_index_min_points(value):
+                    t0 = time.perf_counter()
+                    out[value] = batched_icp(src, tgt, slen, tlen, transform="se3", engine="compiled")
+                    best[value] = min(best[value], time.perf_counter() - t0)
+        identical = identical and all(
+            torch.equal(getattr(out[None], f), getattr(out[1], f)) for f in ("error", "rotation", "iterations")
+        )
+        brute_s.append(max(best[None], 1e-9))
+        tree_s.append(max(best[1], 1e-9))
+    return IndexCalibration(
+        threshold=choose_threshold(sizes, brute_s, tree_s),
+        sizes=tuple(int(p) for p in sizes),
+        brute_s=tuple(brute_s),
+        tree_s=tuple(tree_s),
+        identical=identical,
+        measured=time.time(),
+    )
+
+
+def calibration_path() -> Path:
+    """The JSON file of this machine's calibration: next to the compiled library, keyed like it."""
+    lib = _fused_nn.library_path()
+    return lib.with_name(lib.stem + ".index.json")
+
+
+def _read(path: Path) -> IndexCalibration | None:
+    try:
+        data = json.loads(path.read_text())
+        if data.get("version") != _VERSION or data.get("machine") != platform.machine():
+            return None
+        cal = IndexCalibration(
+            threshold=int(data["threshold"]),
+            sizes=tuple(int(p) for p in data["sizes"]),
+            brute_s=tuple(float(v) for v in data["brute_s"]),
+            tree_s=tuple(float(v) for v in data["tree_s"]),
+            identical=bool(data["identical"]),
+            measured=float(data["measured"]),
+            source=str(path),
+        )
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return cal if cal.threshold >= 1 else None
+
+
+def _write(path: Path, cal: IndexCalibration) -> None:
+    """Atomically (a unique temporary file moved into place); a failure only costs a later re-measurement."""
+    data = {"version": _VERSION, "machine": platform.machine(), **cal._asdict()}
+    data.pop("source")
+    tmp = None
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=path.parent)
+        with os.fdopen(fd, "w") as fh:
+            json.dump(data, fh, indent=1)
+        os.replace(tmp, path)
+    except OSError:
+        if tmp is not None:
+            Path(tmp).unlink(missing_ok=True)
+
+
+def calibration(refresh: bool = False) -> IndexCalibration:
+    """This machine's :class:`IndexCalibration`: kept for the process, read from :func:`calibration_path`, or
+    measured by :func:`calibrate` and written there (``refresh``: measure again). Thread-safe."""
+    global _CACHED
+    with _LOCK:
+        if _CACHED is not None and not refresh:
+            return _CACHED
+        path = calibration_path()
+        cal = None if refresh else _read(path)
+        if cal is None:
+            cal = calibrate()
+            _write(path, cal)
+        _CACHED = cal
+        return cal
+
+
+def _parse(value: object, name: str) -> int | None | str:
+    if value is None:
+        return None
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text in ("off", "none", "never"):
+            return None
+        if text == AUTO:
+            return AUTO
+        if text.isdigit() and int(text) >= 1:
+            return int(text)
+    elif isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        return value
+    raise ValueError(f"{name}: expected an int >= 1, None / 'off' (no tree) or 'auto', got {value!r}")
+
+
+def index_min_points(max_points: int | None = None) -> int | None:
+    """The tree threshold (points; None: no tree) in effect for a call whose largest target has ``max_points``
+    points (None: unknown, calibrate if needed).
+
+    Order: :func:`forced_index_min_points` on this thread, ``_fused_nn.INDEX_MIN_POINTS`` if not ``"auto"``,
+    the environment variable :data:`ENV`, the machine's :func:`calibration`. Under ``"auto"`` a call whose
+    targets all have fewer than :data:`AUTO_FLOOR` points gets None without calibrating; so does one where the
+    compiled kernel is unavailable.
+    """
+    forced = getattr(_FORCED, "value", AUTO)
+    if forced != AUTO:
+        return forced  # type: ignore[return-value]
+    setting = _parse(_fused_nn.INDEX_MIN_POINTS, "_fused_nn.INDEX_MIN_POINTS")
+    if setting == AUTO:
+        setting = _parse(os.environ.get(ENV, AUTO), f"${ENV}")
+    if setting != AUTO:
+        return setting  # type: ignore[return-value]
+    if max_points is not None and max_points < AUTO_FLOOR:
+        return None
+    if not _fused_nn.available():
+        return None
+    return calibration().threshold
