@@ -71,8 +71,18 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
 #endif
 
 /* The end of NN_ROWS_R and NN_ROWS_RV (bv, bj: arrays or vectors of W lanes per row, subscripted alike): the
-   points after the last whole block of W (scalar, into lane j - full), then the reduction over the lanes, the
-   lowest index among equal minima. */
+   points after the last whole block of W (scalar, into lane j - full), then the reduction over the lanes: the
+   smallest (value, index) pair in lexicographic order, i.e. the lowest index among equal minima. That order is
+   total (no NaN reaches the lanes) and the lanes' indices are distinct, so where the W lanes fit one vector
+   register (NN_VEC_BYTES) a butterfly in vector types (every lane against the lane h further on, cyclically,
+   h = W/2 .. 1, with branch-free selects; the rows interleaved) gives what the linear scan gives: lane 0 ends
+   with the smallest pair. At ~340 points the scan's 15 dependent, branching steps per row took about as long as
+   the lanes' whole pass (perf, AVX-512); the butterfly makes the paper workloads ~9 % faster there. */
+#if defined(__AVX512F__)
+#define NN_VEC_BYTES 64
+#else
+#define NN_VEC_BYTES 32
+#endif
 #define NN_FINISH(T, IT, D, R, W)                                                               \
     for (int64_t j = full; j < p; ++j)                                                          \
         for (int k = 0; k < R; ++k) {                                                           \
@@ -80,11 +90,32 @@ static inline int finite_d(double x) {  /* not folded away by -ffinite-math-only
             for (int d = 0; d < D; ++d) v += xi[k][d] * a[d * p + j];                           \
             if (v < bv[k][j - full]) { bv[k][j - full] = v; bj[k][j - full] = (IT)j; }          \
         }                                                                                       \
-    for (int k = 0; k < R; ++k) {                                                               \
-        T m = bv[k][0]; IT i = bj[k][0];                                                        \
-        for (int l = 1; l < W; ++l)                                                             \
-            if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
-        out[k] = (int64_t)i;                                                                    \
+    if (W * sizeof(T) <= NN_VEC_BYTES) {                                                        \
+        typedef T FT __attribute__((vector_size(W * sizeof(T))));                               \
+        typedef IT FI __attribute__((vector_size(W * sizeof(IT))));                             \
+        FT v[R]; FI jv[R];                                                                      \
+        _Pragma("GCC unroll 4") for (int k = 0; k < R; ++k) {                                   \
+            memcpy(&v[k], &bv[k], sizeof v[k]); memcpy(&jv[k], &bj[k], sizeof jv[k]);           \
+        }                                                                                       \
+        _Pragma("GCC unroll 8") for (int h = W / 2; h >= 1; h /= 2) {  /* the rows interleaved */ \
+            FI rot;                                                                             \
+            for (int l = 0; l < W; ++l) rot[l] = (IT)((l + h) % W);                             \
+            _Pragma("GCC unroll 4") for (int k = 0; k < R; ++k) {                               \
+                FT sv = __builtin_shuffle(v[k], rot);                                           \
+                FI sj = __builtin_shuffle(jv[k], rot);                                          \
+                FI c = (sv < v[k]) | ((sv == v[k]) & (sj < jv[k]));                             \
+                v[k] = (FT)(((FI)sv & c) | ((FI)v[k] & ~c));                                    \
+                jv[k] = (sj & c) | (jv[k] & ~c);                                                \
+            }                                                                                   \
+        }                                                                                       \
+        for (int k = 0; k < R; ++k) out[k] = (int64_t)jv[k][0];                                 \
+    } else {                                                                                    \
+        for (int k = 0; k < R; ++k) {                                                           \
+            T m = bv[k][0]; IT i = bj[k][0];                                                    \
+            for (int l = 1; l < W; ++l)                                                         \
+                if (bv[k][l] < m || (bv[k][l] == m && bj[k][l] < i)) { m = bv[k][l]; i = bj[k][l]; } \
+            out[k] = (int64_t)i;                                                                \
+        }                                                                                       \
     }
 
 /* Nearest target of R <= RB centred query rows xi against one target given as a = -2 q^T (D rows of stride p)
