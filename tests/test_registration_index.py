@@ -134,6 +134,8 @@ def test_tree_structure():
     # the leaves tile the points; every node's box is the exact box of its points; children split the parent
     spans = sorted((int(b), int(e)) for b, e in nodes[leaves, :2])
     assert spans[0][0] == 0 and spans[-1][1] == 5000 and all(x[1] == y[0] for x, y in zip(spans, spans[1:]))
+    # each leaf holds its points in increasing index order (the search's first minimum is its lowest index)
+    assert all(bool((tree.perm[b + 1 : e] > tree.perm[b : e - 1]).all()) for b, e in spans)
     for k in range(nodes.shape[0]):
         b, e, left, right = (int(v) for v in nodes[k])
         pts = qc[tree.perm[b:e]]

@@ -197,8 +197,14 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
    node: begin, end into perm / pts; left, right child, -1 for a leaf), boxes (6 T per node: the exact min x, y,
    z and max x, y, z of its points' q = -a / 2) and pts (D + 1 T per point, in tree order: sq, a_0 .. a_{D-1},
    copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..). Returns the
-   node count (at most 4 n / leaf + 1); PackedTargets offsets the indices when several trees share one buffer. */
+   node count (at most 4 n / leaf + 1); PackedTargets offsets the indices when several trees share one buffer.
+   Each leaf's points are in increasing index order, so the first minimum of a leaf's pass is its lowest index
+   among equal values (TREE_NN stops at it instead of comparing every index). */
 #define TREE_LEAF_MAX 256  /* points per leaf at most (the search's per-leaf buffer) */
+static int kd_cmp_index(const void* u, const void* v) {
+    int64_t x = *(const int64_t*)u, y = *(const int64_t*)v;
+    return (x > y) - (x < y);
+}
 #define KD_BUILD(NAME, T, D)                                                                    \
 static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int64_t k) {       \
     while (e - b > 1) {                                                                         \
@@ -247,6 +253,7 @@ int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_
     for (int64_t k = 0; k < count; ++k) {                                                       \
         if (nodes[4 * k + 2] >= 0) continue;                                                    \
         int64_t b = nodes[4 * k], e = nodes[4 * k + 1], len = e - b;                            \
+        qsort(perm + b, (size_t)len, sizeof(int64_t), kd_cmp_index);  /* a leaf in index order */ \
         T* blk = pts + (D + 1) * b;                                                             \
         for (int64_t q = 0; q < len; ++q) {                                                     \
             blk[q] = sq[perm[b + q]];                                                           \
@@ -300,11 +307,11 @@ static int64_t NAME(const T* x, const T* a, const T* sq, int64_t p, T max_sq, in
             }                                                                                   \
             T mv = vv[0];                                                                       \
             for (int64_t q = 1; q < len; ++q) mv = vv[q] < mv ? vv[q] : mv;                     \
-            if (bj < 0 || mv <= best) {                                                         \
-                int64_t mj = -1;                                                                \
-                for (int64_t q = 0; q < len; ++q)                                               \
-                    if (vv[q] == mv && (mj < 0 || perm[b + q] < mj)) mj = perm[b + q];          \
-                if (mj >= 0 && (bj < 0 || mv < best || mj < bj)) { best = mv; bj = mj; }       \
+            if (bj < 0 || mv <= best) {  /* a leaf's perm increases: its first minimum has the lowest index */ \
+                int64_t q = 0;                                                                  \
+                while (vv[q] != mv) ++q;                                                        \
+                const int64_t mj = perm[b + q];                                                 \
+                if (bj < 0 || mv < best || mj < bj) { best = mv; bj = mj; }                     \
             }                                                                                   \
             lim = best < lim ? best : lim;                                                      \
             continue;                                                                           \
