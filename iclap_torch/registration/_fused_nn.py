@@ -197,14 +197,11 @@ static inline void NAME(T xi[RB][D], int r, const T* a, const T* sq, int64_t p, 
    node: begin, end into perm / pts; left, right child, -1 for a leaf), boxes (6 T per node: the exact min x, y,
    z and max x, y, z of its points' q = -a / 2) and pts (D + 1 T per point, in tree order: sq, a_0 .. a_{D-1},
    copies of the kernel's values, laid out per leaf as (D + 1) rows of the leaf's length: sq, a_0, ..). Returns the
-   node count (at most 4 n / leaf + 1); PackedTargets offsets the indices when several trees share one buffer.
-   Each leaf's points are in increasing index order, so the first minimum of a leaf's pass is its lowest index
-   among equal values (TREE_NN stops at it instead of comparing every index). */
+   node count (at most 4 n / leaf + 1; -1 where its scratch could not be allocated); PackedTargets offsets the
+   indices when several trees share one buffer. Each leaf's points are in increasing index order (a bucket sort
+   after the splits), so the first minimum of a leaf's pass is its lowest index among equal values (TREE_NN
+   stops at it instead of comparing every index). */
 #define TREE_LEAF_MAX 256  /* points per leaf at most (the search's per-leaf buffer) */
-static int kd_cmp_index(const void* u, const void* v) {
-    int64_t x = *(const int64_t*)u, y = *(const int64_t*)v;
-    return (x > y) - (x < y);
-}
 #define KD_BUILD(NAME, T, D)                                                                    \
 static void NAME##_select(const T* key, int64_t* perm, int64_t b, int64_t e, int64_t k) {       \
     while (e - b > 1) {                                                                         \
@@ -250,10 +247,19 @@ int64_t NAME(const T* a, const T* sq, int64_t p, int64_t n, int64_t leaf, int64_
     int64_t count = 0;                                                                          \
     leaf = leaf < 1 ? 1 : (leaf > TREE_LEAF_MAX ? TREE_LEAF_MAX : leaf);                       \
     NAME##_node(a, p, perm, 0, n, leaf, nodes, boxes, &count);                                 \
+    /* each leaf's points in index order: one pass over the indices, each appended to its leaf (bucket sort) */ \
+    int64_t* home = (int64_t*)malloc((size_t)n * sizeof(int64_t));                              \
+    int64_t* fill = (int64_t*)malloc((size_t)count * sizeof(int64_t));                          \
+    if (!home || !fill) { free(home); free(fill); return -1; }  /* out of memory */              \
+    for (int64_t k = 0; k < count; ++k) {                                                       \
+        fill[k] = nodes[4 * k];                                                                 \
+        if (nodes[4 * k + 2] < 0) for (int64_t q = nodes[4 * k]; q < nodes[4 * k + 1]; ++q) home[perm[q]] = k; \
+    }                                                                                           \
+    for (int64_t i = 0; i < n; ++i) perm[fill[home[i]]++] = i;                                  \
+    free(home); free(fill);                                                                     \
     for (int64_t k = 0; k < count; ++k) {                                                       \
         if (nodes[4 * k + 2] >= 0) continue;                                                    \
         int64_t b = nodes[4 * k], e = nodes[4 * k + 1], len = e - b;                            \
-        qsort(perm + b, (size_t)len, sizeof(int64_t), kd_cmp_index);  /* a leaf in index order */ \
         T* blk = pts + (D + 1) * b;                                                             \
         for (int64_t q = 0; q < len; ++q) {                                                     \
             blk[q] = sq[perm[b + q]];                                                           \
@@ -1064,6 +1070,8 @@ class Tree:
             a.data_ptr(), sq.data_ptr(), n, n, leaf,
             self.perm.data_ptr(), nodes.data_ptr(), boxes.data_ptr(), self.pts.data_ptr(),
         )  # fmt: skip
+        if count < 0:
+            raise MemoryError(f"k-d tree of {n} points: the C build could not allocate its {16 * n} bytes of scratch")
         self.nodes = nodes[:count].contiguous()
         self.boxes = boxes[:count].contiguous()
         self.max_sq = float(sq.max())
