@@ -155,10 +155,18 @@ def test_packed_targets_follow_the_resolved_threshold(fresh, monkeypatch):
         _fused_nn.PackedTargets([small], min_points=0)
 
 
-def test_calibrate_measures_both_paths_with_identical_results(fresh):
+def test_calibrate_measures_both_paths_with_identical_results(fresh, monkeypatch):
     if not _fused_nn.available():
         pytest.skip(f"compiled kernel unavailable: {_fused_nn.unavailable_reason()}")
+    from iclap_torch.registration import icp
+
+    monkeypatch.setattr(icp, "_TARGETS", type(icp._TARGETS)())
+    mine = torch.randn(1, 50, 3)
+    batched_icp(torch.randn(1, 5, 3), mine)  # the caller's target, cached
+    before = list(icp._TARGETS)
     cal = index_tuning.calibrate(sizes=(150, 600), repeats=1)
+    # the synthetic targets leave the cache as they found it (the caller's target still there, theirs gone)
+    assert list(icp._TARGETS) == before and icp._TARGETS[before[0]].origin is mine
     assert cal.identical and cal.sizes == (150, 600)
     assert all(t > 0 for t in (*cal.brute_s, *cal.tree_s))
     assert cal.threshold == index_tuning.choose_threshold(cal.sizes, cal.brute_s, cal.tree_s)

@@ -325,6 +325,14 @@ def _target_key(target: torch.Tensor, tlen: torch.Tensor) -> tuple | None:
     return (id(target), version, tuple(target.shape), target.dtype, str(target.device), tuple(tlen.tolist()))
 
 
+def _forget_target(target: torch.Tensor) -> None:
+    """Drop the cached entries of ``target`` (e.g. the synthetic targets of a calibration, which would otherwise
+    push the caller's targets out of the cache)."""
+    with _TARGETS_LOCK:
+        for key in [k for k, e in _TARGETS.items() if e.origin is target]:
+            del _TARGETS[key]
+
+
 def _target_entry(target: torch.Tensor, tlen: torch.Tensor, tmask: torch.Tensor) -> _TargetEntry:
     """The :class:`_TargetEntry` of ``target`` with valid rows ``tlen`` (mask ``tmask``): the cached one when the
     same unchanged tensor came recently, else a new one, checked (ValueError on NaN / Inf) and cached."""

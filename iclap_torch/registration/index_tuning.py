@@ -177,9 +177,11 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
 
     Returns:
         The :class:`IndexCalibration` (not stored: :func:`calibration` does that). RuntimeError where the
-        compiled kernel is unavailable (there is no tree to tune then).
+        compiled kernel is unavailable (there is no tree to tune then). The synthetic targets are dropped from
+        ``batched_icp``'s target cache after use (with a full cache, one of the caller's targets may have made
+        room for them: it is prepared again on its next call; results never change).
     """
-    from .icp import batched_icp  # icp imports this module's resolver through _fused_nn
+    from .icp import _forget_target, batched_icp  # icp imports this module
 
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats: expected an int >= 1, got {repeats!r}")
@@ -199,6 +201,7 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
                     t0 = time.perf_counter()
                     out[value] = batched_icp(src, tgt, slen, tlen, transform="se3", engine="compiled")
                     best[value] = min(best[value], time.perf_counter() - t0)
+        _forget_target(tgt)  # out of the target cache again (it keeps the caller's targets)
         identical = identical and all(
             torch.equal(getattr(out[None], f), getattr(out[1], f)) for f in ("error", "rotation", "iterations")
         )
