@@ -57,17 +57,48 @@ def test_choose_threshold_known_answers():
 @pytest.mark.parametrize(
     ("sizes", "brute", "tree", "match"),
     [
-        ((), (), (), "equal non-zero lengths"),
-        ((1, 2), (1.0,), (1.0, 1.0), "equal non-zero lengths"),
-        ((2, 2), (1.0, 1.0), (1.0, 1.0), "increasing"),
-        ((0, 2), (1.0, 1.0), (1.0, 1.0), "increasing"),
-        ((1, 2), (1.0, 0.0), (1.0, 1.0), "positive finite"),
-        ((1, 2), (1.0, 1.0), (float("nan"), 1.0), "positive finite"),
+        ((), (), (), "sizes: expected a non-empty"),
+        ((1, 2), (1.0,), (1.0, 1.0), "equal lengths"),
+        ((2, 2), (1.0, 1.0), (1.0, 1.0), "sizes: expected increasing"),
+        ((0, 2), (1.0, 1.0), (1.0, 1.0), "sizes: expected increasing"),
+        ((1.9, 2.5), (1.0, 1.0), (1.0, 1.0), "sizes: expected a non-empty sequence of integers"),
+        ((True, 2), (1.0, 1.0), (1.0, 1.0), "sizes: expected a non-empty sequence of integers"),
+        ((1, 2), (1.0, 0.0), (1.0, 1.0), "brute_s: expected positive finite"),
+        ((1, 2), (1.0, "1"), (1.0, 1.0), "brute_s: expected positive finite"),
+        ((1, 2), (1.0, 1.0), (float("nan"), 1.0), "tree_s: expected positive finite"),
     ],
 )
 def test_choose_threshold_rejects_bad_input(sizes, brute, tree, match):
     with pytest.raises(ValueError, match=match):
         index_tuning.choose_threshold(sizes, brute, tree)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"), [({"sizes": None}, "sizes"), ({"sizes": "12"}, "sizes"), ({"brute_s": 1.0}, "brute_s")]
+)
+def test_choose_threshold_rejects_non_sequences(kwargs, name):
+    args = {"sizes": (1, 2), "brute_s": (1.0, 1.0), "tree_s": (1.0, 1.0), **kwargs}
+    with pytest.raises(TypeError, match=name):
+        index_tuning.choose_threshold(**args)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"sizes": (5,)}, "sizes: expected increasing point counts >= 32"),
+        ({"sizes": (3000, 1500)}, "sizes: expected increasing"),
+        ({"sizes": 1500}, "sizes: expected a sequence"),
+        ({"seed": -1}, "seed"),
+        ({"seed": 1.5}, "seed"),
+        ({"repeats": 0}, "repeats"),
+    ],
+)
+def test_calibrate_rejects_bad_arguments_before_timing(kwargs, match, monkeypatch):
+    from iclap_torch.registration import icp
+
+    monkeypatch.setattr(icp, "batched_icp", lambda *a, **k: pytest.fail("timed before the arguments were checked"))
+    with pytest.raises((TypeError, ValueError), match=match):
+        index_tuning.calibrate(**kwargs)
 
 
 def test_resolution_order(fresh, monkeypatch):
@@ -100,7 +131,7 @@ def test_resolution_order(fresh, monkeypatch):
     assert calls == [1]
 
 
-@pytest.mark.parametrize("bad", ["12x", "-3", "0", "", "1.5"])
+@pytest.mark.parametrize("bad", ["12x", "-3", "0", "", "1.5", "\u0663"])
 def test_bad_environment_value_names_the_variable(fresh, monkeypatch, bad):
     monkeypatch.setenv(index_tuning.ENV, bad)
     with pytest.raises(ValueError, match=index_tuning.ENV):
@@ -115,6 +146,12 @@ def test_bad_setting_names_the_setting(fresh, monkeypatch, bad):
     with pytest.raises(ValueError, match="value"):
         with index_tuning.forced_index_min_points(bad):  # type: ignore[arg-type]
             pass
+
+
+@pytest.mark.parametrize("bad", [-5, 2.5, "abc", True])
+def test_index_min_points_rejects_a_bad_size(fresh, bad):
+    with pytest.raises(ValueError, match="max_points"):
+        index_tuning.index_min_points(bad)
 
 
 def test_calibration_is_written_once_and_read_back(fresh, monkeypatch):
@@ -171,8 +208,6 @@ def test_calibrate_measures_both_paths_with_identical_results(fresh, monkeypatch
     assert all(t > 0 for t in (*cal.brute_s, *cal.tree_s))
     assert cal.threshold == index_tuning.choose_threshold(cal.sizes, cal.brute_s, cal.tree_s)
     assert "k-d tree from" in cal.summary()
-    with pytest.raises(ValueError, match="repeats"):
-        index_tuning.calibrate(sizes=(150,), repeats=0)
 
 
 def test_auto_threshold_gives_the_brute_force_results(fresh, monkeypatch):

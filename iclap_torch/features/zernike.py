@@ -35,6 +35,13 @@ from .base import Descriptor, positive_number, register_descriptor
 __all__ = ["ZernikeMoments", "zernike_moments", "zernike_indices"]
 
 
+MAX_DEGREE = 30
+"""Largest ``degree`` of :class:`ZernikeMoments` and :func:`zernike_moments`. The geometric-moment expansion
+cancels more digits as the order grows: against mahotas (float64, 14 x 6 images, radius 7) the largest error is
+9e-15 at degree 8, 7e-11 at 20, 5e-8 at 28, 1e-6 at 32, 4e-3 at 40 and 1.3 at 48 (values of order 0.4), and
+degree 200 had not finished after 20 s."""
+
+
 def zernike_indices(degree: int) -> list[tuple[int, int]]:
     """(n, l) pairs with 0 <= l <= n <= degree and n - l even, in output order."""
     return [(n, l) for n in range(degree + 1) for l in range(n + 1) if (n - l) % 2 == 0]
@@ -48,7 +55,7 @@ def zernike_moments(
     Args:
         images: (N, H, W) float intensities >= 0.
         radius: disc radius in pixels, > 0.
-        degree: largest n, >= 0.
+        degree: largest n, 0..MAX_DEGREE.
         centroid: (N, 2) disc centres as (row, col) pixels; default the
             intensity centroid of each image.
 
@@ -56,6 +63,18 @@ def zernike_moments(
         (N, len(zernike_indices(degree))) magnitudes, in the dtype of
         ``images``; all zeros for an image with no intensity inside its disc.
     """
+    if not isinstance(images, torch.Tensor) or images.ndim != 3 or not images.is_floating_point():
+        got = tuple(images.shape) if isinstance(images, torch.Tensor) else type(images).__name__
+        raise ValueError(f"images: expected an (N, H, W) floating point tensor, got {got}")
+    if min(images.shape[1:]) < 1:
+        raise ValueError(f"images: expected H, W >= 1, got shape {tuple(images.shape)}")
+    if isinstance(radius, bool) or not isinstance(radius, (int, float)) or not 0 < radius < math.inf:
+        raise ValueError(f"radius: expected a positive finite number of pixels, got {radius!r}")
+    if isinstance(degree, bool) or not isinstance(degree, int) or not 0 <= degree <= MAX_DEGREE:
+        raise ValueError(f"degree: expected an integer in 0..{MAX_DEGREE}, got {degree!r}")
+    if centroid is not None and (not isinstance(centroid, torch.Tensor) or centroid.shape != (images.shape[0], 2)):
+        got = tuple(centroid.shape) if isinstance(centroid, torch.Tensor) else type(centroid).__name__
+        raise ValueError(f"centroid: expected ({images.shape[0]}, 2) (row, col) pixels, got {got}")
     H, W = images.shape[-2:]
     dt = images.dtype
     dev = images.device
@@ -131,7 +150,7 @@ class ZernikeMoments(Descriptor):
       pad centre fits [14 px].
 
     Args:
-        degree: largest order n (default 8).
+        degree: largest order n (default 8; at most :data:`MAX_DEGREE`).
         radius: disc radius in upsampled pixels, or None (the rule above).
         radius_scale: radius as a fraction of the upsampled long side when
             ``radius`` is None (default 0.5); ``descriptor_params="auto"``
@@ -155,8 +174,11 @@ class ZernikeMoments(Descriptor):
         radius_scale: float = 0.5,
     ) -> None:
         super().__init__(upsample=upsample, mode=mode, dtype=dtype)
-        if isinstance(degree, bool) or not isinstance(degree, int) or degree < 0:
-            raise ValueError(f"degree: expected an integer >= 0, got {degree!r}")
+        if isinstance(degree, bool) or not isinstance(degree, int) or not 0 <= degree <= MAX_DEGREE:
+            raise ValueError(
+                f"degree: expected an integer in 0..{MAX_DEGREE} (the moment expansion loses accuracy above), "
+                f"got {degree!r}"
+            )
         if radius is not None:
             positive_number("radius", radius, "a positive number of pixels or None")
         positive_number("radius_scale", radius_scale, "a positive fraction of the long side")

@@ -54,6 +54,21 @@ def check_transform(transform: str, dim: int | None = None) -> str:
     return transform
 
 
+FLOAT_DTYPES = (torch.float32, torch.float64)
+"""Dtypes of the registration's point tensors (its SVD, polar and compiled solves exist for these only)."""
+
+
+def check_float_tensor(name: str, x: object) -> torch.Tensor:
+    """``x`` if it is a float32 / float64 tensor; TypeError (not a tensor) or ValueError (other dtype) naming
+    ``name`` otherwise. Checks no values (free of device synchronisation)."""
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
+    if x.dtype not in FLOAT_DTYPES:
+        hint = " (convert with .float())" if x.is_floating_point() else ""
+        raise ValueError(f"{name}: expected dtype float32 or float64, got {x.dtype}{hint}")
+    return x
+
+
 def check_method(method: str, like: torch.Tensor | None = None) -> str:
     """Validate a rotation solver name (:data:`METHODS`); ``"compiled"`` also needs the kernel for ``like``."""
     if not isinstance(method, str) or method not in METHODS:
@@ -227,6 +242,7 @@ def orthogonal_polar_factor(m: torch.Tensor, special: bool = False) -> torch.Ten
         (..., n, n) orthogonal matrices; differentiable with a backward that
         stays finite for repeated or zero singular values.
     """
+    check_float_tensor("m", m)
     if m.ndim < 2 or m.shape[-1] != m.shape[-2]:
         raise ValueError(f"m: expected (..., n, n) square matrices, got shape {tuple(m.shape)}")
     return _PolarFactor.apply(m, bool(special))
@@ -258,7 +274,9 @@ def procrustes(
         source: (..., N, D) points ``p_i`` (mm, labels in the extra columns).
         target: (..., N, D) matched points ``q_i`` (row i matches row i).
         weights: optional (..., N) non-negative weights (use a 0/1 mask for
-            padded sets); their sum per set must be positive.
+            padded sets); their sum per set must be positive (not checked:
+            the values are not read back, so that the call needs no device
+            synchronisation; a zero sum gives the identity rotation).
         transform: ``"paper"``, ``"se3"`` or ``"translation"`` (module doc).
         method: how the rotation of ``"se3"`` is solved (see :data:`METHODS`):
             ``"svd"`` (default; differentiable, custom backward),
@@ -272,15 +290,24 @@ def procrustes(
         ``(R, t)`` with shapes (..., D, D) and (..., D). Differentiable with
         respect to ``source``, ``target`` (and ``weights``) for ``method="svd"``.
     """
+    check_float_tensor("source", source)
+    check_float_tensor("target", target)
     if source.ndim < 2 or target.shape != source.shape:
         raise ValueError(
             f"target: expected the same (..., N, D) shape as source {tuple(source.shape)}, got {tuple(target.shape)}"
+        )
+    if target.dtype != source.dtype or target.device != source.device:
+        raise ValueError(
+            f"target: expected source's dtype and device ({source.dtype}, {source.device}), "
+            f"got ({target.dtype}, {target.device})"
         )
     dim = source.shape[-1]
     check_transform(transform, dim)
     check_method(method, source[..., :3])
     if weights is None:
         weights = torch.ones(source.shape[:-1], dtype=source.dtype, device=source.device)
+    elif not isinstance(weights, torch.Tensor):
+        raise TypeError(f"weights: expected a torch.Tensor or None, got {type(weights).__name__}")
     elif weights.shape != source.shape[:-1]:
         raise ValueError(f"weights: expected shape {tuple(source.shape[:-1])}, got {tuple(weights.shape)}")
     weights = weights.to(source.dtype)

@@ -37,7 +37,14 @@ import torch
 
 from ..profiling import stage
 from . import _fused_nn
-from .alignment import NEWTON_STEPS, apply_transform, check_transform, procrustes, procrustes_from_moments
+from .alignment import (
+    FLOAT_DTYPES,
+    NEWTON_STEPS,
+    apply_transform,
+    check_transform,
+    procrustes,
+    procrustes_from_moments,
+)
 from .index_tuning import index_min_points
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
@@ -84,8 +91,9 @@ def _check_cloud(name: str, x: torch.Tensor) -> None:
         raise ValueError(f"{name}: expected a torch.Tensor, got {type(x).__name__}")
     if x.ndim != 3:
         raise ValueError(f"{name}: expected a padded batch of shape (batch, points, D), got shape {tuple(x.shape)}")
-    if not x.is_floating_point():
-        raise ValueError(f"{name}: expected a floating point tensor, got dtype {x.dtype}")
+    if x.dtype not in FLOAT_DTYPES:
+        hint = " (convert with .float())" if x.is_floating_point() else ""
+        raise ValueError(f"{name}: expected a float32 or float64 tensor, got dtype {x.dtype}{hint}")
     if x.shape[1] < 1:
         raise ValueError(f"{name}: empty point clouds (padded size 0) in shape {tuple(x.shape)}")
 

@@ -37,6 +37,7 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from numbers import Integral, Real
 from pathlib import Path
 from typing import NamedTuple
 
@@ -48,6 +49,7 @@ __all__ = [
     "AUTO",
     "AUTO_FLOOR",
     "ENV",
+    "MIN_SIZE",
     "SIZES",
     "IndexCalibration",
     "calibrate",
@@ -65,6 +67,8 @@ AUTO_FLOOR = 1000
 """Under ``"auto"``, targets of fewer points never get a tree (and do not trigger the calibration)."""
 SIZES = (1500, 3000, 6000, 12000, 24000)
 """Target sizes (points) that :func:`calibrate` times by default."""
+MIN_SIZE = 32
+"""The smallest target size :func:`calibrate` accepts (its models have 85-115 % of it and give 20 points)."""
 _VERSION = 1
 _FORCED = threading.local()
 _LOCK = threading.Lock()
@@ -95,6 +99,18 @@ class IndexCalibration(NamedTuple):
         return f"k-d tree from {self.threshold} points (tree vs brute force inside ICP, {ratios})"
 
 
+def _check_sizes(sizes: object, minimum: int) -> list[int]:
+    """``sizes`` as a non-empty increasing list of ints >= ``minimum``; TypeError / ValueError naming it."""
+    if isinstance(sizes, (str, bytes)) or not isinstance(sizes, Sequence):
+        raise TypeError(f"sizes: expected a sequence of point counts, got {type(sizes).__name__}")
+    if not sizes or not all(isinstance(p, Integral) and not isinstance(p, bool) for p in sizes):
+        raise ValueError(f"sizes: expected a non-empty sequence of integers, got {list(sizes)}")
+    out = [int(p) for p in sizes]
+    if out[0] < minimum or any(b <= a for a, b in zip(out, out[1:])):
+        raise ValueError(f"sizes: expected increasing point counts >= {minimum}, got {out}")
+    return out
+
+
 def choose_threshold(sizes: Sequence[int], brute_s: Sequence[float], tree_s: Sequence[float]) -> int:
     """The target size from which the tree is at least as fast as the brute force.
 
@@ -108,15 +124,15 @@ def choose_threshold(sizes: Sequence[int], brute_s: Sequence[float], tree_s: Seq
         tree wins everywhere, ``2 * sizes[-1]`` when it wins nowhere (it always wins eventually: O(log P)
         against O(P) per query).
     """
+    sizes = _check_sizes(sizes, 1)
+    for name, times in (("brute_s", brute_s), ("tree_s", tree_s)):
+        if isinstance(times, (str, bytes)) or not isinstance(times, Sequence):
+            raise TypeError(f"{name}: expected a sequence of times (s), got {type(times).__name__}")
+        if not all(isinstance(v, Real) and not isinstance(v, bool) and math.isfinite(v) and v > 0 for v in times):
+            raise ValueError(f"{name}: expected positive finite times (s), got {list(times)}")
     n = len(sizes)
-    if n == 0 or len(brute_s) != n or len(tree_s) != n:
-        raise ValueError(
-            f"sizes, brute_s, tree_s: expected equal non-zero lengths, got {n}, {len(brute_s)}, {len(tree_s)}"
-        )
-    if any(int(p) < 1 for p in sizes) or any(int(b) >= int(a) for a, b in zip(sizes[1:], sizes)):
-        raise ValueError(f"sizes: expected increasing sizes >= 1, got {list(sizes)}")
-    if not all(math.isfinite(v) and v > 0 for v in (*brute_s, *tree_s)):
-        raise ValueError(f"brute_s, tree_s: expected positive finite times, got {list(brute_s)}, {list(tree_s)}")
+    if len(brute_s) != n or len(tree_s) != n:
+        raise ValueError(f"sizes, brute_s, tree_s: expected equal lengths, got {n}, {len(brute_s)}, {len(tree_s)}")
     gain = [math.log(b / t) for b, t in zip(brute_s, tree_s)]  # > 0: the tree is faster
     k = n
     while k > 0 and gain[k - 1] >= 0:
@@ -171,9 +187,10 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
     """Time the brute force against the tree inside ICP at ``sizes`` target points and choose the threshold.
 
     Args:
-        sizes: (S,) increasing target sizes (points, >= 1).
+        sizes: (S,) increasing target sizes (points, >= :data:`MIN_SIZE`: each synthetic test set takes 20 of
+            a model's points).
         repeats: alternating timed calls per path and size (>= 1); the best of each is kept.
-        seed: seed of the synthetic clouds.
+        seed: seed of the synthetic clouds (an integer >= 0).
 
     Returns:
         The :class:`IndexCalibration` (not stored: :func:`calibration` does that). RuntimeError where the
@@ -183,8 +200,11 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
     """
     from .icp import _forget_target, batched_icp  # icp imports this module
 
+    sizes = _check_sizes(sizes, MIN_SIZE)
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"repeats: expected an int >= 1, got {repeats!r}")
+    if isinstance(seed, bool) or not isinstance(seed, Integral) or not 0 <= int(seed) < 2**63:
+        raise ValueError(f"seed: expected an integer in [0, 2**63), got {seed!r}")
     _fused_nn._lib()  # RuntimeError with the reason where the kernel cannot be built
     gen = torch.Generator().manual_seed(seed)
     brute_s, tree_s, identical = [], [], True
@@ -283,7 +303,7 @@ def _parse(value: object, name: str) -> int | None | str:
             return None
         if text == AUTO:
             return AUTO
-        if text.isdigit() and int(text) >= 1:
+        if text.isascii() and text.isdigit() and int(text) >= 1:
             return int(text)
     elif isinstance(value, int) and not isinstance(value, bool) and value >= 1:
         return value
@@ -299,6 +319,10 @@ def index_min_points(max_points: int | None = None) -> int | None:
     targets all have fewer than :data:`AUTO_FLOOR` points gets None without calibrating; so does one where the
     compiled kernel is unavailable.
     """
+    if max_points is not None and (
+        isinstance(max_points, bool) or not isinstance(max_points, Integral) or max_points < 0
+    ):
+        raise ValueError(f"max_points: expected None or an integer >= 0, got {max_points!r}")
     forced = getattr(_FORCED, "value", AUTO)
     if forced != AUTO:
         return forced  # type: ignore[return-value]

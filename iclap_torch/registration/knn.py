@@ -12,10 +12,12 @@ index, as ``torch.argmin`` does. The only large temporary is one
 from __future__ import annotations
 
 from dataclasses import dataclass
+from numbers import Real
 
 import torch
 
 from . import _fused_nn
+from .alignment import check_float_tensor
 
 __all__ = ["nearest_neighbors", "PreparedTarget", "prepare_target", "nearest_indices"]
 
@@ -87,20 +89,31 @@ def nearest_neighbors(
     """Exact nearest target point of every query point.
 
     Args:
-        query: (Q, D) points.
-        target: (P, D) points, P >= 1.
-        memory_budget_mb: bound on the (rows, P) distance block, in MB.
+        query: (Q, D) float32 / float64 points (any unit: mm for positions, label units in extra columns).
+        target: (P, D) points of the same dtype and device, P >= 1.
+        memory_budget_mb: bound on the (rows, P) distance block, in MB (> 0).
 
     Returns:
-        ``(squared_distance (Q,), index (Q,) int64)``; the squared distance is
-        recomputed exactly as ``||x - q||^2`` for the chosen point.
+        ``(squared_distance (Q,), index (Q,) int64)``: squared distances in the points' unit squared,
+        recomputed exactly as ``||x - q||^2`` for the chosen point (ties: the lowest index). ValueError on
+        NaN or Inf in either cloud.
     """
+    check_float_tensor("query", query)
+    check_float_tensor("target", target)
     if query.ndim != 2:
         raise ValueError(f"query: expected (Q, D), got shape {tuple(query.shape)}")
     if target.ndim != 2 or target.shape[0] < 1 or target.shape[1] != query.shape[1]:
         raise ValueError(f"target: expected (P >= 1, D={query.shape[1]}), got shape {tuple(target.shape)}")
-    if not memory_budget_mb > 0:
-        raise ValueError(f"memory_budget_mb: expected > 0, got {memory_budget_mb!r}")
+    if target.dtype != query.dtype or target.device != query.device:
+        raise ValueError(
+            f"target: expected query's dtype and device ({query.dtype}, {query.device}), "
+            f"got ({target.dtype}, {target.device})"
+        )
+    if isinstance(memory_budget_mb, bool) or not isinstance(memory_budget_mb, Real) or not memory_budget_mb > 0:
+        raise ValueError(f"memory_budget_mb: expected a number > 0, got {memory_budget_mb!r}")
+    for name, x in (("query", query), ("target", target)):
+        if not bool(torch.isfinite(x).all()):
+            raise ValueError(f"{name}: points contain NaN or Inf")
     idx = nearest_indices(query, prepare_target(target), memory_budget_mb)
     diff = query - target[idx]
     return (diff * diff).sum(1), idx

@@ -8,6 +8,8 @@ the iteration/stopping rules are those of
 
 from __future__ import annotations
 
+import math
+from numbers import Integral, Real
 from typing import NamedTuple
 
 import numpy as np
@@ -53,9 +55,37 @@ def _orthogonal_maximiser(h: np.ndarray, special: bool) -> np.ndarray:
     return v @ np.diag(fix) @ u.T
 
 
+def _check_count(name: str, value, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, Integral) or int(value) < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def _check_tolerance(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real) or not (0 <= float(value) < math.inf):
+        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 def reference_alignment(p: np.ndarray, q: np.ndarray, transform: str) -> tuple[np.ndarray, np.ndarray]:
-    """Closed-form (R (D, D), t (D,)) minimising ``sum ||R p_i + t - q_i||^2`` for (N, D) matches."""
+    """Closed-form (R (D, D), t (D,)) minimising ``sum ||R p_i + t - q_i||^2`` for N >= 1 matches.
+
+    Args:
+        p, q: (N, D) matched points (row i of ``p`` to row i of ``q``; mm, then label columns).
+        transform: ``"paper"`` (D x D orthogonal R = V U^T of the paper, all columns), ``"se3"`` (a rotation of
+            x, y, z, labels untouched; D >= 3) or ``"translation"`` (x, y, z only; D >= 3).
+
+    Returns:
+        ``(R (D, D), t (D,))`` in float64 (t in the points' unit).
+    """
+    p = np.asarray(p, dtype=np.float64)
+    q = np.asarray(q, dtype=np.float64)
+    if p.ndim != 2 or p.shape[0] < 1:
+        raise ValueError(f"p: expected (N >= 1, D), got shape {p.shape}")
+    if q.shape != p.shape:
+        raise ValueError(f"q: expected the shape of p {p.shape}, got {q.shape}")
     dim = p.shape[1]
+    check_transform(transform, dim)
     rot, trans = np.eye(dim), np.zeros(dim)
     if transform == "paper":
         p_bar, q_bar = p.mean(0), q.mean(0)
@@ -90,7 +120,8 @@ def reference_icp(
         target: (P, D) points, P >= 1.
         transform: ``"paper"``, ``"se3"`` or ``"translation"``.
         init: None, a (D+1, D+1) homogeneous matrix or a pair (R (D, D), t (D,)).
-        max_iterations, tolerance, relative_tolerance: as in ``batched_icp``.
+        max_iterations, tolerance, relative_tolerance: as in ``batched_icp`` (an integer >= 0; finite
+            numbers >= 0, mm^2 and relative).
 
     Returns:
         :class:`ReferenceICPResult`.
@@ -102,14 +133,28 @@ def reference_icp(
     if tgt.ndim != 2 or tgt.shape[0] < 1 or tgt.shape[1] != src.shape[1]:
         raise ValueError(f"target: expected (P >= 1, D={src.shape[1]}), got shape {tgt.shape}")
     check_transform(transform, src.shape[1])
+    for name, x in (("source", src), ("target", tgt)):
+        if not np.isfinite(x).all():
+            raise ValueError(f"{name}: points contain NaN or Inf")
+    max_iterations = _check_count("max_iterations", max_iterations, 0)
+    tolerance = _check_tolerance("tolerance", tolerance)
+    relative_tolerance = _check_tolerance("relative_tolerance", relative_tolerance)
     dim = src.shape[1]
     if init is None:
         rot, trans = np.eye(dim), np.zeros(dim)
     elif isinstance(init, (tuple, list)):
+        if len(init) != 2:
+            raise ValueError(f"init: expected a pair (R (D, D), t (D,)), got {len(init)} items")
         rot, trans = (np.asarray(v, dtype=np.float64) for v in init)
+        if rot.shape != (dim, dim) or trans.shape != (dim,):
+            raise ValueError(f"init: expected R ({dim}, {dim}) and t ({dim},), got {rot.shape} and {trans.shape}")
     else:
         init = np.asarray(init, dtype=np.float64)
+        if init.shape != (dim + 1, dim + 1):
+            raise ValueError(f"init: expected a ({dim + 1}, {dim + 1}) homogeneous matrix, got shape {init.shape}")
         rot, trans = init[:dim, :dim], init[:dim, dim]
+    if not (np.isfinite(rot).all() and np.isfinite(trans).all()):
+        raise ValueError("init: contains NaN or Inf")
     tree = cKDTree(tgt)
 
     def correspond(rot, trans):
