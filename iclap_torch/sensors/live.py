@@ -44,7 +44,11 @@ class LiveResult:
 
 
 def top_k(proba: np.ndarray, classes: np.ndarray, k: int = 3) -> list[tuple[int, float]]:
-    """The ``k`` most probable classes: [(object_id, probability)] from (n_classes,) probabilities."""
+    """The ``k`` (>= 1) most probable classes: [(object_id, probability)] from (n_classes,) probabilities."""
+    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
+        raise ValueError(f"k: expected an integer >= 1, got {k!r}")
+    if np.ndim(proba) != 1:
+        raise ValueError(f"proba: expected (n_classes,) probabilities, got shape {np.shape(proba)}")
     p = np.asarray(proba, np.float64).reshape(-1)
     c = np.asarray(classes).reshape(-1)
     if p.shape != c.shape:

@@ -101,8 +101,10 @@ _TABLE = _make_table()
 def crc16(data: bytes | bytearray | memoryview, crc: int = 0xFFFF) -> int:
     """WTS CRC-16 of ``data`` (see module docstring), continuing from ``crc``.
 
-    Returns an int in 0..0xFFFF; ``crc16(b"123456789") == 0x6EB4``.
+    Returns an int in 0..0xFFFF; ``crc16(b"123456789") == 0x6EB4``. ``crc``: the running value, 0..0xFFFF.
     """
+    if isinstance(crc, bool) or not isinstance(crc, int) or not 0 <= crc <= 0xFFFF:
+        raise ValueError(f"crc: expected an integer in 0..0xFFFF, got {crc!r}")
     table = _TABLE
     for b in bytes(data):
         crc = table[(crc ^ b) & 0xFF] ^ (crc >> 8)
@@ -134,13 +136,21 @@ def encode_frame_payload(timestamp_ms: int, values: np.ndarray, flags: int = 0) 
     """Frame parameters: u32 timestamp (ms), u8 flags, rows*cols u16 values row-major.
 
     Args:
-        timestamp_ms: device time in ms (taken modulo 2**32).
-        values: (rows, cols) counts, 0..65535.
+        timestamp_ms: device time in ms (taken modulo 2**32, as the device's counter wraps).
+        values: (rows, cols) integer counts, 0..65535 (integral floats accepted; anything else raises
+            ValueError rather than being wrapped or truncated).
+        flags: 0..255.
     """
     v = np.asarray(values)
     if v.ndim != 2:
         raise ValueError(f"values: expected shape (rows, cols), got {v.shape}")
-    return struct.pack("<IB", int(timestamp_ms) & 0xFFFFFFFF, int(flags) & 0xFF) + v.astype("<u2").tobytes()
+    if v.dtype.kind not in "iub" and not (v.dtype.kind == "f" and np.isfinite(v).all() and (v == np.round(v)).all()):
+        raise ValueError(f"values: expected integer counts, got dtype {v.dtype} with non-integral or non-finite values")
+    if v.size and (v.min() < 0 or v.max() > 0xFFFF):
+        raise ValueError(f"values: counts must lie in 0..65535, got {v.min()}..{v.max()}")
+    if isinstance(flags, bool) or not isinstance(flags, (int, np.integer)) or not 0 <= int(flags) <= 0xFF:
+        raise ValueError(f"flags: expected an integer in 0..255, got {flags!r}")
+    return struct.pack("<IB", int(timestamp_ms) & 0xFFFFFFFF, int(flags)) + v.astype("<u2").tobytes()
 
 
 def decode_frame_payload(params: bytes, rows: int, cols: int) -> tuple[int, int, np.ndarray]:
