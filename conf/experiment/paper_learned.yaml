@@ -5,7 +5,8 @@
 # draws as the paper's rows, so its paired differences are in differences.md.
 # It trains one model per fold and world (5 x 3 fits), so it takes far longer than experiment=paper.
 #   python experiments/recognize.py experiment=paper_learned
-# Training settings are the estimator's defaults; override e.g. methods.iclap_learned.estimator.steps=150.
+# Training settings are the estimator's defaults; override e.g. +methods.iclap_learned.estimator.steps=150
+# (with a +: the template does not list the estimator's training keys).
 defaults:
   - paper
   - _self_

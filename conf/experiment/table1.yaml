@@ -1,5 +1,6 @@
 # @package _global_
-# Table I only: all nine methods (BoW and iCLAP with four descriptors, ICP), no rate figures.
+# Table I only: the main job's 13 methods (BoW and iCLAP with four descriptors, ICP, and the four
+# label-geometry controls of methods/paper.yaml), no rate figures.
 defaults:
   - /descriptor@descriptors.tactile_sift: tactile_sift
   - /descriptor@descriptors.zernike: zernike
