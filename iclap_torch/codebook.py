@@ -84,11 +84,12 @@ class Codebook(BaseEstimator):
         for nm, v, lo in (("k", self.k, 1), ("n_init", self.n_init, 1), ("max_iter", self.max_iter, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ValueError(f"{nm}: expected an integer >= {lo}, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
-            raise ValueError(f"seed: expected an integer, got {self.seed!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)) or not 0 <= self.seed < 2**32:
+            raise ValueError(f"seed: expected an integer in [0, 2**32) (k-means' random_state), got {self.seed!r}")
         if not isinstance(self.standardize, (bool, np.bool_)):
             raise ValueError(f"standardize: expected True or False, got {self.standardize!r}")
-        if not (isinstance(self.tol, (int, float)) and math.isfinite(self.tol) and self.tol >= 0):
+        tol_ok = isinstance(self.tol, (int, float, np.integer, np.floating)) and not isinstance(self.tol, bool)
+        if not (tol_ok and math.isfinite(self.tol) and self.tol >= 0):
             raise ValueError(f"tol: expected a number >= 0, got {self.tol!r}")
 
     def fit(self, features: torch.Tensor | np.ndarray, y: object = None) -> Codebook:

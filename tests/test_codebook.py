@@ -176,3 +176,19 @@ def test_on_descriptors_of_blobs():
     lab = cb.predict(f)
     assert len(torch.unique(lab)) == 10
     np.testing.assert_allclose(cb.soft_assign(f, 1e-4).argmax(1).numpy(), lab.numpy())
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"), [({"seed": -1}, "seed"), ({"seed": 2**40}, "seed"), ({"tol": True}, "tol")]
+)
+def test_bad_seed_or_tol_names_the_parameter(kwargs, name):
+    X, _ = clusters()
+    with pytest.raises(ValueError, match=name):
+        Codebook(k=3, **kwargs).fit(X)
+
+
+def test_numpy_scalar_tolerance_is_accepted():
+    X, _ = clusters()
+    a = Codebook(k=5, seed=0, tol=np.float32(1e-4)).fit(X)
+    b = Codebook(k=5, seed=0, tol=float(np.float32(1e-4))).fit(X)
+    assert np.array_equal(a.predict(X), b.predict(X))
