@@ -88,8 +88,18 @@ class Touch:
 
 
 def entropy(p: np.ndarray, axis: int = -1) -> np.ndarray:
-    """Shannon entropy in nats along ``axis`` (0 log 0 = 0)."""
+    """Shannon entropy in nats along ``axis`` (0 log 0 = 0).
+
+    Args:
+        p: (..., K, ...) probabilities along ``axis``, finite and >= 0 (ValueError otherwise); each slice is
+            expected to sum to 1 (not checked: callers pass posteriors normalised up to rounding).
+
+    Returns:
+        The entropies, ``p``'s shape without ``axis``.
+    """
     p = np.asarray(p, dtype=np.float64)
+    if not (np.isfinite(p).all() and (p >= 0).all()):
+        raise ValueError("p: probabilities must be finite and >= 0")
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(p > 0, p * np.log(np.where(p > 0, p, 1.0)), 0.0)
     return -t.sum(axis=axis)

@@ -70,7 +70,14 @@ def slerp(q0: np.ndarray, q1: np.ndarray, w: np.ndarray) -> np.ndarray:
     """
     q0 = np.asarray(q0, np.float64)
     q1 = np.asarray(q1, np.float64).copy()
-    w = np.asarray(w, np.float64)[:, None]
+    w = np.asarray(w, np.float64)
+    if q0.ndim != 2 or q0.shape[1] != 4:
+        raise ValueError(f"q0: expected (T, 4) quaternions, got shape {q0.shape}")
+    if q1.shape != q0.shape:
+        raise ValueError(f"q1: expected the shape of q0 {q0.shape}, got {q1.shape}")
+    if w.shape != (q0.shape[0],) or not (np.isfinite(w).all() and ((w >= 0) & (w <= 1)).all()):
+        raise ValueError(f"w: expected ({q0.shape[0]},) weights in [0, 1], got shape {w.shape}")
+    w = w[:, None]
     dot = np.sum(q0 * q1, axis=1, keepdims=True)
     q1 = np.where(dot < 0, -q1, q1)
     dot = np.abs(dot)
