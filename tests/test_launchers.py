@@ -248,7 +248,7 @@ def tiny_dataset():
             pos = rng.normal(0, 3.0, (T, 3)) + np.array([10.0 * o.id, 0, 0])
             r0, c0 = rng.uniform(3, 10, T), rng.uniform(1.5, 4.5, T)
             blob = np.exp(-((rr[None] - r0[:, None, None]) ** 2 + (cc[None] - c0[:, None, None]) ** 2) / (0.8 * o.id))
-            frames = np.clip(3000 * blob + rng.normal(0, 30, blob.shape) + 100, 0, 4095)
+            frames = np.floor(np.clip(3000 * blob + rng.normal(0, 30, blob.shape) + 100, 0, 4095))  # counts
             exps.append(Exploration(o.id, k, frames, pos, baseline=np.full((14, 6), 100)))
     return TactileDataset(WTS_0614_34A, objs, exps)
 

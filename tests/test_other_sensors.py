@@ -54,7 +54,9 @@ def sim(request):
     return _simulate(request.param)
 
 
-def _blob_exploration(oid, index, rng, rows=14, cols=6, T=10, sensor=None):
+def _blob_exploration(oid, index, rng, rows=14, cols=6, T=10, sensor=None, cap=None):
+    """Blob frames of counts, saturated at ``cap`` (default: the sensor's full scale, else 4095)."""
+    cap = cap if cap is not None else (sensor.full_scale if sensor is not None else 4095)
     r, c = np.arange(rows)[:, None], np.arange(cols)[None, :]
     frames = []
     for _ in range(T):
@@ -64,7 +66,7 @@ def _blob_exploration(oid, index, rng, rows=14, cols=6, T=10, sensor=None):
             np.clip(
                 100 + 1500 * np.exp(-((r - cr) ** 2 + (c - cc) ** 2) / (2 * s * s)) + rng.normal(0, 10, (rows, cols)),
                 0,
-                4095,
+                cap,
             )
         )
     u = rng.uniform(0, 2 * np.pi, T)
@@ -244,7 +246,9 @@ def test_full_scale_comes_from_the_data():
     assert BoWRecognizer("zernike", k=3).fit(bare).full_scale_ == 4095
     assert BoWRecognizer("zernike", k=3, full_scale=2047).fit(bare).full_scale_ == 2047
     # a dataset sets the sensor of its explorations
-    ds = TactileDataset(s1023, [ObjectInfo(1, "a"), ObjectInfo(2, "b")], [_blob_exploration(o, 0, rng) for o in (1, 2)])
+    ds = TactileDataset(
+        s1023, [ObjectInfo(1, "a"), ObjectInfo(2, "b")], [_blob_exploration(o, 0, rng, cap=1023) for o in (1, 2)]
+    )
     assert all(e.full_scale == 1023 for e in ds.explorations)
 
 

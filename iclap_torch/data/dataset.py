@@ -17,6 +17,9 @@ Conventions (shared by real recordings and the simulator):
 
 from __future__ import annotations
 
+import json
+import numbers
+import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
@@ -139,12 +142,101 @@ class ObjectInfo:
     name: str
 
 
+_UINT16_MAX = int(np.iinfo(np.uint16).max)
+
+
+def _array(name: str, value: Any) -> np.ndarray:
+    """``np.asarray(value)``; a value that is no array (ragged lists, ...) raises a ValueError naming ``name``."""
+    try:
+        return np.asarray(value)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"{name}: cannot be read as an array ({exc})") from None
+
+
+def _is_real_dtype(dtype: np.dtype) -> bool:
+    return dtype != np.bool_ and (np.issubdtype(dtype, np.integer) or np.issubdtype(dtype, np.floating))
+
+
+def _counts(name: str, value: Any, full_scale: int | None = None) -> np.ndarray:
+    """``value`` as a uint16 array of counts, refused (ValueError naming ``name``) unless every value is
+    a whole number in 0..``full_scale`` (65535 when None): no NaN/inf, no fractions, no complex,
+    boolean or non-numeric dtype. Integral-valued floats are accepted; no value is changed."""
+    a = _array(name, value)
+    if not _is_real_dtype(a.dtype):
+        raise ValueError(f"{name}: expected integer counts (an integer or float array), got dtype {a.dtype}")
+    if a.size and np.issubdtype(a.dtype, np.floating):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name}: contains NaN or infinite values")
+        frac = a != np.floor(a)
+        if np.any(frac):
+            raise ValueError(
+                f"{name}: counts must be whole numbers, found {float(a[frac].flat[0])!r}; round the readings first"
+            )
+    top = _UINT16_MAX if full_scale is None else int(full_scale)
+    if a.size and a.min() < 0:
+        raise ValueError(f"{name}: counts must be >= 0, found {a.min()}")
+    if a.size and a.max() > top:
+        where = "fit in uint16 (0..65535)" if full_scale is None else f"be <= the sensor's full scale {top}"
+        raise ValueError(f"{name}: counts must {where}, found {a.max()}")
+    return np.ascontiguousarray(a, dtype=np.uint16)
+
+
+def _integer(name: str, value: Any) -> int:
+    """``value`` as an int: Python/NumPy integers and integral-valued finite floats (2.0); anything
+    else raises (TypeError for a non-number or a bool, ValueError for NaN, inf or a fraction)."""
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected an integer, got the bool {value!r}")
+    if isinstance(value, numbers.Integral):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        if np.isfinite(value) and float(value).is_integer():
+            return int(value)
+        raise ValueError(f"{name}: expected an integer, got {value!r}")
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise TypeError(f"{name}: expected an integer, got {type(value).__name__} {_short(value)}") from None
+
+
+def _short(value: Any, n: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."
+
+
+def _check_meta(meta: Any) -> None:
+    """``meta`` must be a dict that ``json.dumps`` can write (TypeError/ValueError naming ``meta``)."""
+    if not isinstance(meta, dict):
+        raise TypeError(f"meta: expected a JSON-serialisable dict, got {type(meta).__name__}")
+    try:
+        json.dumps(meta)
+    except TypeError as exc:
+        raise TypeError(f"meta: must be JSON-serialisable ({exc})") from None
+    except (ValueError, RecursionError) as exc:  # circular reference
+        raise ValueError(f"meta: must be JSON-serialisable ({exc})") from None
+
+
 def _as_array(name: str, value: Any, dtype: Any, shape_tail: tuple[int, ...] | None = None) -> np.ndarray:
-    arr = np.asarray(value)
+    arr = _array(name, value)
+    if not _is_real_dtype(arr.dtype):
+        raise ValueError(f"{name}: expected real numbers, got dtype {arr.dtype}")
     if shape_tail is not None:
         if arr.ndim != 1 + len(shape_tail) or tuple(arr.shape[1:]) != shape_tail:
             raise ValueError(f"{name}: expected shape (T, {', '.join(map(str, shape_tail))}), got {tuple(arr.shape)}")
     return np.ascontiguousarray(arr, dtype=dtype)
+
+
+def _object_info(i: int, o: Any) -> ObjectInfo:
+    """Entry ``i`` of a dataset's objects as an ObjectInfo with an int id and a str name (else TypeError/ValueError)."""
+    if isinstance(o, ObjectInfo):
+        oid, name = o.id, o.name
+    elif isinstance(o, dict) and "id" in o and "name" in o:
+        oid, name = o["id"], o["name"]
+    else:
+        raise TypeError(f"objects[{i}]: expected an ObjectInfo or {{'id': int, 'name': str}}, got {_short(o)}")
+    if not isinstance(name, str):
+        raise TypeError(f"objects[{i}].name: expected a string, got {type(name).__name__} {_short(name)}")
+    oid = _integer(f"objects[{i}].id", oid)
+    return o if isinstance(o, ObjectInfo) and type(o.id) is int else ObjectInfo(oid, name)
 
 
 @dataclass(eq=False)
@@ -154,7 +246,8 @@ class Exploration:
     Attributes:
         object_id: id of the explored object (see ``TactileDataset.objects``).
         index: exploration number of this object (0, 1, ...).
-        frames: (T, rows, cols) uint16 tactile images in counts.
+        frames: (T, rows, cols) uint16 tactile images in counts (T may be 0;
+            rows, cols >= 1).
         positions: (T, 3) float64 pad-centre positions in the world frame, mm.
         timestamps: (T,) float64 time of each reading, s.
         orientations: (T, 4) float64 unit quaternions (w, x, y, z), pad frame to
@@ -164,6 +257,14 @@ class Exploration:
             unknown. A :class:`TactileDataset` (hence ``load_dataset`` and
             the simulator) sets it on its explorations; recognizers take the
             full scale from it and refuse test sets from another sensor.
+
+    The constructor never changes a value: ``frames`` and ``baseline`` may be
+    given as any integer or float array whose values are whole counts in
+    0..full scale (the sensor's when known, else 65535); fractions, NaN/inf,
+    complex, boolean or non-numeric arrays, and frames without taxels raise a
+    ValueError naming the field. ``object_id`` and ``index`` must be integers
+    (an integral float such as ``2.0`` is accepted; ``1.7``, NaN, strings and
+    None are refused).
     """
 
     object_id: int
@@ -176,16 +277,21 @@ class Exploration:
     sensor: SensorSpec | None = None
 
     def __post_init__(self) -> None:
-        frames = np.asarray(self.frames)
+        self.object_id = _integer("object_id", self.object_id)
+        self.index = _integer("index", self.index)
+        if self.sensor is not None and not isinstance(self.sensor, SensorSpec):
+            raise ValueError(f"sensor: expected a SensorSpec or None, got {type(self.sensor).__name__}")
+        full_scale = None if self.sensor is None else self.sensor.full_scale
+        frames = _array("frames", self.frames)
         if frames.ndim != 3:
             raise ValueError(f"frames: expected shape (T, rows, cols), got {tuple(frames.shape)}")
-        if frames.size and (np.issubdtype(frames.dtype, np.floating) and not np.all(np.isfinite(frames))):
-            raise ValueError("frames: contains NaN or infinite values")
-        if frames.size and frames.min() < 0:
-            raise ValueError(f"frames: counts must be >= 0, found {frames.min()}")
-        if frames.size and frames.max() > np.iinfo(np.uint16).max:
-            raise ValueError(f"frames: counts must fit in uint16, found {frames.max()}")
-        self.frames = np.ascontiguousarray(frames, dtype=np.uint16)
+        if frames.shape[1] == 0 or frames.shape[2] == 0:
+            raise ValueError(f"frames: a frame needs at least one taxel, got shape {tuple(frames.shape)}")
+        if self.sensor is not None and frames.shape[1:] != self.sensor.shape:
+            raise ValueError(
+                f"frames: (rows, cols) = {frames.shape[1:]}, sensor {self.sensor.name!r} says {self.sensor.shape}"
+            )
+        self.frames = _counts("frames", frames, full_scale)
         T = self.frames.shape[0]
         self.positions = _as_array("positions", self.positions, np.float64, (3,))
         if self.positions.shape[0] != T:
@@ -194,7 +300,7 @@ class Exploration:
             raise ValueError("positions: contains NaN or infinite values")
         if self.timestamps is None:
             self.timestamps = np.arange(T, dtype=np.float64)
-        self.timestamps = np.ascontiguousarray(np.asarray(self.timestamps, dtype=np.float64))
+        self.timestamps = _as_array("timestamps", self.timestamps, np.float64)
         if self.timestamps.shape != (T,):
             raise ValueError(f"timestamps: expected shape ({T},), got {self.timestamps.shape}")
         if not np.all(np.isfinite(self.timestamps)):
@@ -210,21 +316,10 @@ class Exploration:
                 raise ValueError("orientations: quaternions must have unit norm (w, x, y, z)")
             self.orientations = q
         if self.baseline is not None:
-            b = np.asarray(self.baseline)
+            b = _array("baseline", self.baseline)
             if b.shape != self.frames.shape[1:]:
                 raise ValueError(f"baseline: expected shape {self.frames.shape[1:]}, got {b.shape}")
-            if b.size and (b.min() < 0 or b.max() > np.iinfo(np.uint16).max):
-                raise ValueError("baseline: counts must be in 0..65535")
-            self.baseline = np.ascontiguousarray(b, dtype=np.uint16)
-        if self.sensor is not None:
-            if not isinstance(self.sensor, SensorSpec):
-                raise ValueError(f"sensor: expected a SensorSpec or None, got {type(self.sensor).__name__}")
-            if self.frames.shape[1:] != self.sensor.shape:
-                raise ValueError(
-                    f"frames: (rows, cols) = {self.frames.shape[1:]}, sensor {self.sensor.name!r} says {self.sensor.shape}"
-                )
-        self.object_id = int(self.object_id)
-        self.index = int(self.index)
+            self.baseline = _counts("baseline", b, full_scale)
 
     @property
     def full_scale(self) -> int | None:
@@ -281,9 +376,16 @@ class TactileDataset:
 
     Attributes:
         sensor: the sensor spec every frame follows.
-        objects: list of ``ObjectInfo`` (unique ids).
+        objects: list of ``ObjectInfo`` (unique integer ids, string names),
+            or ``{"id": int, "name": str}`` dicts (made ObjectInfo).
         explorations: list of ``Exploration`` (unique (object_id, index) pairs).
-        meta: free-form JSON-serialisable metadata (e.g. simulator settings).
+            Their frames and baselines must lie in 0..``sensor.full_scale``
+            counts; the dataset sets the sensor of explorations that have none.
+        meta: free-form JSON-serialisable metadata (e.g. simulator settings),
+            checked with ``json.dumps`` here and before every save.
+
+    Arguments of the wrong type raise a TypeError naming them (``sensor``,
+    ``objects``, ``explorations``, ``meta``).
     """
 
     sensor: SensorSpec
@@ -292,16 +394,33 @@ class TactileDataset:
     meta: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        self.objects = [
-            o if isinstance(o, ObjectInfo) else ObjectInfo(int(o["id"]), str(o["name"])) for o in self.objects
-        ]
+        if not isinstance(self.sensor, SensorSpec):
+            raise TypeError(
+                f"sensor: expected a SensorSpec (e.g. SensorSpec.parse('wts')), got {type(self.sensor).__name__} "
+                f"{_short(self.sensor)}"
+            )
+        if isinstance(self.objects, (str, bytes, dict)) or not isinstance(self.objects, Iterable):
+            raise TypeError(f"objects: expected a list of ObjectInfo, got {type(self.objects).__name__}")
+        self.objects = [_object_info(i, o) for i, o in enumerate(self.objects)]
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"objects: duplicate object ids {sorted(i for i in set(ids) if ids.count(i) > 1)}")
+        if isinstance(self.explorations, (str, bytes, dict)) or not isinstance(self.explorations, Iterable):
+            raise TypeError(f"explorations: expected a list of Exploration, got {type(self.explorations).__name__}")
         self.validate()
 
     def validate(self) -> None:
-        """Check explorations against the sensor and the object list (ValueError on problems)."""
+        """Check the explorations against the sensor and the object list, and ``meta``.
+
+        Raises TypeError (an entry that is no Exploration, ``meta`` not a
+        dict or not JSON-serialisable) or ValueError (unknown object, duplicate
+        (object_id, index), frame shape or full scale not the sensor's, counts
+        above the full scale).
+        """
+        for i, e in enumerate(self.explorations):
+            if not isinstance(e, Exploration):
+                raise TypeError(f"explorations[{i}]: expected an Exploration, got {type(e).__name__} {_short(e)}")
+        _check_meta(self.meta)
         ids = {o.id for o in self.objects}
         seen: set[tuple[int, int]] = set()
         for e in self.explorations:
@@ -317,6 +436,14 @@ class TactileDataset:
                     f"{e.frames.shape[1:]}, sensor says (rows, cols) = {self.sensor.shape}"
                 )
             if e.sensor is None:
+                # an exploration with a sensor was checked against its full scale when built; check this one now
+                fs = self.sensor.full_scale
+                for what, arr in (("frames", e.frames), ("baseline", e.baseline)):
+                    if arr is not None and arr.size and int(arr.max()) > fs:
+                        raise ValueError(
+                            f"explorations: {what} of object {e.object_id} exploration {e.index} reach "
+                            f"{int(arr.max())} counts, above the sensor's full scale {fs}"
+                        )
                 e.sensor = self.sensor  # the dataset's explorations know their sensor
             elif e.sensor.full_scale != self.sensor.full_scale:
                 raise ValueError(
@@ -325,7 +452,11 @@ class TactileDataset:
                 )
 
     def add(self, exploration: Exploration) -> None:
-        """Append an exploration (validated)."""
+        """Append an exploration (validated; TypeError when it is no :class:`Exploration`)."""
+        if not isinstance(exploration, Exploration):
+            raise TypeError(
+                f"exploration: expected an Exploration, got {type(exploration).__name__} {_short(exploration)}"
+            )
         self.explorations.append(exploration)
         try:
             self.validate()

@@ -90,7 +90,12 @@ def _free_name(root: Path, name: str, taken: AbstractSet[str] = frozenset()) -> 
 
 
 def save_exploration(exploration: Exploration, path: str | os.PathLike) -> None:
-    """Write one exploration ``.npz`` atomically and durably (temp file, fsync, rename, fsync of the folder)."""
+    """Write one exploration ``.npz`` atomically and durably (temp file, fsync, rename, fsync of the folder).
+
+    Raises TypeError (naming ``exploration``) when it is no :class:`Exploration`; nothing is written then.
+    """
+    if not isinstance(exploration, Exploration):
+        raise TypeError(f"exploration: expected an Exploration, got {type(exploration).__name__} {_short(exploration)}")
     arrays: dict[str, Any] = {
         "frames": exploration.frames.astype(np.uint16),
         "positions": exploration.positions.astype(np.float64),
@@ -128,13 +133,20 @@ def save_dataset(
         The directory as a Path.
 
     Raises:
+        TypeError: ``dataset`` is no TactileDataset, or its ``meta`` is not
+            JSON-serialisable (checked before anything is written).
         DatasetLockedError: another writer held the lock for ``lock_timeout_s``.
     """
+    if not isinstance(dataset, TactileDataset):
+        raise TypeError(
+            f"dataset: expected a TactileDataset (TactileDataset(sensor, objects, explorations)), got "
+            f"{type(dataset).__name__} {_short(dataset)}"
+        )
     root = Path(path)
     index = root / "dataset.json"
     if index.exists() and not overwrite:
         raise FileExistsError(f"path: {index} exists; pass overwrite=True to replace it")
-    dataset.validate()
+    dataset.validate()  # explorations, objects and meta (json.dumps) before the first write
     with DatasetLock(root, timeout_s=lock_timeout_s, purpose="save"):
         return _save_locked(dataset, root, overwrite)
 
@@ -150,11 +162,12 @@ def _save_locked(dataset: TactileDataset, root: Path, overwrite: bool) -> Path:
         except (OSError, ValueError, AttributeError):
             stale = set()
     entries = []
+    names: list[str] = []
     taken: set[str] = set()
     for e in dataset.explorations:
         name = _free_name(root, exploration_filename(e.object_id, e.index), taken)
         taken.add(name)
-        save_exploration(e, root / name)
+        names.append(name)
         entries.append({"file": name, "object_id": e.object_id, "index": e.index})
     doc = {
         "format": FORMAT_NAME,
@@ -165,7 +178,10 @@ def _save_locked(dataset: TactileDataset, root: Path, overwrite: bool) -> Path:
     }
     if dataset.meta:
         doc["meta"] = dataset.meta
-    _write_index(root, doc)
+    text = _index_text(doc)  # a document json cannot write fails here, before any file is written
+    for e, name in zip(dataset.explorations, names):
+        save_exploration(e, root / name)
+    _write_text(root, text)
     # only now that the new index is in place, remove files it no longer lists
     for name in stale - {e["file"] for e in entries}:
         f = root / name
@@ -175,9 +191,21 @@ def _save_locked(dataset: TactileDataset, root: Path, overwrite: bool) -> Path:
     return root
 
 
-def _write_index(root: Path, doc: dict) -> None:
-    text = json.dumps(doc, indent=2)
+def _index_text(doc: dict) -> str:
+    try:
+        return json.dumps(doc, indent=2)
+    except TypeError as exc:
+        raise TypeError(f"meta: must be JSON-serialisable ({exc})") from None
+    except (ValueError, RecursionError) as exc:
+        raise ValueError(f"meta: must be JSON-serialisable ({exc})") from None
+
+
+def _write_text(root: Path, text: str) -> None:
     atomic_write(root / "dataset.json", lambda fh: fh.write(text.encode()))
+
+
+def _write_index(root: Path, doc: dict) -> None:
+    _write_text(root, _index_text(doc))
 
 
 def append_exploration(
@@ -203,21 +231,41 @@ def append_exploration(
     Args:
         path: dataset directory (created if needed).
         exploration: the readings (frames (T, rows, cols) counts, positions (T, 3) mm, ...).
-        object_name: the explored object (added if new).
-        sensor: the sensor of a new dataset, checked against an existing one.
+        object_name: the explored object (a non-empty string; added if new).
+        sensor: the sensor of a new dataset (a SensorSpec or None), checked
+            against an existing one: rows, cols, pitch (to 1e-6 mm) and full
+            scale must be the dataset's (the model name may differ).
         lock_timeout_s: longest wait for another writer, s (None: forever).
 
     Returns:
         (object_id, index) under which the exploration was stored.
 
+    Every argument, the sensor and the exploration's counts (0..full scale)
+    are checked before anything is written: a refused call leaves the folder
+    as it was.
+
     Raises:
+        TypeError: ``object_name`` is no string, ``sensor`` no SensorSpec or
+            ``exploration`` no Exploration.
+        ValueError: ``object_name`` is empty; ``sensor`` or the exploration's
+            frames (shape, counts above the full scale) or its own sensor
+            differ from the dataset's.
         DatasetLockedError: another writer held the lock for ``lock_timeout_s``.
         DatasetFormatError: the existing ``dataset.json`` is invalid.
     """
+    if not isinstance(object_name, str):
+        raise TypeError(
+            f"object_name: expected a non-empty string, got {type(object_name).__name__} {_short(object_name)}"
+        )
     if not object_name:
         raise ValueError("object_name: must be a non-empty string")
     if not isinstance(exploration, Exploration):
         raise ValueError(f"exploration: expected an Exploration, got {type(exploration).__name__}")
+    if sensor is not None and not isinstance(sensor, SensorSpec):
+        raise TypeError(
+            f"sensor: expected a SensorSpec or None (e.g. SensorSpec.parse('wts')), got {type(sensor).__name__} "
+            f"{_short(sensor)}"
+        )
     root = Path(path)
     with DatasetLock(root, timeout_s=lock_timeout_s, purpose="append"):
         return _append_locked(root, exploration, object_name, sensor)
@@ -228,12 +276,18 @@ def _append_locked(
 ) -> tuple[int, int]:
     index_file = root / "dataset.json"
 
-    def relabel(oid: int, idx: int) -> Exploration:
+    def relabel(oid: int, idx: int, target: SensorSpec) -> Exploration:
         e = exploration
-        return Exploration(oid, idx, e.frames, e.positions, e.timestamps, e.orientations, e.baseline)
+        if e.sensor is not None and (msg := _sensor_difference(e.sensor, target)):
+            raise ValueError(f"exploration: its sensor {e.sensor.name!r} {msg}, the dataset's is {target.name!r}")
+        try:  # checks the counts against the target's full scale
+            return Exploration(oid, idx, e.frames, e.positions, e.timestamps, e.orientations, e.baseline, target)
+        except ValueError as exc:
+            raise ValueError(f"exploration: {exc} (dataset sensor {target.name!r})") from None
 
     if not index_file.exists():
-        ds = TactileDataset(sensor or SensorSpec(), [ObjectInfo(1, object_name)], [relabel(1, 0)])
+        target = sensor or SensorSpec()
+        ds = TactileDataset(target, [ObjectInfo(1, object_name)], [relabel(1, 0, target)])
         _save_locked(ds, root, overwrite=False)
         return 1, 0
     doc, ds_sensor, objects, entries = _read_index(root)  # validates the index (not every .npz)
@@ -243,16 +297,30 @@ def _append_locked(
         )
     if sensor is not None and sensor.shape != ds_sensor.shape:
         raise ValueError(f"sensor: {sensor.shape} taxels, {index_file} says {ds_sensor.shape}")
+    if sensor is not None and (msg := _sensor_difference(sensor, ds_sensor)):
+        raise ValueError(f"sensor: {sensor.name!r} {msg}; {index_file} says {ds_sensor.to_json()}")
     names = {o.name: o.id for o in objects}
     oid = names.get(object_name, max((o.id for o in objects), default=0) + 1)
     idx = 1 + max((i for (o, i, _) in entries if o == oid), default=-1)
+    relabelled = relabel(oid, idx, ds_sensor)  # refuses counts above the full scale before anything is written
     fname = _free_name(root, exploration_filename(oid, idx))  # an orphan of a crashed writer keeps its name
-    save_exploration(relabel(oid, idx), root / fname)
+    save_exploration(relabelled, root / fname)
     if object_name not in names:
         doc["objects"].append({"id": oid, "name": object_name})
     doc["explorations"].append({"file": fname, "object_id": oid, "index": idx})
     _write_index(root, doc)
     return oid, idx
+
+
+def _sensor_difference(a: SensorSpec, b: SensorSpec) -> str:
+    """How sensor ``a`` differs from ``b`` in rows, cols, pitch (1e-6 mm) or full scale ("" when it does not)."""
+    if a.shape != b.shape:
+        return f"has {a.shape} taxels, not {b.shape}"
+    if any(abs(p - q) > 1e-6 for p, q in zip(a.pitch_mm, b.pitch_mm)):
+        return f"has pitch {list(a.pitch_mm)} mm, not {list(b.pitch_mm)}"
+    if a.full_scale != b.full_scale:
+        return f"has full scale {a.full_scale} counts, not {b.full_scale}"
+    return ""
 
 
 def _fail(where: object, msg: str) -> NoReturn:
@@ -334,7 +402,11 @@ def _read_npz(path: Path) -> dict[str, np.ndarray]:
 def load_exploration(
     path: str | os.PathLike, object_id: int, index: int, sensor: SensorSpec | None = None
 ) -> Exploration:
-    """Read one exploration ``.npz``; errors name the file and the array."""
+    """Read one exploration ``.npz``; errors name the file and the array.
+
+    With ``sensor``, the frames must have its (rows, cols) and every count
+    (frames and baseline) must be <= its full scale.
+    """
     path = Path(path)
     if not path.is_file():
         _fail(path, "file is missing")
@@ -375,11 +447,15 @@ def load_exploration(
         _fail(path, f"array 'baseline' must have shape {frames.shape[1:]}, got {b.shape}")
     if b is not None and not np.issubdtype(b.dtype, np.integer):
         _fail(path, f"array 'baseline' must be integer counts (uint16), got dtype {b.dtype}")
-    if sensor is not None and frames.size and frames.max() > np.iinfo(np.uint16).max:
-        _fail(path, "array 'frames' has values above 65535")
+    if sensor is not None and frames.size and frames.max() > sensor.full_scale:
+        _fail(
+            path, f"array 'frames' has values up to {frames.max()}, above the sensor's full scale {sensor.full_scale}"
+        )
+    if sensor is not None and b is not None and b.size and b.max() > sensor.full_scale:
+        _fail(path, f"array 'baseline' has values up to {b.max()}, above the sensor's full scale {sensor.full_scale}")
     try:
         return Exploration(object_id, index, frames, pos, ts, q, b)
-    except ValueError as exc:
+    except (ValueError, TypeError) as exc:
         _fail(path, str(exc))
 
 

@@ -133,6 +133,10 @@ def import_csv(
         raise ValueError(
             "object_column / object_name: give exactly one (a column of object names, or one name for every row)"
         )
+    if object_name is not None and not isinstance(object_name, str):
+        raise TypeError(f"object_name: expected a non-empty string, got {type(object_name).__name__} {object_name!r}")
+    if object_name is not None and not object_name:
+        raise ValueError("object_name: must be a non-empty string")
     try:
         fh = open(path, newline="", encoding="utf-8-sig")  # UTF-8 (a leading BOM, as Excel writes, is dropped)
     except OSError as exc:

@@ -300,6 +300,8 @@ def import_rosbag(
     from ...sensors.recorder.contacts import select_readings
 
     path = Path(source)
+    if not isinstance(object_name, str):
+        raise TypeError(f"object_name: expected a non-empty string, got {type(object_name).__name__} {object_name!r}")
     if not object_name:
         raise ValueError("object_name: must be a non-empty string")
     if (pose_topic is None) == (tf_parent is None or tf_child is None):
