@@ -339,3 +339,48 @@ def test_dataset_objects_as_dicts_and_numpy_ids_still_work(tmp_path):
     assert ds.objects == [ObjectInfo(4, "mug")] and type(ds.objects[0].id) is int
     save_dataset(ds, tmp_path / "d")
     assert load_dataset(tmp_path / "d").objects == [ObjectInfo(4, "mug")]
+
+
+# --------------------------------------------------------------------------- CSV importer: column specs, scales
+
+
+def _csv_file(tmp_path):
+    rows = ["t0,t1,t2,t3,t4,t5,px,py,pz,time"]
+    for i in range(4):
+        rows.append(",".join([str(100 * (i + 1))] * 6 + [f"{i}.0", "2.0", "3.0", f"{0.2 * i:.1f}"]))
+    path = tmp_path / "r.csv"
+    path.write_text("\n".join(rows) + "\n")
+    return path
+
+
+@pytest.mark.parametrize("spec", ["px,py,pz", "px:pz", "p?", ["px", "py", "pz"], ("px", "py", "pz")])
+def test_import_csv_position_columns_in_every_documented_form(tmp_path, spec):
+    from iclap_torch.data.importers import import_csv
+
+    rep = import_csv(_csv_file(tmp_path), taxels="t0:t5", sensor="2x3@3.4", position_columns=spec, object_name="mug")
+    (e,) = rep.explorations
+    assert e.exploration.positions.tolist() == [[float(i), 2.0, 3.0] for i in range(4)]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "name"),
+    [
+        ({"position_scale": 0}, "position_scale"),
+        ({"position_scale": -1.0}, "position_scale"),
+        ({"position_scale": "mm"}, "position_scale"),
+        ({"split_gap_s": -1}, "split_gap_s"),
+        ({"split_gap_s": "x"}, "split_gap_s"),
+    ],
+)
+def test_import_csv_rejects_bad_scales(tmp_path, kwargs, name):
+    from iclap_torch.data.importers import import_csv
+
+    with pytest.raises(ValueError, match=name):
+        import_csv(
+            _csv_file(tmp_path),
+            taxels="t0:t5",
+            sensor="2x3@3.4",
+            position_columns="px,py,pz",
+            object_name="mug",
+            **kwargs,
+        )

@@ -23,9 +23,11 @@ from __future__ import annotations
 
 import csv as _csv
 import fnmatch
+import math
 import os
 import re
 from collections.abc import Sequence
+from numbers import Real
 from pathlib import Path
 
 import numpy as np
@@ -78,6 +80,11 @@ def resolve_columns(spec: str | Sequence[str], header: list[str], where: object,
     return names
 
 
+def _spec(columns: str | Sequence[str]) -> str | list[str]:
+    """A column spec as :func:`resolve_columns` takes it: a string as it is (a comma list, glob or range), else a list."""
+    return columns if isinstance(columns, str) else list(columns)
+
+
 def import_csv(
     source: str | os.PathLike,
     out: str | os.PathLike | None = None,
@@ -109,16 +116,16 @@ def import_csv(
         sensor / rows, cols, pitch_mm, full_scale: the sensor (as for
             :func:`~iclap_torch.data.importers.import_images`); when
             appending, the dataset's sensor is used if none is given.
-        position_columns: three column names (x, y, z).
-        orientation_columns: four column names (w, x, y, z) or None.
+        position_columns: three column names (x, y, z): a list, ``"x,y,z"``, a glob or ``"FIRST:LAST"``.
+        orientation_columns: four column names (w, x, y, z) in the same forms, or None.
         timestamp_column: time column (s) or None (row number * 0.2 s).
         object_column / object_name: object per row, or one name for all rows.
         exploration_column: exploration label per row (any text) or None.
         baseline_column: a 0/1 column marking idle-load rows: they are
             averaged into the exploration's baseline, not readings.
-        position_scale: factor to mm (1000 if the positions are in metres).
+        position_scale: factor to mm, > 0 (1000 if the positions are in metres).
         split_gap_s: without an exploration column, start a new exploration
-            after a time gap larger than this (s).
+            after a time gap larger than this (s, > 0), or None.
         skip_bad_rows: leave out (and report) rows with missing or
             non-numeric values instead of refusing the file.
         delimiter: CSV delimiter.
@@ -137,6 +144,12 @@ def import_csv(
         raise TypeError(f"object_name: expected a non-empty string, got {type(object_name).__name__} {object_name!r}")
     if object_name is not None and not object_name:
         raise ValueError("object_name: must be a non-empty string")
+    if isinstance(position_scale, bool) or not isinstance(position_scale, Real) or not 0 < position_scale < math.inf:
+        raise ValueError(f"position_scale: expected a positive finite factor to mm, got {position_scale!r}")
+    if split_gap_s is not None and (
+        isinstance(split_gap_s, bool) or not isinstance(split_gap_s, Real) or not 0 < split_gap_s < math.inf
+    ):
+        raise ValueError(f"split_gap_s: expected a positive finite gap in s or None, got {split_gap_s!r}")
     try:
         fh = open(path, newline="", encoding="utf-8-sig")  # UTF-8 (a leading BOM, as Excel writes, is dropped)
     except OSError as exc:
@@ -152,10 +165,12 @@ def import_csv(
         except UnicodeDecodeError as exc:
             fail(path, f"line 1: not UTF-8 text ({exc})")
         tax = resolve_columns(taxels, header, path, "taxels")
-        pcols = resolve_columns(list(position_columns), header, path, "position")
+        pcols = resolve_columns(_spec(position_columns), header, path, "position")
         if len(pcols) != 3:
             raise ValueError(f"position_columns: expected 3 names (x, y, z), got {pcols}")
-        qcols = resolve_columns(list(orientation_columns), header, path, "orientation") if orientation_columns else None
+        qcols = (
+            resolve_columns(_spec(orientation_columns), header, path, "orientation") if orientation_columns else None
+        )
         if qcols is not None and len(qcols) != 4:
             raise ValueError(f"orientation_columns: expected 4 names (w, x, y, z), got {qcols}")
         extra = {
