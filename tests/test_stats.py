@@ -271,7 +271,7 @@ def test_bad_arguments():
         bootstrap_rates(res, n_boot=10).difference("a", "a")
     with pytest.raises(ValueError, match="touches"):
         paired_difference(res, "a", "b", touches=[7])
-    with pytest.raises(ValueError, match="results"):
+    with pytest.raises(TypeError, match="results"):
         paired_difference(3, "a", "b")
     with pytest.raises(ValueError, match="m"):
         paired_difference(res, "a", "b", n_boot=10).at(5)

@@ -43,26 +43,35 @@ def _int_array(x, name: str) -> np.ndarray:
     return np.ascontiguousarray(arr, dtype=np.int64)
 
 
+def _scores_array(value, n_classes: int):
+    """A JSON scores entry: (N, C) nested lists; an empty list (no draws) becomes (0, C); the rest is
+    checked by ``EvaluationResult.__post_init__``."""
+    if isinstance(value, list) and not value:
+        return np.zeros((0, n_classes))
+    return value
+
+
 @dataclass(eq=False)
 class EvaluationResult:
     """Every draw of a leave-one-out evaluation and each method's prediction.
 
     Attributes:
         methods: method names in run order (see :mod:`iclap_torch.evaluation.naming`).
-        classes: (C,) int64 object ids; the row/column order of confusion matrices
-            and of ``scores``.
+        classes: (C,) int64 distinct object ids; the row/column order of confusion
+            matrices and of ``scores``.
         class_names: C object names.
         touches: the requested touch counts m, ascending.
         folds: the held-out exploration indices, one per fold.
         fold: (N,) int64 held-out exploration index of each draw.
-        object_id: (N,) int64 true object of each draw.
+        object_id: (N,) int64 true object of each draw, each one of ``classes``.
         m: (N,) int64 requested number of touches of each draw (with
             ``too_short="clip"`` the draw may hold fewer readings, see ``size``).
         repeat: (N,) int64 repeat number 0..repeats-1.
         size: (N,) int64 number of readings actually in the draw.
         predictions: {method: (N,) int64 predicted object ids}.
-        scores: {method: (N, C) float64 decision values, higher is better}; empty
-            unless the run kept them (``keep_scores=True``).
+        scores: {method: (N, C) float64 decision values, higher is better, columns
+            in the order of ``classes``}; empty unless the run kept them
+            (``keep_scores=True``).
         timings: {method: {"fit_s": [per fold], "predict_s": [per fold]}} wall
             time in s.
         settings: the protocol settings (repeats, seed, sampling, too_short, ...).
@@ -77,6 +86,11 @@ class EvaluationResult:
             hash of the object, the exploration and the drawn readings' frames
             and positions, see :func:`~iclap_torch.evaluation.protocol.draw_key`):
             two results are paired over identical draws only if these agree.
+
+    Construction validates the ids and arrays and raises ValueError naming the
+    field (duplicate ``classes``, an ``object_id`` outside ``classes``, a
+    ``scores`` entry of another shape than (N, C), per-draw columns of
+    different lengths, ...); TypeError when ``scores`` is not a dict.
     """
 
     methods: list[str]
@@ -103,6 +117,9 @@ class EvaluationResult:
         if len(set(self.methods)) != len(self.methods):
             raise ValueError(f"methods: duplicate method names in {self.methods}")
         self.classes = _int_array(self.classes, "classes")
+        uniq, counts = np.unique(self.classes, return_counts=True)
+        if np.any(counts > 1):
+            raise ValueError(f"classes: duplicate object ids {uniq[counts > 1].tolist()} (one entry per object)")
         self.class_names = [str(n) for n in self.class_names]
         if len(self.class_names) != len(self.classes):
             raise ValueError(f"class_names: expected {len(self.classes)} names, got {len(self.class_names)}")
@@ -115,6 +132,11 @@ class EvaluationResult:
             if len(arr) != n:
                 raise ValueError(f"{name}: expected {n} entries (one per draw), got {len(arr)}")
             setattr(self, name, arr)
+        unknown = np.setdiff1d(self.object_id, self.classes)
+        if unknown.size:
+            raise ValueError(
+                f"object_id: true object ids {unknown.tolist()[:10]} are not in classes {self.classes.tolist()[:10]}"
+            )
         if self.world is None:
             self.world = np.zeros(n, dtype=np.int64)
         else:
@@ -136,11 +158,24 @@ class EvaluationResult:
                 raise ValueError(f"predictions[{k!r}]: expected {n} entries, got {len(arr)}")
             preds[k] = arr
         self.predictions = preds
+        if not isinstance(self.scores, dict):
+            raise TypeError(f"scores: expected a dict {{method: (N, C) array}}, got {type(self.scores).__name__}")
         scores = {}
+        shape = (n, len(self.classes))
         for k, v in self.scores.items():
             if k not in self.methods:
                 raise ValueError(f"scores: unknown method {k!r}")
-            arr = np.asarray(v, dtype=np.float64).reshape(n, len(self.classes))
+            try:
+                arr = np.asarray(v, dtype=np.float64)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"scores[{k!r}]: expected (N, C) = {shape} numbers: {exc}") from None
+            if arr.size == 0 and n == 0:  # e.g. JSON [] of a result without draws
+                arr = arr.reshape(shape)
+            if arr.shape != shape:
+                raise ValueError(
+                    f"scores[{k!r}]: expected shape (N, C) = {shape} (one row per draw, one column per class), "
+                    f"got {arr.shape}"
+                )
             scores[k] = arr
         self.scores = scores
 
@@ -500,9 +535,7 @@ class EvaluationResult:
             repeat=np.asarray(d["repeat"], dtype=np.int64),
             size=np.asarray(d["size"], dtype=np.int64),
             predictions={k: np.asarray(v, dtype=np.int64) for k, v in doc["predictions"].items()},
-            scores={
-                k: np.asarray(v, dtype=np.float64).reshape(-1, n_classes) for k, v in doc.get("scores", {}).items()
-            },
+            scores={k: _scores_array(v, n_classes) for k, v in doc.get("scores", {}).items()},
             timings=doc.get("timings", {}),
             settings=doc.get("settings", {}),
             skipped=doc.get("skipped", []),

@@ -55,7 +55,7 @@ Typical use::
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import cast
@@ -87,34 +87,108 @@ _CHUNK_ELEMENTS = 2_000_000  # resampled draws per bootstrap chunk (bounds the m
 def _check_levels(levels) -> tuple[str, ...]:
     if isinstance(levels, str):
         levels = (levels,)
-    levels = tuple(levels)
+    try:
+        levels = tuple(levels)
+    except TypeError:
+        raise TypeError(
+            f"levels: expected a level name or a sequence of them from {LEVELS}, got {type(levels).__name__}"
+        ) from None
     bad = [lv for lv in levels if lv not in LEVELS]
     if bad:
         raise ValueError(f"levels: unknown level(s) {bad}; choose from {LEVELS}")
     return levels
 
 
+def _is_int(value) -> bool:
+    """An integer (Python or NumPy), not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
 def _check_common(n_boot, level) -> tuple[int, float]:
+    if not _is_int(n_boot):
+        raise TypeError(f"n_boot: expected an integer number of bootstrap replicates, got {n_boot!r}")
     n_boot = int(n_boot)
     if n_boot < 1:
         raise ValueError(f"n_boot: expected >= 1 bootstrap replicates, got {n_boot}")
+    if isinstance(level, (bool, np.bool_)) or not isinstance(level, (int, float, np.integer, np.floating)):
+        raise TypeError(f"level: expected a confidence level in (0, 1), got {level!r}")
     level = float(level)
     if not 0.0 < level < 1.0:
         raise ValueError(f"level: expected a confidence level in (0, 1), got {level}")
     return n_boot, level
 
 
-def _as_result(results) -> EvaluationResult:
+def _check_seed(seed) -> int:
+    if not _is_int(seed):
+        raise TypeError(f"seed: expected an integer, got {seed!r}")
+    return int(seed)
+
+
+def _check_touches(touches) -> list[int] | None:
+    """None, one touch count or a sequence of them -> list of ints (TypeError naming ``touches`` otherwise)."""
+    if touches is None:
+        return None
+    if _is_int(touches):
+        return [int(touches)]
+    if isinstance(touches, (str, bytes)) or not isinstance(touches, Iterable):
+        raise TypeError(f"touches: expected a touch count or a sequence of them (ints), got {touches!r}")
+    out = []
+    for i, t in enumerate(touches):
+        if not _is_int(t):
+            raise TypeError(f"touches[{i}]: expected an integer touch count, got {t!r}")
+        out.append(int(t))
+    return out
+
+
+def _check_name(value, name: str) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"{name}: expected a method name (str), got {type(value).__name__} {value!r}")
+    return value
+
+
+def _check_methods(methods) -> list[str]:
+    """One method name (str) or a sequence of names -> list of names."""
+    if isinstance(methods, str):
+        return [methods]
+    if isinstance(methods, (bytes, Mapping)) or not isinstance(methods, Iterable):
+        raise TypeError(f"methods: expected a method name or a sequence of names, got {type(methods).__name__}")
+    return [_check_name(m, f"methods[{i}]") for i, m in enumerate(methods)]
+
+
+def _check_pairs(pairs) -> list[tuple[str, str]]:
+    """A sequence of (method_a, method_b) -> list of str pairs (TypeError naming ``pairs`` otherwise)."""
+    if isinstance(pairs, (str, bytes, Mapping)) or not isinstance(pairs, Iterable):
+        raise TypeError(f"pairs: expected a sequence of (method_a, method_b) tuples, got {type(pairs).__name__}")
+    out = []
+    for i, p in enumerate(pairs):
+        if isinstance(p, (str, bytes)) or not isinstance(p, Sequence) or len(p) != 2:
+            raise TypeError(
+                f"pairs[{i}]: expected a (method_a, method_b) tuple of two method names, got {p!r} "
+                "(pass a list of tuples, e.g. [('iclap/zernike', 'icp')])"
+            )
+        out.append((_check_name(p[0], f"pairs[{i}][0]"), _check_name(p[1], f"pairs[{i}][1]")))
+    return out
+
+
+def _as_result(results, name: str = "results") -> EvaluationResult:
+    """An EvaluationResult, or a non-empty list of them (concatenated as worlds 0, 1, ...).
+
+    Raises:
+        TypeError naming ``name`` for anything else: a string, a mapping,
+        a non-iterable, nested lists or elements that are not EvaluationResult objects.
+    """
     if isinstance(results, EvaluationResult):
         return results
-    try:
-        items = list(results)
-    except TypeError:
-        raise ValueError(
-            f"results: expected an EvaluationResult or a list of them, got {type(results).__name__}"
-        ) from None
+    if isinstance(results, (str, bytes, Mapping)) or not isinstance(results, Iterable):
+        raise TypeError(f"{name}: expected an EvaluationResult or a list of them, got {type(results).__name__}")
+    items = list(results)
+    if not items:
+        raise ValueError(f"{name}: expected an EvaluationResult or a non-empty list of them, got an empty list")
+    for i, item in enumerate(items):
+        if not isinstance(item, EvaluationResult):
+            raise TypeError(f"{name}[{i}]: expected an EvaluationResult, got {type(item).__name__}")
     if len(items) == 1:
-        return items[0] if isinstance(items[0], EvaluationResult) else _as_result(items[0])
+        return items[0]
     return EvaluationResult.concat(items)
 
 
@@ -372,8 +446,10 @@ def bootstrap_rates(
         results: an EvaluationResult (one or several worlds, see
             :meth:`EvaluationResult.concat`) or a list of single-world results
             (concatenated, worlds 0, 1, ...).
-        methods: methods to bootstrap (default: all of the result).
-        touches: touch counts (default: every m with draws).
+        methods: methods to bootstrap (default: all of the result); a single
+            name (str) bootstraps that one method.
+        touches: touch counts, a sequence of ints or one int (default: every m
+            with draws); a string is refused (TypeError).
         n_boot: bootstrap replicates (2000 gives 95 % bounds to about +-0.5 points).
         level: confidence level of the intervals.
         levels: resampled levels, a subset of ("world", "fold", "draw").
@@ -384,16 +460,32 @@ def bootstrap_rates(
     Returns:
         :class:`BootstrapRates`; all methods share the same resamples, so
         :meth:`BootstrapRates.difference` is paired.
+
+    Raises:
+        TypeError: an argument of the wrong type (``results`` not an
+            EvaluationResult or a list of them, a string as ``touches``, ...),
+            naming the argument.
+        ValueError: a bad value (unknown method or level, m without draws, ...),
+            naming the argument.
     """
     result = _as_result(results)
     n_boot, level = _check_common(n_boot, level)
     levels = _check_levels(levels)
+    seed = _check_seed(seed)
+    touches = _check_touches(touches)
+    if correct is not None and not isinstance(correct, Mapping):
+        raise TypeError(f"correct: expected a dict {{method: (N,) bool array}}, got {type(correct).__name__}")
     correct = dict(correct or {})
+    for k in correct:
+        _check_name(k, "correct (a key)")
     if methods is None:
         methods = list(result.methods) + [k for k in correct if k not in result.methods]
-    methods = list(methods)
+    methods = _check_methods(methods)
     if not methods:
         raise ValueError("methods: expected at least one method")
+    dup = sorted({k for k in methods if methods.count(k) > 1})
+    if dup:
+        raise ValueError(f"methods: duplicate method names {dup}")
     cols = []
     for k in methods:
         if k in correct:
@@ -408,11 +500,10 @@ def bootstrap_rates(
     if touches is None:
         touches = [t for t in result.touches if t in present]
     else:
-        touches = [int(t) for t in touches]
         missing = [t for t in touches if t not in present]
         if missing:
             raise ValueError(f"touches: no draws with m = {missing}; evaluated: {present}")
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 0x57A75]))
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 0x57A75]))
     est = np.full((len(methods), len(touches)), np.nan)
     rep = np.full((n_boot, len(methods), len(touches)), np.nan)
     n_units = 0
@@ -477,14 +568,24 @@ def paired_difference(
     Returns:
         :class:`PairedDifference` with (M,) ``mean``, ``ci_low``, ``ci_high``,
         ``p_value``, ``significant`` over ``touches``.
+
+    Raises:
+        TypeError: ``results`` / ``other`` not an EvaluationResult or a list of
+            them, a method name that is not a str, ... (naming the argument).
+        ValueError: see :func:`bootstrap_rates`; also ``method_b`` equal to
+            ``method_a`` without ``other``.
     """
     result = _as_result(results)
+    method_a = _check_name(method_a, "method_a")
+    method_b = _check_name(method_b, "method_b")
     if other is None:
+        if method_a == method_b:
+            raise ValueError(f"method_b: compare {method_a!r} with another method (or pass other=)")
         boot = bootstrap_rates(
             result, [method_a, method_b], touches=touches, n_boot=n_boot, level=level, levels=levels, seed=seed
         )
         return boot.difference(method_a, method_b)
-    other = _as_result(other)
+    other = _as_result(other, "other")
     check_paired(result, other)
     name_b = method_b if method_b != method_a else f"{method_b} (other)"
     boot = bootstrap_rates(
@@ -507,9 +608,12 @@ def table1_pairs(methods: Sequence[str]) -> list[tuple[str, str]]:
     a single ``icp`` family method exists, and (iclap/<d>, bow/<d>) when ``bow/<d>`` exists.
 
     Methods of other families (e.g. learned recognizers) are not paired here;
-    pass explicit pairs to :func:`paired_differences` for them.
+    pass explicit pairs to :func:`paired_differences` for them. ``methods`` is a
+    sequence of names (a single string is refused: TypeError naming ``methods``).
     """
-    fam = {m: parse_method_name(m) for m in methods}
+    if isinstance(methods, str):
+        raise TypeError(f"methods: expected a sequence of method names, got the string {methods!r}")
+    fam = {m: parse_method_name(m) for m in _check_methods(methods)}
     icps = [m for m, (f, _) in fam.items() if f == "icp"]
     bows = {d: m for m, (f, d) in fam.items() if f == "bow" and d is not None}
     pairs = []
@@ -537,11 +641,13 @@ def paired_differences(
 
     Args:
         results: EvaluationResult or list of single-world results.
-        pairs: (method_a, method_b) tuples (default :func:`table1_pairs`).
+        pairs: a sequence of (method_a, method_b) tuples (default
+            :func:`table1_pairs`); a string, or a pair that is not two names, is
+            refused (TypeError naming ``pairs``).
         touches, n_boot, level, levels, seed: see :func:`bootstrap_rates`.
     """
     result = _as_result(results)
-    pairs = table1_pairs(result.methods) if pairs is None else [(str(a), str(b)) for a, b in pairs]
+    pairs = table1_pairs(result.methods) if pairs is None else _check_pairs(pairs)
     if not pairs:
         return {}
     methods = list(dict.fromkeys([x for p in pairs for x in p]))
@@ -568,8 +674,11 @@ def format_differences_markdown(
     touches: Iterable[int] = (5, 10, 20),
     labels: dict[str, str] | None = None,
 ) -> str:
-    """Markdown table of paired differences in points: "mean [low, high]" with "*" where the interval excludes 0."""
-    touches = [int(t) for t in touches]
+    """Markdown table of paired differences in points: "mean [low, high]" with "*" where the interval excludes 0.
+
+    ``touches``: the columns, touch counts m (ints; a string is refused: TypeError).
+    """
+    touches = _check_touches(touches) or []
     labels = labels or {}
     first = next(iter(diffs.values()), None)
     lines = ["| comparison | " + " | ".join(f"m={t}" for t in touches) + " |", "|---|" + "---|" * len(touches)]
@@ -615,8 +724,12 @@ def write_differences_csv(diffs: dict[tuple[str, str], PairedDifference], path: 
 def format_rate_intervals_markdown(
     boot: BootstrapRates, touches: Iterable[int] = (1, 3, 5, 10, 15, 20), labels: dict[str, str] | None = None
 ) -> str:
-    """Markdown table of rates in percent with their bootstrap interval, "mean [low, high]", one row per method."""
-    touches = [int(t) for t in touches if int(t) in boot.touches]
+    """Markdown table of rates in percent with their bootstrap interval, "mean [low, high]", one row per method.
+
+    ``touches``: the columns, touch counts m (ints; those not bootstrapped are left out; a string is
+    refused: TypeError).
+    """
+    touches = [t for t in _check_touches(touches) or [] if t in boot.touches]
     labels = labels or {}
     lines = ["| method | " + " | ".join(f"m={t}" for t in touches) + " |", "|---|" + "---|" * len(touches)]
     for method in boot.methods:

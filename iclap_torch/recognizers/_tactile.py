@@ -10,9 +10,10 @@ import torch
 
 from .. import fit_cache
 from ..codebook import Codebook
-from ..features import describe, get_descriptor
+from ..features import DESCRIPTORS, Descriptor, describe, get_descriptor
+from ..features.base import _LAZY_MODULES
 from ..profiling import stage
-from .base import DEFAULT_FULL_SCALE
+from .base import DEFAULT_FULL_SCALE, check_integer
 
 __all__ = ["TactileWordsMixin"]
 
@@ -36,6 +37,25 @@ class TactileWordsMixin:
     #: touch counts and draws per held-out exploration of ``descriptor_params="auto"``
     _auto_touches = (1, 3, 5)
     _auto_draws = 3
+
+    def _check_words_params(self) -> None:
+        """ValueError naming the first invalid ``descriptor``, ``descriptor_params``, ``k`` or ``n_init``."""
+        d = self.descriptor
+        if isinstance(d, str):
+            if d not in DESCRIPTORS and d not in _LAZY_MODULES:
+                known = sorted(set(DESCRIPTORS) | set(_LAZY_MODULES))
+                raise ValueError(f"descriptor: unknown descriptor {d!r}; known: {known}")
+        elif not isinstance(d, Descriptor):
+            raise ValueError(
+                f"descriptor: expected a descriptor name (str) or a Descriptor instance, got {type(d).__name__} {d!r}"
+            )
+        p = self.descriptor_params
+        if not (p is None or p == "auto" or isinstance(p, dict)):
+            raise ValueError(f"descriptor_params: expected a dict, None or 'auto', got {p!r}")
+        if not isinstance(d, str) and p:
+            raise ValueError("descriptor_params: only allowed with a descriptor name, not a Descriptor instance")
+        check_integer(self.k, "k", 1)
+        check_integer(self.n_init, "n_init", 1)
 
     def _make_descriptor(self, params: dict | None = None):
         if params is None:
@@ -146,8 +166,7 @@ class TactileWordsMixin:
 
     def _fit_words(self, explorations) -> torch.Tensor:
         """Fit descriptor + codebook on the training readings; returns their (N,) labels."""
-        if int(self.k) < 1:
-            raise ValueError(f"k: dictionary size must be >= 1, got {self.k}")
+        check_integer(self.k, "k", 1)
         self.descriptor_params_ = self._resolve_descriptor_params(explorations)
         self.descriptor_ = self._make_descriptor()
         feats = self._features(explorations)

@@ -102,6 +102,38 @@ def check_explorations(
     return exps
 
 
+def is_integer(value: Any) -> bool:
+    """An integer (Python or NumPy), not a bool."""
+    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
+
+
+def check_integer(value: Any, name: str, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (ValueError naming ``name`` for a bool, float, str or smaller value)."""
+    if not is_integer(value) or value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def check_positive(value: Any, name: str, what: str = "a positive number", auto: bool = False) -> float | str:
+    """A finite number > 0 (not a bool) as float, or with ``auto`` also the string ``"auto"``.
+
+    Raises:
+        ValueError: naming ``name`` ("<name>: expected <what> [or 'auto'], got ...").
+    """
+    if auto and isinstance(value, str) and value == "auto":
+        return value
+    ok = (
+        not isinstance(value, (bool, np.bool_))
+        and isinstance(value, (int, float, np.integer, np.floating))
+        and bool(np.isfinite(value))
+        and value > 0
+    )
+    if not ok:
+        alternative = " or 'auto'" if auto else ""
+        raise ValueError(f"{name}: expected {what}{alternative}, got {value!r}")
+    return float(value)
+
+
 def _register(cls):
     _REGISTRY[cls.__name__] = cls
     return cls
@@ -181,6 +213,49 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
     def _check_fitted(self):
         if not hasattr(self, self._fitted_attr):
             raise NotFittedError(f"{type(self).__name__} is not fitted yet; call fit(explorations) first")
+
+    # -- validation -----------------------------------------------------------------
+    def _check_params(self) -> None:
+        """ValueError naming the first invalid constructor parameter (``fit`` and ``load_recognizer`` call it).
+
+        The base class checks ``temperature`` (a finite number > 0 or ``"auto"``);
+        subclasses extend it (cooperatively, through ``super()``).
+        """
+        if hasattr(self, "temperature"):
+            check_positive(self.temperature, "temperature", "a finite number > 0", auto=True)
+
+    def _check_state(self) -> None:
+        """ValueError naming the first inconsistent fitted attribute (``load_recognizer`` calls it).
+
+        The base class checks ``classes_`` (distinct ids, ascending, as ``fit``
+        makes them), ``class_names_`` (one per class), ``temperature_`` (finite
+        > 0) and the recorded input spec; subclasses add their state (reference
+        clouds, histograms, ...) through ``super()``.
+        """
+        classes = np.asarray(self.classes_)
+        if classes.ndim != 1 or len(classes) == 0:
+            raise ValueError(f"classes: expected a non-empty list of object ids, got shape {classes.shape}")
+        if len(np.unique(classes)) != len(classes):
+            uniq, counts = np.unique(classes, return_counts=True)
+            raise ValueError(f"classes: duplicate object ids {uniq[counts > 1].tolist()}")
+        if np.any(np.diff(classes) <= 0):
+            raise ValueError(
+                f"classes: expected object ids in ascending order (as fit stores them), got {classes.tolist()}"
+            )
+        names = getattr(self, "class_names_", None)
+        if names is not None:
+            if len(names) != len(classes) or not all(isinstance(n, str) for n in names):
+                raise ValueError(f"class_names: expected {len(classes)} names (one per class), got {names!r}")
+        check_positive(getattr(self, "temperature_", None), "temperature", "a finite number > 0 (temperature_)")
+        shape = getattr(self, "frame_shape_", None)
+        if shape is not None and (len(shape) != 2 or min(shape) < 1):
+            raise ValueError(f"input.frame_shape: expected (rows, cols) >= 1, got {shape}")
+        fs = getattr(self, "full_scale_", None)
+        if fs is not None:
+            check_positive(fs, "input.full_scale", "a positive number of counts")
+        pdim = getattr(self, "position_dim_", None)
+        if pdim is not None and pdim < 1:
+            raise ValueError(f"input.position_dim: expected >= 1, got {pdim}")
 
     # -- what the recognizer was fitted on ----------------------------------------
     def _record_input(self, exps: list[Exploration]) -> None:
@@ -262,16 +337,37 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         """The posterior model of :meth:`predict_proba` applied to decision values.
 
         Args:
-            scores: (B, n_classes) decision values (higher is better).
+            scores: (B, n_classes) finite decision values (higher is better),
+                columns in the order of ``classes_``.
             sizes: (B,) readings per test set (used by per-m temperatures).
 
         Returns:
             (B, n_classes) float64 probabilities.
+
+        Raises:
+            NotFittedError: the recognizer is not fitted.
+            ValueError: ``scores`` not (B, n_classes) or not finite (NaN, +-inf),
+                ``sizes`` not one per row.
         """
-        scores = torch.as_tensor(np.asarray(scores), dtype=torch.float64)
-        if scores.ndim != 2:
-            raise ValueError(f"scores: expected shape (B, n_classes), got {tuple(scores.shape)}")
-        return torch.softmax(scores / float(self.temperature_), dim=1).numpy()
+        self._check_fitted()
+        if not hasattr(self, "temperature_"):
+            raise NotFittedError(f"{type(self).__name__} is not fitted yet (no temperature_); call fit first")
+        if isinstance(scores, torch.Tensor):
+            scores = scores.detach().cpu().numpy()
+        try:
+            arr = np.asarray(scores, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"scores: expected a (B, n_classes) array of numbers: {exc}") from None
+        n_classes = len(self.classes_)
+        if arr.ndim != 2 or arr.shape[1] != n_classes:
+            raise ValueError(f"scores: expected shape (B, n_classes) = (B, {n_classes}), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            bad = np.unique(np.argwhere(~np.isfinite(arr))[:, 0])
+            raise ValueError(f"scores: non-finite decision values (NaN or inf) in rows {bad.tolist()[:10]}")
+        if sizes is not None and len(np.atleast_1d(np.asarray(sizes))) != arr.shape[0]:
+            got = len(np.atleast_1d(np.asarray(sizes)))
+            raise ValueError(f"sizes: expected {arr.shape[0]} entries (one per row of scores), got {got}")
+        return torch.softmax(torch.as_tensor(arr) / float(self.temperature_), dim=1).numpy()
 
     def _fit_temperature(self, exps: list[Exploration]) -> float:
         """The ``temperature_`` of ``predict_proba``: the parameter, or calibrated.
@@ -284,13 +380,9 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         probabilities of few-touch test sets honest (a threshold on them is
         what live recognition stops on).
         """
-        if not isinstance(self.temperature, str):
-            value = float(self.temperature)
-            if not value > 0:
-                raise ValueError(f"temperature: must be > 0 or 'auto', got {self.temperature!r}")
+        value = check_positive(self.temperature, "temperature", "a finite number > 0", auto=True)
+        if not isinstance(value, str):
             return value
-        if self.temperature != "auto":
-            raise ValueError(f"temperature: expected a positive number or 'auto', got {self.temperature!r}")
         with stage("temperature auto"):
             return self._calibrate_temperature(exps)
 
@@ -357,11 +449,24 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
 
         Args:
             path: file path; ``.npz`` is appended if missing.
+
+        Returns:
+            the Path written.
+
+        Raises:
+            IsADirectoryError: ``path`` (or ``path`` + ``.npz``) is an existing
+                directory (pass a file path inside it, e.g. ``dir / "model.npz"``).
         """
         self._check_fitted()
         path = Path(path)
+        if path.is_dir():
+            raise IsADirectoryError(
+                f"path: {str(path)!r} is a directory; pass a file path, e.g. {str(path / 'model.npz')!r}"
+            )
         if path.suffix != ".npz":
             path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+        if path.is_dir():
+            raise IsADirectoryError(f"path: {str(path)!r} is a directory; pass another file path")
         meta = {
             "format": _FORMAT,
             "version": _VERSION,
@@ -392,10 +497,17 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
 def load_recognizer(path: str | os.PathLike, expected: type | None = None) -> RecognizerBase:
     """Load a fitted recognizer saved with ``save(path)``; the class is read from the file.
 
+    The file is validated before the recognizer is returned: its parameters
+    (as ``fit`` checks them), the stored classes (distinct, ascending, as many
+    as the state's models), names, temperature (finite > 0) and the state
+    arrays (shapes consistent with the classes, finite values).
+
     Raises:
         RecognizerFileError: (a ValueError) naming ``path`` for a missing,
             truncated, corrupted or foreign file, an unknown format version or
-            recognizer class, or a class other than ``expected``.
+            recognizer class, a class other than ``expected``, or an
+            inconsistent file; the message names the bad field (``params: k:``,
+            ``classes:``, ``temperature:``, ``reference_clouds:``, ...).
     """
     path = Path(path)
     if not path.is_file():
@@ -437,9 +549,24 @@ def load_recognizer(path: str | os.PathLike, expected: type | None = None) -> Re
         for key, value in params.items():  # JSON turned tuples into lists
             if isinstance(value, list) and key in defaults and isinstance(defaults[key].default, tuple):
                 params[key] = tuple(value)
+        unknown = sorted(set(params) - {k for k in defaults if k != "self"})
+        if unknown:
+            raise RecognizerFileError(path, f"params: unknown parameter(s) {unknown} of {cls.__name__}")
         rec = cls(**params)
-        rec.classes_ = np.asarray(meta["classes"], dtype=np.int64)
+        try:
+            rec._check_params()
+        except ValueError as exc:
+            raise RecognizerFileError(path, f"params: {exc}") from None
+        classes = meta["classes"]
+        if not isinstance(classes, list) or not all(is_integer(c) for c in classes):
+            raise RecognizerFileError(path, f"classes: expected a list of integer object ids, got {classes!r}")
+        temperature = meta["temperature"]
+        if isinstance(temperature, bool) or not isinstance(temperature, (int, float)):
+            raise RecognizerFileError(path, f"temperature: expected a finite number > 0, got {temperature!r}")
+        rec.classes_ = np.asarray(classes, dtype=np.int64)
         if meta.get("class_names"):
+            if not isinstance(meta["class_names"], list):
+                raise RecognizerFileError(path, f"class_names: expected a list of names, got {meta['class_names']!r}")
             rec.class_names_ = list(meta["class_names"])
         rec.temperature_ = float(meta["temperature"])
         spec = meta.get("input") or {}
@@ -464,4 +591,8 @@ def load_recognizer(path: str | os.PathLike, expected: type | None = None) -> Re
         OSError,
     ) as exc:
         raise RecognizerFileError(path, f"corrupted recognizer state ({type(exc).__name__}: {exc})") from None
+    try:
+        rec._check_state()
+    except (ValueError, TypeError) as exc:
+        raise RecognizerFileError(path, f"inconsistent recognizer file: {exc}") from None
     return rec

@@ -17,19 +17,67 @@ __all__ = ["BoWRecognizer", "word_histograms", "histogram_distance"]
 _DISTANCES = ("l2", "chi2", "intersection")
 
 
+def _count(value, name: str, minimum: int) -> int:
+    """An integer (Python, NumPy or 0-d torch integer; not a bool) >= minimum."""
+    if isinstance(value, torch.Tensor) and value.ndim == 0 and not value.dtype.is_floating_point:
+        value = value.item()
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name}: expected an integer >= {minimum}, got {type(value).__name__} {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value}")
+    return int(value)
+
+
+def _labels(value, name: str, what: str) -> torch.Tensor:
+    """A 1-D integer tensor (any integer dtype) as int64 (TypeError / ValueError naming ``name``)."""
+    if not isinstance(value, torch.Tensor):
+        raise TypeError(f"{name}: expected a 1-D torch.Tensor of int64 {what}, got {type(value).__name__}")
+    if value.dtype == torch.bool or value.dtype.is_floating_point or value.dtype.is_complex:
+        raise TypeError(f"{name}: expected integer {what}, got dtype {value.dtype}")
+    if value.ndim != 1:
+        raise ValueError(f"{name}: expected a 1-D tensor (N,), got shape {tuple(value.shape)}")
+    return value.to(torch.int64)
+
+
 def word_histograms(words: torch.Tensor, groups: torch.Tensor, num_groups: int, k: int) -> torch.Tensor:
     """Normalised word histograms per group.
 
     Args:
-        words: (N,) int64 word labels in 0..k-1.
-        groups: (N,) int64 group (test set or object) index of each word, 0..num_groups-1.
-        num_groups: G.
-        k: dictionary size.
+        words: (N,) integer tensor of word labels in 0..k-1.
+        groups: (N,) integer tensor, the group (test set or object) index of each
+            word, 0..num_groups-1; on the device of ``words``.
+        num_groups: G >= 0.
+        k: dictionary size, >= 1.
 
     Returns:
-        (G, k) float64 histograms, each summing to 1 (an empty group stays all zero).
+        (G, k) float64 histograms on the device of ``words``, each summing to 1
+        (an empty group stays all zero).
+
+    Raises:
+        TypeError: ``words`` / ``groups`` not integer tensors, ``num_groups`` /
+            ``k`` not integers (the message names the argument).
+        ValueError: shapes that are not (N,) and (N,), a word outside 0..k-1, a
+            group outside 0..num_groups-1, ``num_groups`` < 0 or ``k`` < 1.
     """
-    h = torch.zeros(num_groups * k, dtype=torch.float64)
+    words = _labels(words, "words", "word labels")
+    groups = _labels(groups, "groups", "group indices")
+    num_groups = _count(num_groups, "num_groups", 0)
+    k = _count(k, "k", 1)
+    if groups.shape != words.shape:
+        raise ValueError(f"groups: expected one group per word, shape {tuple(words.shape)}, got {tuple(groups.shape)}")
+    if groups.device != words.device:
+        raise ValueError(f"groups: on {groups.device}, words on {words.device} (expected one device)")
+    if len(words):
+        lo, hi = int(words.min()), int(words.max())
+        if lo < 0 or hi >= k:
+            raise ValueError(f"words: expected word labels in 0..{k - 1} (k = {k}), got values in {lo}..{hi}")
+        lo, hi = int(groups.min()), int(groups.max())
+        if lo < 0 or hi >= num_groups:
+            raise ValueError(
+                f"groups: expected group indices in 0..{num_groups - 1} (num_groups = {num_groups}), "
+                f"got values in {lo}..{hi}"
+            )
+    h = torch.zeros(num_groups * k, dtype=torch.float64, device=words.device)
     h.index_add_(0, groups * k + words, torch.ones_like(words, dtype=torch.float64))
     h = h.reshape(num_groups, k)
     total = h.sum(1, keepdim=True)
@@ -85,8 +133,7 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
     def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> BoWRecognizer:
         """Fit the codebook on the training readings and one histogram per object."""
         exps = check_explorations(explorations, "explorations")
-        if self.distance not in _DISTANCES:
-            raise ValueError(f"distance: expected one of {_DISTANCES}, got {self.distance!r}")
+        self._check_params()
         self._record_input(exps)
         words = self._fit_words(exps)
         ids = np.array([e.object_id for e in exps])
@@ -97,6 +144,30 @@ class BoWRecognizer(TactileWordsMixin, RecognizerBase):
         self._remember_names(explorations)
         self.temperature_ = self._fit_temperature(exps)
         return self
+
+    def _check_params(self) -> None:
+        """ValueError naming the first invalid parameter (descriptor, k, distance, temperature, ...)."""
+        self._check_words_params()
+        if not isinstance(self.distance, str) or self.distance not in _DISTANCES:
+            raise ValueError(f"distance: expected one of {_DISTANCES}, got {self.distance!r}")
+        super()._check_params()
+
+    def _check_state(self) -> None:
+        """ValueError naming the first fitted attribute inconsistent with the classes or ``k``."""
+        super()._check_state()
+        h = self.histograms_
+        shape = (len(self.classes_), int(self.k))
+        if h.ndim != 2 or h.shape[0] != shape[0]:
+            raise ValueError(
+                f"classes: {shape[0]} object ids, but histograms holds {tuple(h.shape)} (one histogram per class)"
+            )
+        if tuple(h.shape) != shape:
+            raise ValueError(f"histograms: expected shape (n_classes, k) = {shape}, got {tuple(h.shape)}")
+        if not bool(torch.isfinite(h).all()) or bool((h < 0).any()):
+            raise ValueError("histograms: expected finite non-negative word frequencies")
+        n_words = int(self.codebook_.cluster_centers_.shape[0])
+        if n_words != shape[1]:
+            raise ValueError(f"codebook: holds {n_words} words, params.k is {shape[1]}")
 
     def test_histograms(self, test_sets: Sequence[Exploration]) -> torch.Tensor:
         """(B, k) normalised word histograms of the test sets."""

@@ -24,7 +24,7 @@ from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors,
 from ..registration.argmin import batched_icp_argmin
 from ..registration.pose_prior import cloud_moments, pose_penalized_errors, reference_displacement
 from ._tactile import TactileWordsMixin
-from .base import RecognizerBase, check_explorations
+from .base import RecognizerBase, check_explorations, check_integer, check_positive, is_integer
 
 __all__ = ["ICLAPRecognizer", "ICPRecognizer"]
 
@@ -59,8 +59,9 @@ class _RegistrationRecognizer(RecognizerBase):
     def _points(self, explorations, fitting: bool) -> list[torch.Tensor]:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def _check_params(self):
-        if self.transform not in TRANSFORMS:
+    def _check_params(self) -> None:
+        """ValueError naming the first invalid parameter (transform, init, n_hypotheses, temperature, ...)."""
+        if not isinstance(self.transform, str) or self.transform not in TRANSFORMS:
             raise ValueError(f"transform: expected one of {tuple(TRANSFORMS)}, got {self.transform!r}")
         if (
             isinstance(self.max_iterations, bool)
@@ -73,10 +74,48 @@ class _RegistrationRecognizer(RecognizerBase):
             if not (isinstance(value, (int, float)) and np.isfinite(value) and value >= 0):
                 raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
         self._torch()  # device and dtype
-        if self.init not in _INITS:
+        if not isinstance(self.init, str) or self.init not in _INITS:
             raise ValueError(f"init: expected one of {_INITS}, got {self.init!r}")
-        if self.init == "multi" and int(self.n_hypotheses) < 1:
-            raise ValueError(f"n_hypotheses: expected >= 1, got {self.n_hypotheses}")
+        check_integer(self.n_hypotheses, "n_hypotheses", 1)
+        prior = getattr(self, "pose_prior_mm", None)
+        if prior is not None:
+            check_positive(prior, "pose_prior_mm", "None, a positive number of mm", auto=True)
+        super()._check_params()
+
+    def _check_state(self) -> None:
+        """ValueError naming the first fitted attribute inconsistent with the classes (or not finite)."""
+        super()._check_state()
+        self._check_references()
+        n, P = len(self.classes_), int(self.reference_clouds_.shape[1])
+        q = getattr(self, "reference_orientations_", None)
+        if q is not None and np.shape(q) != (n, P, 4):
+            raise ValueError(f"reference_orientations: expected shape {(n, P, 4)}, got {np.shape(q)}")
+        prior = getattr(self, "pose_prior_mm_", None)
+        if prior is not None:
+            check_positive(prior, "pose_prior_mm", "None or a positive number of mm")
+
+    def _check_references(self) -> None:
+        """ValueError unless ``reference_clouds_`` (n_classes, P, D) is finite and ``reference_lengths_``
+        holds n_classes lengths in 1..P."""
+        clouds, lengths = self.reference_clouds_, self.reference_lengths_
+        n = len(self.classes_)
+        if clouds.ndim != 3:
+            raise ValueError(f"reference_clouds: expected (n_classes, P, D) padded clouds, got {tuple(clouds.shape)}")
+        if clouds.shape[0] != n:
+            raise ValueError(
+                f"classes: {n} object ids, but reference_clouds holds {clouds.shape[0]} reference clouds "
+                "(one per class)"
+            )
+        P, D = int(clouds.shape[1]), int(clouds.shape[2])
+        pdim = getattr(self, "position_dim_", None) or 3
+        if D < pdim:
+            raise ValueError(f"reference_clouds: {D}-D points, the positions are {pdim}-D")
+        if not bool(torch.isfinite(clouds).all()):
+            raise ValueError("reference_clouds: non-finite coordinates (NaN or inf)")
+        if tuple(lengths.shape) != (n,) or bool((lengths < 1).any()) or bool((lengths > P).any()):
+            raise ValueError(
+                f"reference_lengths: expected {n} lengths in 1..{P} (one per reference cloud), got {lengths.tolist()}"
+            )
 
     def fit(self, explorations: Sequence[Exploration] | TactileDataset, y: object = None) -> _RegistrationRecognizer:
         """Build one reference cloud per object from its training explorations.
@@ -323,6 +362,7 @@ class _RegistrationRecognizer(RecognizerBase):
             self.reference_orientations_ = np.full(tuple(self.reference_clouds_.shape[:2]) + (4,), np.nan)
         prior = float(arrays["pose_prior_mm"]) if "pose_prior_mm" in arrays else float("nan")
         self.pose_prior_mm_ = None if np.isnan(prior) else prior  # files saved before the prior: none
+        self._check_references()  # before the moments, which assume consistent clouds
         self._set_moments()
 
 
@@ -375,6 +415,12 @@ class ICPRecognizer(_RegistrationRecognizer):
     def _points(self, explorations, fitting):
         _, dtype = self._torch()
         return [torch.as_tensor(e.positions, dtype=dtype) for e in explorations]
+
+    def _check_state(self) -> None:
+        super()._check_state()
+        D, pdim = int(self.reference_clouds_.shape[2]), getattr(self, "position_dim_", None) or 3
+        if D != pdim:
+            raise ValueError(f"reference_clouds: {D}-D points, an ICPRecognizer registers the {pdim}-D positions")
 
 
 class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
@@ -461,6 +507,44 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         dtype: str = "float32",
     ) -> None:
         self._keep_params(locals())
+
+    def _check_params(self) -> None:
+        """ValueError naming the first invalid parameter (descriptor, k, label_scale, ..., then as ICP)."""
+        self._check_words_params()
+        check_positive(self.label_scale, "label_scale", "a finite number > 0 of mm per label step", auto=True)
+        grid = self.label_scale_grid
+        if (
+            isinstance(grid, (str, bytes))
+            or not isinstance(grid, (tuple, list, np.ndarray))
+            or len(grid) == 0
+            or not all(
+                not isinstance(g, (bool, np.bool_))
+                and isinstance(g, (int, float, np.integer, np.floating))
+                and np.isfinite(g)
+                and g > 0
+                for g in grid
+            )
+        ):
+            raise ValueError(f"label_scale_grid: expected a non-empty sequence of finite numbers > 0, got {grid!r}")
+        touches = self.label_scale_touches
+        if (
+            isinstance(touches, (str, bytes))
+            or not isinstance(touches, (tuple, list, np.ndarray))
+            or len(touches) == 0
+            or not all(is_integer(m) and m >= 1 for m in touches)
+        ):
+            raise ValueError(f"label_scale_touches: expected a non-empty sequence of integers >= 1, got {touches!r}")
+        check_integer(self.label_scale_draws, "label_scale_draws", 1)
+        if self.soft_labels is not None:
+            check_positive(self.soft_labels, "soft_labels", "None or a finite temperature > 0")
+        super()._check_params()
+
+    def _check_state(self) -> None:
+        super()._check_state()
+        D, pdim = int(self.reference_clouds_.shape[2]), getattr(self, "position_dim_", None) or 3
+        if D <= pdim:
+            raise ValueError(f"reference_clouds: {D}-D points, an iCLAP cloud has {pdim}-D positions plus labels")
+        check_positive(getattr(self, "label_scale_", None), "label_scale", "a finite number > 0 (label_scale_)")
 
     def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
         """(sum T_i, e) unscaled label coordinates of every reading (their expectation for soft labels)."""
