@@ -8,9 +8,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import test_recognizers
 import torch
 from sklearn.exceptions import NotFittedError
-from test_recognizers import _SHAPES, HU, _exploration
+from test_recognizers import HU
 
 from iclap_torch.recognizers import (
     BoWRecognizer,
@@ -21,12 +22,7 @@ from iclap_torch.recognizers import (
     word_histograms,
 )
 
-
-@pytest.fixture(scope="module")
-def world():
-    train = [_exploration(o, i) for o in _SHAPES for i in range(3)]
-    test = [_exploration(o, 9, n=12) for o in _SHAPES]
-    return train, test
+world = test_recognizers.world  # the tiny two-shape world of test_recognizers (a module-scoped fixture)
 
 
 def _iclap(**kw):
