@@ -6,29 +6,50 @@ recorded dataset and a simulated one define a "reading" the same way.
 
 from __future__ import annotations
 
+import math
+from typing import Any
+
 import numpy as np
 
+from .dataset import _integer
+
 __all__ = ["contact_load", "segment_contacts"]
+
+
+def _counts(name: str, value: Any, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    """``value`` as a float64 array of real, finite counts: (T, rows, cols) frames, or a baseline of ``shape``.
+
+    Integer input cannot hold NaN and is not scanned (the recorder's uint16 streams cost one conversion).
+    """
+    a = np.asarray(value)
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating) or a.dtype == bool):
+        raise ValueError(f"{name}: expected real counts, got dtype {a.dtype}")
+    if shape is None and a.ndim != 3:
+        raise ValueError(f"{name}: expected shape (T, rows, cols), got {a.shape}")
+    if shape is not None and a.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape} (rows, cols of the frames), got {a.shape}")
+    f = a.astype(np.float64, copy=False)
+    if np.issubdtype(a.dtype, np.floating) and f.size and not np.isfinite(f).all():
+        raise ValueError(f"{name}: contains NaN or infinite counts")
+    return f
 
 
 def contact_load(frames: np.ndarray, baseline: np.ndarray | None = None) -> np.ndarray:
     """Per-frame contact load: sum of counts above the baseline.
 
     Args:
-        frames: (T, rows, cols) counts.
-        baseline: (rows, cols) idle-load counts, or None (zero).
+        frames: (T, rows, cols) counts (real, finite).
+        baseline: (rows, cols) idle-load counts (real, finite), or None (zero).
 
     Returns:
         (T,) float64 sum over taxels of max(frame - baseline, 0), in counts.
+
+    Raises:
+        ValueError: naming ``frames`` or ``baseline`` (shape, dtype, NaN or infinity).
     """
-    f = np.asarray(frames, dtype=np.float64)
-    if f.ndim != 3:
-        raise ValueError(f"frames: expected shape (T, rows, cols), got {f.shape}")
+    f = _counts("frames", frames)
     if baseline is not None:
-        b = np.asarray(baseline, dtype=np.float64)
-        if b.shape != f.shape[1:]:
-            raise ValueError(f"baseline: expected shape {f.shape[1:]}, got {b.shape}")
-        f = f - b
+        f = f - _counts("baseline", baseline, f.shape[1:])
     return np.clip(f, 0.0, None).sum(axis=(1, 2))
 
 
@@ -47,26 +68,36 @@ def segment_contacts(
     form one contact (a touch).
 
     Args:
-        frames: (T, rows, cols) counts.
-        baseline: (rows, cols) idle-load counts, or None.
-        threshold: per-taxel pressure above the baseline, counts.
-        min_taxels: taxels above threshold needed for contact.
+        frames: (T, rows, cols) counts (real, finite).
+        baseline: (rows, cols) idle-load counts (real, finite), or None.
+        threshold: per-taxel pressure above the baseline, counts (a finite
+            number >= 0).
+        min_taxels: taxels above threshold needed for contact (an integer >= 1).
         mode: ``"peak"`` keeps one reading per contact (the frame of largest
             total load), ``"all"`` keeps every in-contact frame.
 
     Returns:
         (n,) int64 frame indices in increasing order.
+
+    Raises:
+        ValueError / TypeError naming the bad argument.
     """
     if mode not in ("peak", "all"):
         raise ValueError(f"mode: expected 'peak' or 'all', got {mode!r}")
-    if threshold < 0:
-        raise ValueError(f"threshold: must be >= 0 counts, got {threshold}")
+    if isinstance(threshold, (bool, np.bool_)):
+        raise TypeError(f"threshold: expected a number of counts >= 0, got the bool {threshold!r}")
+    try:
+        thr = float(threshold)
+    except (TypeError, ValueError):
+        raise TypeError(f"threshold: expected a number of counts >= 0, got {threshold!r}") from None
+    if not (math.isfinite(thr) and thr >= 0):
+        raise ValueError(f"threshold: must be a finite number >= 0 counts, got {threshold}")
+    min_taxels = _integer("min_taxels", min_taxels)
     if min_taxels < 1:
         raise ValueError(f"min_taxels: must be >= 1, got {min_taxels}")
-    f = np.asarray(frames, dtype=np.float64)
-    if f.ndim != 3:
-        raise ValueError(f"frames: expected shape (T, rows, cols), got {f.shape}")
-    d = f if baseline is None else f - np.asarray(baseline, dtype=np.float64)
+    f = _counts("frames", frames)
+    d = f if baseline is None else f - _counts("baseline", baseline, f.shape[1:])
+    threshold = thr
     active = (d > threshold).sum(axis=(1, 2)) >= min_taxels
     if mode == "all":
         return np.flatnonzero(active).astype(np.int64)

@@ -23,7 +23,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dataset import Exploration
+from .dataset import Exploration, _integer
 
 __all__ = [
     "SAMPLINGS",
@@ -40,9 +40,43 @@ __all__ = [
 SAMPLINGS = ("random", "consecutive")
 
 
+def _explorations(name: str, explorations: object) -> list[Exploration]:
+    """``explorations`` as a list, every item an :class:`Exploration` (else a TypeError naming ``name``)."""
+    if explorations is None or isinstance(explorations, (str, bytes, Exploration, np.ndarray)):
+        raise TypeError(f"{name}: expected a sequence of Exploration, got {type(explorations).__name__}")
+    try:
+        exps = list(explorations)  # type: ignore[call-overload]
+    except TypeError:
+        raise TypeError(f"{name}: expected a sequence of Exploration, got {type(explorations).__name__}") from None
+    for i, e in enumerate(exps):
+        if not isinstance(e, Exploration):
+            raise TypeError(f"{name}[{i}]: expected an Exploration, got {type(e).__name__}")
+    return exps
+
+
+def _count(name: str, value: object, minimum: int) -> int:
+    """``value`` as an int >= ``minimum`` (integers or integral floats; 2.7 and bools raise), naming ``name``."""
+    out = _integer(name, value)
+    if out < minimum:
+        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return out
+
+
+def _generator(name: str, rng: object) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(
+            f"{name}: expected a numpy Generator (e.g. np.random.default_rng(seed)), got {type(rng).__name__}"
+        )
+    return rng
+
+
 def exploration_indices(explorations: Iterable[Exploration]) -> list[int]:
-    """Sorted distinct exploration indices of a list of explorations."""
-    return sorted({int(e.index) for e in explorations})
+    """Sorted distinct exploration indices of a list of explorations.
+
+    Raises:
+        TypeError: ``explorations`` is no sequence of :class:`Exploration`.
+    """
+    return sorted({int(e.index) for e in _explorations("explorations", explorations)})
 
 
 def fold_split(explorations: Sequence[Exploration], fold: int) -> tuple[list[Exploration], list[Exploration]]:
@@ -53,13 +87,14 @@ def fold_split(explorations: Sequence[Exploration], fold: int) -> tuple[list[Exp
 
     Args:
         explorations: all explorations (list of Exploration).
-        fold: the held-out exploration index.
+        fold: the held-out exploration index (an integer; 2.0 is 2, 0.9 raises).
 
     Raises:
-        ValueError: no exploration has index ``fold``.
+        ValueError: no exploration has index ``fold``, or ``fold`` is a fraction.
+        TypeError: ``fold`` is no number, or ``explorations`` holds something other than explorations.
     """
-    exps = list(explorations)
-    f = int(fold)
+    exps = _explorations("explorations", explorations)
+    f = _integer("fold", fold)
     test = [e for e in exps if e.index == f]
     if not test:
         raise ValueError(f"fold: no exploration has index {fold}")
@@ -97,13 +132,13 @@ def inner_folds(
     Raises:
         ValueError: fewer than two distinct exploration indices.
     """
-    exps = list(explorations)
+    exps = _explorations(name, explorations)
     all_indices = exploration_indices(exps)
     if len(all_indices) < 2:
         raise ValueError(
             f"{name}: inner folds need training explorations with at least two different indices, found {all_indices}"
         )
-    for held in all_indices if indices is None else [int(i) for i in indices]:
+    for held in all_indices if indices is None else [_integer("indices", i) for i in indices]:
         train = [i for i, e in enumerate(exps) if e.index != held]
         known = {exps[i].object_id for i in train}
         test = [i for i, e in enumerate(exps) if e.index == held and e.object_id in known]
@@ -126,31 +161,59 @@ def inner_draws(
 
     Args:
         explorations: the list the positions index.
-        positions: the held-out explorations (e.g. ``InnerFold.test``).
-        touches: touch counts m (>= 1).
-        draws: test sets per (exploration, m) (>= 0).
+        positions: the held-out explorations (e.g. ``InnerFold.test``),
+            integers in 0..len(explorations) - 1.
+        touches: touch counts m (integers >= 1; read once).
+        draws: test sets per (exploration, m) (integer >= 0).
         rng: numpy Generator.
 
     Returns:
         [(position, (m,) int64 reading indices)].
+
+    Raises:
+        ValueError / TypeError naming ``positions``, ``touches``, ``draws``,
+        ``rng`` or ``explorations``.
     """
-    out = []
+    draws = _count("draws", draws, 0)
+    rng = _generator("rng", rng)
+    ms = []
+    for m in touches:
+        try:
+            ms.append(_count("touches", m, 1))
+        except ValueError:
+            raise ValueError(f"touches: expected integers >= 1, got {m!r}") from None
+    n = len(explorations)
+    pos = []
     for i in positions:
+        p = _integer("positions", i)
+        if not 0 <= p < n:
+            raise ValueError(f"positions: {i!r} is out of range for {n} explorations (0..{n - 1})")
+        if not isinstance(explorations[p], Exploration):
+            raise TypeError(f"explorations[{p}]: expected an Exploration, got {type(explorations[p]).__name__}")
+        pos.append(p)
+    out = []
+    for i in pos:
         e = explorations[i]
-        for m in touches:
-            m = int(m)
-            if m < 1:
-                raise ValueError(f"touches: expected integers >= 1, got {m}")
-            for _ in range(int(draws) if len(e) >= m else 0):
+        for m in ms:
+            for _ in range(draws if len(e) >= m else 0):
                 out.append((i, rng.choice(len(e), m, replace=False)))
     return out
 
 
 def draw_rng(seed: int, fold: int, object_id: int, m: int) -> np.random.Generator:
-    """The random stream of the draws of one (fold, object, m) cell of the outer protocol."""
-    return np.random.default_rng(
-        np.random.SeedSequence([int(seed), int(fold) & 0xFFFFFFFF, int(object_id) & 0xFFFFFFFF, int(m)])
-    )
+    """The random stream of the draws of one (fold, object, m) cell of the outer protocol.
+
+    Args:
+        seed: the protocol's seed, an integer >= 0.
+        fold, object_id: integers (any sign: taken modulo 2**32).
+        m: touches per test set, an integer >= 1.
+
+    Raises:
+        ValueError / TypeError naming the argument (fractions such as 2.7 are not truncated).
+    """
+    seed, m = _count("seed", seed, 0), _count("m", m, 1)
+    fold, object_id = _integer("fold", fold), _integer("object_id", object_id)
+    return np.random.default_rng(np.random.SeedSequence([seed, fold & 0xFFFFFFFF, object_id & 0xFFFFFFFF, m]))
 
 
 def draw_test_sets(
@@ -159,9 +222,9 @@ def draw_test_sets(
     """Reading indices of ``repeats`` test sets of ``m`` readings out of ``num_readings``.
 
     Args:
-        num_readings: T, readings in the exploration (>= m).
-        m: touches per test set (>= 1).
-        repeats: number of test sets.
+        num_readings: T, readings in the exploration (integer >= m).
+        m: touches per test set (integer >= 1).
+        repeats: number of test sets (integer >= 1).
         rng: numpy Generator (see :func:`draw_rng`).
         sampling: ``"random"``: m distinct readings, uniformly without
             replacement (returned sorted); ``"consecutive"``: a window of m
@@ -170,10 +233,14 @@ def draw_test_sets(
 
     Returns:
         ``repeats`` int64 arrays of shape (m,).
+
+    Raises:
+        ValueError / TypeError naming the argument (fractions such as 10.9 are not truncated).
     """
     if sampling not in SAMPLINGS:
         raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
-    num_readings, m, repeats = int(num_readings), int(m), int(repeats)
+    rng = _generator("rng", rng)
+    num_readings, m, repeats = _integer("num_readings", num_readings), _integer("m", m), _integer("repeats", repeats)
     if m < 1:
         raise ValueError(f"m: need at least 1 touch, got {m}")
     if m > num_readings:
@@ -197,7 +264,12 @@ def exploration_digest(exploration: Exploration) -> str:
     Recorded with trained models so that they are never evaluated on data
     other than those their training explorations held (e.g. a re-simulated
     dataset with the same (object_id, index) pairs).
+
+    Raises:
+        TypeError: ``exploration`` is no :class:`Exploration`.
     """
+    if not isinstance(exploration, Exploration):
+        raise TypeError(f"exploration: expected an Exploration, got {type(exploration).__name__}")
     h = hashlib.sha1()
     h.update(np.ascontiguousarray(exploration.frames).tobytes())
     h.update(b"-" if exploration.baseline is None else np.ascontiguousarray(exploration.baseline).tobytes())

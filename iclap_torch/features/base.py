@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import functools
 import math
+import numbers
+import operator
 import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -51,11 +53,44 @@ def positive_number(name: str, value: Any, expected: str = "a positive number") 
             "positive_number(value, name) is deprecated: pass (name, value)", DeprecationWarning, stacklevel=2
         )
         name, value = value, name
+    out = real_number(name, value, expected)
+    if not math.isfinite(out) or out <= 0:
+        raise ValueError(f"{name}: expected {expected}, got {value!r}")
+    return out
+
+
+def real_number(name: str, value: Any, expected: str = "a real number") -> float:
+    """``float(value)`` for a real number (or numeric string), else a ValueError naming ``name``.
+
+    Bools are refused (``True`` is no count, factor or fraction). NaN and
+    infinities pass: the caller decides on the range.
+    """
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected {expected}, got the bool {value!r}")
     try:
-        out = float(value)
+        return float(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: expected {expected}, got {value!r}") from exc
-    if not math.isfinite(out) or out <= 0:
+
+
+def integer(name: str, value: Any, minimum: int | None = None) -> int:
+    """``value`` as an int (Python/NumPy integers, integral-valued finite floats such as 2.0), >= ``minimum``.
+
+    Anything else (a bool, a string, None, 2.7, NaN) raises a ValueError naming ``name``.
+    """
+    expected = "an integer" if minimum is None else f"an integer >= {minimum}"
+    if isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"{name}: expected {expected}, got the bool {value!r}")
+    if isinstance(value, numbers.Integral):
+        out = int(value)
+    elif isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
+        out = int(value)
+    else:
+        try:
+            out = operator.index(value)
+        except TypeError:
+            raise ValueError(f"{name}: expected {expected}, got {value!r}") from None
+    if minimum is not None and out < minimum:
         raise ValueError(f"{name}: expected {expected}, got {value!r}")
     return out
 
@@ -116,11 +151,19 @@ def _check_counts(name: str, t: torch.Tensor, unsigned: bool = False) -> None:
 
 
 def upsampled_shape(rows: int, cols: int, upsample: float = 1) -> tuple[int, int]:
-    """(H, W) of a (rows, cols) frame after upsampling by ``upsample``.
+    """(H, W) pixels of a (rows, cols) taxel frame after upsampling by ``upsample``.
 
     H = round(rows * upsample), W = round(cols * upsample) (at least 1).
+
+    Args:
+        rows, cols: taxels of the frame, integers >= 1.
+        upsample: factor > 0 (finite; not a bool).
+
+    Raises:
+        ValueError: naming ``rows``, ``cols`` or ``upsample``.
     """
-    f = float(upsample)
+    rows, cols = integer("rows", rows, 1), integer("cols", cols, 1)
+    f = real_number("upsample", upsample, "a positive factor")
     if not math.isfinite(f) or f <= 0:
         raise ValueError(f"upsample: expected a positive factor, got {upsample!r}")
     return max(1, int(round(rows * f))), max(1, int(round(cols * f)))
@@ -138,10 +181,11 @@ def preprocess(
 
     Args:
         frames: (N, rows, cols) tactile images in counts (numpy or torch,
-            any real dtype), >= 0 and finite.
+            any real dtype), >= 0 and finite; rows, cols >= 1 (N may be 0).
         baseline: None, (rows, cols) or (N, rows, cols) idle-load counts,
             subtracted from every frame (resp. frame-wise).
-        full_scale: counts that map to 1.0 (4095 for the 12-bit WTS), > 0.
+        full_scale: counts that map to 1.0 (4095 for the 12-bit WTS), > 0
+            (a number, not a bool).
         upsample: integer or float factor > 0; the output is
             (N, round(rows * upsample), round(cols * upsample)). 1 = none.
         mode: ``torch.nn.functional.interpolate`` mode: "bicubic" (default),
@@ -157,6 +201,8 @@ def preprocess(
     f, f_unsigned = _as_tensor_unsigned("frames", frames, fd)
     if f.ndim != 3:
         raise ValueError(f"frames: expected shape (N, rows, cols), got {tuple(f.shape)}")
+    if f.shape[1] < 1 or f.shape[2] < 1:
+        raise ValueError(f"frames: expected at least 1 row and 1 column of taxels, got shape {tuple(f.shape)}")
     _check_counts("frames", f, f_unsigned)
     if not (isinstance(dtype, torch.dtype) and dtype.is_floating_point):
         raise ValueError(f"dtype: expected a floating torch dtype, got {dtype!r}")
@@ -408,11 +454,27 @@ def describe(
     Returns:
         (sum_i T_i, D) tensor: exploration 0's readings first. One batched
         descriptor call per chunk of up to 65536 frames.
+
+    Raises:
+        TypeError: ``explorations`` is no sequence of explorations (e.g. None,
+            a single Exploration, or a list holding a bare frames array).
+        ValueError: no explorations, or frames of different (rows, cols).
     """
     desc = get_descriptor(descriptor)
-    exps = list(explorations)
+    if explorations is None or isinstance(explorations, (str, bytes, np.ndarray, torch.Tensor)):
+        raise TypeError(f"explorations: expected a sequence of Exploration, got {type(explorations).__name__}")
+    try:
+        exps = list(explorations)
+    except TypeError:
+        raise TypeError(
+            f"explorations: expected a sequence of Exploration, got {type(explorations).__name__}"
+        ) from None
     if not exps:
         raise ValueError("explorations: expected at least one Exploration")
+    for i, e in enumerate(exps):
+        # duck-typed (features do not import data at run time): an Exploration's frames and baseline
+        if not (hasattr(e, "frames") and hasattr(e, "baseline") and hasattr(e, "__len__")):
+            raise TypeError(f"explorations[{i}]: expected an Exploration, got {type(e).__name__}")
     shapes = {tuple(e.frames.shape[1:]) for e in exps}
     if len(shapes) != 1:
         raise ValueError(f"explorations: frames have different (rows, cols) shapes {sorted(shapes)}")

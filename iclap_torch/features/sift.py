@@ -53,12 +53,17 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .base import Descriptor, preprocess, register_descriptor, resample, upsampled_shape
+from .base import Descriptor, integer, preprocess, real_number, register_descriptor, resample, upsampled_shape
 
-__all__ = ["TactileSIFT", "tactile_sift", "tactile_sift_reference", "resolve_layout"]
+__all__ = ["TactileSIFT", "tactile_sift", "tactile_sift_reference", "resolve_layout", "MIN_PATCH_PX"]
 
 _SMOOTH_PASSES = 6
 _EPS = 1e-12
+
+#: smallest sub-patch size S (pixels of the upsampled image) that :class:`TactileSIFT` accepts along an axis
+#: split into more than one patch: a smaller patch holds about one pixel (a gradient histogram of one or two
+#: pixels), and the descriptor only grows (D = patches * bins) without describing more
+MIN_PATCH_PX = 2.0
 
 
 def resolve_layout(layout: tuple[int, int] | None, n_patches: int, rows: int, cols: int) -> tuple[int, int]:
@@ -353,12 +358,13 @@ class TactileSIFT(Descriptor):
         n_patches: number of sub-patches along the long axis of the pad when
             ``layout`` is None (default 3; about square patches across, see
             :func:`resolve_layout`).
-        layout: explicit (n_rows, n_cols) sub-patch grid, or None.
+        layout: explicit (n_rows, n_cols) sub-patch grid of positive
+            integers, or None.
         overlap: fractional overlap of neighbouring patches, in [0, 1) (0.5).
-        window_sigma: Gaussian window std / patch size (0.5).
+        window_sigma: Gaussian window std / patch size, finite > 0 (0.5).
         rotate_to_dominant: orientations relative to the dominant gradient
             orientation of the whole image (default False).
-        clip: SIFT clipping threshold (0.2).
+        clip: SIFT clipping threshold, > 0 (0.2; 1 or more: no clipping).
         dominant_bins: bins of the dominant-orientation histogram (36).
         upsample: preprocessing upsampling factor, or None (default): the
             sensor rule max(1, round(56 / max(rows, cols))), i.e. about 56 px
@@ -366,6 +372,13 @@ class TactileSIFT(Descriptor):
             4 for 16 x 16).
         mode, dtype: see :class:`Descriptor`.
         chunk: images per internal batched step (memory bound; default 2048).
+
+    Patch size bound: along an axis of L pixels (of the upsampled image) split
+    into n > 1 patches, the patch size S = L / (n - (n - 1) overlap) must be
+    at least :data:`MIN_PATCH_PX` (2) pixels; a grid finer than that (e.g.
+    ``layout=(100, 100)`` or ``n_patches=200`` on the 56 x 24 px WTS image)
+    raises a ValueError naming ``layout`` (resp. ``n_patches``) when frames
+    arrive, as the frame shape decides the image size.
     """
 
     name = "tactile_sift"
@@ -397,14 +410,21 @@ class TactileSIFT(Descriptor):
             if isinstance(v, bool) or not isinstance(v, int) or v < lo:
                 raise ValueError(f"{nm}: expected an integer >= {lo}, got {v!r}")
         if layout is not None:
-            if len(tuple(layout)) != 2 or any(isinstance(v, bool) or not isinstance(v, int) or v < 1 for v in layout):
-                raise ValueError(f"layout: expected (n_rows, n_cols) positive integers or None, got {layout!r}")
-            layout = (int(layout[0]), int(layout[1]))
-        if not (0.0 <= float(overlap) < 1.0):
+            bad = f"layout: expected (n_rows, n_cols) positive integers or None, got {layout!r}"
+            if isinstance(layout, (str, bytes)) or not hasattr(layout, "__len__") or len(layout) != 2:
+                raise ValueError(bad)
+            try:
+                layout = (integer("layout", layout[0], 1), integer("layout", layout[1], 1))
+            except ValueError:
+                raise ValueError(bad) from None
+        overlap = real_number("overlap", overlap, "a fraction in [0, 1)")
+        if not (0.0 <= overlap < 1.0):
             raise ValueError(f"overlap: expected a fraction in [0, 1), got {overlap!r}")
-        if not (float(window_sigma) > 0 and math.isfinite(float(window_sigma))):
+        window_sigma = real_number("window_sigma", window_sigma, "a positive number")
+        if not (window_sigma > 0 and math.isfinite(window_sigma)):
             raise ValueError(f"window_sigma: expected a positive number, got {window_sigma!r}")
-        if not (float(clip) > 0):
+        clip = real_number("clip", clip, "a positive threshold")
+        if not (clip > 0):
             raise ValueError(f"clip: expected a positive threshold, got {clip!r}")
         if not isinstance(rotate_to_dominant, bool):
             raise ValueError(f"rotate_to_dominant: expected True or False, got {rotate_to_dominant!r}")
@@ -428,10 +448,28 @@ class TactileSIFT(Descriptor):
         return [{"n_patches": n} for n in (2, 3, 4)]
 
     def params(self, H: int, W: int) -> dict:
-        """Keyword arguments of :func:`tactile_sift` for an H x W image."""
+        """Keyword arguments of :func:`tactile_sift` for an H x W (upsampled) image.
+
+        Raises:
+            ValueError: naming ``layout`` (or ``n_patches`` when the layout
+                comes from the rule) when a patch would be smaller than
+                :data:`MIN_PATCH_PX` pixels (see the class docstring).
+        """
+        layout = resolve_layout(self.layout, self.n_patches, H, W)
+        for n, L in zip(layout, (H, W)):
+            size = L / (n - (n - 1) * self.overlap)
+            if n > 1 and size < MIN_PATCH_PX:
+                nm, val = ("layout", self.layout) if self.layout is not None else ("n_patches", self.n_patches)
+                raise ValueError(
+                    f"{nm}: {val!r} gives a {layout[0]} x {layout[1]} grid of sub-patches of "
+                    f"{H / (layout[0] - (layout[0] - 1) * self.overlap):.3g} x "
+                    f"{W / (layout[1] - (layout[1] - 1) * self.overlap):.3g} px on the {H} x {W} px "
+                    f"(upsampled) image; each patch must span at least {MIN_PATCH_PX:g} px "
+                    "(use fewer patches or a larger upsample)"
+                )
         return dict(
             bins=self.bins,
-            layout=resolve_layout(self.layout, self.n_patches, H, W),
+            layout=layout,
             overlap=self.overlap,
             window_sigma=self.window_sigma,
             rotate_to_dominant=self.rotate_to_dominant,
@@ -470,9 +508,9 @@ class TactileSIFT(Descriptor):
         low = preprocess(frames, baseline, full_scale, upsample=1, dtype=self.compute_dtype)
         n, rows, cols = low.shape
         H, W = upsampled_shape(rows, cols, self.upsample_for(rows, cols))
+        kw = self.params(H, W)  # checks the patch size, also for no frames
         if n == 0:
             return torch.zeros((0, self.output_dim(rows, cols)), dtype=self.dtype)
-        kw = self.params(H, W)
         k = self.fuse_chunk
         out = torch.cat([tactile_sift(resample(low[i : i + k], H, W, self.mode), **kw) for i in range(0, n, k)])
         return out.to(self.dtype)

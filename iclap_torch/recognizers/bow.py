@@ -89,7 +89,38 @@ def histogram_distance(a: torch.Tensor, b: torch.Tensor, distance: str = "l2") -
 
     ``"l2"``: Euclidean distance; ``"chi2"``: sum (a - b)^2 / (a + b) (0/0 = 0);
     ``"intersection"``: 1 - sum min(a, b) (0 for identical normalised histograms).
+
+    Args:
+        a: (B, k) floating tensor of word frequencies (finite, >= 0).
+        b: (M, k) floating tensor of the same dtype, device and k.
+        distance: ``"l2"``, ``"chi2"`` or ``"intersection"``.
+
+    Raises:
+        TypeError: ``a`` or ``b`` is no floating torch tensor, or their dtypes differ.
+        ValueError: naming ``a``, ``b`` or ``distance``: a shape other than
+            2-D, different k, another device, NaN, infinite or negative entries.
     """
+    if distance not in _DISTANCES:
+        raise ValueError(f"distance: expected one of {_DISTANCES}, got {distance!r}")
+    for name, h in (("a", a), ("b", b)):
+        if not isinstance(h, torch.Tensor):
+            raise TypeError(f"{name}: expected a torch.Tensor of histograms, got {type(h).__name__}")
+        if not h.is_floating_point():
+            raise TypeError(f"{name}: expected a floating-point tensor of word frequencies, got dtype {h.dtype}")
+        if h.ndim != 2:
+            raise ValueError(f"{name}: expected shape ({'B' if name == 'a' else 'M'}, k), got {tuple(h.shape)}")
+        if h.numel():
+            mn, mx = torch.stack(torch.aminmax(h.detach())).tolist()  # one pass, one synchronisation
+            if not (-float("inf") < mn and mx < float("inf")):  # NaN fails too
+                raise ValueError(f"{name}: contains NaN or infinite values")
+            if mn < 0:
+                raise ValueError(f"{name}: histograms must be >= 0, found {mn}")
+    if a.shape[1] != b.shape[1]:
+        raise ValueError(f"b: histograms of k = {b.shape[1]} words, a has k = {a.shape[1]}")
+    if a.dtype != b.dtype:
+        raise TypeError(f"b: dtype {b.dtype} differs from a's {a.dtype}")
+    if a.device != b.device:
+        raise ValueError(f"b: on {b.device}, a on {a.device} (expected one device)")
     if distance == "l2":
         return torch.cdist(a, b)
     diff = a[:, None, :] - b[None, :, :]

@@ -530,8 +530,17 @@ def paper20_objects(detail: bool = True, relief: bool = True) -> list[SimObject]
 def make_object(name: str, detail: bool = True, relief: bool = True) -> SimObject:
     """One paper20 object by name (case-insensitive; ``_`` and ``-`` may replace spaces).
 
-    ``detail``, ``relief``: as in :func:`paper20_objects`.
+    ``detail``, ``relief``: as in :func:`paper20_objects` (True or False).
+
+    Raises:
+        TypeError: ``name`` is no string, or ``detail`` / ``relief`` no bool.
+        ValueError: ``name`` is no paper20 object.
     """
+    if not isinstance(name, str):
+        raise TypeError(f"name: expected a paper20 object name (str), got {type(name).__name__} {name!r}")
+    for flag, v in (("detail", detail), ("relief", relief)):
+        if not isinstance(v, (bool, np.bool_)):
+            raise TypeError(f"{flag}: expected True or False, got {v!r}")
     key_ = name.strip().lower().replace("_", " ").replace("-", " ")
     for n, b in zip(PAPER20_NAMES, PAPER20_BUILDERS):
         if n.lower() == key_:

@@ -167,16 +167,33 @@ def pad_frames_from_normals(normals: np.ndarray, angles: np.ndarray) -> np.ndarr
     """Pad rotations for outward surface normals and in-plane angles.
 
     Args:
-        normals: (N, 3) outward unit surface normals (world).
-        angles: (N,) in-plane rotation of the pad about its normal, radians;
+        normals: (N, 3) outward surface normals (world), finite and non-zero
+            (normalised here; unit normals are expected).
+        angles: (N,) finite in-plane rotations of the pad about its normal,
+            radians (one per normal, no broadcasting);
             angle 0 puts the pad's y axis (the 14-taxel rows direction) along the
             horizontal tangent ``z_world x n`` (or world y for a horizontal face).
 
     Returns:
         (N, 3, 3) rotations pad -> world; column 2 (pad z) is ``-normals``.
+
+    Raises:
+        ValueError: naming ``normals`` (shape, zero, NaN or infinite rows) or
+            ``angles`` (shape, NaN or infinity).
     """
     n = np.asarray(normals, dtype=np.float64)
-    z = -n / np.linalg.norm(n, axis=1, keepdims=True)
+    if n.ndim != 2 or n.shape[1] != 3:
+        raise ValueError(f"normals: expected shape (N, 3), got {n.shape}")
+    angles = np.asarray(angles, dtype=np.float64)
+    if angles.shape != (len(n),):
+        raise ValueError(f"angles: expected shape ({len(n)},) (one per normal), got {angles.shape}")
+    if not np.isfinite(angles).all():
+        raise ValueError("angles: contains NaN or infinite values")
+    nn = np.linalg.norm(n, axis=1, keepdims=True)
+    if not np.all((nn > 1e-12) & (nn < np.inf)):  # NaN fails both
+        bad = int(np.flatnonzero(~((nn[:, 0] > 1e-12) & (nn[:, 0] < np.inf)))[0])
+        raise ValueError(f"normals: row {bad} is zero, NaN or infinite ({n[bad].tolist()}); expected unit normals")
+    z = -n / nn
     up = np.array([0.0, 0.0, 1.0])
     t = np.cross(up, n)
     tn = np.linalg.norm(t, axis=1)
@@ -401,9 +418,34 @@ def _settle_force(sdf, box, c_first, rel, z, f_target, foam, sensor, s, iteratio
 _FIRST_CONTACT_MM = 0.05
 
 
+#: largest |R^T R - I| entry and |det R - 1| that :func:`matrix_to_quaternion` accepts as a rotation
+ROTATION_TOLERANCE = 1e-6
+
+
 def matrix_to_quaternion(R: np.ndarray) -> np.ndarray:
-    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) as (w, x, y, z), w >= 0."""
+    """Rotation matrices (N, 3, 3) -> unit quaternions (N, 4) as (w, x, y, z), w >= 0.
+
+    Raises:
+        ValueError: naming ``R``: not of shape (N, 3, 3), NaN or infinite
+            entries, or a matrix that is no rotation (orthonormal with
+            determinant +1 to :data:`ROTATION_TOLERANCE`; a reflection or a
+            scaled matrix is refused).
+    """
     R = np.asarray(R, dtype=np.float64)
+    if R.ndim != 3 or R.shape[1:] != (3, 3):
+        raise ValueError(f"R: expected shape (N, 3, 3) rotation matrices, got {R.shape}")
+    if len(R):
+        if not np.isfinite(R).all():
+            raise ValueError("R: contains NaN or infinite values")
+        off = np.abs(np.einsum("nki,nkj->nij", R, R) - np.eye(3)).max(axis=(1, 2))
+        det = np.linalg.det(R)
+        bad = (off > ROTATION_TOLERANCE) | (np.abs(det - 1.0) > ROTATION_TOLERANCE)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise ValueError(
+                f"R: matrix {i} is no rotation (max |R^T R - I| = {off[i]:.3g}, det = {det[i]:.6g}); "
+                "expected orthonormal matrices with determinant +1"
+            )
     m = R
     t = np.stack(
         [

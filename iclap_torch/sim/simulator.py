@@ -34,6 +34,7 @@ surface area (``touches_per_cm2``) times a per-exploration factor
 from __future__ import annotations
 
 import logging
+import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -42,7 +43,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
+from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset, _integer
 from .errors import (
     NO_ERRORS,
     PositioningErrors,
@@ -359,6 +360,32 @@ def _nearest_neighbour_order(points: np.ndarray, start: int) -> np.ndarray:
     return order
 
 
+def _finite(name: str, value: Any, bound: str) -> float:
+    """``float(value)`` for a finite real number ``>= 0`` or ``> 0`` (``bound``), else an error naming ``name``."""
+    if isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name}: expected a finite number {bound}, got the bool {value!r}")
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name}: expected a finite number {bound}, got {value!r}") from None
+    if not math.isfinite(v) or v < 0 or (bound == "> 0" and v == 0):
+        raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
+    return v
+
+
+def _idle(idle: Any, sensor: SensorSpec) -> np.ndarray:
+    """``idle`` as a (rows, cols) float64 array of finite counts >= 0 (else a ValueError naming ``idle``)."""
+    a = np.asarray(idle)
+    if not (np.issubdtype(a.dtype, np.integer) or np.issubdtype(a.dtype, np.floating)):
+        raise ValueError(f"idle: expected real counts, got dtype {a.dtype}")
+    if a.shape != tuple(sensor.shape):
+        raise ValueError(f"idle: expected shape {tuple(sensor.shape)} (the sensor's rows, cols), got {a.shape}")
+    a = a.astype(np.float64, copy=False)
+    if not np.isfinite(a).all() or (a.size and a.min() < 0):
+        raise ValueError("idle: expected finite idle-load counts >= 0")
+    return a
+
+
 class _ExplorationSetup(NamedTuple):
     rng: np.random.Generator  # the exploration's Generator after the set-up draws
     idle: np.ndarray  # (rows, cols) idle load, counts
@@ -394,11 +421,26 @@ def _setup_exploration(
     The placement tilt comes from ``errors`` (its own stream); ``calibration``
     None is drawn from ``errors`` for this exploration unless the errors are
     measurement-free (then it stays None).
+
+    Validates the arguments it shares with its callers (ValueError / TypeError naming them).
     """
-    if pose_jitter_mm < 0:
-        raise ValueError(f"pose_jitter_mm: must be >= 0, got {pose_jitter_mm}")
-    if pose_jitter_deg < 0:
-        raise ValueError(f"pose_jitter_deg: must be >= 0, got {pose_jitter_deg}")
+    if not isinstance(obj, SimObject):
+        hint = f" (build it with make_object({obj!r}))" if isinstance(obj, str) else ""
+        raise ValueError(f"obj: expected a SimObject, got {type(obj).__name__}{hint}")
+    seed = _integer("seed", seed)
+    for name, v in (("object_id", object_id), ("index", index)):
+        if _integer(name, v) < 0:
+            raise ValueError(f"{name}: expected an integer >= 0 (it seeds the exploration's Generator), got {v!r}")
+    pose_jitter_mm = _finite("pose_jitter_mm", pose_jitter_mm, ">= 0")
+    pose_jitter_deg = _finite("pose_jitter_deg", pose_jitter_deg, ">= 0")
+    if area_cm2 is not None:
+        area_cm2 = _finite("area_cm2", area_cm2, "> 0")
+    if num_readings is not None:
+        num_readings = _integer("num_readings", num_readings)
+        if num_readings < 1:
+            raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
+    if idle is not None:
+        idle = _idle(idle, sensor)
     rng = object_rng(seed, object_id, index)
     if idle is None:
         idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
@@ -408,9 +450,6 @@ def _setup_exploration(
             area_cm2 = reachable_area(obj, min_normal_z=config.min_normal_z)
         n = area_cm2 * config.touches_per_cm2 * (1.0 + config.count_jitter * rng.uniform(-1.0, 1.0))
         num_readings = int(np.clip(round(n), config.min_readings, config.max_readings))
-    num_readings = int(num_readings)
-    if num_readings < 1:
-        raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
     tilt = tilt_rotation(errors, seed, object_id, index)
     sdf, lo, hi, Rpose, tpose = _placed(obj, rng, pose_jitter_mm, pose_jitter_deg, tilt)
     baseline = sensor_model.idle_frame(idle, rng, sensor)
@@ -502,19 +541,21 @@ def simulate_exploration(
     """Simulate one exploration of ``obj`` (see the module docstring).
 
     Args:
-        obj: the object model.
-        object_id: id stored in the exploration (also seeds the Generator).
-        index: exploration number (also seeds the Generator).
-        seed: global seed.
-        num_readings: readings to record; default from the reachable area.
-        pose_jitter_mm: radius of the random placement offset on the table, mm (0: none).
-        pose_jitter_deg: largest random rotation about the vertical, degrees (0: none).
+        obj: the object model, a :class:`SimObject` (``make_object(name)``
+            builds one from a paper20 name).
+        object_id: id stored in the exploration (integer >= 0; also seeds the Generator).
+        index: exploration number (integer >= 0; also seeds the Generator).
+        seed: global seed (an integer).
+        num_readings: readings to record (an integer >= 1); default from the reachable area.
+        pose_jitter_mm: radius of the random placement offset on the table, mm (finite, >= 0; 0: none).
+        pose_jitter_deg: largest random rotation about the vertical, degrees (finite, >= 0; 0: none).
         config: exploration parameters.
         sensor_model: transduction parameters.
         sensor: pad geometry.
-        idle: (rows, cols) per-taxel idle load in counts (the pad's offsets);
-            default drawn from ``seed``.
-        area_cm2: reachable area (default estimated with ``reachable_area``).
+        idle: (rows, cols) per-taxel idle load in counts (the pad's offsets;
+            finite, >= 0, the sensor's shape); default drawn from ``seed``.
+        area_cm2: reachable area, cm^2 (finite, > 0; default estimated with
+            ``reachable_area``).
         surface_pool: optional (points (M, 3) mm, normals (M, 3)) uniform samples
             of the reachable surface in the object's own frame (see
             ``sample_surface``); touch points are drawn from it (then moved by

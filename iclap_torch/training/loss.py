@@ -61,29 +61,78 @@ class LossOutput(NamedTuple):
     usage_entropy: torch.Tensor
 
 
+#: |row sum - 1| that :func:`label_coordinates` accepts in its probabilities (float32 soft assignments)
+PROBABILITY_TOLERANCE = 1e-3
+
+
 def label_coordinates(
     probabilities: torch.Tensor, label_scale: float = 1.0, word_embedding: torch.Tensor | None = None
 ) -> torch.Tensor:
     """Label coordinates of readings from their word probabilities.
 
     Args:
-        probabilities: (N, k) soft (or one-hot) word assignments, rows sum to 1.
-        label_scale: mm per label unit (as ``ICLAPRecognizer.label_scale``).
+        probabilities: (N, k) soft (or one-hot) word assignments, a real
+            tensor: finite, >= 0, rows summing to 1 (to
+            :data:`PROBABILITY_TOLERANCE`); k >= 1.
+        label_scale: mm per label unit (as ``ICLAPRecognizer.label_scale``),
+            a finite number >= 0.
         word_embedding: None for the expectation of (label + 1), (N, 1); or a
-            (k, e) table, giving p @ table, (N, e).
+            finite (k, e) tensor, giving p @ table, (N, e).
 
     Returns:
         (N, 1) or (N, e) tensor, times ``label_scale``.
+
+    Raises:
+        TypeError / ValueError naming ``probabilities``, ``label_scale`` or
+        ``word_embedding``.
     """
-    if probabilities.ndim != 2:
-        raise ValueError(f"probabilities: expected shape (N, k), got {tuple(probabilities.shape)}")
+    if not isinstance(probabilities, torch.Tensor):
+        raise TypeError(f"probabilities: expected a torch.Tensor (N, k), got {type(probabilities).__name__}")
+    if word_embedding is not None and not isinstance(word_embedding, torch.Tensor):
+        raise TypeError(f"word_embedding: expected a torch.Tensor (k, e) or None, got {type(word_embedding).__name__}")
+    if probabilities.is_complex() or probabilities.dtype == torch.bool:
+        raise TypeError(f"probabilities: expected real probabilities, got dtype {probabilities.dtype}")
+    if probabilities.ndim == 2 and probabilities.shape[1] >= 1 and probabilities.numel():
+        p = probabilities.detach()
+        if not p.is_floating_point():
+            p = p.double()
+        mn, mx = torch.aminmax(p)
+        if not (math.isfinite(float(mn)) and math.isfinite(float(mx))):
+            raise ValueError("probabilities: contains NaN or infinite values")
+        if float(mn) < 0:
+            raise ValueError(f"probabilities: must be >= 0, found {float(mn)}")
+        dev = float((p.sum(1) - 1).abs().max())
+        if dev > PROBABILITY_TOLERANCE:
+            raise ValueError(f"probabilities: rows must sum to 1, found a row {dev:.3g} away")
+    if word_embedding is not None and word_embedding.numel() and not bool(torch.isfinite(word_embedding).all()):
+        raise ValueError("word_embedding: contains NaN or infinite values")
+    return _label_coordinates(probabilities, label_scale, word_embedding)
+
+
+def _label_coordinates(
+    probabilities: torch.Tensor, label_scale: float, word_embedding: torch.Tensor | None
+) -> torch.Tensor:
+    """:func:`label_coordinates` for probabilities known to be valid (soft assignments): shape and scalar
+    checks only, no pass over the values (no device synchronisation in the training loop)."""
+    if probabilities.ndim != 2 or probabilities.shape[1] < 1:
+        raise ValueError(f"probabilities: expected shape (N, k) with k >= 1, got {tuple(probabilities.shape)}")
+    try:
+        if isinstance(label_scale, bool):
+            raise TypeError
+        scale = float(label_scale)
+    except (TypeError, ValueError):
+        raise TypeError(
+            f"label_scale: expected a finite number >= 0 of mm per label unit, got {label_scale!r}"
+        ) from None
+    if not (math.isfinite(scale) and scale >= 0):
+        raise ValueError(f"label_scale: expected a finite number >= 0 of mm per label unit, got {label_scale!r}")
     k = probabilities.shape[1]
     if word_embedding is None:
         w = probabilities @ torch.arange(1, k + 1, dtype=probabilities.dtype, device=probabilities.device)
-        return float(label_scale) * w[:, None]
+        return scale * w[:, None]
     if word_embedding.ndim != 2 or word_embedding.shape[0] != k:
         raise ValueError(f"word_embedding: expected shape ({k}, e), got {tuple(word_embedding.shape)}")
-    return float(label_scale) * (probabilities @ word_embedding.to(probabilities.dtype))
+    return scale * (probabilities @ word_embedding.to(probabilities.dtype))
 
 
 def _assign_temperature(assign_temperature: float, temperature: float | None, where: str) -> float:
@@ -172,7 +221,7 @@ def iclap_loss(
         p = torch.nn.functional.one_hot(idx, centers.shape[0]).to(feats.dtype)
     else:
         p = codebook.soft_assign(feats, temperature=t, centers=centers)
-    w = label_coordinates(p, label_scale, word_embedding)
+    w = _label_coordinates(p, label_scale, word_embedding)  # p: soft assignments, valid by construction
     points = torch.cat([data.positions[used].to(w.dtype), w], dim=1)
     per_cloud = torch.split(
         points.index_select(0, inverse), [len(r) for r in episode.reference_rows + episode.query_rows]
@@ -257,7 +306,7 @@ def nn_loss(
         images = augment_images(images, generator)
     feats = encoder(images)
     p = codebook.soft_assign(feats, temperature=t, centers=centers)
-    w = label_coordinates(p, label_scale, word_embedding)
+    w = _label_coordinates(p, label_scale, word_embedding)  # p: soft assignments, valid by construction
     xyz = data.positions[used].to(w.dtype)
     points = torch.cat([xyz - xyz.mean(0), w], dim=1)  # centred: distances are translation invariant
     pos = {int(r): i for i, r in enumerate(used.tolist())}  # data row -> row of `points`
