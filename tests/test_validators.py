@@ -33,3 +33,15 @@ def test_private_helpers_share_the_order():
         _check_counts("baseline", _as_tensor("baseline", np.array([[-1.0]])))
     with pytest.raises(ValueError, match="^channels:"):
         _positive_int("channels", 0)
+
+
+def test_recognizer_helpers_share_the_order():
+    from iclap_torch.recognizers.base import check_integer, check_positive
+
+    assert check_integer("k", 3, 1) == 3
+    assert check_positive("temperature", 2, "a finite number > 0") == 2.0
+    assert check_positive("temperature", "auto", auto=True) == "auto"
+    with pytest.raises(ValueError, match=r"^k: expected an integer >= 1, got 0"):
+        check_integer("k", 0, 1)
+    with pytest.raises(ValueError, match=r"^temperature: expected a finite number > 0, got -1"):
+        check_positive("temperature", -1, "a finite number > 0")

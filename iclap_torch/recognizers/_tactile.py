@@ -54,8 +54,8 @@ class TactileWordsMixin:
             raise ValueError(f"descriptor_params: expected a dict, None or 'auto', got {p!r}")
         if not isinstance(d, str) and p:
             raise ValueError("descriptor_params: only allowed with a descriptor name, not a Descriptor instance")
-        check_integer(self.k, "k", 1)
-        check_integer(self.n_init, "n_init", 1)
+        check_integer("k", self.k, 1)
+        check_integer("n_init", self.n_init, 1)
 
     def _make_descriptor(self, params: dict | None = None):
         if params is None:
@@ -166,7 +166,7 @@ class TactileWordsMixin:
 
     def _fit_words(self, explorations) -> torch.Tensor:
         """Fit descriptor + codebook on the training readings; returns their (N,) labels."""
-        check_integer(self.k, "k", 1)
+        check_integer("k", self.k, 1)
         self.descriptor_params_ = self._resolve_descriptor_params(explorations)
         self.descriptor_ = self._make_descriptor()
         feats = self._features(explorations)

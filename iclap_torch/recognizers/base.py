@@ -107,14 +107,14 @@ def is_integer(value: Any) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def check_integer(value: Any, name: str, minimum: int) -> int:
+def check_integer(name: str, value: Any, minimum: int) -> int:
     """``value`` as an int >= ``minimum`` (ValueError naming ``name`` for a bool, float, str or smaller value)."""
     if not is_integer(value) or value < minimum:
         raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
     return int(value)
 
 
-def check_positive(value: Any, name: str, what: str = "a positive number", auto: bool = False) -> float | str:
+def check_positive(name: str, value: Any, what: str = "a positive number", auto: bool = False) -> float | str:
     """A finite number > 0 (not a bool) as float, or with ``auto`` also the string ``"auto"``.
 
     Raises:
@@ -222,7 +222,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         subclasses extend it (cooperatively, through ``super()``).
         """
         if hasattr(self, "temperature"):
-            check_positive(self.temperature, "temperature", "a finite number > 0", auto=True)
+            check_positive("temperature", self.temperature, "a finite number > 0", auto=True)
 
     def _check_state(self) -> None:
         """ValueError naming the first inconsistent fitted attribute (``load_recognizer`` calls it).
@@ -246,13 +246,13 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         if names is not None:
             if len(names) != len(classes) or not all(isinstance(n, str) for n in names):
                 raise ValueError(f"class_names: expected {len(classes)} names (one per class), got {names!r}")
-        check_positive(getattr(self, "temperature_", None), "temperature", "a finite number > 0 (temperature_)")
+        check_positive("temperature", getattr(self, "temperature_", None), "a finite number > 0 (temperature_)")
         shape = getattr(self, "frame_shape_", None)
         if shape is not None and (len(shape) != 2 or min(shape) < 1):
             raise ValueError(f"input.frame_shape: expected (rows, cols) >= 1, got {shape}")
         fs = getattr(self, "full_scale_", None)
         if fs is not None:
-            check_positive(fs, "input.full_scale", "a positive number of counts")
+            check_positive("input.full_scale", fs, "a positive number of counts")
         pdim = getattr(self, "position_dim_", None)
         if pdim is not None and pdim < 1:
             raise ValueError(f"input.position_dim: expected >= 1, got {pdim}")
@@ -380,7 +380,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         probabilities of few-touch test sets honest (a threshold on them is
         what live recognition stops on).
         """
-        value = check_positive(self.temperature, "temperature", "a finite number > 0", auto=True)
+        value = check_positive("temperature", self.temperature, "a finite number > 0", auto=True)
         if not isinstance(value, str):
             return value
         with stage("temperature auto"):

@@ -76,10 +76,10 @@ class _RegistrationRecognizer(RecognizerBase):
         self._torch()  # device and dtype
         if not isinstance(self.init, str) or self.init not in _INITS:
             raise ValueError(f"init: expected one of {_INITS}, got {self.init!r}")
-        check_integer(self.n_hypotheses, "n_hypotheses", 1)
+        check_integer("n_hypotheses", self.n_hypotheses, 1)
         prior = getattr(self, "pose_prior_mm", None)
         if prior is not None:
-            check_positive(prior, "pose_prior_mm", "None, a positive number of mm", auto=True)
+            check_positive("pose_prior_mm", prior, "None, a positive number of mm", auto=True)
         super()._check_params()
 
     def _check_state(self) -> None:
@@ -92,7 +92,7 @@ class _RegistrationRecognizer(RecognizerBase):
             raise ValueError(f"reference_orientations: expected shape {(n, P, 4)}, got {np.shape(q)}")
         prior = getattr(self, "pose_prior_mm_", None)
         if prior is not None:
-            check_positive(prior, "pose_prior_mm", "None or a positive number of mm")
+            check_positive("pose_prior_mm", prior, "None or a positive number of mm")
 
     def _check_references(self) -> None:
         """ValueError unless ``reference_clouds_`` (n_classes, P, D) is finite and ``reference_lengths_``
@@ -511,7 +511,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
     def _check_params(self) -> None:
         """ValueError naming the first invalid parameter (descriptor, k, label_scale, ..., then as ICP)."""
         self._check_words_params()
-        check_positive(self.label_scale, "label_scale", "a finite number > 0 of mm per label step", auto=True)
+        check_positive("label_scale", self.label_scale, "a finite number > 0 of mm per label step", auto=True)
         grid = self.label_scale_grid
         if (
             isinstance(grid, (str, bytes))
@@ -534,9 +534,9 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             or not all(is_integer(m) and m >= 1 for m in touches)
         ):
             raise ValueError(f"label_scale_touches: expected a non-empty sequence of integers >= 1, got {touches!r}")
-        check_integer(self.label_scale_draws, "label_scale_draws", 1)
+        check_integer("label_scale_draws", self.label_scale_draws, 1)
         if self.soft_labels is not None:
-            check_positive(self.soft_labels, "soft_labels", "None or a finite temperature > 0")
+            check_positive("soft_labels", self.soft_labels, "None or a finite temperature > 0")
         super()._check_params()
 
     def _check_state(self) -> None:
@@ -544,7 +544,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
         D, pdim = int(self.reference_clouds_.shape[2]), getattr(self, "position_dim_", None) or 3
         if D <= pdim:
             raise ValueError(f"reference_clouds: {D}-D points, an iCLAP cloud has {pdim}-D positions plus labels")
-        check_positive(getattr(self, "label_scale_", None), "label_scale", "a finite number > 0 (label_scale_)")
+        check_positive("label_scale", getattr(self, "label_scale_", None), "a finite number > 0 (label_scale_)")
 
     def _label_values(self, explorations, fitting: bool) -> torch.Tensor:
         """(sum T_i, e) unscaled label coordinates of every reading (their expectation for soft labels)."""
