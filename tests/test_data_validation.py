@@ -384,3 +384,35 @@ def test_import_csv_rejects_bad_scales(tmp_path, kwargs, name):
             object_name="mug",
             **kwargs,
         )
+
+
+# --------------------------------------------------------------------------- Exploration.subset
+
+
+def _five_readings():
+    frames = np.arange(5 * 14 * 6, dtype=np.uint16).reshape(5, 14, 6) % 4000
+    return Exploration(1, 0, frames, np.arange(15, dtype=float).reshape(5, 3))
+
+
+@pytest.mark.parametrize(
+    ("indices", "exc", "match"),
+    [
+        (np.array([0.0, 2.7]), ValueError, "indices: expected integer positions"),
+        (np.array([[0, 1], [2, 3]]), ValueError, r"indices: expected \(m,\) positions"),
+        (None, ValueError, "indices"),
+        (np.array([True, False]), ValueError, "indices: boolean mask must have shape"),
+        ([5], IndexError, "indices: out of range"),
+        ([-6], IndexError, "indices: out of range"),
+    ],
+)
+def test_subset_rejects(indices, exc, match):
+    with pytest.raises(exc, match=match):
+        _five_readings().subset(indices)
+
+
+def test_subset_known_answers():
+    e = _five_readings()
+    assert e.subset([3, 0, -1]).positions[:, 0].tolist() == [9.0, 0.0, 12.0]
+    assert len(e.subset([])) == 0 and len(e.subset(np.array([], dtype=np.int64))) == 0
+    assert e.subset(np.array([True, False, True, False, False])).positions[:, 0].tolist() == [0.0, 6.0]
+    assert np.array_equal(e.subset(np.array([1, 2], dtype=np.uint8)).frames, e.frames[1:3])

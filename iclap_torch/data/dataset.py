@@ -335,13 +335,19 @@ class Exploration:
         return len(self)
 
     def subset(self, indices: Sequence[int] | np.ndarray) -> Exploration:
-        """A new exploration with the readings ``indices`` (any order, (m,) ints or bool mask)."""
+        """A new exploration with the readings ``indices``: (m,) integer positions (any order, negative from the
+        end) or a (T,) bool mask. ValueError for other shapes or dtypes (floats are not truncated), IndexError
+        naming ``indices`` for positions out of range."""
         idx = np.asarray(indices)
         if idx.dtype == bool:
             if idx.shape != (len(self),):
                 raise ValueError(f"indices: boolean mask must have shape ({len(self)},), got {idx.shape}")
             idx = np.flatnonzero(idx)
-        idx = idx.astype(np.int64).reshape(-1)
+        if idx.ndim != 1:
+            raise ValueError(f"indices: expected (m,) positions or a ({len(self)},) mask, got shape {idx.shape}")
+        if idx.dtype.kind not in "iu" and idx.size:
+            raise ValueError(f"indices: expected integer positions or a bool mask, got dtype {idx.dtype}")
+        idx = idx.astype(np.int64)
         if idx.size and (idx.min() < -len(self) or idx.max() >= len(self)):
             raise IndexError(f"indices: out of range for an exploration of {len(self)} readings")
         # The rows of a validated exploration are valid: build the subset without re-checking them (the
