@@ -109,22 +109,22 @@ def test_describe_names_what_is_no_exploration():
 
 
 @pytest.mark.parametrize(
-    ("args", "match"),
+    ("args", "exc", "match"),
     [
-        ((-14, 6, 2), "^rows"),
-        ((0, 6, 2), "^rows"),
-        (("a", 6, 2), "^rows"),
-        ((2.5, 6, 2), "^rows"),
-        ((14, -6, 2), "^cols"),
-        ((14, None, 2), "^cols"),
-        ((14, 6, 0), "^upsample"),
-        ((14, 6, "a"), "^upsample"),
-        ((14, 6, True), "^upsample"),
-        ((14, 6, NAN), "^upsample"),
+        ((-14, 6, 2), ValueError, "^rows"),
+        ((0, 6, 2), ValueError, "^rows"),
+        (("a", 6, 2), TypeError, "^rows"),
+        ((2.5, 6, 2), ValueError, "^rows"),
+        ((14, -6, 2), ValueError, "^cols"),
+        ((14, None, 2), TypeError, "^cols"),
+        ((14, 6, 0), ValueError, "^upsample"),
+        ((14, 6, "a"), ValueError, "^upsample"),
+        ((14, 6, True), ValueError, "^upsample"),
+        ((14, 6, NAN), ValueError, "^upsample"),
     ],
 )
-def test_upsampled_shape_names_the_bad_argument(args, match):
-    with pytest.raises(ValueError, match=match):
+def test_upsampled_shape_names_the_bad_argument(args, exc, match):
+    with pytest.raises(exc, match=match):
         upsampled_shape(*args)
 
 

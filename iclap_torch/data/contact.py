@@ -6,12 +6,11 @@ recorded dataset and a simulated one define a "reading" the same way.
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
-from .dataset import _integer
+from .._checks import finite_number, integer
 
 __all__ = ["contact_load", "segment_contacts"]
 
@@ -84,20 +83,10 @@ def segment_contacts(
     """
     if mode not in ("peak", "all"):
         raise ValueError(f"mode: expected 'peak' or 'all', got {mode!r}")
-    if isinstance(threshold, (bool, np.bool_)):
-        raise TypeError(f"threshold: expected a number of counts >= 0, got the bool {threshold!r}")
-    try:
-        thr = float(threshold)
-    except (TypeError, ValueError):
-        raise TypeError(f"threshold: expected a number of counts >= 0, got {threshold!r}") from None
-    if not (math.isfinite(thr) and thr >= 0):
-        raise ValueError(f"threshold: must be a finite number >= 0 counts, got {threshold}")
-    min_taxels = _integer("min_taxels", min_taxels)
-    if min_taxels < 1:
-        raise ValueError(f"min_taxels: must be >= 1, got {min_taxels}")
+    threshold = finite_number("threshold", threshold, unit="counts")
+    min_taxels = integer("min_taxels", min_taxels, 1)
     f = _counts("frames", frames)
     d = f if baseline is None else f - _counts("baseline", baseline, f.shape[1:])
-    threshold = thr
     active = (d > threshold).sum(axis=(1, 2)) >= min_taxels
     if mode == "all":
         return np.flatnonzero(active).astype(np.int64)

@@ -18,13 +18,13 @@ Conventions (shared by real recordings and the simulator):
 from __future__ import annotations
 
 import json
-import numbers
-import operator
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, cast
 
 import numpy as np
+
+from .._checks import integer, short_repr
 
 __all__ = [
     "SensorSpec",
@@ -181,28 +181,6 @@ def _counts(name: str, value: Any, full_scale: int | None = None) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.uint16)
 
 
-def _integer(name: str, value: Any) -> int:
-    """``value`` as an int: Python/NumPy integers and integral-valued finite floats (2.0); anything
-    else raises (TypeError for a non-number or a bool, ValueError for NaN, inf or a fraction)."""
-    if isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name}: expected an integer, got the bool {value!r}")
-    if isinstance(value, numbers.Integral):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        if np.isfinite(value) and float(value).is_integer():
-            return int(value)
-        raise ValueError(f"{name}: expected an integer, got {value!r}")
-    try:
-        return operator.index(value)
-    except TypeError:
-        raise TypeError(f"{name}: expected an integer, got {type(value).__name__} {_short(value)}") from None
-
-
-def _short(value: Any, n: int = 60) -> str:
-    text = repr(value)
-    return text if len(text) <= n else text[:n] + "..."
-
-
 def _check_meta(meta: Any) -> None:
     """``meta`` must be a dict that ``json.dumps`` can write (TypeError/ValueError naming ``meta``)."""
     if not isinstance(meta, dict):
@@ -232,10 +210,10 @@ def _object_info(i: int, o: Any) -> ObjectInfo:
     elif isinstance(o, dict) and "id" in o and "name" in o:
         oid, name = o["id"], o["name"]
     else:
-        raise TypeError(f"objects[{i}]: expected an ObjectInfo or {{'id': int, 'name': str}}, got {_short(o)}")
+        raise TypeError(f"objects[{i}]: expected an ObjectInfo or {{'id': int, 'name': str}}, got {short_repr(o)}")
     if not isinstance(name, str):
-        raise TypeError(f"objects[{i}].name: expected a string, got {type(name).__name__} {_short(name)}")
-    oid = _integer(f"objects[{i}].id", oid)
+        raise TypeError(f"objects[{i}].name: expected a string, got {type(name).__name__} {short_repr(name)}")
+    oid = integer(f"objects[{i}].id", oid)
     return o if isinstance(o, ObjectInfo) and type(o.id) is int else ObjectInfo(oid, name)
 
 
@@ -277,8 +255,8 @@ class Exploration:
     sensor: SensorSpec | None = None
 
     def __post_init__(self) -> None:
-        self.object_id = _integer("object_id", self.object_id)
-        self.index = _integer("index", self.index)
+        self.object_id = integer("object_id", self.object_id)
+        self.index = integer("index", self.index)
         if self.sensor is not None and not isinstance(self.sensor, SensorSpec):
             raise ValueError(f"sensor: expected a SensorSpec or None, got {type(self.sensor).__name__}")
         full_scale = None if self.sensor is None else self.sensor.full_scale
@@ -403,7 +381,7 @@ class TactileDataset:
         if not isinstance(self.sensor, SensorSpec):
             raise TypeError(
                 f"sensor: expected a SensorSpec (e.g. SensorSpec.parse('wts')), got {type(self.sensor).__name__} "
-                f"{_short(self.sensor)}"
+                f"{short_repr(self.sensor)}"
             )
         if isinstance(self.objects, (str, bytes, dict)) or not isinstance(self.objects, Iterable):
             raise TypeError(f"objects: expected a list of ObjectInfo, got {type(self.objects).__name__}")
@@ -425,7 +403,7 @@ class TactileDataset:
         """
         for i, e in enumerate(self.explorations):
             if not isinstance(e, Exploration):
-                raise TypeError(f"explorations[{i}]: expected an Exploration, got {type(e).__name__} {_short(e)}")
+                raise TypeError(f"explorations[{i}]: expected an Exploration, got {type(e).__name__} {short_repr(e)}")
         _check_meta(self.meta)
         ids = {o.id for o in self.objects}
         seen: set[tuple[int, int]] = set()
@@ -461,7 +439,7 @@ class TactileDataset:
         """Append an exploration (validated; TypeError when it is no :class:`Exploration`)."""
         if not isinstance(exploration, Exploration):
             raise TypeError(
-                f"exploration: expected an Exploration, got {type(exploration).__name__} {_short(exploration)}"
+                f"exploration: expected an Exploration, got {type(exploration).__name__} {short_repr(exploration)}"
             )
         self.explorations.append(exploration)
         try:

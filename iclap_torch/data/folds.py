@@ -23,7 +23,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .dataset import Exploration, _integer
+from .._checks import integer
+from .dataset import Exploration
 
 __all__ = [
     "SAMPLINGS",
@@ -52,14 +53,6 @@ def _explorations(name: str, explorations: object) -> list[Exploration]:
         if not isinstance(e, Exploration):
             raise TypeError(f"{name}[{i}]: expected an Exploration, got {type(e).__name__}")
     return exps
-
-
-def _count(name: str, value: object, minimum: int) -> int:
-    """``value`` as an int >= ``minimum`` (integers or integral floats; 2.7 and bools raise), naming ``name``."""
-    out = _integer(name, value)
-    if out < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return out
 
 
 def _generator(name: str, rng: object) -> np.random.Generator:
@@ -94,7 +87,7 @@ def fold_split(explorations: Sequence[Exploration], fold: int) -> tuple[list[Exp
         TypeError: ``fold`` is no number, or ``explorations`` holds something other than explorations.
     """
     exps = _explorations("explorations", explorations)
-    f = _integer("fold", fold)
+    f = integer("fold", fold)
     test = [e for e in exps if e.index == f]
     if not test:
         raise ValueError(f"fold: no exploration has index {fold}")
@@ -138,7 +131,7 @@ def inner_folds(
         raise ValueError(
             f"{name}: inner folds need training explorations with at least two different indices, found {all_indices}"
         )
-    for held in all_indices if indices is None else [_integer("indices", i) for i in indices]:
+    for held in all_indices if indices is None else [integer("indices", i) for i in indices]:
         train = [i for i, e in enumerate(exps) if e.index != held]
         known = {exps[i].object_id for i in train}
         test = [i for i, e in enumerate(exps) if e.index == held and e.object_id in known]
@@ -174,18 +167,18 @@ def inner_draws(
         ValueError / TypeError naming ``positions``, ``touches``, ``draws``,
         ``rng`` or ``explorations``.
     """
-    draws = _count("draws", draws, 0)
+    draws = integer("draws", draws, 0)
     rng = _generator("rng", rng)
     ms = []
     for m in touches:
         try:
-            ms.append(_count("touches", m, 1))
+            ms.append(integer("touches", m, 1))
         except ValueError:
             raise ValueError(f"touches: expected integers >= 1, got {m!r}") from None
     n = len(explorations)
     pos = []
     for i in positions:
-        p = _integer("positions", i)
+        p = integer("positions", i)
         if not 0 <= p < n:
             raise ValueError(f"positions: {i!r} is out of range for {n} explorations (0..{n - 1})")
         if not isinstance(explorations[p], Exploration):
@@ -211,8 +204,8 @@ def draw_rng(seed: int, fold: int, object_id: int, m: int) -> np.random.Generato
     Raises:
         ValueError / TypeError naming the argument (fractions such as 2.7 are not truncated).
     """
-    seed, m = _count("seed", seed, 0), _count("m", m, 1)
-    fold, object_id = _integer("fold", fold), _integer("object_id", object_id)
+    seed, m = integer("seed", seed, 0), integer("m", m, 1)
+    fold, object_id = integer("fold", fold), integer("object_id", object_id)
     return np.random.default_rng(np.random.SeedSequence([seed, fold & 0xFFFFFFFF, object_id & 0xFFFFFFFF, m]))
 
 
@@ -240,7 +233,7 @@ def draw_test_sets(
     if sampling not in SAMPLINGS:
         raise ValueError(f"sampling: expected one of {SAMPLINGS}, got {sampling!r}")
     rng = _generator("rng", rng)
-    num_readings, m, repeats = _integer("num_readings", num_readings), _integer("m", m), _integer("repeats", repeats)
+    num_readings, m, repeats = integer("num_readings", num_readings), integer("m", m), integer("repeats", repeats)
     if m < 1:
         raise ValueError(f"m: need at least 1 touch, got {m}")
     if m > num_readings:

@@ -62,6 +62,7 @@ from typing import cast
 
 import numpy as np
 
+from .._checks import is_integer
 from .naming import parse_method_name
 from .result import EvaluationResult
 
@@ -99,13 +100,8 @@ def _check_levels(levels) -> tuple[str, ...]:
     return levels
 
 
-def _is_int(value) -> bool:
-    """An integer (Python or NumPy), not a bool."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
-
-
 def _check_common(n_boot, level) -> tuple[int, float]:
-    if not _is_int(n_boot):
+    if not is_integer(n_boot):
         raise TypeError(f"n_boot: expected an integer number of bootstrap replicates, got {n_boot!r}")
     n_boot = int(n_boot)
     if n_boot < 1:
@@ -119,7 +115,7 @@ def _check_common(n_boot, level) -> tuple[int, float]:
 
 
 def _check_seed(seed) -> int:
-    if not _is_int(seed):
+    if not is_integer(seed):
         raise TypeError(f"seed: expected an integer, got {seed!r}")
     return int(seed)
 
@@ -128,13 +124,13 @@ def _check_touches(touches) -> list[int] | None:
     """None, one touch count or a sequence of them -> list of ints (TypeError naming ``touches`` otherwise)."""
     if touches is None:
         return None
-    if _is_int(touches):
+    if is_integer(touches):
         return [int(touches)]
     if isinstance(touches, (str, bytes)) or not isinstance(touches, Iterable):
         raise TypeError(f"touches: expected a touch count or a sequence of them (ints), got {touches!r}")
     out = []
     for i, t in enumerate(touches):
-        if not _is_int(t):
+        if not is_integer(t):
             raise TypeError(f"touches[{i}]: expected an integer touch count, got {t!r}")
         out.append(int(t))
     return out

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import functools
 import math
-import numbers
-import operator
 import warnings
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
@@ -21,6 +19,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 from torch import nn
+
+from .._checks import integer
 
 if TYPE_CHECKING:  # features do not import data at run time
     from ..data import Exploration
@@ -71,28 +71,6 @@ def real_number(name: str, value: Any, expected: str = "a real number") -> float
         return float(value)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{name}: expected {expected}, got {value!r}") from exc
-
-
-def integer(name: str, value: Any, minimum: int | None = None) -> int:
-    """``value`` as an int (Python/NumPy integers, integral-valued finite floats such as 2.0), >= ``minimum``.
-
-    Anything else (a bool, a string, None, 2.7, NaN) raises a ValueError naming ``name``.
-    """
-    expected = "an integer" if minimum is None else f"an integer >= {minimum}"
-    if isinstance(value, (bool, np.bool_)):
-        raise ValueError(f"{name}: expected {expected}, got the bool {value!r}")
-    if isinstance(value, numbers.Integral):
-        out = int(value)
-    elif isinstance(value, (float, np.floating)) and math.isfinite(value) and float(value).is_integer():
-        out = int(value)
-    else:
-        try:
-            out = operator.index(value)
-        except TypeError:
-            raise ValueError(f"{name}: expected {expected}, got {value!r}") from None
-    if minimum is not None and out < minimum:
-        raise ValueError(f"{name}: expected {expected}, got {value!r}")
-    return out
 
 
 def _as_tensor(name: str, value: Any) -> torch.Tensor:

@@ -53,7 +53,8 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from .base import Descriptor, integer, preprocess, real_number, register_descriptor, resample, upsampled_shape
+from .._checks import integer
+from .base import Descriptor, preprocess, real_number, register_descriptor, resample, upsampled_shape
 
 __all__ = ["TactileSIFT", "tactile_sift", "tactile_sift_reference", "resolve_layout", "MIN_PATCH_PX"]
 
@@ -415,7 +416,7 @@ class TactileSIFT(Descriptor):
                 raise ValueError(bad)
             try:
                 layout = (integer("layout", layout[0], 1), integer("layout", layout[1], 1))
-            except ValueError:
+            except (TypeError, ValueError):
                 raise ValueError(bad) from None
         overlap = real_number("overlap", overlap, "a fraction in [0, 1)")
         if not (0.0 <= overlap < 1.0):

@@ -23,6 +23,7 @@ from numpy.typing import ArrayLike
 from sklearn.base import BaseEstimator, ClassifierMixin, clone
 from sklearn.exceptions import NotFittedError
 
+from .._checks import is_integer
 from ..data import Exploration, TactileDataset
 from ..data.dataset import DEFAULT_FULL_SCALE, resolve_full_scale
 from ..data.folds import inner_draws, inner_folds
@@ -100,11 +101,6 @@ def check_explorations(
     if len(shapes) > 1:
         raise ValueError(f"{name}: frames of different (rows, cols) {sorted(shapes)}")
     return exps
-
-
-def is_integer(value: Any) -> bool:
-    """An integer (Python or NumPy), not a bool."""
-    return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
 def check_integer(name: str, value: Any, minimum: int) -> int:

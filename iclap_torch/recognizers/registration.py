@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
+from .._checks import is_integer
 from ..codebook_labels import LabelMap
 from ..data import Exploration, TactileDataset
 from ..data.folds import inner_draws, inner_folds
@@ -24,7 +25,7 @@ from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors,
 from ..registration.argmin import batched_icp_argmin
 from ..registration.pose_prior import cloud_moments, pose_penalized_errors, reference_displacement
 from ._tactile import TactileWordsMixin
-from .base import RecognizerBase, check_explorations, check_integer, check_positive, is_integer
+from .base import RecognizerBase, check_explorations, check_integer, check_positive
 
 __all__ = ["ICLAPRecognizer", "ICPRecognizer"]
 

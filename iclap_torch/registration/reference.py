@@ -8,14 +8,13 @@ the iteration/stopping rules are those of
 
 from __future__ import annotations
 
-import math
-from numbers import Integral, Real
 from typing import NamedTuple
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from .alignment import check_transform
+from .icp import _check_number
 
 __all__ = ["ReferenceICPResult", "reference_icp", "reference_alignment"]
 
@@ -53,18 +52,6 @@ def _orthogonal_maximiser(h: np.ndarray, special: bool) -> np.ndarray:
     if special and np.linalg.det(v @ u.T) < 0:
         fix[-1] = -1.0
     return v @ np.diag(fix) @ u.T
-
-
-def _check_count(name: str, value, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, Integral) or int(value) < minimum:
-        raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
-def _check_tolerance(name: str, value) -> float:
-    if isinstance(value, bool) or not isinstance(value, Real) or not (0 <= float(value) < math.inf):
-        raise ValueError(f"{name}: expected a finite number >= 0, got {value!r}")
-    return float(value)
 
 
 def reference_alignment(p: np.ndarray, q: np.ndarray, transform: str) -> tuple[np.ndarray, np.ndarray]:
@@ -120,8 +107,8 @@ def reference_icp(
         target: (P, D) points, P >= 1.
         transform: ``"paper"``, ``"se3"`` or ``"translation"``.
         init: None, a (D+1, D+1) homogeneous matrix or a pair (R (D, D), t (D,)).
-        max_iterations, tolerance, relative_tolerance: as in ``batched_icp`` (an integer >= 0; finite
-            numbers >= 0, mm^2 and relative).
+        max_iterations, tolerance, relative_tolerance: as in ``batched_icp`` (an integer >= 0; numbers
+            >= 0, mm^2 and relative; checked by its rules).
 
     Returns:
         :class:`ReferenceICPResult`.
@@ -136,9 +123,9 @@ def reference_icp(
     for name, x in (("source", src), ("target", tgt)):
         if not np.isfinite(x).all():
             raise ValueError(f"{name}: points contain NaN or Inf")
-    max_iterations = _check_count("max_iterations", max_iterations, 0)
-    tolerance = _check_tolerance("tolerance", tolerance)
-    relative_tolerance = _check_tolerance("relative_tolerance", relative_tolerance)
+    max_iterations = _check_number("max_iterations", max_iterations, integer=True)  # batched_icp's rules
+    tolerance = _check_number("tolerance", tolerance)
+    relative_tolerance = _check_number("relative_tolerance", relative_tolerance)
     dim = src.shape[1]
     if init is None:
         rot, trans = np.eye(dim), np.zeros(dim)

@@ -34,7 +34,6 @@ surface area (``touches_per_cm2``) times a per-exploration factor
 from __future__ import annotations
 
 import logging
-import math
 import zlib
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -43,7 +42,8 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset, _integer
+from .._checks import finite_number, integer
+from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
 from .errors import (
     NO_ERRORS,
     PositioningErrors,
@@ -360,19 +360,6 @@ def _nearest_neighbour_order(points: np.ndarray, start: int) -> np.ndarray:
     return order
 
 
-def _finite(name: str, value: Any, bound: str) -> float:
-    """``float(value)`` for a finite real number ``>= 0`` or ``> 0`` (``bound``), else an error naming ``name``."""
-    if isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name}: expected a finite number {bound}, got the bool {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TypeError(f"{name}: expected a finite number {bound}, got {value!r}") from None
-    if not math.isfinite(v) or v < 0 or (bound == "> 0" and v == 0):
-        raise ValueError(f"{name}: must be a finite number {bound}, got {value!r}")
-    return v
-
-
 def _idle(idle: Any, sensor: SensorSpec) -> np.ndarray:
     """``idle`` as a (rows, cols) float64 array of finite counts >= 0 (else a ValueError naming ``idle``)."""
     a = np.asarray(idle)
@@ -427,18 +414,15 @@ def _setup_exploration(
     if not isinstance(obj, SimObject):
         hint = f" (build it with make_object({obj!r}))" if isinstance(obj, str) else ""
         raise ValueError(f"obj: expected a SimObject, got {type(obj).__name__}{hint}")
-    seed = _integer("seed", seed)
-    for name, v in (("object_id", object_id), ("index", index)):
-        if _integer(name, v) < 0:
-            raise ValueError(f"{name}: expected an integer >= 0 (it seeds the exploration's Generator), got {v!r}")
-    pose_jitter_mm = _finite("pose_jitter_mm", pose_jitter_mm, ">= 0")
-    pose_jitter_deg = _finite("pose_jitter_deg", pose_jitter_deg, ">= 0")
+    seed = integer("seed", seed)
+    integer("object_id", object_id, 0)  # both seed the exploration's Generator
+    integer("index", index, 0)
+    pose_jitter_mm = finite_number("pose_jitter_mm", pose_jitter_mm, unit="mm")
+    pose_jitter_deg = finite_number("pose_jitter_deg", pose_jitter_deg, unit="degrees")
     if area_cm2 is not None:
-        area_cm2 = _finite("area_cm2", area_cm2, "> 0")
+        area_cm2 = finite_number("area_cm2", area_cm2, strict=True, unit="cm^2")
     if num_readings is not None:
-        num_readings = _integer("num_readings", num_readings)
-        if num_readings < 1:
-            raise ValueError(f"num_readings: must be >= 1, got {num_readings}")
+        num_readings = integer("num_readings", num_readings, 1)
     if idle is not None:
         idle = _idle(idle, sensor)
     rng = object_rng(seed, object_id, index)
