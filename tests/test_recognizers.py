@@ -116,6 +116,29 @@ def test_batch_equals_one_by_one(make, world):
     np.testing.assert_allclose(batched, alone, rtol=1e-5, atol=1e-7)
 
 
+@pytest.mark.parametrize("make", ALL[:2])
+@pytest.mark.parametrize("init", ["identity", "multi"])
+def test_scores_in_blocks_equal_one_call(make, init, world, monkeypatch):
+    """errors() registers the test sets in blocks of score_block_mb: exactly the scores of one block, and
+    every call of the registration stays within the block size."""
+    train, test = world
+    rec = make().set_params(init=init, n_hypotheses=3).fit(train)
+    sets = [t.subset(np.arange(m)) for t in test for m in (1, 3, 12)]
+    whole = rec.decision_function(sets)
+    M, D = rec.reference_clouds_.shape[0], rec.reference_clouds_.shape[2]
+    K = 3 if init == "multi" else 1
+    per_test = M * K * ((D * D + D + 1) * 4 + 9)
+    assert rec._score_block(len(sets)) == len(sets)  # 64 MB hold these 9 test sets at once
+    rec.score_block_mb = 2.5 * per_test / 2**20  # two test sets per block
+    assert rec._score_block(len(sets)) == 2
+    calls, register = [], rec._register_points
+    monkeypatch.setattr(rec, "_register_points", lambda pts, *a: calls.append(len(pts)) or register(pts, *a))
+    np.testing.assert_array_equal(rec.decision_function(sets), whole)
+    assert calls == [2, 2, 2, 2, 1]
+    rec.score_block_mb = 1e-9  # below one test set: one at a time
+    assert rec._score_block(len(sets)) == 1
+
+
 @pytest.mark.parametrize("make", ALL)
 def test_save_load_round_trip(make, world, tmp_path):
     train, test = world

@@ -49,6 +49,12 @@ class _RegistrationRecognizer(RecognizerBase):
     #: (:func:`~iclap_torch.registration.argmin.batched_icp_argmin`); False: full registration (same winners;
     #: for side-by-side benchmarks)
     argmin_fast_path: bool = True
+    #: :meth:`errors` (and so ``decision_function`` / ``predict_proba``) registers the test sets in blocks whose
+    #: (b, M) registration results (error, rotation, translation, iterations, converged) take at most this many
+    #: MB, keeping only the (B, M) errors: the same scores (each test set's registrations do not depend on the
+    #: others in its call), without the (B, M, D, D) rotations of every pair at once (767 MB for the 12,000 test
+    #: sets x 999 models of a fold of the 999-mesh study)
+    score_block_mb: float = 64.0
     #: ``pose_prior_mm="auto"``: the candidate prior widths (mm), searched with "no prior" (None) first and then
     #: from the widest to the narrowest, so that a tie keeps the weakest prior; test sets of ``_pose_prior_touches``
     #: readings, ``_pose_prior_draws`` draws per held-out exploration and m
@@ -317,8 +323,25 @@ class _RegistrationRecognizer(RecognizerBase):
         cost per reading (:func:`~iclap_torch.registration.pose_prior.pose_penalized_errors`).
         """
         tests = self._check_tests(test_sets, "test_sets")
-        res = self.register(tests)
-        return normalize_errors(self._penalized(res, [len(e) for e in tests])).numpy()
+        pts, sizes = self._points(tests, fitting=False), [len(e) for e in tests]
+        target, tlen = self.reference_clouds_, self.reference_lengths_
+        step = self._score_block(len(tests))
+        blocks = [
+            normalize_errors(
+                self._penalized(self._register_points(pts[i : i + step], target, tlen), sizes[i : i + step])
+            )
+            for i in range(0, len(tests), step)
+        ]
+        return torch.cat(blocks).numpy()
+
+    def _score_block(self, n_tests: int) -> int:
+        """Test sets per registration call of :meth:`errors`: (b, M) results within ``score_block_mb``."""
+        M, D = int(self.reference_clouds_.shape[0]), int(self.reference_clouds_.shape[2])
+        _, dtype = self._torch()
+        itemsize = torch.empty(0, dtype=dtype).element_size()
+        K = int(self.n_hypotheses) if self.init == "multi" else 1
+        per_test = M * K * ((D * D + D + 1) * itemsize + 8 + 1)  # rotation, translation, error; iterations; converged
+        return max(1, min(n_tests, int(self.score_block_mb * 2**20 // per_test)))
 
     def decision_function(self, test_sets: Sequence[Exploration]) -> np.ndarray:
         """Minus the normalised errors, (B, n_classes): higher is better (scikit-learn convention)."""
