@@ -444,7 +444,11 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
         "timings (s, summed over folds): %s",
         {k: {kk: round(sum(vv), 2) for kk, vv in v.items()} for k, v in result.timings.items()},
     )
-    log.info("done in %.1f s (evaluation %.1f s); outputs in %s", time.perf_counter() - t_start, t_eval, out_dir)
+    total = time.perf_counter() - t_start
+    log.info(
+        "done in %.1f s (datasets and evaluation %.1f s, outputs %.1f s); outputs in %s",
+        total, t_eval, total - t_eval, out_dir,
+    )  # fmt: skip
     for k in rates:
         if m_max in rates[k]:
             log.info("rate@%d %s = %.4f", m_max, k, rates[k][m_max])
