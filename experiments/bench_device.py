@@ -14,9 +14,9 @@ with the same best model (the recognizer's answer), the largest relative differe
 of pairs with the same final correspondences (``--correspondences``). On the CPU the two engines give the same
 results (tested); on a GPU the distances are summed in another order, so a near tie can fall the other way.
 
-Usage::
+Usage (from an install, or from a checkout with ``PYTHONPATH=.`` as ``experiments/device_check.sh`` runs it)::
 
-    python experiments/bench_device.py [--device cuda] [--quick] [--out results/bench_device.json]
+    python experiments/bench_device.py [--device cuda] [--quick] [--dtype float64] [--out results/bench_device.json]
 
 ``--quick`` runs one test set in ten (and M up to 300, P up to 10,000). The device's peak memory is
 ``torch.cuda.max_memory_allocated`` on CUDA, the process's added peak RSS on the CPU. Timings: best of
@@ -28,19 +28,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
 import torch
 
-ROOT = Path(__file__).resolve().parents[1]
-if str(ROOT) not in sys.path:  # run as a script from a checkout without an install (e.g. on a device machine)
-    sys.path.insert(0, str(ROOT))
-
-from iclap_torch.registration import _fused_nn  # noqa: E402
-from iclap_torch.registration.icp import ICPResult, batched_icp  # noqa: E402
-from iclap_torch.runtime import load_script  # noqa: E402
+from iclap_torch.registration import _fused_nn
+from iclap_torch.registration.icp import ICPResult, batched_icp
+from iclap_torch.runtime import load_script
 
 _bench = load_script(Path(__file__).resolve().with_name("benchmark.py"), "benchmark")
 make_models, make_test_sets, pad = _bench.make_models, _bench.make_test_sets, _bench.pad
