@@ -20,19 +20,23 @@ def fresh(monkeypatch, tmp_path):
     monkeypatch.delenv(index_tuning.ENV, raising=False)
     monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", "auto")
     monkeypatch.setattr(index_tuning, "_CACHED", None)
+    monkeypatch.delenv(index_tuning.LEAF_ENV, raising=False)
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", "auto")
     return tmp_path
 
 
-def _fake(threshold: int) -> index_tuning.IndexCalibration:
-    return index_tuning.IndexCalibration(threshold, (1500, 3000), (1.0, 2.0), (2.0, 1.0), True, 0.0)
+def _fake(threshold: int, leaf: int = 128) -> index_tuning.IndexCalibration:
+    return index_tuning.IndexCalibration(
+        threshold, (1500, 3000), (1.0, 2.0), (2.0, 1.0), True, 0.0, leaf=leaf, leaves=(128, 256), leaf_s=(1.0, 1.1)
+    )
 
 
-def _count_calls(monkeypatch, threshold: int) -> list[int]:
+def _count_calls(monkeypatch, threshold: int, leaf: int = 128) -> list[int]:
     calls: list[int] = []
 
     def fake_calibrate(*args, **kwargs):
         calls.append(1)
-        return _fake(threshold)
+        return _fake(threshold, leaf)
 
     monkeypatch.setattr(index_tuning, "calibrate", fake_calibrate)
     return calls
@@ -168,13 +172,59 @@ def test_calibration_is_written_once_and_read_back(fresh, monkeypatch):
     # refresh measures again; a damaged or foreign file is measured again and replaced
     index_tuning.calibration(refresh=True)
     assert calls == [1, 1]
-    for damaged in ("{not json", json.dumps({"version": 999, "threshold": 5})):
+    assert again.leaf == cal.leaf and again.leaves == cal.leaves and again.leaf_s == cal.leaf_s
+    for damaged in ("{not json", json.dumps({"version": 999, "threshold": 5}), _version_1_file()):
         path.write_text(damaged)
         monkeypatch.setattr(index_tuning, "_CACHED", None)
         assert index_tuning.calibration().threshold == 4321
         assert json.loads(path.read_text())["threshold"] == 4321
-    assert calls == [1, 1, 1, 1]
+    assert calls == [1, 1, 1, 1, 1]
     assert not [p for p in fresh.iterdir() if p.suffix == ".tmp"]
+
+
+def _version_1_file() -> str:
+    """A calibration file as the twelfth session wrote it: no leaf size (measured again, with one)."""
+    import platform
+
+    return json.dumps(
+        {"version": 1, "machine": platform.machine(), "threshold": 5, "sizes": [1500], "brute_s": [1.0],
+         "tree_s": [1.0], "identical": True, "measured": 0.0}
+    )  # fmt: skip
+
+
+def test_tree_leaf_resolution_order(fresh, monkeypatch):
+    if not _fused_nn.available():
+        pytest.skip(f"compiled kernel unavailable: {_fused_nn.unavailable_reason()}")
+    calls = _count_calls(monkeypatch, 7000, leaf=256)
+    assert index_tuning.tree_leaf() == 256 and calls == [1]  # the calibration's choice
+    monkeypatch.setenv(index_tuning.LEAF_ENV, "64")
+    assert index_tuning.tree_leaf() == 64  # the environment overrides the calibration
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", 32)
+    assert index_tuning.tree_leaf() == 32  # an explicit setting overrides both
+    with index_tuning.forced_tree_leaf(8):
+        assert index_tuning.tree_leaf() == 8  # and what calibrate forces, inside the block only
+    assert index_tuning.tree_leaf() == 32 and calls == [1]
+    monkeypatch.setattr(_fused_nn, "available", lambda: False)
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", "auto")
+    monkeypatch.delenv(index_tuning.LEAF_ENV)
+    monkeypatch.setattr(index_tuning, "_CACHED", None)
+    assert index_tuning.tree_leaf() == index_tuning.DEFAULT_LEAF and calls == [1]  # no kernel: nothing measured
+
+
+@pytest.mark.parametrize("bad", [0, 257, True, 2.5, "sometimes", "300"])
+def test_bad_leaf_setting_or_environment_names_it(fresh, monkeypatch, bad):
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", bad)
+    with pytest.raises(ValueError, match="TREE_LEAF"):
+        index_tuning.tree_leaf()
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", "auto")
+    if isinstance(bad, str) or isinstance(bad, int):
+        monkeypatch.setenv(index_tuning.LEAF_ENV, str(bad))
+        if str(bad).lower() != "true":
+            with pytest.raises(ValueError, match=index_tuning.LEAF_ENV):
+                index_tuning.tree_leaf()
+    with pytest.raises(ValueError, match="value"):
+        with index_tuning.forced_tree_leaf(bad):  # type: ignore[arg-type]
+            pass
 
 
 def test_packed_targets_follow_the_resolved_threshold(fresh, monkeypatch):
@@ -192,6 +242,30 @@ def test_packed_targets_follow_the_resolved_threshold(fresh, monkeypatch):
         _fused_nn.PackedTargets([small], min_points=0)
 
 
+def test_packed_targets_take_the_calibrated_leaf_only_where_they_build_a_tree(fresh, monkeypatch):
+    if not _fused_nn.available():
+        pytest.skip(f"compiled kernel unavailable: {_fused_nn.unavailable_reason()}")
+    calls = _count_calls(monkeypatch, 1200, leaf=64)
+    gen = torch.Generator().manual_seed(4)
+    small, large = (prepare_target(40 * torch.randn(n, 3, generator=gen)) for n in (400, 1300))
+    assert _fused_nn.PackedTargets([small], min_points=None).leaf is None and calls == []  # no tree, nothing measured
+    both = _fused_nn.PackedTargets([small, large])
+    assert both.leaf == 64 and both.trees[1].leaf == 64 and calls == [1]
+    assert _fused_nn.PackedTargets([large], min_points=1, leaf=200).trees[0].leaf == 200
+    # batched_icp caches packed targets per (threshold, leaf): a new leaf setting packs again, same results
+    from iclap_torch.registration import icp
+
+    monkeypatch.setattr(icp, "_TARGETS", type(icp._TARGETS)())
+    target = 40 * torch.randn(1, 1300, 3, generator=gen)
+    source = target[:, :20] + torch.randn(3, 20, 3, generator=gen)
+    first = batched_icp(source, target, engine="compiled")
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", 16)
+    second = batched_icp(source, target, engine="compiled")
+    assert all(torch.equal(getattr(first, f), getattr(second, f)) for f in ("error", "rotation", "iterations"))
+    (entry,) = icp._TARGETS.values()
+    assert set(entry.packed) == {(1200, 64), (1200, 16)}
+
+
 def test_calibrate_measures_both_paths_with_identical_results(fresh, monkeypatch):
     if not _fused_nn.available():
         pytest.skip(f"compiled kernel unavailable: {_fused_nn.unavailable_reason()}")
@@ -201,13 +275,25 @@ def test_calibrate_measures_both_paths_with_identical_results(fresh, monkeypatch
     mine = torch.randn(1, 50, 3)
     batched_icp(torch.randn(1, 5, 3), mine)  # the caller's target, cached
     before = list(icp._TARGETS)
-    cal = index_tuning.calibrate(sizes=(150, 600), repeats=1)
+    cal = index_tuning.calibrate(sizes=(150, 600), repeats=1, leaves=(16, 64))
     # the synthetic targets leave the cache as they found it (the caller's target still there, theirs gone)
     assert list(icp._TARGETS) == before and icp._TARGETS[before[0]].origin is mine
     assert cal.identical and cal.sizes == (150, 600)
     assert all(t > 0 for t in (*cal.brute_s, *cal.tree_s))
     assert cal.threshold == index_tuning.choose_threshold(cal.sizes, cal.brute_s, cal.tree_s)
-    assert "k-d tree from" in cal.summary()
+    # the leaf sizes timed (at the largest size: none reaches LEAF_MIN_SIZE), the faster chosen
+    assert cal.leaves == (16, 64) and len(cal.leaf_s) == 2 and all(t > 0 for t in cal.leaf_s)
+    assert cal.leaf == cal.leaves[cal.leaf_s.index(min(cal.leaf_s))]
+    assert "k-d tree from" in cal.summary() and f"{cal.leaf}-point leaves" in cal.summary()
+    one = index_tuning.calibrate(sizes=(150,), repeats=1, leaves=(32,))
+    assert one.leaf == 32 and one.leaves == () and one.leaf_s == ()  # one leaf size: nothing to time
+
+
+@pytest.mark.parametrize("leaves", [(), (0,), (128, 300), "128", (True,), (12.0,)])
+def test_calibrate_rejects_bad_leaves_before_timing(leaves, monkeypatch):
+    monkeypatch.setattr(index_tuning, "_synthetic", lambda *a: pytest.fail("timed before checking"))
+    with pytest.raises(ValueError, match="leaves"):
+        index_tuning.calibrate(sizes=(150,), leaves=leaves)
 
 
 def test_auto_threshold_gives_the_brute_force_results(fresh, monkeypatch):

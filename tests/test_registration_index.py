@@ -71,11 +71,11 @@ def _with_labels(points: torch.Tensor, scale: float, gen: torch.Generator, k: in
     return torch.cat([points, scale * (labels + 1)], 1)
 
 
-def _check(target: torch.Tensor, queries: torch.Tensor, dtype, name: str) -> None:
+def _check(target: torch.Tensor, queries: torch.Tensor, dtype, name: str, leaf: int | None = None) -> None:
     t = target.to(dtype)
     prep = prepare_target(t)
     xc = queries.to(dtype) - prep.center
-    tree = _fused_nn.Tree(prep.neg2_qt, prep.sq_norm)
+    tree = _fused_nn.Tree(prep.neg2_qt, prep.sq_norm, leaf)
     brute = _fused_nn.nearest_indices_fused(xc, prep.neg2_qt, prep.sq_norm)
     indexed = _fused_nn.nearest_indices_tree(xc, prep.neg2_qt, prep.sq_norm, tree)
     assert torch.equal(indexed, brute), f"{name} ({dtype}): {int((indexed != brute).sum())} differ"
@@ -98,6 +98,26 @@ def test_tree_equals_brute_force_on_adversarial_3d_clouds(dtype):
     gen = torch.Generator().manual_seed(40)
     for name, target, queries in _cases(gen):
         _check(target, queries, dtype, name)
+
+
+@pytest.mark.parametrize("leaf", [1, 7, 128, 256])
+def test_tree_equals_brute_force_at_every_leaf_size(leaf):
+    """The leaf size (calibrated per machine, index_tuning.tree_leaf) changes the tree, never an answer."""
+    gen = torch.Generator().manual_seed(44)
+    for name, target, queries in _cases(gen):
+        for dtype in (F64, torch.float32):
+            _check(target, queries, dtype, f"{name}, leaf {leaf}", leaf)
+    prep = prepare_target(torch.randn(700, 3, generator=gen, dtype=F64))
+    tree = _fused_nn.Tree(prep.neg2_qt, prep.sq_norm, leaf)
+    sizes = tree.nodes[tree.nodes[:, 2] < 0, 1] - tree.nodes[tree.nodes[:, 2] < 0, 0]
+    assert tree.leaf == leaf and int(sizes.max()) <= leaf and int(sizes.max()) > leaf // 2 - 1
+
+
+@pytest.mark.parametrize("bad", [0, 257, True, 2.5, "many"])
+def test_tree_refuses_a_bad_leaf_size(bad):
+    prep = prepare_target(torch.randn(50, 3, dtype=F64))
+    with pytest.raises(ValueError, match="leaf"):
+        _fused_nn.Tree(prep.neg2_qt, prep.sq_norm, bad)
 
 
 @pytest.mark.parametrize("scale", LABEL_SCALES)
@@ -130,7 +150,7 @@ def test_tree_structure():
     qc = (t - t.mean(0))[:, :3]
     nodes, boxes = tree.nodes, tree.boxes
     leaves = nodes[:, 2] < 0
-    assert int((nodes[leaves, 1] - nodes[leaves, 0]).max()) <= _fused_nn.TREE_LEAF
+    assert int((nodes[leaves, 1] - nodes[leaves, 0]).max()) <= tree.leaf
     # the leaves tile the points; every node's box is the exact box of its points; children split the parent
     spans = sorted((int(b), int(e)) for b, e in nodes[leaves, :2])
     assert spans[0][0] == 0 and spans[-1][1] == 5000 and all(x[1] == y[0] for x, y in zip(spans, spans[1:]))
@@ -180,9 +200,11 @@ def test_batched_icp_identical_with_and_without_the_index(dim, dtype, monkeypatc
     monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", 1)
     packed = _fused_nn.PackedTargets([prepare_target(target[m, : tlen[m]].contiguous()) for m in range(models)])
     assert all(tr is not None for tr in packed.trees)
-    indexed = batched_icp(source, target, slen, tlen, **kwargs)
-    for field in ("error", "rotation", "translation", "converged", "iterations", "correspondences"):
-        assert torch.equal(getattr(indexed, field), getattr(brute, field)), field
+    for leaf in ("auto", 16, 256):  # the calibrated leaf size and two others
+        monkeypatch.setattr(_fused_nn, "TREE_LEAF", leaf)
+        indexed = batched_icp(source, target, slen, tlen, **kwargs)
+        for field in ("error", "rotation", "translation", "converged", "iterations", "correspondences"):
+            assert torch.equal(getattr(indexed, field), getattr(brute, field)), (leaf, field)
 
 
 def test_threshold_indexes_large_targets_only(monkeypatch):

@@ -1027,9 +1027,24 @@ models, test sets of 20 touches, 1 thread): the tree overtook the brute force at
 session's AVX-512 and the tenth's AVX2 machine (1.2-1.75x at 3,000, 5.3-6.8x at 30,000), but only at about 6,500
 on the twelfth's AVX-512 CPU with full-width vector units (0.6-0.8x at 3,000, 2.0-2.4x at 30,000), whose brute
 force runs at ~31 G distances/s per core: hence the per-machine calibration."""
-TREE_LEAF = 128
-"""Points per leaf of :class:`Tree` (at most; <= 256). Leaves are evaluated in one vectorised pass, so large leaves
-and few nodes pay: 128 was the fastest of 8-256 at 340, 3,000 and 30,000 points."""
+TREE_LEAF: int | str = "auto"
+"""Points per leaf of :class:`Tree` (at most; an int 1..256, the C source's TREE_LEAF_MAX), or ``"auto"`` (default):
+the environment variable ``ICLAP_TORCH_TREE_LEAF`` if set, else the faster of 128 and 256 measured once on this
+machine with the threshold (:func:`.index_tuning.tree_leaf`). Leaves are evaluated in one vectorised pass, so
+large leaves and few nodes pay: 128 was the fastest of 8-256 on the ninth session's machine (searches alone), 256
+was 5-9 % faster than 128 inside ICP at 10,000-30,000 points on the thirteenth's (equal at 3,000). The results
+are identical whatever the leaf size (tested); only the speed changes."""
+
+
+def _leaf_setting(leaf: int | str | None) -> int:
+    """Points per leaf for a tree: ``leaf`` if an int, else :data:`TREE_LEAF` resolved (``"auto"``: measured)."""
+    if leaf is None or leaf == "auto":
+        from .index_tuning import tree_leaf  # index_tuning imports this module
+
+        return tree_leaf()
+    if isinstance(leaf, bool) or not isinstance(leaf, int) or not 1 <= leaf <= 256:
+        raise ValueError(f"leaf: expected 1..256 points per leaf (TREE_LEAF_MAX of the C source), got {leaf!r}")
+    return leaf
 
 
 class Tree:
@@ -1037,13 +1052,13 @@ class Tree:
     (``KD_BUILD`` / ``TREE_NN`` in the C source), built in C in O(P log P).
 
     Built from the kernel's own arrays (``a = -2 (q - center)^T``, ``sq = ||q - center||^2``): nodes split at the
-    median point of their widest axis down to :data:`TREE_LEAF` points, every node with the exact box of its
+    median point of their widest axis down to ``leaf`` points (None: :data:`TREE_LEAF` resolved), every node with the exact box of its
     points, the leaves' values copied in tree order. The search evaluates the same expanded distance as the
     brute force for every point it looks at and prunes a node only when its box is farther than the best
     point by more than a rounding slack, so it returns the brute-force index, ties to the lowest index.
 
     Attributes:
-        size: P, points; nodes: (K, 4) int64 (begin, end into ``perm``; left, right child or -1);
+        size: P, points; leaf: points per leaf (at most); nodes: (K, 4) int64 (begin, end into ``perm``; left, right child or -1);
         boxes: (K, 6) (min xyz, max xyz); perm: (P,) int64 original indices in tree order;
         pts: (P * (D + 1),) the values sq, a_0 .. a_{D-1} in tree order, per leaf as (D + 1) rows of its
         length (the leaf's points starting at ``b`` are ``pts[(D + 1) * b :].view(D + 1, len)``); max_sq: max_j sq_j.
@@ -1055,9 +1070,7 @@ class Tree:
         dim, n = a.shape
         if dim < 3 or n < 1:
             raise ValueError(f"neg2_qt: a tree needs D >= 3 and P >= 1, got shape {tuple(a.shape)}")
-        leaf = TREE_LEAF if leaf is None else int(leaf)
-        if not 1 <= leaf <= 256:
-            raise ValueError(f"leaf: expected 1..256 points per leaf (TREE_LEAF_MAX of the C source), got {leaf}")
+        leaf = self.leaf = _leaf_setting(leaf)
         dtype = a.dtype
         cap = 4 * (n // max(1, leaf) + 1) + 1
         self.size = n
@@ -1092,9 +1105,10 @@ class PackedTargets:
 
     LANES = 16  # a multiple of every NN_LANES(D, T) of the C source (8 or 16): whole lane blocks, no remainder loop
 
-    def __init__(self, prepared, min_points: int | str | None = "auto") -> None:
+    def __init__(self, prepared, min_points: int | str | None = "auto", leaf: int | None = None) -> None:
         """``prepared``: the :func:`~.knn.prepare_target` of each target; ``min_points``: the tree threshold
-        (points, None: no tree), ``"auto"``: :func:`.index_tuning.index_min_points` of the largest target."""
+        (points, None: no tree), ``"auto"``: :func:`.index_tuning.index_min_points` of the largest target;
+        ``leaf``: points per leaf of the trees (None: :data:`TREE_LEAF` resolved, only where a tree is built)."""
         if min_points == "auto":
             from .index_tuning import index_min_points
 
@@ -1116,9 +1130,9 @@ class PackedTargets:
         self.p_len = torch.tensor(sizes, dtype=torch.int64)
         self.p_off = (torch.cumsum(self.p_len, 0) - self.p_len).contiguous()
         lim, dim = self.min_points, self.centers.shape[1]
-        self.trees = [
-            Tree(t.neg2_qt, t.sq_norm) if lim is not None and dim >= 3 and t.size >= lim else None for t in prepared
-        ]
+        grow = [lim is not None and dim >= 3 and t.size >= lim for t in prepared]
+        self.leaf = _leaf_setting(leaf) if any(grow) else None
+        self.trees = [Tree(t.neg2_qt, t.sq_norm, self.leaf) if g else None for t, g in zip(prepared, grow)]
         self.has_index = any(tr is not None for tr in self.trees)
         if not self.has_index:
             return

@@ -45,7 +45,7 @@ from .alignment import (
     procrustes,
     procrustes_from_moments,
 )
-from .index_tuning import index_min_points
+from .index_tuning import index_min_points, tree_leaf
 from .knn import DEFAULT_MEMORY_BUDGET_MB, nearest_indices, prepare_target
 
 __all__ = [
@@ -376,10 +376,13 @@ def _packed_targets(prob: _Problem):
     """The :class:`._fused_nn.PackedTargets` of ``prob``'s targets, made once per entry and index setting (the
     threshold in effect, :func:`.index_tuning.index_min_points`, and the leaf size)."""
     lim = index_min_points(int(prob.tlen.max()) if prob.models else 0)
-    settings = (lim, _fused_nn.TREE_LEAF)
+    leaf = tree_leaf() if lim is not None and prob.models and int(prob.tlen.max()) >= lim else None
+    settings = (lim, leaf)
     packed = prob.entry.packed.get(settings)
     if packed is None:
-        packed = prob.entry.packed[settings] = _fused_nn.PackedTargets(_prepared_targets(prob), min_points=lim)
+        packed = prob.entry.packed[settings] = _fused_nn.PackedTargets(
+            _prepared_targets(prob), min_points=lim, leaf=leaf
+        )
     return packed
 
 

@@ -23,7 +23,13 @@ machine:
   calibration). Targets below :data:`AUTO_FLOOR` points are brute-forced under ``"auto"`` without calibrating
   (the tree lost there on every machine measured: 0.37-0.88x at 1,000 points).
 
-The choice changes speed only, never a result.
+The calibration also picks the tree's leaf size among :data:`LEAVES` (first, by timing the tree alone at the
+sizes of at least :data:`LEAF_MIN_SIZE` points; the threshold is then measured with that leaf), resolved by
+:func:`tree_leaf` like the threshold (``_fused_nn.TREE_LEAF``, then :data:`LEAF_ENV`, then the calibration):
+128-point leaves were the fastest of 8-256 on the ninth session's machine, 256 were 5-9 % faster inside ICP at
+10,000-30,000 points on the thirteenth's.
+
+The choices change speed only, never a result.
 """
 
 from __future__ import annotations
@@ -48,7 +54,11 @@ from . import _fused_nn
 __all__ = [
     "AUTO",
     "AUTO_FLOOR",
+    "DEFAULT_LEAF",
     "ENV",
+    "LEAF_ENV",
+    "LEAF_MIN_SIZE",
+    "LEAVES",
     "MIN_SIZE",
     "SIZES",
     "IndexCalibration",
@@ -56,7 +66,10 @@ __all__ = [
     "calibration",
     "calibration_path",
     "choose_threshold",
+    "forced_index_min_points",
+    "forced_tree_leaf",
     "index_min_points",
+    "tree_leaf",
 ]
 
 AUTO = "auto"
@@ -69,8 +82,17 @@ SIZES = (1500, 3000, 6000, 12000, 24000)
 """Target sizes (points) that :func:`calibrate` times by default."""
 MIN_SIZE = 32
 """The smallest target size :func:`calibrate` accepts (its models have 85-115 % of it and give 20 points)."""
-_VERSION = 1
+LEAVES = (128, 256)
+"""Leaf sizes (points, at most; <= 256) that :func:`calibrate` times by default; the first wins a tie."""
+DEFAULT_LEAF = 128
+"""The leaf size where nothing was measured (the compiled kernel unavailable: no tree is built then anyway)."""
+LEAF_MIN_SIZE = 6000
+""":func:`calibrate` times the leaf sizes at its sizes of at least this many points (at its largest size if none)."""
+LEAF_ENV = "ICLAP_TORCH_TREE_LEAF"
+"""Environment variable read under ``TREE_LEAF = "auto"``: an integer 1..256 or ``auto`` (calibrate)."""
+_VERSION = 2  # 2: the leaf size measured too (files of version 1 are measured again)
 _FORCED = threading.local()
+_FORCED_LEAF = threading.local()
 _LOCK = threading.Lock()
 _CACHED: IndexCalibration | None = None
 
@@ -83,6 +105,8 @@ class IndexCalibration(NamedTuple):
         sizes: (S,) target sizes timed (points); brute_s, tree_s: (S,) best times of the same call with the
             tree off and forced on (s); identical: whether every call's results were equal.
         measured: Unix time of the measurement (s); source: ``"measured"`` or the JSON file it was read from.
+        leaf: points per leaf chosen (and used for ``tree_s``); leaves, leaf_s: the leaf sizes timed and the
+            tree's best time with each, summed over the sizes they were timed at (s; empty: not timed).
     """
 
     threshold: int
@@ -92,11 +116,18 @@ class IndexCalibration(NamedTuple):
     identical: bool
     measured: float
     source: str = "measured"
+    leaf: int = DEFAULT_LEAF
+    leaves: tuple[int, ...] = ()
+    leaf_s: tuple[float, ...] = ()
 
     def summary(self) -> str:
-        """One line: the threshold and the tree's speed-up at each size."""
+        """One line: the threshold, the tree's speed-up at each size and the leaf size chosen."""
         ratios = ", ".join(f"{p}: x{b / t:.2f}" for p, b, t in zip(self.sizes, self.brute_s, self.tree_s))
-        return f"k-d tree from {self.threshold} points (tree vs brute force inside ICP, {ratios})"
+        leaf = f"; {self.leaf}-point leaves"
+        if len(self.leaves) > 1:
+            best = min(self.leaf_s)
+            leaf += " (" + ", ".join(f"{n}: x{best / t:.2f}" for n, t in zip(self.leaves, self.leaf_s)) + ")"
+        return f"k-d tree from {self.threshold} points (tree vs brute force inside ICP, {ratios}){leaf}"
 
 
 def _check_sizes(sizes: object, minimum: int) -> list[int]:
@@ -160,6 +191,20 @@ def forced_index_min_points(value: int | None) -> Iterator[None]:
         _FORCED.value = saved
 
 
+@contextmanager
+def forced_tree_leaf(value: int) -> Iterator[None]:
+    """Within the block, on this thread only, trees get ``value`` points per leaf (1..256), whatever
+    ``TREE_LEAF`` says (how :func:`calibrate` times the leaf sizes)."""
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 256:
+        raise ValueError(f"value: expected an int in 1..256, got {value!r}")
+    saved = getattr(_FORCED_LEAF, "value", None)
+    _FORCED_LEAF.value = value
+    try:
+        yield
+    finally:
+        _FORCED_LEAF.value = saved
+
+
 def _synthetic(points: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
     """4 bumpy ellipsoids (20-80 mm semi-axes) of ``points`` +-15 % points and 6 test sets of 20 of their points
     with 2 mm noise (the benchmark's paper workload at another model size): src (6, 20, 3), tgt (4, P, 3),
@@ -183,14 +228,20 @@ def _synthetic(points: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
     return src, tgt, torch.full((6,), 20), tlen
 
 
-def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> IndexCalibration:
-    """Time the brute force against the tree inside ICP at ``sizes`` target points and choose the threshold.
+def calibrate(
+    sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0, leaves: Sequence[int] = LEAVES
+) -> IndexCalibration:
+    """Choose the tree's leaf size, then time the brute force against the tree inside ICP at ``sizes`` target
+    points and choose the threshold.
 
     Args:
         sizes: (S,) increasing target sizes (points, >= :data:`MIN_SIZE`: each synthetic test set takes 20 of
             a model's points).
         repeats: alternating timed calls per path and size (>= 1); the best of each is kept.
         seed: seed of the synthetic clouds (an integer >= 0).
+        leaves: leaf sizes to choose from (points, 1..256; one: no choice timed), timed with the tree forced on
+            at the sizes >= :data:`LEAF_MIN_SIZE` (the largest size if none is); the fastest in sum wins, the
+            first on a tie.
 
     Returns:
         The :class:`IndexCalibration` (not stored: :func:`calibration` does that). RuntimeError where the
@@ -205,28 +256,52 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
         raise ValueError(f"repeats: expected an int >= 1, got {repeats!r}")
     if isinstance(seed, bool) or not isinstance(seed, Integral) or not 0 <= int(seed) < 2**63:
         raise ValueError(f"seed: expected an integer in [0, 2**63), got {seed!r}")
+    if isinstance(leaves, (str, bytes)) or not isinstance(leaves, Sequence) or not leaves:
+        raise ValueError(f"leaves: expected a non-empty sequence of leaf sizes (1..256), got {leaves!r}")
+    for n in leaves:
+        if isinstance(n, bool) or not isinstance(n, int) or not 1 <= n <= 256:
+            raise ValueError(f"leaves: expected leaf sizes in 1..256 (points), got {list(leaves)}")
     _fused_nn._lib()  # RuntimeError with the reason where the kernel cannot be built
     gen = torch.Generator().manual_seed(seed)
-    brute_s, tree_s, identical = [], [], True
-    for points in sizes:
-        src, tgt, slen, tlen = _synthetic(int(points), gen)
-        best = {None: math.inf, 1: math.inf}
-        out = {}
-        for value in (None, 1):  # warm-up: packs the targets (and builds the trees) once per setting
-            with forced_index_min_points(value):
-                batched_icp(src, tgt, slen, tlen, transform="se3", engine="compiled")
+    clouds = [_synthetic(int(points), gen) for points in sizes]
+    identical = True
+
+    def timed(setting: tuple[int | None, int], cloud) -> tuple[float, object]:
+        with forced_index_min_points(setting[0]), forced_tree_leaf(setting[1]):
+            t0 = time.perf_counter()
+            out = batched_icp(*cloud, transform="se3", engine="compiled")
+            return time.perf_counter() - t0, out
+
+    def race(settings: list[tuple[int | None, int]], cloud) -> list[float]:
+        """Best of ``repeats`` alternating calls per setting after one warm-up each (packs, builds the trees)."""
+        nonlocal identical
+        best, outs = [math.inf] * len(settings), [None] * len(settings)
+        for setting in settings:
+            timed(setting, cloud)
         for _ in range(repeats):
-            for value in (None, 1):
-                with forced_index_min_points(value):
-                    t0 = time.perf_counter()
-                    out[value] = batched_icp(src, tgt, slen, tlen, transform="se3", engine="compiled")
-                    best[value] = min(best[value], time.perf_counter() - t0)
-        _forget_target(tgt)  # out of the target cache again (it keeps the caller's targets)
+            for k, setting in enumerate(settings):
+                secs, outs[k] = timed(setting, cloud)
+                best[k] = min(best[k], secs)
         identical = identical and all(
-            torch.equal(getattr(out[None], f), getattr(out[1], f)) for f in ("error", "rotation", "iterations")
+            torch.equal(getattr(o, f), getattr(outs[0], f))
+            for o in outs[1:]
+            for f in ("error", "rotation", "iterations")
         )
-        brute_s.append(max(best[None], 1e-9))
-        tree_s.append(max(best[1], 1e-9))
+        return [max(b, 1e-9) for b in best]
+
+    leaf_list = [int(n) for n in leaves]
+    leaf_s = [0.0] * len(leaf_list)
+    if len(leaf_list) > 1:
+        at = [c for p, c in zip(sizes, clouds) if p >= LEAF_MIN_SIZE] or clouds[-1:]
+        for cloud in at:
+            leaf_s = [a + b for a, b in zip(leaf_s, race([(1, n) for n in leaf_list], cloud))]
+    leaf = leaf_list[leaf_s.index(min(leaf_s))]
+    brute_s, tree_s = [], []
+    for cloud in clouds:
+        b, t = race([(None, leaf), (1, leaf)], cloud)
+        _forget_target(cloud[1])  # out of the target cache again (it keeps the caller's targets)
+        brute_s.append(b)
+        tree_s.append(t)
     return IndexCalibration(
         threshold=choose_threshold(sizes, brute_s, tree_s),
         sizes=tuple(int(p) for p in sizes),
@@ -234,6 +309,9 @@ def calibrate(sizes: Sequence[int] = SIZES, repeats: int = 3, seed: int = 0) -> 
         tree_s=tuple(tree_s),
         identical=identical,
         measured=time.time(),
+        leaf=leaf,
+        leaves=tuple(leaf_list) if len(leaf_list) > 1 else (),
+        leaf_s=tuple(leaf_s) if len(leaf_list) > 1 else (),
     )
 
 
@@ -256,10 +334,13 @@ def _read(path: Path) -> IndexCalibration | None:
             identical=bool(data["identical"]),
             measured=float(data["measured"]),
             source=str(path),
+            leaf=int(data["leaf"]),
+            leaves=tuple(int(n) for n in data["leaves"]),
+            leaf_s=tuple(float(v) for v in data["leaf_s"]),
         )
     except (OSError, ValueError, KeyError, TypeError):
         return None
-    return cal if cal.threshold >= 1 else None
+    return cal if cal.threshold >= 1 and 1 <= cal.leaf <= 256 else None
 
 
 def _write(path: Path, cal: IndexCalibration) -> None:
@@ -336,3 +417,27 @@ def index_min_points(max_points: int | None = None) -> int | None:
     if not _fused_nn.available():
         return None
     return calibration().threshold
+
+
+def tree_leaf() -> int:
+    """Points per leaf (at most) of the trees built now.
+
+    Order: :func:`forced_tree_leaf` on this thread, ``_fused_nn.TREE_LEAF`` if an int, the environment variable
+    :data:`LEAF_ENV`, the machine's :func:`calibration` (:data:`DEFAULT_LEAF` where the kernel is unavailable).
+    """
+    forced = getattr(_FORCED_LEAF, "value", None)
+    if forced is not None:
+        return forced
+    for value, name in ((_fused_nn.TREE_LEAF, "_fused_nn.TREE_LEAF"), (os.environ.get(LEAF_ENV, AUTO), f"${LEAF_ENV}")):
+        if isinstance(value, str):
+            text = value.strip().lower()
+            if text == AUTO:
+                continue
+            if text.isascii() and text.isdigit() and 1 <= int(text) <= 256:
+                return int(text)
+        elif isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 256:
+            return value
+        raise ValueError(f"{name}: expected an int in 1..256 (points per leaf) or 'auto', got {value!r}")
+    if not _fused_nn.available():
+        return DEFAULT_LEAF
+    return calibration().leaf
