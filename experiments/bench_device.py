@@ -198,7 +198,8 @@ def format_row(r: dict) -> str:
     return (
         f"{r['workload']:<22} {r['pairs']:>8} {_fmt(r.get('compiled_s'), '10.3f')} {r['device_s']:>10.3f} "
         f"{_fmt(r.get('compiled_over_device'), '8.2f')} {_fmt(r.get('compiled_us_per_pair'), '9.2f')} "
-        f"{r['device_us_per_pair']:>9.2f} {_fmt(r.get('same_iterations'), '7.4f')} {_fmt(r.get('same_winner'), '7.4f')} "
+        f"{r['device_us_per_pair']:>9.2f} {_fmt(r.get('same_iterations'), '7.4f')} "
+        f"{_fmt(r.get('same_winner'), '7.4f')} "
         f"{_fmt(r.get('max_rel_error_diff'), '9.1e')} {_fmt(r.get('same_correspondences'), '7.4f')} "
         f"{_fmt(r.get('device_peak_mb'), '8.0f')}"
     )

@@ -24,6 +24,22 @@ from sklearn.exceptions import NotFittedError
 __all__ = ["Codebook"]
 
 
+def _distinct_rows_up_to(X: np.ndarray, k: int) -> int:
+    """The number of distinct rows of (N, D) ``X`` if it is below ``k``, else some count >= ``k``.
+
+    Counts the distinct rows of growing prefixes (4 k rows, then 4x more) and stops at the first with ``k`` of
+    them: a sort of a few thousand rows instead of all N (0.8 s for N = 480,000, D = 25); the whole of ``X``
+    only where it has fewer than ``k`` distinct rows (the count in the error message is then exact).
+    """
+    n = X.shape[0]
+    m = min(n, max(4 * k, 1024))
+    while True:
+        distinct = np.unique(X[:m], axis=0).shape[0] if m else 0
+        if distinct >= k or m >= n:
+            return distinct
+        m = min(n, 4 * m)
+
+
 def _features(X, name: str = "features", dtype=None) -> torch.Tensor:
     t = X if isinstance(X, torch.Tensor) else torch.as_tensor(np.asarray(X))
     if t.is_complex() or not (
@@ -109,7 +125,7 @@ class Codebook(BaseEstimator):
         n, d = X.shape
         if d < 1:
             raise ValueError("features: expected at least one feature dimension (D >= 1)")
-        distinct = np.unique(X, axis=0).shape[0] if n else 0
+        distinct = _distinct_rows_up_to(X, int(self.k))
         if self.k > distinct:
             raise ValueError(
                 f"k: {self.k} words need at least {self.k} distinct training descriptors, got {distinct} (of N = {n})"

@@ -105,6 +105,23 @@ def test_soft_assign_gradcheck_features_and_centers():
     assert cb.predict(X).shape == (len(X),)
 
 
+def test_distinct_row_count_stops_early_but_never_misses_a_late_row():
+    from iclap_torch.codebook import _distinct_rows_up_to
+
+    rng = np.random.default_rng(3)
+    for n, d, k, late in [(50_000, 3, 5, True), (50_000, 3, 5, False), (7, 2, 3, False), (0, 2, 1, False)]:
+        X = np.repeat(rng.normal(size=(2, d)), n // 2 + 1, axis=0)[:n]  # 2 distinct rows (none where n = 0)
+        if late and n:
+            X[-3:] = rng.normal(size=(3, d))  # 3 more, only in the last rows: 5 in all
+        full = np.unique(X, axis=0).shape[0] if n else 0
+        got = _distinct_rows_up_to(X, k)
+        assert (got >= k) == (full >= k)  # the same decision as counting everything
+        if full < k:
+            assert got == full  # exact where it is too few (the error message reports it)
+    with pytest.raises(ValueError, match="k: 6 words.*got 5"):
+        Codebook(k=6).fit(np.r_[np.zeros((5000, 2)), rng.normal(size=(4, 2))])  # 1 + 4 distinct, 4 at the end
+
+
 def test_errors():
     X, _ = clusters(seed=9)
     with pytest.raises(NotFittedError):

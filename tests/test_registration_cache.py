@@ -60,13 +60,17 @@ def test_changed_target_lengths_or_settings_are_packed_anew(packs, monkeypatch):
     assert len(packs) == 2
     batched_icp(source, target.clone(), slen, tlen, engine="compiled")  # an equal but other tensor
     assert len(packs) == 3
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", 128)  # fixed (under "auto" a first tree calibrates, packing its own)
     monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", 1)  # the index settings are part of the key
     assert _same(batched_icp(source, target, slen, tlen, engine="compiled"), base)
-    assert len(packs) == 4 and packs[-1].trees[0] is not None
+    assert len(packs) == 4 and packs[-1].trees[0] is not None and packs[-1].leaf == 128
+    monkeypatch.setattr(_fused_nn, "TREE_LEAF", 32)  # and so is the leaf size
+    assert _same(batched_icp(source, target, slen, tlen, engine="compiled"), base)
+    assert len(packs) == 5 and packs[-1].trees[0].leaf == 32
     monkeypatch.setattr(_fused_nn, "INDEX_MIN_POINTS", None)
     target[1, :10] += 5.0  # changed in place: its version counter moves on
     changed = batched_icp(source, target, slen, tlen, engine="compiled")
-    assert len(packs) == 5
+    assert len(packs) == 6
     fresh = batched_icp(source, target.clone(), slen, tlen, engine="compiled")
     assert _same(changed, fresh) and not torch.equal(changed.error, base.error)
 

@@ -1052,13 +1052,15 @@ class Tree:
     (``KD_BUILD`` / ``TREE_NN`` in the C source), built in C in O(P log P).
 
     Built from the kernel's own arrays (``a = -2 (q - center)^T``, ``sq = ||q - center||^2``): nodes split at the
-    median point of their widest axis down to ``leaf`` points (None: :data:`TREE_LEAF` resolved), every node with the exact box of its
-    points, the leaves' values copied in tree order. The search evaluates the same expanded distance as the
-    brute force for every point it looks at and prunes a node only when its box is farther than the best
-    point by more than a rounding slack, so it returns the brute-force index, ties to the lowest index.
+    median point of their widest axis down to ``leaf`` points (None: :data:`TREE_LEAF` resolved), every node
+    with the exact box of its points, the leaves' values copied in tree order. The search evaluates the same
+    expanded distance as the brute force for every point it looks at and prunes a node only when its box is
+    farther than the best point by more than a rounding slack, so it returns the brute-force index, ties to the
+    lowest index.
 
     Attributes:
-        size: P, points; leaf: points per leaf (at most); nodes: (K, 4) int64 (begin, end into ``perm``; left, right child or -1);
+        size: P, points; leaf: points per leaf (at most);
+        nodes: (K, 4) int64 (begin, end into ``perm``; left, right child or -1);
         boxes: (K, 6) (min xyz, max xyz); perm: (P,) int64 original indices in tree order;
         pts: (P * (D + 1),) the values sq, a_0 .. a_{D-1} in tree order, per leaf as (D + 1) rows of its
         length (the leaf's points starting at ``b`` are ``pts[(D + 1) * b :].view(D + 1, len)``); max_sq: max_j sq_j.
