@@ -178,17 +178,24 @@ def choose_threshold(sizes: Sequence[int], brute_s: Sequence[float], tree_s: Seq
 
 
 @contextmanager
+def _thread_setting(local: threading.local, value: object, unset: object) -> Iterator[None]:
+    """``local.value = value`` within the block (this thread only), then back to what it was (``unset``: none)."""
+    saved = getattr(local, "value", unset)
+    local.value = value
+    try:
+        yield
+    finally:
+        local.value = saved
+
+
+@contextmanager
 def forced_index_min_points(value: int | None) -> Iterator[None]:
     """Within the block, on this thread only, the compiled engine uses the tree from ``value`` points (None:
     never), whatever ``INDEX_MIN_POINTS`` says (how :func:`calibrate` times both paths)."""
     if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
         raise ValueError(f"value: expected an int >= 1 or None, got {value!r}")
-    saved = getattr(_FORCED, "value", AUTO)
-    _FORCED.value = value
-    try:
+    with _thread_setting(_FORCED, value, AUTO):
         yield
-    finally:
-        _FORCED.value = saved
 
 
 @contextmanager
@@ -197,12 +204,8 @@ def forced_tree_leaf(value: int) -> Iterator[None]:
     ``TREE_LEAF`` says (how :func:`calibrate` times the leaf sizes)."""
     if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 256:
         raise ValueError(f"value: expected an int in 1..256, got {value!r}")
-    saved = getattr(_FORCED_LEAF, "value", None)
-    _FORCED_LEAF.value = value
-    try:
+    with _thread_setting(_FORCED_LEAF, value, None):
         yield
-    finally:
-        _FORCED_LEAF.value = saved
 
 
 def _synthetic(points: int, gen: torch.Generator) -> tuple[torch.Tensor, ...]:
