@@ -117,12 +117,13 @@ def test_batch_equals_one_by_one(make, world):
 
 
 @pytest.mark.parametrize("make", ALL[:2])
-@pytest.mark.parametrize("init", ["identity", "multi"])
-def test_scores_in_blocks_equal_one_call(make, init, world, monkeypatch):
-    """errors() registers the test sets in blocks of score_block_mb: exactly the scores of one block, and
-    every call of the registration stays within the block size."""
+@pytest.mark.parametrize("init, prior", [("identity", None), ("multi", None), ("identity", 5.0)])
+def test_scores_in_blocks_equal_one_call(make, init, prior, world, monkeypatch):
+    """errors() registers the test sets in blocks of score_block_mb: exactly the scores of one block (also
+    with a pose prior, whose penalty uses each block's transforms), and every registration call stays within
+    the block size."""
     train, test = world
-    rec = make().set_params(init=init, n_hypotheses=3).fit(train)
+    rec = make().set_params(init=init, n_hypotheses=3, pose_prior_mm=prior).fit(train)
     sets = [t.subset(np.arange(m)) for t in test for m in (1, 3, 12)]
     whole = rec.decision_function(sets)
     M, D = rec.reference_clouds_.shape[0], rec.reference_clouds_.shape[2]
