@@ -447,7 +447,11 @@ void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, c
    eligible (polar3's ok = 0): err, pbar, qbar, cov, iters hold the moments of the last step (the caller solves
    the rotation, sets rot, trans, iters + 1 and calls again). Indices of the step after s alignment steps go to
    row orow[i] of idx0 (s even) or idx1 (s odd) when idx0 is not NULL. */
-#define LN 4  /* pairs ICP_RUN iterates in lockstep: their rotation solves run as independent lanes of POLAR */
+/* Pairs ICP_RUN iterates in lockstep: their rotation solves run as independent lanes of POLAR. 8 double lanes fill
+   one AVX-512 register and GCC vectorises the lanes' loops: the paper workloads 11-12 % faster than with 4 lanes on
+   the thirteenth session's machine (the rotation solves 18 -> 8 % of the samples); no change with AVX2; the results
+   are the same bits whatever LN (docs/benchmarks.md). */
+#define LN 8
 #define ICP_RUN(NAME, PAIR, POLAR, T, D)                                                        \
 void NAME(const T* src, int64_t s_stride, const int64_t* sb, const int64_t* n, const int64_t* tm, \
           int64_t n_pairs, T* rot, T* trans, const T* tgt, int64_t t_stride,                     \
