@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from test_recognizers import _SHAPES, HU, _exploration
 
 from iclap_torch.recognizers import ICLAPRecognizer, ICPRecognizer
 from iclap_torch.registration import _fused_nn, argmin, batched_icp, icp
@@ -97,30 +98,15 @@ def test_gradient_flows_on_device(device):
 
 
 def _world():
-    """Three objects (curves of different curvature) x 3 explorations; 3 held-out test sets of 8 readings."""
-    from iclap_torch.data import Exploration
-
-    def exploration(oid, index, n, seed):
-        rng = np.random.default_rng(100 * oid + index + seed)
-        a = rng.uniform(0, 2 * np.pi, n)
-        radius = {1: 40.0, 2: 15.0, 3: 25.0}[oid]
-        pos = np.c_[radius * np.cos(a), radius * np.sin(a), np.full(n, 5.0 * oid)]
-        frames = np.zeros((n, 14, 6))
-        rows = {1: slice(6, 8), 2: slice(0, 14), 3: slice(4, 10)}[oid]
-        cols = {1: slice(0, 6), 2: slice(2, 4), 3: slice(1, 5)}[oid]
-        frames[:, rows, cols] = rng.uniform(800, 2500, size=(n, 1, 1))
-        frames = np.clip(frames + rng.uniform(0, 40, size=frames.shape) + 20, 0, 4095).astype(np.uint16)
-        return Exploration(oid, index, frames, pos, baseline=np.full((14, 6), 20, np.uint16))
-
-    train = [exploration(o, i, 40, 0) for o in (1, 2, 3) for i in range(3)]
-    test = [exploration(o, 9, 8, 1) for o in (1, 2, 3) for _ in range(2)]
-    return train, test
+    """test_recognizers' three-object world: 3 training explorations per object, one held-out test set each."""
+    train = [_exploration(o, i) for o in _SHAPES for i in range(3)]
+    return train, [_exploration(o, 9, n=12) for o in _SHAPES]
 
 
 RECOGNIZERS = {
     "icp": lambda device: ICPRecognizer(device=device, dtype="float64"),
     "iclap": lambda device: ICLAPRecognizer(
-        descriptor="hu", descriptor_params={"log_scale": True}, k=3, n_init=2, device=device, dtype="float64"
+        descriptor="hu", descriptor_params=HU, k=3, n_init=2, device=device, dtype="float64"
     ),
 }
 

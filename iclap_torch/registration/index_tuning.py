@@ -378,20 +378,23 @@ def calibration(refresh: bool = False) -> IndexCalibration:
         return cal
 
 
-def _parse(value: object, name: str) -> int | None | str:
-    if value is None:
+def _parse(value: object, name: str, maximum: int | None = None, off: bool = True) -> int | None | str:
+    """A setting: an int (or digit string) in 1..``maximum``, ``"auto"``, or with ``off`` None for None / 'off' /
+    'none' / 'never'; otherwise a ValueError naming ``name``."""
+    if off and value is None:
         return None
     if isinstance(value, str):
         text = value.strip().lower()
-        if text in ("off", "none", "never"):
+        if off and text in ("off", "none", "never"):
             return None
         if text == AUTO:
             return AUTO
-        if text.isascii() and text.isdigit() and int(text) >= 1:
-            return int(text)
-    elif isinstance(value, int) and not isinstance(value, bool) and value >= 1:
+        if text.isascii() and text.isdigit():
+            value = int(text)
+    if isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= (maximum or value):
         return value
-    raise ValueError(f"{name}: expected an int >= 1, None / 'off' (no tree) or 'auto', got {value!r}")
+    expected = "an int >= 1, None / 'off' (no tree)" if off else f"an int in 1..{maximum} (points per leaf)"
+    raise ValueError(f"{name}: expected {expected} or 'auto', got {value!r}")
 
 
 def index_min_points(max_points: int | None = None) -> int | None:
@@ -432,15 +435,9 @@ def tree_leaf() -> int:
     if forced is not None:
         return forced
     for value, name in ((_fused_nn.TREE_LEAF, "_fused_nn.TREE_LEAF"), (os.environ.get(LEAF_ENV, AUTO), f"${LEAF_ENV}")):
-        if isinstance(value, str):
-            text = value.strip().lower()
-            if text == AUTO:
-                continue
-            if text.isascii() and text.isdigit() and 1 <= int(text) <= 256:
-                return int(text)
-        elif isinstance(value, int) and not isinstance(value, bool) and 1 <= value <= 256:
-            return value
-        raise ValueError(f"{name}: expected an int in 1..256 (points per leaf) or 'auto', got {value!r}")
+        leaf = _parse(value, name, maximum=256, off=False)
+        if leaf != AUTO:
+            return leaf  # type: ignore[return-value]
     if not _fused_nn.available():
         return DEFAULT_LEAF
     return calibration().leaf
