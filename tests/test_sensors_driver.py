@@ -252,3 +252,35 @@ def test_broken_source_looks_like_a_dead_device():
         WTSEmulator(42)
     with pytest.raises(ValueError, match="max_fps"):
         WTSEmulator(ramp_source, SPEC, max_fps=0)
+
+
+def test_start_periodic_takes_over_a_device_left_streaming():
+    """A recorder killed mid-recording leaves the device streaming; the next session must be able to start."""
+    with WTSEmulator(ramp_source, SPEC) as emu, WTSSensor(emu.start_url()) as s:
+        s.command(CMD.START_PERIODIC, struct.pack("<BH", 0, 50))  # the crashed session's stream
+        assert not s.periodic
+        time.sleep(0.2)
+        s.start_periodic(10)  # takes over: stop, drain, start at this session's interval
+        assert s.periodic
+        sent = [c for c, _ in emu.commands]
+        assert sent[-3:] == [CMD.START_PERIODIC, CMD.STOP_PERIODIC, CMD.START_PERIODIC]
+        assert dict(emu.commands)[CMD.START_PERIODIC] == struct.pack("<BH", 0, 10)
+        frames = [s.read_periodic() for _ in range(5)]
+        gaps = np.diff([f.timestamp_ms for f in frames])
+        assert (gaps < 50).all()  # this session's 10 ms stream, not the old 50 ms one
+        with pytest.raises(WTSStatusError, match="ALREADY_RUNNING"):  # started by this session: an error
+            s.start_periodic(10)
+        s.stop_periodic()
+
+
+def test_a_rate_above_the_devices_counts_no_drops():
+    """Frames at the device's own pace are not drops when the requested interval is shorter."""
+    with WTSEmulator(ramp_source, SPEC) as emu, WTSSensor(emu.start_url()) as s:
+        s.start_periodic(1)  # 1000 Hz asked; the emulator, like the device, streams slower
+        t = time.time()
+        while time.time() - t < 0.4:
+            s.read_periodic()
+        s.stop_periodic()
+        s.drain()
+        assert s.stats.frames == emu.frames_sent > 20
+        assert s.stats.dropped == 0

@@ -457,3 +457,61 @@ def test_contact_tracker_agrees_with_segment_contacts():
             active = np.zeros(T, int)
             active[segment_contacts(frames, base, threshold=60, min_taxels=3, mode="all")] = 1
             assert tr.contacts == int(np.sum(np.diff(np.r_[0, active]) == 1))  # rising edges = touches
+
+
+def _unsaved_journal(tmp_path, name="j.jsonl"):
+    """A closed journal of 5 contacts with its 'saved' line removed (as after a crash before the append)."""
+    e = random_exploration(T=5)
+    script = TouchScript(e, step_ms=10)
+    with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
+        rec = acquire(s, SimulatedPoses(script), rate_hz=100, max_contacts=5, journal=tmp_path / name, progress=None)
+    return e, rec.journal
+
+
+def test_recover_of_a_journal_whose_last_line_lacks_its_newline(tmp_path):
+    e, journal = _unsaved_journal(tmp_path)
+    raw = journal.read_bytes()
+    assert raw.endswith(b"\n")
+    journal.write_bytes(raw[:-1])  # complete last record, newline never written
+    before = read_journal(journal)
+    assert not before.truncated and before.saved is None
+    _, readings, saved = recover_journal(journal, tmp_path / "ds")
+    assert saved == (1, 0)
+    np.testing.assert_array_equal(readings.frames, e.frames)
+    after = read_journal(journal)  # the 'saved' record is a line of its own: nothing lost, parseable
+    assert not after.truncated and after.saved["recovered"] is True
+    np.testing.assert_array_equal(after.frames, before.frames)
+    assert after.end == before.end
+    with pytest.raises(JournalError, match="already saved"):
+        recover_journal(journal, tmp_path / "ds")
+    assert len(load_dataset(tmp_path / "ds").explorations) == 1
+
+
+def _recover_at_barrier(journal, out, barrier, queue):
+    barrier.wait()
+    try:
+        queue.put(("saved", recover_journal(journal, out)[2]))
+    except JournalError as exc:
+        queue.put(("refused", str(exc)))
+
+
+def test_two_recovers_of_one_journal_at_once_append_it_once(tmp_path):
+    import multiprocessing as mp
+
+    _, journal = _unsaved_journal(tmp_path)
+    ctx = mp.get_context("fork")
+    for round_ in range(3):  # the race is short; several rounds, each a fresh copy of the journal
+        copy = tmp_path / f"j{round_}.jsonl"
+        copy.write_bytes(journal.read_bytes())
+        out = tmp_path / f"ds{round_}"
+        barrier, queue = ctx.Barrier(2), ctx.Queue()
+        procs = [ctx.Process(target=_recover_at_barrier, args=(copy, out, barrier, queue)) for _ in range(2)]
+        for p in procs:
+            p.start()
+        outcomes = sorted(queue.get(timeout=60)[0] for _ in procs)
+        for p in procs:
+            p.join(timeout=60)
+            assert p.exitcode == 0
+        assert outcomes == ["refused", "saved"]
+        assert [(x.object_id, x.index) for x in load_dataset(out).explorations] == [(1, 0)]
+        assert read_journal(copy).saved is not None

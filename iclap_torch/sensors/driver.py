@@ -13,7 +13,7 @@ from typing import NamedTuple, Protocol, cast
 import numpy as np
 
 from ..data import SensorSpec
-from .protocol import CMD, PacketParser, decode_frame_payload, encode_packet, status_name
+from .protocol import CMD, STATUS, PacketParser, decode_frame_payload, encode_packet, status_name
 
 __all__ = [
     "Frame",
@@ -277,7 +277,10 @@ class WTSSensor:
         if gap <= 1.5 * self._min_gap:  # a normal gap: running mean of the frame period
             self._gap_sum += gap
             self._gap_n += 1
-        expected = self._interval_ms or (self._gap_sum / self._gap_n if self._gap_n else self._min_gap)
+        observed = self._gap_sum / self._gap_n if self._gap_n else self._min_gap
+        # a requested interval shorter than the device can deliver (the WTS streams at most ~270 fps) is not a
+        # drop: the period is at least the shortest gap seen
+        expected = max(self._interval_ms, self._min_gap) if self._interval_ms else observed
         if expected and gap > 1.5 * expected:
             self._stats_extra.dropped += int(round(gap / expected)) - 1
 
@@ -380,11 +383,25 @@ class WTSSensor:
         return Frame(int(ts), values, time.time())
 
     def start_periodic(self, interval_ms: int = 0) -> None:
-        """Start periodic acquisition: one frame every ``interval_ms`` ms (0: as fast as possible)."""
+        """Start periodic acquisition: one frame every ``interval_ms`` ms (0: as fast as possible).
+
+        A device that another session left streaming (a recorder killed mid-recording) is taken over: stopped,
+        its frames discarded, started again at ``interval_ms``. Starting twice in this session raises
+        :class:`WTSStatusError` (ALREADY_RUNNING)."""
         if not 0 <= int(interval_ms) <= 0xFFFF:
             raise ValueError(f"interval_ms: must be 0..65535 ms, got {interval_ms}")
         self._ensure_shape()
-        self.command(CMD.START_PERIODIC, struct.pack("<BH", 0, int(interval_ms)))
+        payload = struct.pack("<BH", 0, int(interval_ms))
+        try:
+            self.command(CMD.START_PERIODIC, payload)
+        except WTSStatusError as exc:
+            if exc.status != STATUS["ALREADY_RUNNING"] or self.periodic:  # this session started it: a caller's error
+                raise
+            # a previous session (a recorder killed mid-recording) left the device streaming: take it
+            # over; its frames are not this session's
+            self.command(CMD.STOP_PERIODIC)
+            self.drain()
+            self.command(CMD.START_PERIODIC, payload)
         self.periodic = True
         self._interval_ms = float(interval_ms) if interval_ms else None
         self._min_gap = None

@@ -17,7 +17,7 @@ from typing import IO, Any, Literal, cast
 
 import numpy as np
 
-from ...data import DatasetLockedError, SensorSpec, append_exploration
+from ...data import DatasetLock, DatasetLockedError, SensorSpec, append_exploration
 from ..driver import WTSDisconnected, WTSError, WTSSensor, WTSTimeout
 from ..poses import PoseSource
 from .contacts import ContactTracker, Readings, select_readings
@@ -438,8 +438,13 @@ def record_exploration(
     rec = acquire(sensor, poses, journal=journal, journal_header=header, **kwargs)
     if len(rec.readings.frames) == 0:
         return rec, None, None
+    # the append and the journal's 'saved' record under the journal folder's lock, as in recover_journal, so
+    # that a recover of this journal meanwhile cannot append it a second time
+    lock = DatasetLock(journal.parent, purpose="save journal")
     try:
-        oid, index = append_exploration(out, rec.readings.to_exploration(0, 0), object_name, rec.sensor)
+        with lock:
+            oid, index = append_exploration(out, rec.readings.to_exploration(0, 0), object_name, rec.sensor)
+            marked = _mark_saved(journal, out, oid, index)
     except (OSError, ValueError) as exc:  # disk full, read-only, locked by another writer, invalid dataset.json, ...
         what = (
             describe_os_error(exc) if isinstance(exc, OSError) and not isinstance(exc, DatasetLockedError) else str(exc)
@@ -452,12 +457,19 @@ def record_exploration(
             contacts=rec.contacts,
             out=out,
         ) from exc
-    try:
-        append_record(journal, {"saved": {"dataset": str(Path(out).resolve()), "object_id": oid, "index": index}})
-    except OSError as exc:
+    if marked is not None:
         warnings.warn(
-            f"saved exploration {index} of object {oid} in {out}, but could not mark the journal {journal} as saved ({exc}); do not recover it again",
+            f"saved exploration {index} of object {oid} in {out}, but could not mark the journal {journal} as saved ({marked}); do not recover it again",
             RuntimeWarning,
             stacklevel=2,
         )
     return rec, oid, index
+
+
+def _mark_saved(journal: Path, out: str | os.PathLike, oid: int, index: int) -> OSError | None:
+    """Append the journal's ``saved`` record; the error if that failed (the exploration is saved all the same)."""
+    try:
+        append_record(journal, {"saved": {"dataset": str(Path(out).resolve()), "object_id": oid, "index": index}})
+    except OSError as exc:
+        return exc
+    return None

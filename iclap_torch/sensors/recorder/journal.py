@@ -351,9 +351,18 @@ def _parse_records(
 
 
 def append_record(path: str | os.PathLike, record: dict) -> None:
-    """Append one record line to a closed journal and fsync it (``saved`` records)."""
-    with open(path, "a", encoding="utf-8") as fh:
-        fh.write(json.dumps(record) + "\n")
+    """Append one record line to a closed journal and fsync it (``saved`` records).
+
+    A journal whose last line lacks its ``\\n`` (a writer stopped between the record and its newline) gets the
+    newline first, so the record stays a line of its own and the journal parseable."""
+    with open(path, "a+b") as fh:
+        fh.seek(0, os.SEEK_END)
+        if fh.tell():
+            fh.seek(-1, os.SEEK_END)
+            lead = b"" if fh.read(1) == b"\n" else b"\n"
+        else:
+            lead = b""
+        fh.write(lead + json.dumps(record).encode("utf-8") + b"\n")
         fh.flush()
         os.fsync(fh.fileno())
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ...data import append_exploration
+from ...data import DatasetLock, append_exploration
 from .contacts import Readings, readings_from_journal
 from .journal import JournalContents, JournalError, append_record, read_journal
 
@@ -29,6 +29,17 @@ def recover_journal(
     Raises:
         JournalError: unreadable journal or no baseline in it.
     """
+    if out is not None and not out:  # only parse: nothing is written, no lock
+        return _recover(path, out, force)
+    # two recovers of one journal at once must not both append it: the check of its 'saved' record, the append
+    # and the record are one step under a lock on the journal's folder (released by the kernel on kill -9)
+    with DatasetLock(Path(path).parent, purpose="recover journal"):
+        return _recover(path, out, force)
+
+
+def _recover(
+    path: str | os.PathLike, out: str | os.PathLike | None, force: bool
+) -> tuple[JournalContents, Readings, tuple[int, int] | None]:
     contents = read_journal(path)
     if contents.baseline is None:
         raise JournalError(f"journal: {str(path)!r} ends before the baseline was recorded; nothing to recover")
