@@ -201,6 +201,10 @@ def test_bad_arguments(dataset):
         LearnedICLAPRecognizer(**{**TINY, "patience": 0}).fit(train)
     with pytest.raises(ValueError, match="objective"):
         LearnedICLAPRecognizer(**{**TINY, "objective": "nope"}).fit(train)
+    with pytest.raises(ValueError, match="validation_touches: expected a non-empty sequence"):
+        LearnedICLAPRecognizer(**{**TINY, "validation_touches": 3}).fit(train)  # a scalar, not a sequence
+    with pytest.raises(ValueError, match="validation_touches: no validation test sets of \\[20\\] touches"):
+        LearnedICLAPRecognizer(**{**TINY, "validation_touches": (20,)}).fit(train)  # explorations of 12 readings
     # without a validation split: numeric label weight and temperature, last step kept
     rec = LearnedICLAPRecognizer(
         **{**TINY, "validation_index": -1, "label_scale": 2.0, "temperature": 0.1, "steps": 2}
@@ -290,3 +294,33 @@ def test_iclap_recognize_runs_a_saved_learned_model_live_in_a_fresh_process(tmp_
     offline = model.predict_proba([test.subset(range(8))])[0]
     live = [float(p) for p in re.findall(r"\d\. .+? (\d\.\d{3})", touches[-1])]
     assert sorted(live, reverse=True) == pytest.approx(sorted(offline, reverse=True), abs=1e-3)
+
+
+def test_fitted_on_a_dataset_it_keeps_names_and_orientations_like_iclap(dataset, tmp_path):
+    """Names (predict_names, live use), pad orientations and moments (active touch) as ICLAPRecognizer keeps them,
+    also through save / load."""
+    from iclap_torch.active import ActiveTouches
+    from iclap_torch.recognizers import load_recognizer
+
+    rng = np.random.default_rng(3)
+    quat = rng.normal(size=(12, 4))
+    quat /= np.linalg.norm(quat, axis=1, keepdims=True)
+    exps = [
+        Exploration(e.object_id, e.index, e.frames, e.positions, orientations=quat, baseline=e.baseline)
+        for e in dataset.explorations
+        if e.index != 0
+    ]
+    ds = TactileDataset(dataset.sensor, dataset.objects, exps)
+    rec = LearnedICLAPRecognizer(**TINY).fit(ds)
+    assert rec.object_names_ == {1: "obj1", 2: "obj2", 3: "obj3"}
+    assert rec.predict_names(exps[:4]) == [rec.object_names_[int(c)] for c in rec.predict(exps[:4])]
+    ref = rec.reference_orientations_
+    assert ref.shape == tuple(rec.reference_clouds_.shape[:2]) + (4,)
+    n = int(rec.reference_lengths_[0])
+    np.testing.assert_array_equal(ref[0, :n], np.tile(quat, (3, 1)))  # object 1's three training explorations
+    ActiveTouches(rec)  # refused before: "its reference readings have no pad orientations"
+    back = load_recognizer(rec.save(tmp_path / "learned.npz"))
+    assert back.object_names_ == rec.object_names_
+    np.testing.assert_array_equal(back.reference_orientations_, ref)
+    np.testing.assert_array_equal(back.reference_centroids_, rec.reference_centroids_)
+    np.testing.assert_array_equal(back.decision_function(exps), rec.decision_function(exps))

@@ -147,6 +147,35 @@ def test_valid_parameter_types_still_fit(world):
     np.testing.assert_array_equal(rec.predict(test), [1, 2, 3])
 
 
+def test_numpy_parameters_are_saved_as_plain_numbers(world, tmp_path):
+    """sklearn searches pass NumPy scalars and arrays: what fit accepts, save must store (as Python values)."""
+    train, test = world
+    rec = ICLAPRecognizer(
+        descriptor="hu",
+        descriptor_params=HU,
+        k=np.int64(3),
+        n_init=2,
+        label_scale="auto",
+        label_scale_grid=np.array([0.5, 2.0]),
+        label_scale_touches=np.array([2]),
+    ).fit(train)
+    back = load_recognizer(rec.save(tmp_path / "np.npz"))
+    assert back.k == 3 and type(back.k) is int
+    assert list(back.label_scale_grid) == [0.5, 2.0] and back.label_scale_ == rec.label_scale_
+    np.testing.assert_array_equal(back.decision_function(test), rec.decision_function(test))
+    with pytest.raises(ValueError, match=r"save: parameter label_scale_grid=.* is not JSON-serialisable \(numbers"):
+        rec.set_params(label_scale_grid=(object(),)).save(tmp_path / "bad.npz")
+
+
+def test_score_takes_a_dataset_like_predict(world):
+    from iclap_torch.data import WTS_0614_34A, ObjectInfo, TactileDataset
+
+    train, test = world
+    rec = ICPRecognizer().fit(train)
+    ds = TactileDataset(WTS_0614_34A, [ObjectInfo(e.object_id, f"o{e.object_id}") for e in test], test)
+    assert rec.score(ds) == rec.score(test) == float(np.mean(rec.predict(test) == [e.object_id for e in test]))
+
+
 # ------------------------------------------------------------------ proba_from_scores
 
 

@@ -110,6 +110,35 @@ def check_integer(name: str, value: Any, minimum: int) -> int:
     return int(value)
 
 
+def _plain(value: Any) -> Any:
+    """NumPy scalars and arrays (as sklearn searches pass them) as Python numbers and lists, for JSON."""
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return type(value)(_plain(v) for v in value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def check_counts(name: str, value: Any) -> list[int]:
+    """A non-empty sequence (tuple, list, array) of integers >= 1 (touch counts) as a list of int.
+
+    Raises:
+        ValueError: naming ``name`` for a scalar, a string, an empty sequence or an entry that is no integer >= 1.
+    """
+    if (
+        isinstance(value, (str, bytes))
+        or not isinstance(value, (tuple, list, np.ndarray))
+        or len(value) == 0
+        or not all(is_integer(m) and m >= 1 for m in value)
+    ):
+        raise ValueError(f"{name}: expected a non-empty sequence of integers >= 1, got {value!r}")
+    return [int(m) for m in value]
+
+
 def check_positive(name: str, value: Any, what: str = "a positive number", auto: bool = False) -> float | str:
     """A finite number > 0 (not a bool) as float, or with ``auto`` also the string ``"auto"``.
 
@@ -417,6 +446,7 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         self, test_sets: Sequence[Exploration], y: ArrayLike | None = None, sample_weight: object = None
     ) -> float:
         """Recognition rate on ``test_sets`` (their own object ids unless ``y`` is given)."""
+        test_sets = check_explorations(test_sets, "test_sets")  # a TactileDataset too, as predict takes it
         if y is None:
             y = np.array([e.object_id for e in test_sets])
         return float(np.mean(self.predict(test_sets) == np.asarray(y)))
@@ -429,15 +459,17 @@ class RecognizerBase(ClassifierMixin, BaseEstimator):
         raise NotImplementedError
 
     def _json_params(self) -> dict:
-        params = self.get_params(deep=False)
+        params = {key: _plain(value) for key, value in self.get_params(deep=False).items()}
         for key, value in params.items():
             try:
                 json.dumps(value)
             except TypeError:
-                raise ValueError(
-                    f"save: parameter {key}={value!r} is not JSON-serialisable; "
-                    "use a registered descriptor name and descriptor_params instead of an object"
-                ) from None
+                hint = (
+                    "; use a registered descriptor name and descriptor_params instead of an object"
+                    if key == "descriptor"
+                    else " (numbers, strings, None and lists / dicts of them are)"
+                )
+                raise ValueError(f"save: parameter {key}={value!r} is not JSON-serialisable{hint}") from None
         return params
 
     def save(self, path: str | os.PathLike) -> Path:

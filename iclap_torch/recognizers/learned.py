@@ -42,7 +42,7 @@ from ..features import preprocess
 from ..features.learned import TactileEncoder
 from ..training import TrainConfig, train_fold
 from ..training.loss import label_coordinates
-from .base import check_explorations
+from .base import check_counts, check_explorations
 from .registration import ICLAPRecognizer
 
 __all__ = ["LearnedICLAPRecognizer"]
@@ -212,9 +212,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
             or self.validation_draws < 1
         ):
             raise ValueError(f"validation_draws: expected an integer >= 1, got {self.validation_draws!r}")
-        touches = list(self.validation_touches)
-        if not touches or any(int(m) < 1 for m in touches):
-            raise ValueError(f"validation_touches: expected positive integers, got {self.validation_touches!r}")
+        check_counts("validation_touches", self.validation_touches)
         grid = [float(g) for g in self.label_scale_grid]
         if not grid or not all(g > 0 for g in grid):
             raise ValueError(f"label_scale_grid: expected positive numbers, got {self.label_scale_grid!r}")
@@ -298,6 +296,12 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
                 raise ValueError(f"label_scale: must be > 0 (mm per label unit) or 'auto', got {self.label_scale!r}")
         rng = np.random.default_rng([int(self.seed), 0x5A11])
         val_sets = inner_draws(val, range(len(val)), self.validation_touches, self.validation_draws, rng) if val else []
+        if val and not val_sets:
+            raise ValueError(
+                f"validation_touches: no validation test sets of {list(self.validation_touches)} touches (the "
+                f"validation explorations, index {val_index}, have {min(len(e) for e in val)}.."
+                f"{max(len(e) for e in val)} readings; lower validation_touches or pass validation_index=-1)"
+            )
         val_truth = np.asarray([val[i].object_id for i, _ in val_sets])
         train_images, val_images = self._images(train), (self._images(val) if val else None)
         best: dict[str, Any] = {"rate": -1.0}  # the best validation step: rate, step, encoder state, ...
@@ -384,6 +388,10 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         self.temperature_ = self._validation_temperature(train, val, rng)
         points = self._points(exps, fitting=False)
         self.classes_, self.reference_clouds_, self.reference_lengths_ = self._references(exps, points)
+        # like ICLAPRecognizer.fit: pad orientations and moments (active touch), names (predict_names, live)
+        self.reference_orientations_ = self._reference_orientations(exps)
+        self._set_moments()
+        self._remember_names(explorations)
         return self
 
     def _validation_temperature(self, train, val, rng) -> float:
@@ -423,6 +431,7 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         state = {
             "reference_clouds": self.reference_clouds_.detach().cpu().numpy(),
             "reference_lengths": self.reference_lengths_.cpu().numpy(),
+            "reference_orientations": np.asarray(self.reference_orientations_, dtype=np.float64),
             **self._codebook_state(),
             "label_scale": np.float64(self.label_scale_),
             "word_temperature": np.float64(self.word_temperature_),
@@ -437,6 +446,11 @@ class LearnedICLAPRecognizer(ICLAPRecognizer):
         device, dtype = self._torch()
         self.reference_clouds_ = torch.as_tensor(arrays["reference_clouds"]).to(device=device, dtype=dtype)
         self.reference_lengths_ = torch.as_tensor(arrays["reference_lengths"], dtype=torch.int64)
+        if "reference_orientations" in arrays:
+            self.reference_orientations_ = np.asarray(arrays["reference_orientations"], dtype=np.float64)
+        else:  # files saved before the learned recognizer kept the orientations
+            self.reference_orientations_ = np.full(tuple(self.reference_clouds_.shape[:2]) + (4,), np.nan)
+        self._set_moments()
         self.codebook_ = Codebook.from_state_dict(json.loads(arrays["codebook_json"].tobytes().decode()))
         self.label_scale_ = float(arrays["label_scale"])
         self.word_temperature_ = float(arrays["word_temperature"])

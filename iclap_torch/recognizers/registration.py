@@ -15,7 +15,6 @@ import numpy as np
 import torch
 from torch.nn.utils.rnn import pad_sequence
 
-from .._checks import is_integer
 from ..codebook_labels import LabelMap
 from ..data import Exploration, TactileDataset
 from ..data.folds import inner_draws, inner_folds
@@ -25,7 +24,7 @@ from ..registration import TRANSFORMS, ICPResult, batched_icp, normalize_errors,
 from ..registration.argmin import batched_icp_argmin
 from ..registration.pose_prior import cloud_moments, pose_penalized_errors, reference_displacement
 from ._tactile import TactileWordsMixin
-from .base import RecognizerBase, check_explorations, check_integer, check_positive
+from .base import RecognizerBase, check_counts, check_explorations, check_integer, check_positive
 
 __all__ = ["ICLAPRecognizer", "ICPRecognizer"]
 
@@ -550,14 +549,7 @@ class ICLAPRecognizer(TactileWordsMixin, _RegistrationRecognizer):
             )
         ):
             raise ValueError(f"label_scale_grid: expected a non-empty sequence of finite numbers > 0, got {grid!r}")
-        touches = self.label_scale_touches
-        if (
-            isinstance(touches, (str, bytes))
-            or not isinstance(touches, (tuple, list, np.ndarray))
-            or len(touches) == 0
-            or not all(is_integer(m) and m >= 1 for m in touches)
-        ):
-            raise ValueError(f"label_scale_touches: expected a non-empty sequence of integers >= 1, got {touches!r}")
+        check_counts("label_scale_touches", self.label_scale_touches)
         check_integer("label_scale_draws", self.label_scale_draws, 1)
         if self.soft_labels is not None:
             check_positive("soft_labels", self.soft_labels, "None or a finite temperature > 0")
