@@ -1,6 +1,7 @@
 """Live cost of one contact with a suggesting policy: replay against surface planning, side by side.
 
-    python experiments/bench_live_active.py            # simulated paper20 world 0, fold 0 held out
+    python experiments/bench_live_active.py [--explorations 10] [--touches 10] [--threads 2]
+                                              # simulated paper20 world 0, fold 0 held out
 
 Fits iCLAP (Zernike, k = 50, label_scale / temperature / pose_prior_mm "auto") on explorations 1-4,
 then for 10 held-out explorations and m = 1..10 readings times what ``iclap recognize --suggest
@@ -12,6 +13,7 @@ ratio; the live budget at 5 touches/s is 0.2 s.
 
 from __future__ import annotations
 
+import argparse
 import os
 import time
 from pathlib import Path
@@ -28,8 +30,21 @@ from iclap_torch.sim.cache import dataset_from_config
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def main() -> None:
-    torch.set_num_threads(2)
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--explorations", type=int, default=10, help="held-out explorations timed (default 10)")
+    p.add_argument("--touches", type=int, default=10, help="contacts per exploration, m = 1..N (default 10)")
+    p.add_argument("--threads", type=int, default=2, help="torch threads (default 2)")
+    args = p.parse_args(argv)
+    for name in ("explorations", "touches", "threads"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name}: must be >= 1, got {getattr(args, name)}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
     cfg = OmegaConf.to_container(OmegaConf.load(ROOT / "conf" / "dataset" / "paper20.yaml"))
     ds = dataset_from_config(cfg, os.environ.get("ICLAP_DATA_DIR", "~/.cache/iclap_torch"))
     train, test = fold_split(ds.explorations, 0)
@@ -46,9 +61,10 @@ def main() -> None:
     }
     times: dict[str, list[float]] = {k: [] for k in policies}
     rng = np.random.default_rng(0)
-    for e in test[:10]:
-        idx = rng.choice(len(e), 10, replace=False)
-        for m in range(1, 11):
+    for e in test[: args.explorations]:
+        n = min(args.touches, len(e))
+        idx = rng.choice(len(e), n, replace=False)
+        for m in range(1, n + 1):
             readings = e.subset(idx[:m])
             for name, make in policies.items():
                 policy = make().reset(0)

@@ -65,3 +65,20 @@ def test_recognize_surfaces_and_posterior_flags(capsys, tmp_path):
     assert "--surfaces" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         p.parse_args([*base, "--posterior", "both"])
+
+
+def test_suggestion_file_of_a_symlinked_device_is_the_devices(tmp_path):
+    """recognize --suggest on a symlink to the emulator's pty must write where the emulator reads."""
+    target = tmp_path / "pts_3"
+    target.write_text("")
+    (tmp_path / "wts").symlink_to(target)
+    assert suggestion_file(str(tmp_path / "wts")) == suggestion_file(str(target))
+    assert suggestion_file("/no/such/device").name == "iclap-wts-emulator-no_such_device.suggest.json"
+
+
+def test_emulate_wts_names_an_unknown_object(capsys):
+    rc = main(["emulate-wts", "--simulate", "paper20", "--object", "mug"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--object: no object 'mug' in paper20" in err and "scissors 1" in err
+    rc = main(["emulate-wts", "--simulate", "paper20", "--object", "99"])
+    assert rc == 2 and "an id 1..20" in capsys.readouterr().err

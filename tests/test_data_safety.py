@@ -416,3 +416,18 @@ def test_iclap_check_command(tmp_path, capsys):
     assert "index:" in capsys.readouterr().out
     assert main(["check", str(tmp_path / "nowhere")]) == 2
     assert "not a folder" in capsys.readouterr().err
+
+
+def test_writes_keep_the_files_readable_as_the_folder_shares_them(tmp_path):
+    """mkstemp makes 0600 files: a write used to take the group's and others' read access away."""
+    from iclap_torch.data.durable import atomic_write
+
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    os.chmod(shared, 0o775)
+    atomic_write(shared / "new", lambda fh: fh.write(b"x"))
+    assert (shared / "new").stat().st_mode & 0o777 == 0o664  # a new file: the folder's read/write bits
+    os.chmod(shared / "new", 0o640)
+    atomic_write(shared / "new", lambda fh: fh.write(b"y"))
+    assert (shared / "new").stat().st_mode & 0o777 == 0o640  # a replaced file keeps its mode
+    assert (shared / "new").read_bytes() == b"y"

@@ -416,3 +416,17 @@ def test_subset_known_answers():
     assert len(e.subset([])) == 0 and len(e.subset(np.array([], dtype=np.int64))) == 0
     assert e.subset(np.array([True, False, True, False, False])).positions[:, 0].tolist() == [0.0, 6.0]
     assert np.array_equal(e.subset(np.array([1, 2], dtype=np.uint8)).frames, e.frames[1:3])
+
+
+@pytest.mark.parametrize(
+    "objects, what",
+    [
+        ([ObjectInfo(1, "a"), ObjectInfo(2, "a")], r"duplicate object names \['a'\]"),
+        ([ObjectInfo(1, "")], r"object\(s\) \[1\] have no name"),
+        ([ObjectInfo(1, "  ")], r"object\(s\) \[1\] have no name"),
+    ],
+)
+def test_datasets_refuse_blank_and_duplicate_object_names(objects, what, tmp_path):
+    """An append by name would pick one of two objects of the same name: refused before anything is written."""
+    with pytest.raises(ValueError, match=what):
+        TactileDataset(SensorSpec("s", 2, 2), objects, [])

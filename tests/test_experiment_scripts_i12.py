@@ -102,3 +102,16 @@ def test_ablation_variants_name_real_switches():
         replace(ExplorationConfig(), **cfg)
         replace(SensorModel(), **sm)
         assert len(paper20_objects(**switches)) == 20, name
+
+
+def test_bench_live_active_has_a_help_and_checks_its_arguments(capsys):
+    """--help used to run the whole benchmark (the script had no argument parser)."""
+    mod = load_script(Path(__file__).resolve().parents[1] / "experiments" / "bench_live_active.py")
+    with pytest.raises(SystemExit) as ei:
+        mod.parse_args(["--help"])
+    assert ei.value.code == 0 and "--explorations" in capsys.readouterr().out
+    args = mod.parse_args(["--touches", "3"])
+    assert (args.explorations, args.touches, args.threads) == (10, 3, 2)
+    with pytest.raises(SystemExit):
+        mod.parse_args(["--touches", "0"])
+    assert "--touches: must be >= 1" in capsys.readouterr().err

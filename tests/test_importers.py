@@ -484,3 +484,98 @@ def test_rosbag_refusals(tmp_path):
     (tmp_path / "junk.bag").write_bytes(b"#ROSBAG V2.0\ngarbage")
     with pytest.raises(ImportFormatError, match=r"junk\.bag: cannot open as a ROS bag"):
         import_rosbag(tmp_path / "junk.bag", None, tactile_topic="/tactile", **kw)
+
+
+# ---------------------------------------------------------------------------- audit cases
+def test_csv_refuses_a_column_name_twice_and_names_a_bad_baseline_cell(tmp_path):
+    (tmp_path / "dup.csv").write_text("x,y,z,t0,t1,t2,t2\n0,0,0,10,11,12,13\n")
+    with pytest.raises(ImportFormatError, match=r"dup\.csv: line 1: column name\(s\) \['t2'\] appear more than once"):
+        import_csv(tmp_path / "dup.csv", None, sensor="2x2@1", object_name="a")  # used to read 10, 11, 12, 12
+    (tmp_path / "bl.csv").write_text("x,y,z,t0,t1,t2,t3,base\n0,0,0,1,2,3,4,\n")
+    with pytest.raises(
+        ImportFormatError, match=r"bl\.csv: line 2: column 'base' \(baseline\): expected 0 or 1, got ''"
+    ):
+        import_csv(tmp_path / "bl.csv", None, sensor="2x2@1", object_name="a", baseline_column="base")
+
+
+def test_pose_and_position_csvs_with_a_byte_order_mark(tmp_path):
+    """Spreadsheets' "CSV UTF-8" starts with a BOM; the readings CSV took it, the pose and position files now too."""
+    from iclap_torch.sensors.poses import CsvPoses
+
+    (tmp_path / "p.csv").write_text("t,x,y,z\n0,1,2,3\n0.2,1,2,4\n", encoding="utf-8-sig")
+    poses = CsvPoses(tmp_path / "p.csv", clock="device")
+    np.testing.assert_allclose(poses.poses_at(np.array([0.1]))[0], [[1, 2, 3.5]])  # halfway, s
+    d = tmp_path / "src" / "cup"
+    d.mkdir(parents=True)
+    for i in range(2):
+        np.save(d / f"f{i}.npy", np.full((ROWS, COLS), 100 + i, np.uint16))
+    (tmp_path / "pos.csv").write_text("file,x,y,z\ncup/f0.npy,1,2,3\ncup/f1.npy,4,5,6\n", encoding="utf-8-sig")
+    rep = import_images(tmp_path / "src", None, sensor=f"{ROWS}x{COLS}@2", positions=tmp_path / "pos.csv")
+    np.testing.assert_array_equal(rep.explorations[0].exploration.positions, [[1, 2, 3], [4, 5, 6]])
+
+
+def test_an_import_with_another_pitch_than_its_dataset_is_refused(tmp_path):
+    d = tmp_path / "src" / "obj"
+    d.mkdir(parents=True)
+    np.save(d / "a.npy", np.zeros((ROWS, COLS), np.uint16))
+    import_images(tmp_path / "src", tmp_path / "ds", sensor=f"{ROWS}x{COLS}@2")
+    for kw in ({"sensor": f"{ROWS}x{COLS}@4.7"}, {"pitch_mm": 4.7}):  # used to be stored silently as 2 mm
+        with pytest.raises(ImportFormatError, match=r"'sensor\.pitch_mm': the dataset says \[2\.0, 2\.0\] mm.*4\.7"):
+            import_images(tmp_path / "src", tmp_path / "ds", **kw)
+    import_images(tmp_path / "src", tmp_path / "ds", pitch_mm=2.0)  # the dataset's own pitch is fine
+    assert len(load_dataset(tmp_path / "ds").explorations) == 2
+
+
+def _bag_with_orientations(path, w_of, rows=7, cols=3):
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    ts = get_typestore(Stores.ROS1_NOETIC)
+    T = ts.types
+    frames, times = _stream(np.random.default_rng(7), n_touches=4, rows=rows, cols=cols)
+    with Writer(path) as w:
+        ci = w.add_connection("/wts/image", "sensor_msgs/msg/Image", typestore=ts)
+        cp = w.add_connection("/pad_pose", "geometry_msgs/msg/PoseStamped", typestore=ts)
+        for n, t in enumerate(np.arange(99.9, times[-1] + 0.2, 0.02)):
+            p = _pose_at(t)
+            hdr = T["std_msgs/msg/Header"](seq=0, stamp=_stamp(ts, t), frame_id="world")
+            pose = T["geometry_msgs/msg/Pose"](
+                position=T["geometry_msgs/msg/Point"](x=p[0], y=p[1], z=p[2]),
+                orientation=T["geometry_msgs/msg/Quaternion"](x=0.0, y=0.0, z=0.0, w=w_of(n)),
+            )
+            msg = T["geometry_msgs/msg/PoseStamped"](header=hdr, pose=pose)
+            w.write(cp, int(t * 1e9), ts.serialize_ros1(msg, "geometry_msgs/msg/PoseStamped"))
+        for f, t in zip(frames, times):
+            hdr = T["std_msgs/msg/Header"](seq=0, stamp=_stamp(ts, t), frame_id="pad")
+            data = np.frombuffer(f.astype("<u2").tobytes(), np.uint8)
+            img = T["sensor_msgs/msg/Image"](
+                header=hdr, height=rows, width=cols, encoding="mono16", is_bigendian=0, step=2 * cols, data=data
+            )
+            w.write(ci, int(t * 1e9), ts.serialize_ros1(img, "sensor_msgs/msg/Image"))
+    return frames, times
+
+
+def test_rosbag_position_only_posestamped_imports_positions_without_orientations(tmp_path):
+    """A position-only publisher leaves orientation (0, 0, 0, 0): slerp made every pose NaN and the import failed."""
+    frames, times = _bag_with_orientations(tmp_path / "zero.bag", lambda n: 0.0)
+    kw = dict(object_name="pen", tactile_topic="/wts/image", pose_topic="/pad_pose", sensor="7x3@2.0")
+    rep = import_rosbag(tmp_path / "zero.bag", None, **kw)
+    e = rep.explorations[0].exploration
+    want_f, want_p, _ = _expected(frames, times, lambda p: p)
+    np.testing.assert_array_equal(e.frames, want_f)
+    np.testing.assert_allclose(e.positions, want_p, atol=1e-6)
+    assert e.orientations is None
+    assert any("zero quaternion" in why for _, why in rep.skipped)
+    _bag_with_orientations(tmp_path / "some.bag", lambda n: 0.0 if n == 3 else 1.0)
+    with pytest.raises(ImportFormatError, match=r"some\.bag: topic '/pad_pose': message 3 has the zero quaternion"):
+        import_rosbag(tmp_path / "some.bag", None, **kw)
+
+
+def test_match_poses_refuses_a_zero_quaternion_sample():
+    from iclap_torch.sensors.poses import match_poses
+
+    q = np.array([[1.0, 0, 0, 0], [0.0, 0, 0, 0]])
+    with pytest.raises(ValueError, match=r"sample_orientations: sample 1 is \[0\.0, 0\.0, 0\.0, 0\.0\]"):
+        match_poses([0.5], [0.0, 1.0], np.zeros((2, 3)), q)
+    m = match_poses([0.5], [0.0, 1.0], np.zeros((2, 3)), [[2.0, 0, 0, 0], [0.0, 0, 0, 3.0]], max_gap_s=1.0)
+    np.testing.assert_allclose(m.orientations, [[np.sqrt(0.5), 0, 0, np.sqrt(0.5)]])

@@ -138,3 +138,20 @@ def test_reference_alignment_recovers_a_known_motion():
     p = Q.double()
     r_est, t_est = reference_alignment(p.numpy(), (p @ rot.T + t).numpy(), "se3")
     assert np.allclose(r_est, rot.numpy(), atol=1e-10) and np.allclose(t_est, t.numpy(), atol=1e-10)
+
+
+def test_normalize_errors_known_answer_and_bad_entries():
+    from iclap_torch.registration import normalize_errors
+
+    e = torch.tensor([[3.0, 4.0], [0.0, 0.0]], requires_grad=True)
+    out = normalize_errors(e)
+    torch.testing.assert_close(out, torch.tensor([[0.6, 0.8], [0.0, 0.0]]))  # unit rows; a zero row stays zero
+    out.sum().backward()  # differentiable
+    assert e.grad is not None and torch.isfinite(e.grad).all()
+    for bad, what in ((-1.0, "-1.0"), (float("nan"), "nan"), (float("inf"), "inf")):
+        x = torch.ones(2, 3)
+        x[1, 2] = bad
+        with pytest.raises(ValueError, match=rf"errors: .*{what}.* \(query 1, model 2\)"):
+            normalize_errors(x)
+    with pytest.raises(ValueError, match="errors: expected a \\(B, M\\) tensor"):
+        normalize_errors(torch.ones(3))

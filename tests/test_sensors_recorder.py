@@ -221,6 +221,7 @@ def test_journal_truncation_and_corruption(tmp_path):
 def test_acquire_bad_arguments():
     for kw, msg in [
         ({"rate_hz": 0}, "rate_hz"),
+        ({"rate_hz": 0.01}, r"rate_hz: must be in \[0\.0153, 1000\]"),  # a 100 s interval: above the u16 of ms
         ({"duration_s": -1}, "duration_s"),
         ({"max_contacts": 0}, "max_contacts"),
         ({"baseline_frames": 0}, "baseline_frames"),

@@ -389,6 +389,13 @@ class TactileDataset:
         ids = [o.id for o in self.objects]
         if len(set(ids)) != len(ids):
             raise ValueError(f"objects: duplicate object ids {sorted(i for i in set(ids) if ids.count(i) > 1)}")
+        names = [o.name for o in self.objects]
+        blank = [o.id for o in self.objects if not isinstance(o.name, str) or not o.name.strip()]
+        if blank:
+            raise ValueError(f"objects: object(s) {blank} have no name (a non-empty string)")
+        twice = sorted({n for n in names if names.count(n) > 1})
+        if twice:  # appends and lookups by name would pick one of them
+            raise ValueError(f"objects: duplicate object names {twice}")
         if isinstance(self.explorations, (str, bytes, dict)) or not isinstance(self.explorations, Iterable):
             raise TypeError(f"explorations: expected a list of Exploration, got {type(self.explorations).__name__}")
         self.validate()

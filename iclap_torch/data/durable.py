@@ -82,6 +82,19 @@ def fsync_dir(path: str | os.PathLike) -> None:
         os.close(fd)
 
 
+def _share_like(fd: int, path: Path) -> None:
+    """Give the temp file (``mkstemp`` makes it 0600) the mode of the file it replaces, or for a new file the
+    folder's read/write bits (a 0755 folder gives 0644, a group-shared 0775 one 0664), so that a write never
+    takes other users' or the group's access away (two recording stations sharing a folder)."""
+    if not hasattr(os, "fchmod"):  # Windows: no POSIX modes
+        return
+    try:
+        mode = path.stat().st_mode & 0o777
+    except FileNotFoundError:
+        mode = path.parent.stat().st_mode & 0o666
+    os.fchmod(fd, mode)
+
+
 def atomic_write(path: str | os.PathLike, write: Callable) -> None:
     """Write ``path`` atomically and durably: ``write(fh)`` fills a temp file that replaces it.
 
@@ -95,6 +108,7 @@ def atomic_write(path: str | os.PathLike, write: Callable) -> None:
     path = Path(path)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=TMP_SUFFIX)
     try:
+        _share_like(fd, path)
         fault_point("tmp-created", path)
         with os.fdopen(fd, "wb") as fh:
             write(fh)

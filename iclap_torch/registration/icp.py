@@ -710,10 +710,10 @@ def batched_icp(
             :func:`resolve_engine`), ``"compiled"`` (CPU, float32/float64,
             D <= 5; raises ``ValueError`` if unavailable) or ``"torch"`` (any
             device). Both engines give the same results (same iterations,
-            errors equal to rounding); in float32 a near tie of two target
-            points can fall the other way in the torch engine's summation
-            order (measured: 1 pair in 40,000 at the paper's size,
-            docs/registration.md).
+            errors equal to rounding); a near tie of two target points can
+            fall the other way in the torch engine's summation order
+            (float32: 1 pair in 40,000 at the paper's size; float64: only
+            with exact ties, e.g. integer lattice clouds; docs/registration.md).
 
     Returns:
         :class:`ICPResult`. When ``source`` or ``target`` requires grad (and

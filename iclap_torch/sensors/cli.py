@@ -169,7 +169,14 @@ def _cmd_emulate(args) -> int:
             if args.simulate != "paper20":
                 return _err(f"--simulate: only 'paper20' can be served by name, got {args.simulate!r}")
             names = list(PAPER20_NAMES)
-            oid = names.index(args.object) + 1 if args.object in names else int(args.object)
+            if args.object in names:
+                oid = names.index(args.object) + 1
+            elif args.object.isdigit() and 1 <= int(args.object) <= len(names):
+                oid = int(args.object)
+            else:
+                return _err(
+                    f"--object: no object {args.object!r} in paper20; known: {names} (or an id 1..{len(names)})"
+                )
             ds = simulate_dataset("paper20", explorations=args.exploration + 1, seed=args.seed, object_ids=[oid])
         name, exp = _pick_exploration(ds, args.object, args.exploration)
         if args.follow:

@@ -41,7 +41,10 @@ __all__ = ["SuggestionFile", "FollowScript", "ReloadingCsvPoses", "suggestion_fi
 
 def suggestion_file(device_path: str) -> Path:
     """Where ``iclap recognize --suggest`` writes suggestions for the emulator on ``device_path``
-    (``$TMPDIR/iclap-wts-emulator-<device path with '/' as '_'>.suggest.json``)."""
+    (``$TMPDIR/iclap-wts-emulator-<device path with '/' as '_'>.suggest.json``; a path that exists is resolved
+    first, so a symlink to the emulator's pty names the same file as the pty)."""
+    if os.path.exists(device_path):
+        device_path = os.path.realpath(device_path)
     name = str(device_path).strip("/").replace("/", "_").replace(":", "_")
     return Path(tempfile.gettempdir()) / f"iclap-wts-emulator-{name}.suggest.json"
 

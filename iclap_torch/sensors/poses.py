@@ -128,6 +128,11 @@ def match_poses(
         sq = np.asarray(sample_orientations, dtype=np.float64)
         if sq.shape != (st.shape[0], 4):
             raise ValueError(f"sample_orientations: expected shape ({st.shape[0]}, 4), got {sq.shape}")
+        norm = np.linalg.norm(sq, axis=1, keepdims=True)
+        if not np.all(np.isfinite(norm) & (norm > 1e-12)):  # slerp would turn these into NaN
+            bad = int(np.flatnonzero(~(np.isfinite(norm[:, 0]) & (norm[:, 0] > 1e-12)))[0])
+            raise ValueError(f"sample_orientations: sample {bad} is {sq[bad].tolist()}, not a quaternion")
+        sq = sq / norm
     if not np.all(np.isfinite(t)):
         raise ValueError("timestamps: contains NaN or infinite values")
     T = t.shape[0]
@@ -244,7 +249,7 @@ class CsvPoses(_SampledPoses):
 
 
 def _read_pose_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    with open(path, newline="") as fh:
+    with open(path, newline="", encoding="utf-8-sig") as fh:  # "CSV UTF-8" of spreadsheets starts with a BOM
         reader = csv.reader(fh)
         try:
             header = [h.strip() for h in next(reader)]

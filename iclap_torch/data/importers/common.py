@@ -157,6 +157,9 @@ def sensor_from_data(
         no_pitch: why the pitch is unknown, for the error (e.g. "is not in the bag").
     """
     if existing is not None:
+        if pitch_mm is not None:
+            given = cast(SensorSpec, sensor_from_options(None, shape[0], shape[1], pitch_mm, existing.full_scale))
+            check_against(given, out)  # a pitch that contradicts the dataset's is an error, not ignored
         return existing, f"sensor taken from the existing dataset {out}"
     if pitch_mm is None:
         raise ValueError(f"pitch_mm: the taxel pitch (mm) {no_pitch}; give pitch_mm (or sensor='ROWSxCOLS@PITCH')")
@@ -180,6 +183,13 @@ def check_against(spec: SensorSpec, out: str | os.PathLike | None) -> SensorSpec
     if have.full_scale != spec.full_scale:
         raise ImportFormatError(
             f"{Path(out) / 'dataset.json'}: field 'sensor.full_scale': the dataset says {have.full_scale} counts, the import {spec.full_scale}"
+        )
+    if any(
+        abs(p - q) > 1e-6 for p, q in zip(have.pitch_mm, spec.pitch_mm)
+    ):  # positions would be read at the wrong scale
+        raise ImportFormatError(
+            f"{Path(out) / 'dataset.json'}: field 'sensor.pitch_mm': the dataset says {list(have.pitch_mm)} mm, the import "
+            f"{list(spec.pitch_mm)} (import into another dataset, or give the dataset's pitch)"
         )
     return have
 

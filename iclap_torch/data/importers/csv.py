@@ -164,6 +164,9 @@ def import_csv(
             fail(path, f"line 1: not CSV ({exc})")
         except UnicodeDecodeError as exc:
             fail(path, f"line 1: not UTF-8 text ({exc})")
+        twice = sorted({c for c in header if c and header.count(c) > 1})
+        if twice:  # a name would stand for its first column only: the others' values read wrong
+            fail(path, f"line 1: column name(s) {twice} appear more than once in the header")
         tax = resolve_columns(taxels, header, path, "taxels")
         pcols = resolve_columns(_spec(position_columns), header, path, "position")
         if len(pcols) != 3:
@@ -221,7 +224,7 @@ def import_csv(
                     if timestamp_column
                     else None
                 )
-                is_base = bool(int(float(row[idx[baseline_column]]))) if baseline_column else False
+                is_base = _flag(row[idx[baseline_column]], baseline_column) if baseline_column else False
             except (_Bad, ValueError) as exc:
                 if skip_bad_rows:
                     skipped.append((f"{path} line {line}", str(exc)))
@@ -291,6 +294,14 @@ def import_csv(
     if out is not None:
         write_explorations(report, out)
     return report
+
+
+def _flag(value: str, column: str) -> bool:
+    """A 0/1 cell of the baseline column."""
+    try:
+        return bool(int(float(value)))
+    except ValueError:
+        raise _Bad(f"column '{column}' (baseline): expected 0 or 1, got {value.strip()!r}") from None
 
 
 class _Bad(Exception):

@@ -171,7 +171,7 @@ def _group_files(files: list[Path], rule: str, where: Path) -> list[tuple[str, l
 
 def _read_positions(path: Path) -> dict[str, dict]:
     try:
-        fh = open(path, newline="")
+        fh = open(path, newline="", encoding="utf-8-sig")  # "CSV UTF-8" of spreadsheets starts with a BOM
     except OSError as exc:
         fail(path, f"cannot open ({exc})")
     with fh:

@@ -182,8 +182,9 @@ def read_poses(
     tf_child: str | None,
     time_source: str,
     skipped: list,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Pose samples: times (P,) s, positions (P, 3) in the bag's unit, quaternions (P, 4) (w, x, y, z)."""
+) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Pose samples: times (P,) s, positions (P, 3) in the bag's unit, quaternions (P, 4) (w, x, y, z) or None
+    (a PoseStamped topic whose orientations are all the zero quaternion: a position-only publisher)."""
     msg: Any  # generated message classes
     if pose_topic is not None:
         conns = _topic(reader, path, pose_topic, ("PoseStamped",), "geometry_msgs/PoseStamped")
@@ -200,7 +201,17 @@ def read_poses(
             qs.append([o.w, o.x, o.y, o.z])
         if not ts:
             fail(path, f"topic {pose_topic!r} holds no poses")
-        return np.asarray(ts), np.asarray(ps, dtype=np.float64), np.asarray(qs, dtype=np.float64)
+        q = np.asarray(qs, dtype=np.float64)
+        zero = np.linalg.norm(q, axis=1) < 1e-9
+        if zero.all():  # a position-only publisher leaves the orientation (0, 0, 0, 0): no orientations
+            skipped.append((f"{pose_topic}", "every orientation is the zero quaternion: positions only"))
+            return np.asarray(ts), np.asarray(ps, dtype=np.float64), None
+        if zero.any():
+            fail(
+                path,
+                f"topic {pose_topic!r}: message {int(np.flatnonzero(zero)[0])} has the zero quaternion as orientation",
+            )
+        return np.asarray(ts), np.asarray(ps, dtype=np.float64), q
     # TF: collect every edge's samples, then compose parent -> ... -> child at the times of the
     # deepest dynamic edge (the pad's), other dynamic edges at their nearest sample
     tf_conns = [c for c in reader.connections if c.topic in ("/tf", "/tf_static")]

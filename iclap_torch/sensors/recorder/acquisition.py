@@ -212,8 +212,9 @@ def _finish_journal(jr: Journal, end: str, stats: dict) -> tuple[OSError | None,
 
 def _check_acquire_args(poses, rate_hz, duration_s, max_contacts, baseline_frames, mode) -> str:
     """Validate :func:`acquire`'s arguments; returns the pose clock."""
-    if not (isinstance(rate_hz, (int, float)) and 0 < rate_hz <= 1000):
-        raise ValueError(f"rate_hz: must be in (0, 1000] frames/s, got {rate_hz!r}")
+    # the device's interval is a u16 of ms: 65,535 ms at most, i.e. 1000 / 65535 frames/s at least
+    if not (isinstance(rate_hz, (int, float)) and 1000.0 / 65535 <= rate_hz <= 1000):
+        raise ValueError(f"rate_hz: must be in [{1000.0 / 65535:.4f}, 1000] frames/s, got {rate_hz!r}")
     if duration_s is not None and not duration_s > 0:
         raise ValueError(f"duration_s: must be > 0 s or None, got {duration_s!r}")
     if max_contacts is not None and int(max_contacts) < 1:
