@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["finite_number", "integer", "is_integer", "short_repr"]
+__all__ = ["finite_number", "integer", "is_integer", "seed32", "short_repr"]
 
 
 def short_repr(value: Any, n: int = 60) -> str:
@@ -49,6 +49,19 @@ def integer(name: str, value: Any, minimum: int | None = None) -> int:
             raise TypeError(f"{name}: expected an integer, got {type(value).__name__} {short_repr(value)}") from None
     if minimum is not None and out < minimum:
         raise ValueError(f"{name}: expected an integer >= {minimum}, got {value!r}")
+    return out
+
+
+def seed32(name: str, value: Any) -> int:
+    """A random seed as an int in 0..2**32 - 1 (the simulators key their generators with 32-bit words, so
+    a larger or negative seed would alias another: ``2**32`` the data of ``0``).
+
+    Raises:
+        TypeError / ValueError: as :func:`integer`; a seed outside 0..2**32 - 1.
+    """
+    out = integer(name, value)
+    if not 0 <= out <= 0xFFFFFFFF:
+        raise ValueError(f"{name}: expected a seed in 0..2**32 - 1, got {value!r}")
     return out
 
 

@@ -430,3 +430,12 @@ def test_datasets_refuse_blank_and_duplicate_object_names(objects, what, tmp_pat
     """An append by name would pick one of two objects of the same name: refused before anything is written."""
     with pytest.raises(ValueError, match=what):
         TactileDataset(SensorSpec("s", 2, 2), objects, [])
+
+
+def test_sensor_full_scale_fits_uint16_and_the_wts_keeps_its_own():
+    with pytest.raises(ValueError, match=r"full_scale must be 1\.\.65535 counts \(frames are uint16\), got 70000"):
+        SensorSpec("s", 2, 2, (1.0, 1.0), 70000)  # a saturated taxel would wrap around in uint16
+    assert SensorSpec("s", 2, 2, (1.0, 1.0), 65535).full_scale == 65535
+    with pytest.raises(ValueError, match="the WTS 0614-34A has full scale 4095, not 1000"):
+        SensorSpec.parse("wts", full_scale=1000)  # used to return the 4095-count WTS silently
+    assert SensorSpec.parse("wts").full_scale == 4095

@@ -449,3 +449,55 @@ def test_plot_functions_return_figures(paper20, tmp_path):
         plot_exploration(paper20, "teapot")
     with pytest.raises(ValueError, match="exploration"):
         plot_exploration(paper20, "plug", 9)
+
+
+def test_seeds_outside_32_bits_are_refused_not_aliased():
+    """Generators are keyed with 32-bit words: 2**32 used to give the data of 0, -1 that of 2**32 - 1."""
+    from iclap_torch.sim import ExplorationConfig, simulate_dataset
+
+    cfg = ExplorationConfig(min_readings=3, max_readings=3)
+    for bad in (-1, 2**32):
+        with pytest.raises(ValueError, match=r"seed: expected a seed in 0\.\.2\*\*32 - 1"):
+            simulate_dataset(["key"], explorations=1, seed=bad, config=cfg)
+    a = simulate_dataset(["key"], explorations=1, seed=2**32 - 1, config=cfg)
+    b = simulate_dataset(["key"], explorations=1, seed=0, config=cfg)
+    assert not np.array_equal(a.explorations[0].positions, b.explorations[0].positions)
+    with pytest.raises(ValueError, match=r"num_objects: must be in 1\.\.20 for paper20"):
+        simulate_dataset("paper20", explorations=1, num_objects=21, config=cfg)
+
+
+def test_cli_bad_arguments_name_the_flag_and_overwrite_keeps_the_old_dataset(tmp_path, capsys):
+    out = tmp_path / "victim"
+    base = ["simulate", "--num-objects", "1", "--explorations", "1", "--out", str(out)]
+    assert cli_main(base) == 0
+    before = (out / "dataset.json").read_bytes()
+    capsys.readouterr()
+    for extra, msg in [
+        (["--explorations", "0"], "iclap simulate: --explorations: must be >= 1, got 0"),
+        (["--seed", "-1"], "iclap simulate: --seed: expected a seed in 0..2**32 - 1"),
+        (["--pose-jitter-mm", "nan"], "iclap simulate: --pose-jitter-mm:"),
+        (["--num-objects", "21"], "iclap simulate: --num-objects: must be in 1..20 for paper20"),
+        (["--full-scale", "1000"], "iclap simulate: --full-scale: needs --sensor"),
+        (
+            ["--sensor", "14x6@3.4", "--full-scale", "70000"],
+            "iclap simulate: --sensor: sensor: full_scale must be 1..65535",
+        ),
+    ]:
+        assert cli_main(base + ["--overwrite"] + extra) == 2, extra
+        assert msg in capsys.readouterr().err, extra
+        assert (out / "dataset.json").read_bytes() == before  # an --overwrite that fails deleted it before
+    assert cli_main(base[:-1] + [str(tmp_path / "afile")]) == 0  # a fresh directory
+    (tmp_path / "file").write_text("x")
+    assert cli_main(base[:-1] + [str(tmp_path / "file")]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+    assert cli_main(base + ["--overwrite", "--seed", "1"]) == 0  # replaced, nothing left beside it
+    assert (out / "dataset.json").read_bytes() != before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "file", "victim"]
+    assert cli_main(["show", str(tmp_path / "nonexist"), "--object", "key"]) == 2
+    assert "dataset.json: file is missing" in capsys.readouterr().err
+    assert cli_main(["show", str(out), "--samples", "--per-object", "0", "--out", str(tmp_path / "s.png")]) == 2
+    assert "iclap show: --per-object: must be >= 1" in capsys.readouterr().err
+    assert (
+        cli_main(["show", str(out), "--samples", "--sample-objects", "nosuch", "--out", str(tmp_path / "s.png")]) == 2
+    )
+    assert "iclap show: --sample-objects: no object named 'nosuch'" in capsys.readouterr().err

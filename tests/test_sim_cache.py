@@ -36,7 +36,8 @@ def test_cache_simulates_once_and_keys_by_settings(tmp_path, monkeypatch):
         "num_objects": 2,
         "pose_jitter_mm": 3.0,
         "pose_jitter_deg": 5.0,
-        "exploration": {"min_readings": 6, "max_readings": 8},
+        "exploration": cache.simulation_settings({"objects": "paper20"})["exploration"]
+        | {"min_readings": 6, "max_readings": 8},  # every ExplorationConfig field
     }
     ds = cache.cached_simulation(settings, tmp_path)
     path = cache.cache_path(settings, tmp_path)
@@ -150,3 +151,55 @@ def test_cache_worlds_in_parallel_equal_sequential_simulation(tmp_path):
         cache.cache_worlds(dcfg, tmp_path, [3], n_jobs=0)
     with pytest.raises(ValueError, match="^dcfg: only a simulated dataset has worlds"):
         cache.cache_worlds({"kind": "recorded", "path": "x"}, tmp_path, [3])
+
+
+def test_equal_settings_share_a_cache_key_and_different_ones_do_not():
+    """6 and 6.0, an explicit default, 20 of 20 objects and the WTS named are the default dataset; found by an
+    audit: each used to simulate again under a key of its own."""
+    base = {"objects": "paper20", "explorations": 5, "seed": 0}
+
+    def key(**kw):
+        return cache.cache_path(cache.simulation_settings({**base, **kw}), "D").name
+
+    same = [
+        {},
+        {"exploration": {"max_readings": 200}},
+        {"exploration": {"force_median_n": 6}},
+        {"exploration": {"force_median_n": 6.0, "min_readings": 30.0}},
+        {"exploration": {"force_range_n": [1, 20]}},
+        {"num_objects": 20},
+        {"sensor": "wts"},
+    ]
+    assert len({key(**kw) for kw in same}) == 1
+    different = [{"exploration": {"max_readings": 199}}, {"num_objects": 19}, {"sensor": "14x6@3.5"}, {"seed": 1}]
+    assert len({key(**kw) for kw in different} | {key()}) == len(different) + 1
+    with pytest.raises(ValueError, match="dataset.exploration: .*unexpected keyword"):
+        cache.simulation_settings({**base, "exploration": {"max_reading": 5}})
+
+
+def test_a_list_of_objects_gets_a_short_folder_name():
+    from iclap_torch.sim import PAPER20_NAMES
+
+    settings = cache.simulation_settings({"objects": list(PAPER20_NAMES[1:]), "explorations": 1, "seed": 0})
+    name = cache.cache_path(settings, "D").name
+    assert name.startswith("list19_e1_s0_") and len(name) < 40  # the repr of the list used to be the name
+    other = cache.simulation_settings({"objects": list(PAPER20_NAMES[2:]) + ["key"], "explorations": 1, "seed": 0})
+    assert cache.cache_path(other, "D").name != name
+
+
+def test_the_simulator_digest_covers_the_sensor_specs_outside_sim(tmp_path, monkeypatch):
+    """A changed default pitch in data/dataset.py is a changed simulator."""
+    import shutil
+
+    pkg = Path(cache.__file__).resolve().parents[1]
+    copy = tmp_path / "iclap_torch"
+    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    before = cache.simulator_digest()
+    monkeypatch.setattr(cache, "__file__", str(copy / "sim" / "cache.py"))
+    assert cache.simulator_digest() == before  # the same sources, elsewhere
+    ds = copy / "data" / "dataset.py"
+    ds.write_text(ds.read_text().replace("(3.4, 3.4)", "(4.0, 4.0)"))
+    assert cache.simulator_digest() != before
+    (copy / "sim" / "cli.py").write_text("# the command line does not change the data\n")
+    ds.write_text(ds.read_text().replace("(4.0, 4.0)", "(3.4, 3.4)"))
+    assert cache.simulator_digest() == before

@@ -37,6 +37,9 @@ __all__ = [
 ]
 
 
+_UINT16_MAX = int(np.iinfo(np.uint16).max)  # frames and baselines are stored as uint16
+
+
 @dataclass(frozen=True)
 class SensorSpec:
     """Geometry and range of a tactile array.
@@ -61,8 +64,8 @@ class SensorSpec:
         pitch = tuple(float(p) for p in self.pitch_mm)
         if len(pitch) != 2 or not all(np.isfinite(p) and p > 0 for p in pitch):
             raise ValueError(f"sensor: pitch_mm must be two positive numbers [dx, dy], got {self.pitch_mm!r}")
-        if int(self.full_scale) < 1:
-            raise ValueError(f"sensor: full_scale must be >= 1 count, got {self.full_scale}")
+        if not 1 <= int(self.full_scale) <= _UINT16_MAX:  # frames are stored as uint16
+            raise ValueError(f"sensor: full_scale must be 1..65535 counts (frames are uint16), got {self.full_scale}")
         object.__setattr__(self, "rows", int(self.rows))
         object.__setattr__(self, "cols", int(self.cols))
         object.__setattr__(self, "pitch_mm", pitch)
@@ -93,6 +96,8 @@ class SensorSpec:
             raise ValueError(f"sensor: expected a string like '28x50@1.0', got {text!r}")
         t = text.strip().lower().replace(" ", "")
         if t in ("wts", "wts0614-34a"):
+            if full_scale != WTS_0614_34A.full_scale:
+                raise ValueError(f"sensor: the WTS 0614-34A has full scale {WTS_0614_34A.full_scale}, not {full_scale}")
             return WTS_0614_34A
         fs = full_scale
         if ":" in t:
@@ -140,9 +145,6 @@ class ObjectInfo:
 
     id: int
     name: str
-
-
-_UINT16_MAX = int(np.iinfo(np.uint16).max)
 
 
 def _array(name: str, value: Any) -> np.ndarray:

@@ -80,10 +80,12 @@ def simulation_settings(dcfg: Mapping) -> dict:
     if "objects" not in d:
         raise ValueError("dataset.objects: missing (e.g. 'paper20' or 'random1000')")
     extra = {}
-    if d.get("sensor"):  # another simulated array, "ROWSxCOLS@PITCH" (absent: the WTS, same cache keys as before)
-        from ..data import SensorSpec
+    if d.get("sensor"):  # another simulated array, "ROWSxCOLS@PITCH" (absent or the WTS itself: no key)
+        from ..data import WTS_0614_34A, SensorSpec
 
-        extra["sensor"] = SensorSpec.parse(str(d["sensor"])).to_json()
+        spec = SensorSpec.parse(str(d["sensor"]))
+        if spec.to_json() != WTS_0614_34A.to_json():
+            extra["sensor"] = spec.to_json()
     errors = _error_settings(d.get("errors"))
     if errors is not None:  # the positioning error model (absent or all zero: same cache keys as before)
         extra["errors"] = errors
@@ -92,11 +94,56 @@ def simulation_settings(dcfg: Mapping) -> dict:
         "objects": d["objects"],
         "explorations": int(d.get("explorations", 5)),
         "seed": int(d.get("seed", 0)),
-        "num_objects": d.get("num_objects"),
+        "num_objects": _num_objects(d["objects"], d.get("num_objects")),
         "pose_jitter_mm": float(d.get("pose_jitter_mm", 3.0)),
         "pose_jitter_deg": float(d.get("pose_jitter_deg", 5.0)),
-        "exploration": dict(d.get("exploration") or {}),
+        "exploration": _exploration_settings(d.get("exploration")),
     }
+
+
+def _num_objects(objects, num_objects):
+    """None for every object of the family (so that 20 of paper20 and no limit share one cache entry)."""
+    if num_objects is None or not isinstance(objects, str):
+        return num_objects
+    if objects == "paper20":
+        from .objects import PAPER20_NAMES
+
+        size = len(PAPER20_NAMES)
+    elif objects == "random1000":
+        from .meshes import SKIPPED_MESHES
+
+        size = 1000 - len(SKIPPED_MESHES)
+    else:
+        return num_objects
+    return None if int(num_objects) == size else int(num_objects)
+
+
+def _exploration_settings(exploration) -> dict:
+    """Every :class:`ExplorationConfig` field of ``dataset.exploration`` (checked by the class), numbers in the
+    type of the field's default, so that equal settings (6 and 6.0, an explicit default) share one cache entry."""
+    from dataclasses import fields, is_dataclass
+
+    from .simulator import ExplorationConfig
+
+    given = dict(exploration or {})
+    try:
+        cfg = ExplorationConfig(**given)
+    except TypeError as exc:
+        raise ValueError(f"dataset.exploration: {exc}") from exc
+
+    def normal(value, default):
+        if is_dataclass(value) and not isinstance(value, type):
+            return {f.name: normal(getattr(value, f.name), getattr(default, f.name)) for f in fields(value)}
+        if isinstance(value, (tuple, list)):
+            ds = default if isinstance(default, (tuple, list)) and len(default) == len(value) else [None] * len(value)
+            return [normal(v, dv) for v, dv in zip(value, ds)]
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            return value
+        if isinstance(default, int) and not isinstance(default, bool) and float(value).is_integer():
+            return int(value)
+        return float(value)  # float fields, and numbers of fields whose default is None (e.g. rotation_start_deg)
+
+    return cast(dict, normal(cfg, ExplorationConfig()))
 
 
 def _error_settings(errors) -> dict | None:
@@ -123,18 +170,23 @@ def _error_settings(errors) -> dict | None:
 
 
 def simulator_digest() -> str:
-    """A 12-hex-digit digest of the simulator's source files, so that a changed simulator misses the cache."""
+    """A 12-hex-digit digest of the simulator's source files (``sim/`` but its cache and CLI, and
+    ``data/dataset.py``, ``data/geometry.py``, ``_checks.py``), so that a changed simulator misses the cache."""
     h = hashlib.sha1()
-    for f in sorted(Path(__file__).resolve().parent.rglob("*.py")):
-        if f.name == "cache.py":  # the cache code does not change what is simulated
-            continue
-        h.update(f.name.encode())
+    sim = Path(__file__).resolve().parent
+    pkg = sim.parent
+    # the simulator, and what outside sim/ decides its data: the sensor specs and pad geometry, the checks
+    files = [f for f in sorted(sim.rglob("*.py")) if f.name not in ("cache.py", "cli.py")]
+    files += [pkg / "data" / "dataset.py", pkg / "data" / "geometry.py", pkg / "_checks.py"]
+    for f in files:
+        h.update(f.relative_to(pkg).as_posix().encode())
         h.update(f.read_bytes())
     return h.hexdigest()[:12]
 
 
 def cache_path(settings: dict, data_dir: str | os.PathLike) -> Path:
-    """Cache folder of a simulated dataset: ``<data_dir>/sim/<objects>[_n<N>]_e<explorations>_s<seed>_<hash>``.
+    """Cache folder of a simulated dataset: ``<data_dir>/sim/<objects>[_n<N>]_e<explorations>_s<seed>_<hash>``
+    (``<objects>`` is ``listK`` for a list of K objects).
 
     The hash covers the settings and the simulator's source code (:func:`simulator_digest`).
     """
@@ -143,7 +195,9 @@ def cache_path(settings: dict, data_dir: str | os.PathLike) -> Path:
     n = "" if settings.get("num_objects") is None else f"_n{settings['num_objects']}"
     sj = settings.get("sensor")
     sz = "" if not sj else f"_{sj['rows']}x{sj['cols']}"
-    name = f"{settings['objects']}{n}{sz}_e{settings['explorations']}_s{settings['seed']}_{digest}"
+    objs = settings["objects"]
+    family = objs if isinstance(objs, str) else f"list{len(objs)}"  # a list of names: its length (the hash has it)
+    name = f"{family}{n}{sz}_e{settings['explorations']}_s{settings['seed']}_{digest}"
     return Path(os.path.expanduser(os.fspath(data_dir))) / "sim" / name
 
 

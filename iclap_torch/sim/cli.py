@@ -11,18 +11,43 @@ from typing import Any, cast
 __all__ = ["register"]
 
 
+_FLAGS = {  # simulate_dataset's argument names -> the flags they come from
+    "explorations": "--explorations",
+    "num_objects": "--num-objects",
+    "seed": "--seed",
+    "pose_jitter_mm": "--pose-jitter-mm",
+    "pose_jitter_deg": "--pose-jitter-deg",
+}
+
+
+def _flag_error(command: str, exc: Exception) -> int:
+    """Print ``iclap COMMAND: --flag: message`` for an argument error of the library; exit status 2."""
+    msg = str(exc)
+    name, sep, rest = msg.partition(":")
+    if sep and name.strip() in _FLAGS:
+        msg = f"{_FLAGS[name.strip()]}:{rest}"
+    print(f"iclap {command}: {msg}", file=sys.stderr)
+    return 2
+
+
 def _simulate(args: argparse.Namespace) -> int:
     from ..data.dataset import SensorSpec
     from ..data.io import save_dataset
     from .simulator import simulate_dataset
 
+    if args.full_scale is not None and not args.sensor:
+        print("iclap simulate: --full-scale: needs --sensor (the WTS 0614-34A is 4095 counts)", file=sys.stderr)
+        return 2
     try:
-        sensor = SensorSpec.parse(args.sensor, full_scale=args.full_scale) if args.sensor else None
+        sensor = SensorSpec.parse(args.sensor, full_scale=args.full_scale or 4095) if args.sensor else None
     except ValueError as exc:
         print(f"iclap simulate: --sensor: {exc}", file=sys.stderr)
         return 2
 
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        print(f"iclap simulate: --out {out} exists and is not a directory", file=sys.stderr)
+        return 2
     if out.exists() and any(out.iterdir()):
         if not args.overwrite:
             print(f"iclap simulate: --out {out} exists and is not empty (use --overwrite)", file=sys.stderr)
@@ -30,31 +55,57 @@ def _simulate(args: argparse.Namespace) -> int:
         if not (out / "dataset.json").exists():
             print(f"iclap simulate: --out {out} is not a dataset directory; refusing to overwrite it", file=sys.stderr)
             return 2
-        shutil.rmtree(out)
-    ds = simulate_dataset(
-        args.objects,
-        explorations=args.explorations,
-        seed=args.seed,
-        pose_jitter_mm=args.pose_jitter_mm,
-        pose_jitter_deg=args.pose_jitter_deg,
-        num_objects=args.num_objects,
-        **cast("dict[str, Any]", {} if sensor is None else {"sensor": sensor}),
-    )
-    save_dataset(ds, out)
+    try:  # simulate first: a bad argument or an interruption leaves an existing dataset as it was
+        ds = simulate_dataset(
+            args.objects,
+            explorations=args.explorations,
+            seed=args.seed,
+            pose_jitter_mm=args.pose_jitter_mm,
+            pose_jitter_deg=args.pose_jitter_deg,
+            num_objects=args.num_objects,
+            **cast("dict[str, Any]", {} if sensor is None else {"sensor": sensor}),
+        )
+    except (ValueError, TypeError) as exc:
+        return _flag_error("simulate", exc)
+    if out.exists() and any(out.iterdir()):  # --overwrite of a dataset: written beside it, then swapped in
+        tmp = out.with_name(f".{out.name}.new")
+        old = out.with_name(f".{out.name}.old")
+        for leftover in (tmp, old):
+            if leftover.exists():
+                shutil.rmtree(leftover)
+        save_dataset(ds, tmp)
+        out.rename(old)
+        tmp.rename(out)
+        shutil.rmtree(old)
+    else:
+        save_dataset(ds, out)
     print(ds.summary())
     print(f"saved to {out}")
     return 0
 
 
 def _show(args: argparse.Namespace) -> int:
+    from ..data import DatasetFormatError
     from ..data.io import load_dataset
     from ..plotting import plot_exploration, plot_tactile_samples
 
-    ds = load_dataset(args.dir)
+    try:
+        ds = load_dataset(args.dir)
+    except (DatasetFormatError, OSError) as exc:
+        print(f"iclap show: {exc}", file=sys.stderr)
+        return 2
     if args.samples:
         out = Path(args.out or Path(args.dir) / "tactile_samples.png")
         objs = args.sample_objects.split(",") if args.sample_objects else None
-        plot_tactile_samples(ds, objs, per_object=args.per_object, seed=args.seed, path=out)
+        try:
+            plot_tactile_samples(ds, objs, per_object=args.per_object, seed=args.seed, path=out)
+        except ValueError as exc:
+            msg = str(exc)
+            for name, flag in (("per_object:", "--per-object:"), ("object:", "--sample-objects:")):
+                if msg.startswith(name):
+                    msg = flag + msg[len(name) :]
+            print(f"iclap show: {msg}", file=sys.stderr)
+            return 2
     else:
         if args.object is None:
             print("iclap show: give --object NAME (or --samples)", file=sys.stderr)
@@ -93,8 +144,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.add_argument(
         "--full-scale",
         type=int,
-        default=4095,
-        help="counts of the simulated array's full scale with --sensor (default 4095)",
+        default=None,
+        help="counts of the simulated array's full scale with --sensor (default 4095; at most 65535)",
     )
     p.add_argument("--overwrite", action="store_true", help="replace an existing dataset directory")
     p.set_defaults(func=_simulate)

@@ -17,7 +17,7 @@ docs/simulator.md, "Positioning errors"):
   constant small rotation (angle ~ |N(0, ``pad_orientation_deg``)|, random
   axis). The reported orientation is off by it and, since the arm computes
   the pad centre from the gimbal through a lever of ``lever_mm`` along the
-  pad normal, the position is off by (dR - I) R (0, 0, -lever);
+  pad normal, the position is off by R (dR - I) (0, 0, lever);
 * **placement by a person** between explorations: besides the offset and the
   rotation about the vertical (``simulate_dataset``'s ``pose_jitter_mm``,
   ``pose_jitter_deg``), a small tilt about a random horizontal axis (angle
@@ -39,6 +39,8 @@ from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
+
+from .._checks import seed32
 
 if TYPE_CHECKING:  # imported where it is used at run time
     from ..data.dataset import TactileDataset
@@ -166,7 +168,7 @@ def draw_calibration(
         object_id, exploration: with ``errors.calibration_per == "exploration"``
             the draw is keyed by them too (ignored for "dataset").
     """
-    key = [int(seed) & 0xFFFFFFFF, _CAL_STREAM]
+    key = [seed32("seed", seed), _CAL_STREAM]
     if errors.calibration_per == "exploration":
         if object_id is None or exploration is None:
             raise ValueError("object_id, exploration: needed when calibration_per='exploration'")
@@ -233,7 +235,7 @@ def tilt_rotation(errors: PositioningErrors, seed: int, object_id: int, explorat
     """
     if errors.placement_tilt_deg == 0:
         return None
-    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(object_id), int(exploration), _TILT_STREAM])
+    rng = np.random.default_rng([seed32("seed", seed), int(object_id), int(exploration), _TILT_STREAM])
     phi = rng.uniform(0, 2 * np.pi)
     angle = np.deg2rad(errors.placement_tilt_deg) * rng.standard_normal()
     return _axis_angle(np.array([np.cos(phi), np.sin(phi), 0.0]), angle)
@@ -274,7 +276,7 @@ def add_position_noise(
     for e in dataset.explorations:
         pos = np.asarray(e.positions, dtype=np.float64)
         if std_mm > 0:
-            rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(e.object_id), int(e.index), _NOISE_STREAM])
+            rng = np.random.default_rng([seed32("seed", seed), int(e.object_id), int(e.index), _NOISE_STREAM])
             pos = pos + std_mm * rng.standard_normal(pos.shape)
             if resolution_mm is not None:
                 pos = np.round(pos / resolution_mm) * resolution_mm

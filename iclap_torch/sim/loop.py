@@ -30,6 +30,7 @@ from typing import Any, cast
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._checks import seed32
 from ..data.dataset import WTS_0614_34A, Exploration, SensorSpec
 from .errors import NO_ERRORS, PositioningErrors, RigCalibration, draw_calibration
 from .objects import PAPER20_NAMES, SimObject, make_object
@@ -226,7 +227,7 @@ def place_dataset_object(
     obj = _resolve_object(objects, object_id)
     if not isinstance(obj, SimObject):
         obj = obj.build()  # a lazily built mesh object
-    idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+    idle = sensor_model.idle_offsets(np.random.default_rng([seed32("seed", seed), 7]), sensor)
     errors = _errors(errors)
     return place_object(
         obj,
@@ -313,7 +314,7 @@ def dataset_exploration(
     if not 0 <= int(index) < int(explorations):
         raise ValueError(f"index: expected 0..{int(explorations) - 1}, got {index}")
     area, pool_p, pool_n = _object_pool(obj, object_id, seed, explorations, config)
-    idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+    idle = sensor_model.idle_offsets(np.random.default_rng([seed32("seed", seed), 7]), sensor)
     E = int(explorations)
     errors = _errors(errors)
     kwargs = dict(

@@ -42,7 +42,7 @@ from typing import Any, NamedTuple
 import numpy as np
 from numpy.typing import ArrayLike
 
-from .._checks import finite_number, integer
+from .._checks import finite_number, integer, seed32
 from ..data.dataset import WTS_0614_34A, Exploration, ObjectInfo, SensorSpec, TactileDataset
 from .errors import (
     NO_ERRORS,
@@ -189,7 +189,7 @@ class ExplorationConfig:
 
 def object_rng(seed: int, object_id: int, exploration: int) -> np.random.Generator:
     """The Generator of one exploration: seeded from (seed, object_id, exploration)."""
-    return np.random.default_rng([int(seed) & 0xFFFFFFFF, int(object_id), int(exploration), 0x1C1A9])
+    return np.random.default_rng([seed32("seed", seed), int(object_id), int(exploration), 0x1C1A9])
 
 
 def contact_offset_mm(compression: np.ndarray, sensor: SensorSpec = WTS_0614_34A) -> np.ndarray:
@@ -427,7 +427,7 @@ def _setup_exploration(
         idle = _idle(idle, sensor)
     rng = object_rng(seed, object_id, index)
     if idle is None:
-        idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+        idle = sensor_model.idle_offsets(np.random.default_rng([seed32("seed", seed), 7]), sensor)
     idle = np.clip(idle + sensor_model.idle_drift_std * rng.standard_normal(idle.shape), 0.0, None)
     if num_readings is None:
         if area_cm2 is None:
@@ -706,6 +706,8 @@ def _resolve_objects(objects, num_objects, seed) -> list:
         if objects == "paper20":
             objs = paper20_objects()
             if num_objects is not None:
+                if int(num_objects) > len(objs):  # random1000 refuses too many as well
+                    raise ValueError(f"num_objects: must be in 1..{len(objs)} for paper20, got {num_objects}")
                 objs = objs[: int(num_objects)]
             return objs
         if objects == "random1000":
@@ -752,7 +754,7 @@ def _object_pool(obj, oid, seed, explorations, config):
     expected = np.clip(
         area * config.touches_per_cm2 * (1 + config.count_jitter), config.min_readings, config.max_readings
     )
-    pool_rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, int(oid), 0x9001])
+    pool_rng = np.random.default_rng([seed32("seed", seed), int(oid), 0x9001])
     n_e = int(2.5 * expected) + 40
     pool_p, pool_n = sample_surface(
         obj.sdf, obj.lo, obj.hi, n_e * int(explorations), pool_rng, min_normal_z=config.min_normal_z
@@ -810,6 +812,7 @@ def simulate_dataset(
             raise ValueError(f"errors: {exc}") from exc
     elif not isinstance(errors, PositioningErrors):
         raise ValueError(f"errors: expected a PositioningErrors or a dict, got {type(errors).__name__}")
+    seed = seed32("seed", seed)
     session = None
     if errors.calibration_per == "dataset" and not errors.measurement_free:
         session = draw_calibration(errors, seed)
@@ -827,7 +830,7 @@ def simulate_dataset(
         pairs = [(i, o) for i, o in zip(ids, objs) if i in keep]
     else:
         pairs = list(zip(ids, objs))
-    idle = sensor_model.idle_offsets(np.random.default_rng([int(seed) & 0xFFFFFFFF, 7]), sensor)
+    idle = sensor_model.idle_offsets(np.random.default_rng([seed32("seed", seed), 7]), sensor)
     exps = []
     for oid, obj in pairs:
         if not isinstance(obj, SimObject):
