@@ -90,3 +90,6 @@ hydra:
           - device
           - tensorboard.enabled
           - tensorboard.embedding
+          # values with '/' (method names, paths) would nest the job's folder
+          - stats.pairs
+          - descriptor.params.checkpoint

@@ -36,6 +36,7 @@ if __name__ == "__main__":  # before torch is imported: idle OpenMP threads slee
 
     configure_threads()
 
+import json
 import logging
 import os
 import platform
@@ -66,6 +67,7 @@ from iclap_torch.evaluation import (
     table1_pairs,
     tag_safe,
     write_differences_csv,
+    write_rate_intervals_csv,
     write_rates_csv,
     write_table1_csv,
     write_tensorboard,
@@ -253,7 +255,10 @@ def comparisons(result: EvaluationResult, cfg: DictConfig):
     pairs = table1_pairs(result.methods)
     for p in (cfg.get("stats") or {}).get("pairs") or []:  # extra pairs, e.g. [[learned/x, icp]]
         a, b = str(p[0]), str(p[1])
-        if a in result.methods and b in result.methods and (a, b) not in pairs:
+        missing = [x for x in (a, b) if x not in result.methods]
+        if missing:
+            raise ValueError(f"stats.pairs: {missing} did not run; the methods are {list(result.methods)}")
+        if (a, b) not in pairs:
             pairs.append((a, b))
     return boot, {(a, b): boot.difference(a, b) for a, b in pairs}
 
@@ -280,10 +285,12 @@ def write_outputs(
             f"Recognition rate (%) with its {100 * st['level']:.0f} % bootstrap interval over "
             f"{'/'.join(st['levels'])}; {worlds}.\n\n" + format_rate_intervals_markdown(boot)
         )
-        files.append(out_dir / "rate_intervals.md")
+        files += [out_dir / "rate_intervals.md", write_rate_intervals_csv(boot, out_dir / "rate_intervals.csv")]
     diff_text = ""
     if diffs:
-        diff_text = format_differences_markdown(diffs, touches=[t for t in st["touches"] if t in result.touches])
+        diff_text = format_differences_markdown(
+            diffs, touches=[t for t in st["touches"] if t in result.touches] or result.touches
+        )
         (out_dir / "differences.md").write_text(f"Paired differences of the Table I pairs; {worlds}.\n\n" + diff_text)
         files += [out_dir / "differences.md", write_differences_csv(diffs, out_dir / "differences.csv")]
     rows = result.table1()
@@ -338,6 +345,10 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
     Every stage is timed (:mod:`iclap_torch.profiling`): the per-stage table is logged at the end and
     written to ``profile.md`` (and ``result.meta["profile"]``, the evaluation's stages).
     """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    check_settings(cfg)  # before anything is evaluated: a bad stats / confusion key would lose the evaluation
+    set_aside_previous(out)
     with profile() as prof:
         result = _run(cfg, out_dir, prof)
     table = prof.markdown(skip=1, min_share=0.005)
@@ -350,7 +361,54 @@ def run(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationResult:
         f"{head}; `fit / ...` rows summed over methods and folds).\n\n{table}\nPer method:\n\n{per_method}"
     )
     log.info("%s, summed over methods and folds):\n%s", head, table)
+    (out / DONE).write_text(json.dumps({"results": "results.json", "finished": time.time()}) + "\n")  # last
     return result
+
+
+DONE = "done.json"
+"""Written when every output of a run is (``skip_done`` takes only such runs: a killed one is run again)."""
+
+PREVIOUS = "previous_run"
+
+
+def set_aside_previous(out_dir: Path) -> Path | None:
+    """Move the outputs of an earlier run in ``out_dir`` (its results, tables, figures, TensorBoard events) into
+    ``out_dir/previous_run/`` (replacing an older one), so that a rerun's folder holds only its own outputs
+    (nothing is deleted but the run before the previous one); the Hydra folder and logs stay. Returns the
+    folder, or None when there was nothing to move."""
+    keep = {".hydra", PREVIOUS}
+    entries = [p for p in out_dir.iterdir() if p.name not in keep and p.suffix != ".log"]
+    if not entries:
+        return None
+    prev = out_dir / PREVIOUS
+    if prev.exists():
+        shutil.rmtree(prev)
+    prev.mkdir()
+    for p in entries:
+        p.rename(prev / p.name)
+    log.warning("%s held the outputs of an earlier run: moved to %s", out_dir, prev)
+    return prev
+
+
+def check_settings(cfg: DictConfig) -> None:
+    """The settings used only after the evaluation (``stats``, ``confusion.m``), checked before it.
+
+    Raises:
+        ValueError: naming the key (``stats.levels``, ``stats.n_boot``, ``stats.level``, ``stats.touches``,
+            ``confusion.m``).
+    """
+    st = stats_settings(cfg)
+    bad = [x for x in st["levels"] if x not in ("world", "fold", "draw")]
+    if bad or not st["levels"]:
+        raise ValueError(f"stats.levels: expected a non-empty list of world, fold, draw; got {list(st['levels'])}")
+    if st["n_boot"] < 1:
+        raise ValueError(f"stats.n_boot: expected >= 1 replicates, got {st['n_boot']}")
+    if not 0 < st["level"] < 1:
+        raise ValueError(f"stats.level: expected a coverage in (0, 1), got {st['level']}")
+    touches = [int(t) for t in cfg.eval.touches]
+    m = cfg.confusion.get("m") if cfg.get("confusion") is not None else None
+    if cfg.get("confusion") is not None and cfg.confusion.enabled and m is not None and int(m) not in touches:
+        raise ValueError(f"confusion.m: {m} touches is not among eval.touches {touches}")
 
 
 def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationResult:
@@ -362,6 +420,10 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     seeds = dataset_seeds(cfg.dataset)
     recognizers = build_recognizers(cfg.methods)
     log.info("methods: %s", ", ".join(recognizers))
+    for pair in (cfg.get("stats") or {}).get("pairs") or []:  # before the evaluation, not after it
+        missing = [str(x) for x in pair if str(x) not in recognizers]
+        if missing:
+            raise ValueError(f"stats.pairs: {missing} is not a method of this run; the methods are {list(recognizers)}")
     ev = cfg.eval
     summaries: list[str] = []
     n_jobs = int(ev.get("n_jobs") or 1)
@@ -419,7 +481,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
                 confusion_images=confusion_images,
             )
     if cfg.get("publish_dir"):
-        pub = Path(hydra.utils.to_absolute_path(str(cfg.publish_dir)))
+        pub = publish_folder(cfg)
         pub.mkdir(parents=True, exist_ok=True)
         for f in files:
             rel = f.relative_to(out_dir)
@@ -438,7 +500,9 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
         st = stats_settings(cfg)
         log.info(
             "paired differences (points):\n%s",
-            format_differences_markdown(diffs, touches=[t for t in st["touches"] if t in result.touches]),
+            format_differences_markdown(
+                diffs, touches=[t for t in st["touches"] if t in result.touches] or result.touches
+            ),
         )
     log.info(
         "timings (s, summed over folds): %s",
@@ -455,6 +519,19 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     return result
 
 
+def publish_folder(cfg: DictConfig) -> Path:
+    """``publish_dir``; in a multirun each job's own subfolder of it (the job's sweep subfolder name), so that
+    the jobs of a sweep do not overwrite each other's published files."""
+    pub = Path(hydra.utils.to_absolute_path(str(cfg.publish_dir)))
+    try:
+        hc = HydraConfig.get()
+    except ValueError:  # not under @hydra.main
+        return pub
+    if str(hc.mode) == "RunMode.MULTIRUN" or getattr(hc.mode, "name", "") == "MULTIRUN":
+        return pub / Path(hc.runtime.output_dir).name
+    return pub
+
+
 # settings that do not change a job's results (skip_done compares the rest)
 _NOT_RESULTS = ("skip_done", "progress", "publish_dir", "num_threads", "tensorboard")
 
@@ -463,6 +540,9 @@ def finished_result(cfg: DictConfig, out_dir: str | os.PathLike) -> EvaluationRe
     """The ``results.json`` of ``out_dir`` if an earlier run of the same settings wrote it, else None."""
     path = Path(out_dir) / "results.json"
     if not path.is_file():
+        return None
+    if not (Path(out_dir) / DONE).is_file():  # results.json is written first: the run was stopped before its end
+        log.warning("skip_done: %s has no %s (the run did not finish); running again", out_dir, DONE)
         return None
     try:
         prev = EvaluationResult.from_json(path)

@@ -291,6 +291,11 @@ def test_json_round_trip_is_exact(tmp_path):
     assert back.rates() == res.rates()
     with pytest.raises(ValueError, match="doc"):
         EvaluationResult.from_dict({"format": "something else"})
+    for key, bad in (("folds", [2, 1, 0]), ("touches", [3, 1]), ("touches", [1, 1, 3])):
+        d = res.to_dict()
+        d[key] = bad
+        with pytest.raises(ValueError, match=f"{key}: expected strictly increasing"):  # rates() used to be {}
+            EvaluationResult.from_dict(d)
 
 
 def make_result(rates: dict[str, dict[int, float]], draws: int = 10) -> EvaluationResult:

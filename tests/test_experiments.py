@@ -162,6 +162,7 @@ def sweep(tmp_path_factory):
         "num_threads=1",
         "progress=false",
         f"hydra.sweep.dir={sweep_dir}",
+        f"publish_dir={tmp / 'published'}",
     ]
     env = dict(os.environ, PYTHONPATH=str(ROOT))
     proc = subprocess.run(
@@ -204,6 +205,11 @@ def test_multirun_job_folders_and_outputs(sweep):
         ):
             assert (job / f).stat().st_size > 0, f
         assert "Paper BoW" in (job / "table1.md").read_text()
+        assert (job / "done.json").is_file() and (job / "rate_intervals.csv").stat().st_size > 0
+        # each job publishes into its own subfolder of publish_dir (they used to overwrite each other)
+        pub = sweep.parent / "published" / job.name
+        assert EvaluationResult.from_json(pub / "results.json").to_dict()["draws"] == res.to_dict()["draws"]
+    assert sorted(p.name for p in (sweep.parent / "published").iterdir()) == names
 
 
 def test_multirun_tensorboard_events(sweep):
@@ -544,3 +550,74 @@ def test_dataset_config_errors_reach_the_simulator_and_key_the_cache_only_when_s
     ds = recognize.build_dataset(cfg.dataset, cfg.data_dir, seed=5)
     assert PositioningErrors(**seen["errors"]) == PositioningErrors(**dict(cfg.dataset.errors))
     assert seen["seed"] == 5 and ds.meta["errors"] == PositioningErrors(**dict(cfg.dataset.errors)).to_dict()
+
+
+def _small_run_cfg(extra=()):
+    return compose_cfg(
+        [
+            "descriptor=hu",
+            "codebook.k=3",
+            "codebook.n_init=1",
+            "eval.touches=[2,4]",
+            "eval.repeats=1",
+            "icp.max_iterations=10",
+            "icp.label_scale=1.0",
+            "progress=false",
+            "tensorboard.embedding=false",
+            "confusion.enabled=false",
+            "stats.n_boot=100",
+            *extra,
+        ]
+    )
+
+
+def test_reruns_skip_only_finished_runs_and_keep_no_stale_outputs(tmp_path, monkeypatch):
+    """skip_done took a killed run (results.json is written first) as finished; a rerun into a folder kept the
+    earlier run's files beside its own; touch counts outside the fixed columns gave empty interval tables."""
+    built = []
+    monkeypatch.setattr(recognize, "build_dataset", lambda dcfg, d, seed=None: built.append(1) or small_dataset())
+    cfg = _small_run_cfg()
+    res = recognize.run(cfg, tmp_path)
+    assert (tmp_path / "done.json").is_file()
+    assert recognize.finished_result(cfg, tmp_path).to_dict()["draws"] == res.to_dict()["draws"]
+    text = (tmp_path / "rate_intervals.md").read_text()
+    assert "| m=2 | m=4 |" in text  # no column of the fixed 1, 3, 5, ... list was evaluated: every m
+    rows = (tmp_path / "rate_intervals.csv").read_text().splitlines()
+    assert rows[0] == "method,m,rate,ci_low,ci_high" and len(rows) == 1 + 3 * 2
+    assert "| m=2 | m=4 |" in (tmp_path / "differences.md").read_text()
+    (tmp_path / "done.json").unlink()  # as after kill -9 between results.json and the end
+    assert recognize.finished_result(cfg, tmp_path) is None
+    (tmp_path / "recognize.log").write_text("log of the first run\n")
+    other = _small_run_cfg(["~methods.bow"])
+    recognize.run(other, tmp_path)
+    assert EvaluationResult.from_json(tmp_path / "results.json").methods == ["icp", "iclap/hu"]
+    assert not (tmp_path / "table1.md").exists()  # a BoW output of the first run: moved aside, not left stale
+    prev = tmp_path / "previous_run"
+    assert EvaluationResult.from_json(prev / "results.json").methods == ["bow/hu", "icp", "iclap/hu"]
+    assert (prev / "table1.md").is_file() and (tmp_path / "recognize.log").is_file()
+
+
+@pytest.mark.parametrize(
+    "override, what",
+    [
+        ("stats.levels=[worlds]", "stats.levels"),
+        ("stats.n_boot=0", "stats.n_boot"),
+        ("stats.level=1.5", "stats.level"),
+        ("confusion.m=7", "confusion.m"),
+    ],
+)
+def test_settings_used_after_the_evaluation_are_checked_before_it(override, what, tmp_path, monkeypatch):
+    built = []
+    monkeypatch.setattr(recognize, "build_dataset", lambda dcfg, d, seed=None: built.append(1) or small_dataset())
+    cfg = _small_run_cfg([override, "confusion.enabled=true"] if what == "confusion.m" else [override])
+    with pytest.raises(ValueError, match=what):
+        recognize.run(cfg, tmp_path)
+    assert built == []  # nothing was simulated or evaluated
+
+
+def test_an_unknown_method_in_stats_pairs_is_an_error(tmp_path, monkeypatch):
+    built = []
+    monkeypatch.setattr(recognize, "build_dataset", lambda dcfg, d, seed=None: built.append(1) or small_dataset())
+    with pytest.raises(ValueError, match=r"stats.pairs: \['nope'\] is not a method of this run"):
+        recognize.run(_small_run_cfg(["stats.pairs=[[iclap/hu,nope]]"]), tmp_path)  # used to be dropped silently
+    assert built == []

@@ -48,6 +48,7 @@ from .stats import (
     paired_differences,
     table1_pairs,
     write_differences_csv,
+    write_rate_intervals_csv,
 )
 from .tensorboard import flatten_hparams, hparam_metrics, metric_keys, write_tensorboard
 
@@ -73,6 +74,7 @@ __all__ = [
     "format_differences_markdown",
     "format_rate_intervals_markdown",
     "write_differences_csv",
+    "write_rate_intervals_csv",
     "PairedDifference",
     "BootstrapRates",
     "SAMPLINGS",

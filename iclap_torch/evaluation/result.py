@@ -125,6 +125,9 @@ class EvaluationResult:
             raise ValueError(f"class_names: expected {len(self.classes)} names, got {len(self.class_names)}")
         self.touches = [int(t) for t in self.touches]
         self.folds = [int(f) for f in self.folds]
+        for name, values in (("touches", self.touches), ("folds", self.folds)):
+            if any(b <= a for a, b in zip(values, values[1:])):  # the rates index them by binary search
+                raise ValueError(f"{name}: expected strictly increasing values, got {values}")
         self.fold = _int_array(self.fold, "fold")
         n = len(self.fold)
         for name in ("object_id", "m", "repeat", "size"):

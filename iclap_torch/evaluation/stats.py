@@ -79,6 +79,7 @@ __all__ = [
     "write_differences_csv",
     "significance_mark",
     "format_rate_intervals_markdown",
+    "write_rate_intervals_csv",
 ]
 
 LEVELS = ("world", "fold", "draw")
@@ -722,10 +723,10 @@ def format_rate_intervals_markdown(
 ) -> str:
     """Markdown table of rates in percent with their bootstrap interval, "mean [low, high]", one row per method.
 
-    ``touches``: the columns, touch counts m (ints; those not bootstrapped are left out; a string is
-    refused: TypeError).
+    ``touches``: the columns, touch counts m (ints; those not bootstrapped are left out, and when none
+    was, every bootstrapped m is a column; a string is refused: TypeError).
     """
-    touches = [t for t in _check_touches(touches) or [] if t in boot.touches]
+    touches = [t for t in _check_touches(touches) or [] if t in boot.touches] or list(boot.touches)
     labels = labels or {}
     lines = ["| method | " + " | ".join(f"m={t}" for t in touches) + " |", "|---|" + "---|" * len(touches)]
     for method in boot.methods:
@@ -736,3 +737,20 @@ def format_rate_intervals_markdown(
             cells.append(f"{100 * rate[j]:.1f} [{100 * lo[j]:.1f}, {100 * hi[j]:.1f}]")
         lines.append(f"| {labels.get(method, method)} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def write_rate_intervals_csv(boot: BootstrapRates, path: str | os.PathLike) -> Path:
+    """Long CSV of every method's rate at every bootstrapped m: method, m, rate, ci_low, ci_high (in [0, 1])."""
+    import csv
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["method", "m", "rate", "ci_low", "ci_high"])
+        for method in boot.methods:
+            rate, lo, hi = boot.interval(method)
+            for j, t in enumerate(boot.touches):
+                w.writerow([method, int(t), float(rate[j]), float(lo[j]), float(hi[j])])
+    return path
