@@ -2,8 +2,10 @@
 
 For methods A and B at m touches: the difference of their recognition rates
 over the same test draws, with a 95 % paired bootstrap interval that resamples
-whole held-out explorations ((fold, object) cells, all their draws together,
-so that draws of one exploration are not treated as independent).
+whole held-out explorations ((world, fold, object) cells, all their draws
+together, so that draws of one exploration are not treated as independent; in
+a result of several worlds, e.g. ``dataset.seeds`` or experiment=paper, the
+same fold and object of two worlds are two explorations).
 
     python experiments/paired_compare.py RUN/results.json --baseline icp --m 10
     python experiments/paired_compare.py RUN/results.json --baseline icp --methods iclap/zernike,iclap-pca/zernike
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import cast
 
 import numpy as np
 
@@ -28,7 +31,8 @@ def paired_bootstrap(result: EvaluationResult, a: str, b: str, m: int, n_boot: i
 
     Returns:
         dict with rate_a, rate_b, diff (fractions in [-1, 1]), lo, hi (2.5 / 97.5
-        percentiles), clusters (held-out explorations) and draws.
+        percentiles), clusters (held-out explorations: distinct (world, fold,
+        object) cells), worlds and draws.
     """
     for name in (a, b):
         if name not in result.methods:
@@ -39,8 +43,10 @@ def paired_bootstrap(result: EvaluationResult, a: str, b: str, m: int, n_boot: i
     truth = result.object_id[sel]
     ca = (result.predictions[a][sel] == truth).astype(np.float64)
     cb = (result.predictions[b][sel] == truth).astype(np.float64)
-    cells = result.fold[sel].astype(np.int64) * 1_000_003 + result.object_id[sel]
-    _, cid = np.unique(cells, return_inverse=True)
+    world = cast(np.ndarray, result.world)[sel]  # set by EvaluationResult.__post_init__ (all 0: one world)
+    cells = np.stack([world, result.fold[sel], result.object_id[sel]], axis=1)
+    _, cid = np.unique(cells, axis=0, return_inverse=True)
+    cid = cid.reshape(-1)  # (some numpy versions return the inverse of axis=0 with an extra axis)
     C = cid.max() + 1
     sa, sb, n = np.bincount(cid, ca, C), np.bincount(cid, cb, C), np.bincount(cid, minlength=C).astype(np.float64)
     rng = np.random.default_rng(seed)
@@ -58,6 +64,7 @@ def paired_bootstrap(result: EvaluationResult, a: str, b: str, m: int, n_boot: i
         "lo": float(lo),
         "hi": float(hi),
         "clusters": int(C),
+        "worlds": len(np.unique(world)),
         "draws": int(sel.sum()),
     }
 
@@ -80,6 +87,12 @@ def main(argv=None):
         print(
             f"| {r['a']} | {r['m']} | {100 * r['rate_a']:.1f} % | {100 * r['rate_b']:.1f} % | "
             f"{100 * r['diff']:+.1f} [{100 * r['lo']:+.1f}, {100 * r['hi']:+.1f}] pts | {finding} |"
+        )
+    for r in {r["m"]: r for r in rows}.values():  # the clusters and draws are those of m, whatever the pair
+        m = r["m"]
+        print(
+            f"m = {m}: {r['draws']} draws in {r['clusters']} held-out explorations "
+            f"((world, fold, object) clusters) of {r['worlds']} world(s)"
         )
     if args.json:
         with open(args.json, "w") as f:

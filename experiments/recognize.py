@@ -43,6 +43,7 @@ import platform
 import shutil
 import time
 from pathlib import Path
+from typing import cast
 
 import hydra
 import numpy as np
@@ -238,7 +239,8 @@ def protocol_settings(cfg: DictConfig) -> dict:
 
 def stats_settings(cfg: DictConfig) -> dict:
     """Keyword arguments of the bootstrap (``stats`` config) and the m of its tables."""
-    st = OmegaConf.to_container(cfg.get("stats") or {}, resolve=True)
+    raw = cfg.get("stats")
+    st = cast(dict, OmegaConf.to_container(raw, resolve=True)) if OmegaConf.is_config(raw) else dict(raw or {})
     return {
         "n_boot": int(st.get("n_boot", 2000)),
         "level": float(st.get("level", 0.95)),

@@ -32,7 +32,9 @@ Outputs (run folder, copied to ``publish_dir``):
 * ``sensitivity.md``: the differences table; ``conditions/<name>/results.json``;
 * TensorBoard scalars ``sensitivity_noise/<a>_vs_<b>/m<m>`` (step = noise in
   0.01 mm) and ``sensitivity_placement/<a>_vs_<b>/m<m>`` (step = placement
-  index), with ``/ci_low`` and ``/ci_high`` and band charts.
+  index k, the placements sorted by (offset, rotation) as on the x axis of
+  ``sensitivity.png``, see :func:`placement_steps`), with ``/ci_low`` and
+  ``/ci_high`` and band charts.
 """
 
 from __future__ import annotations
@@ -310,6 +312,21 @@ def differences_markdown(diff_rows: list[dict], touches: list[int], n_worlds: in
     return "\n".join(lines) + "\n"
 
 
+def placement_steps(rows) -> dict[tuple[float, float], int]:
+    """{(placement_mm, placement_deg): k}: the placements of ``rows`` (conditions, rate or difference rows)
+    sorted by (offset, rotation), whatever the order of the config; k is the x of the placement in
+    ``sensitivity.png`` and the step of the ``sensitivity_placement`` / ``sensitivity_rate_placement``
+    TensorBoard scalars."""
+    placements = sorted({(float(r["placement_mm"]), float(r["placement_deg"])) for r in rows})
+    return {p: k for k, p in enumerate(placements)}
+
+
+def noise_step(position_noise_mm: float) -> int:
+    """TensorBoard step of a position noise: the noise in 0.01 mm (its x in ``sensitivity.png`` is the noise in
+    mm, so both follow the value, not the order of the config)."""
+    return int(round(100 * float(position_noise_mm)))
+
+
 def _line(diff_rows, a, b, t, key, fixed):
     sel = [r for r in diff_rows if r["method_a"] == a and r["method_b"] == b and r["m"] == t and fixed(r)]
     sel.sort(key=key)
@@ -331,7 +348,8 @@ def plot_sensitivity(
     colors = {t: c for t, c in zip(touches, ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple"])}
     styles = ["-", "--", ":", "-."]
     descs = list(dict.fromkeys(parse_method_name(a)[1] for a, _ in pairs))
-    placements = sorted({(r["placement_mm"], r["placement_deg"]) for r in diff_rows})
+    steps = placement_steps(diff_rows)
+    placements = list(steps)
     for i, family in enumerate(("icp", "bow")):
         for a, b in pairs:
             if parse_method_name(b)[0] != family:
@@ -370,7 +388,7 @@ def plot_sensitivity(
                     lambda r: r["position_noise_mm"] == base_noise,
                 )
                 if sel:
-                    x = [placements.index((r["placement_mm"], r["placement_deg"])) for r in sel]
+                    x = [steps[(r["placement_mm"], r["placement_deg"])] for r in sel]
                     axes[i, 1].plot(
                         x, [100 * r["mean"] for r in sel], ls, marker="o", ms=3, color=colors[t], label=label
                     )
@@ -406,7 +424,7 @@ def write_sensitivity_tensorboard(diff_rows, rows, out_dir: Path, base_noise, ba
     """Scalars of the differences (and rates) along both sweeps, with band charts (Custom Scalars)."""
     from torch.utils.tensorboard import SummaryWriter
 
-    placements = list(dict.fromkeys((c["placement_mm"], c["placement_deg"]) for c in conds))
+    steps = placement_steps(conds)  # the order of sensitivity.png's x axis, not that of the config
     writer = SummaryWriter(log_dir=str(out_dir))
     layout = {"sensitivity: noise": {}, "sensitivity: placement": {}}
     try:
@@ -416,12 +434,12 @@ def write_sensitivity_tensorboard(diff_rows, rows, out_dir: Path, base_noise, ba
                 (
                     "noise",
                     (r["placement_mm"], r["placement_deg"]) == tuple(base_placement),
-                    int(round(100 * r["position_noise_mm"])),
+                    noise_step(r["position_noise_mm"]),
                 ),
                 (
                     "placement",
                     r["position_noise_mm"] == base_noise,
-                    placements.index((r["placement_mm"], r["placement_deg"])),
+                    steps[(r["placement_mm"], r["placement_deg"])],
                 ),
             ):
                 if not on:
@@ -439,13 +457,13 @@ def write_sensitivity_tensorboard(diff_rows, rows, out_dir: Path, base_noise, ba
                 writer.add_scalar(
                     f"sensitivity_rate_noise/{tag_safe(r['method'])}/m{r['m']}",
                     r["rate"],
-                    global_step=int(round(100 * r["position_noise_mm"])),
+                    global_step=noise_step(r["position_noise_mm"]),
                 )
             if r["position_noise_mm"] == base_noise:
                 writer.add_scalar(
                     f"sensitivity_rate_placement/{tag_safe(r['method'])}/m{r['m']}",
                     r["rate"],
-                    global_step=placements.index((r["placement_mm"], r["placement_deg"])),
+                    global_step=steps[(r["placement_mm"], r["placement_deg"])],
                 )
         writer.add_custom_scalars(layout)
         writer.flush()

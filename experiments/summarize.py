@@ -12,10 +12,12 @@ Reads every ``results.json`` under SWEEP_DIR with its job's
 * ``summary.csv``: long form, one row per job, method and m (rates in [0, 1]);
 * ``table1.csv``: the Table I rows of every job;
 * ``differences.csv``: per job, every Table I pair (iCLAP - ICP, iCLAP - BoW
-  per descriptor) and m: the paired difference with its hierarchical
-  bootstrap 95 % interval (worlds, folds, draws; see
-  :mod:`iclap_torch.evaluation.stats`) and whether it excludes 0; summary.md
-  shows them at m = 5, 10, 20 (or ``--m``), ``*`` marking the significant ones;
+  per descriptor) and the job's extra ``stats.pairs``, and m: the paired
+  difference with its hierarchical bootstrap interval and whether it excludes
+  0, with the job's own ``stats`` settings (levels, n_boot, level, seed; as in
+  the job's own differences.csv, see experiments/recognize.py and
+  :mod:`iclap_torch.evaluation.stats`); summary.md shows them at the jobs'
+  ``stats.touches`` (or ``--m``), ``*`` marking the significant ones;
 * ``comparison.png``: rate against touches, one panel per method family,
   one line per job labelled by the overrides that differ between jobs.
 """
@@ -29,16 +31,47 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from omegaconf import DictConfig, OmegaConf
 
-from iclap_torch.evaluation import (
-    EvaluationResult,
-    descriptor_title,
-    method_label,
-    paired_differences,
-    parse_method_name,
-)
+from iclap_torch.evaluation import EvaluationResult, descriptor_title, method_label, parse_method_name
 from iclap_torch.evaluation.naming import FAMILY_TITLES
 from iclap_torch.evaluation.plots import new_figure
+
+
+def _recognize():
+    """experiments/recognize.py as module ``recognize`` (loaded once from beside this file; no sys.path change)."""
+    from iclap_torch.runtime import load_script
+
+    return load_script(Path(__file__).resolve().parent / "recognize.py")
+
+
+def job_stats_config(result: EvaluationResult, n_boot: int | None = None, level: float | None = None) -> DictConfig:
+    """The ``stats`` settings of the job that wrote ``result`` (``result.meta["config"]["stats"]``; the defaults
+    of experiments/recognize.py where the result has none) as a config ``{"stats": ...}``, with ``n_boot`` and
+    ``level`` replaced where given."""
+    config = result.meta.get("config") if isinstance(result.meta, dict) else None
+    stats = dict((config or {}).get("stats") or {}) if isinstance(config, dict) else {}
+    if n_boot is not None:
+        stats["n_boot"] = int(n_boot)
+    if level is not None:
+        stats["level"] = float(level)
+    # never empty: recognize.stats_settings fills in its defaults only for a non-empty stats config
+    stats.setdefault("pairs", [])
+    return OmegaConf.create({"stats": stats})
+
+
+def job_comparisons(result: EvaluationResult, cfg: DictConfig) -> tuple[dict, dict]:
+    """(stats settings, {(a, b): PairedDifference}) of one job: the same bootstrap as the job's own
+    differences (``recognize.comparisons``: the Table I pairs and ``stats.pairs``, with ``stats.levels``,
+    ``n_boot``, ``level`` and ``seed``)."""
+    recognize = _recognize()
+    _, diffs = recognize.comparisons(result, cfg)
+    return recognize.stats_settings(cfg), diffs
+
+
+def _interval_text(st: dict) -> str:
+    pct = f"{round(100 * st['level'], 6):g}"
+    return f"{pct} % paired bootstrap interval over {'/'.join(st['levels'])}, {st['n_boot']} replicates"
 
 
 def find_jobs(sweep_dir: Path) -> list[dict]:
@@ -81,8 +114,8 @@ def summarize(
     sweep_dir: str | Path,
     out_dir: str | Path | None = None,
     m: int | None = None,
-    n_boot: int = 2000,
-    level: float = 0.95,
+    n_boot: int | None = None,
+    level: float | None = None,
 ) -> dict[str, Path]:
     """Write summary.md, summary.csv, table1.csv, differences.csv and comparison.png; returns their paths.
 
@@ -90,8 +123,10 @@ def summarize(
         sweep_dir: the sweep folder (``hydra.sweep.dir``), searched recursively.
         out_dir: output folder (default ``sweep_dir``).
         m: touch count of the "rate at m" columns (default: each job's largest m)
-            and of the differences table (default: 5, 10, 20 where evaluated).
-        n_boot, level: bootstrap replicates and confidence level of the paired intervals.
+            and of the differences table (default: each job's ``stats.touches`` where evaluated).
+        n_boot, level: bootstrap replicates and confidence level of the paired intervals (default: each
+            job's ``stats.n_boot`` / ``stats.level``; its ``stats.levels``, ``seed`` and ``pairs`` are used
+            too, from ``result.meta["config"]``).
     """
     sweep_dir = Path(sweep_dir)
     if not sweep_dir.is_dir():
@@ -141,10 +176,22 @@ def summarize(
     # paired differences per job
     diff_rows = []
     for j in jobs:
-        for (_a, _b), d in paired_differences(j["result"], n_boot=n_boot, level=level).items():
+        try:
+            j["stats"], diffs = job_comparisons(j["result"], job_stats_config(j["result"], n_boot, level))
+        except ValueError as exc:  # e.g. a stats.pairs method the job did not run
+            raise ValueError(f"{j['job']}: {exc}") from None
+        for (_a, _b), d in diffs.items():
             for r in d.rows():
                 diff_rows.append(
-                    {"job": j["job"], **{k: j["overrides"].get(k, "") for k in all_keys}, **r, "worlds": d.n_worlds}
+                    {
+                        "job": j["job"],
+                        **{k: j["overrides"].get(k, "") for k in all_keys},
+                        **r,
+                        "worlds": d.n_worlds,
+                        "levels": "/".join(d.levels),
+                        "level": d.level,
+                        "n_boot": d.n_boot,
+                    }
                 )
     differences_csv = out_dir / "differences.csv"
     with open(differences_csv, "w", newline="") as fh:
@@ -160,6 +207,9 @@ def summarize(
             "p_value",
             "significant",
             "worlds",
+            "levels",
+            "level",
+            "n_boot",
         ]
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
@@ -215,11 +265,24 @@ def summarize(
                 + " |"
             )
     if diff_rows:
-        ms = [m] if m is not None else [5, 10, 20]
+        if m is not None:
+            ms = [m]
+        else:  # each job's stats.touches that it evaluated (all its m when none), as in its differences.md
+            ms = sorted(
+                {
+                    t
+                    for j in jobs
+                    for t in [t for t in j["stats"]["touches"] if t in j["result"].touches] or j["result"].touches
+                }
+            )
+        texts = list(dict.fromkeys(_interval_text(j["stats"]) for j in jobs))
+        if len(texts) == 1:
+            how = texts[0]
+        else:  # the jobs were run with different stats settings
+            how = "each job's own: " + "; ".join(f"{j['job']}: {_interval_text(j['stats'])}" for j in jobs)
         lines += [
             "",
-            f"Paired differences (points, {100 * level:.0f} % paired bootstrap interval over worlds/folds/draws, "
-            "* = the interval excludes 0):",
+            f"Paired differences (points, {how}; * = the interval excludes 0):",
             "",
         ]
         head = ["job", *vary, "comparison", *[f"m={t}" for t in ms]]
@@ -299,8 +362,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("sweep_dir", help="sweep folder (hydra.sweep.dir), searched recursively for results.json")
     parser.add_argument("--out", default=None, help="output folder (default: SWEEP_DIR)")
     parser.add_argument("--m", type=int, default=None, help="touch count of the 'rate at m' table (default: largest)")
-    parser.add_argument("--n-boot", type=int, default=2000, help="bootstrap replicates of the paired intervals")
-    parser.add_argument("--level", type=float, default=0.95, help="confidence level of the paired intervals")
+    parser.add_argument(
+        "--n-boot", type=int, default=None, help="bootstrap replicates of the paired intervals (default: each job's)"
+    )
+    parser.add_argument(
+        "--level", type=float, default=None, help="confidence level of the paired intervals (default: each job's)"
+    )
     args = parser.parse_args(argv)
     try:
         files = summarize(args.sweep_dir, args.out, args.m, n_boot=args.n_boot, level=args.level)

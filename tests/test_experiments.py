@@ -621,3 +621,11 @@ def test_an_unknown_method_in_stats_pairs_is_an_error(tmp_path, monkeypatch):
     with pytest.raises(ValueError, match=r"stats.pairs: \['nope'\] is not a method of this run"):
         recognize.run(_small_run_cfg(["stats.pairs=[[iclap/hu,nope]]"]), tmp_path)  # used to be dropped silently
     assert built == []
+
+
+def test_stats_settings_of_an_empty_or_missing_stats_group():
+    from omegaconf import OmegaConf
+
+    want = {"n_boot": 2000, "level": 0.95, "levels": ("world", "fold", "draw"), "seed": 0, "touches": [5, 10, 20]}
+    assert recognize.stats_settings(OmegaConf.create({"stats": {}})) == want  # used to fail inside OmegaConf
+    assert recognize.stats_settings(OmegaConf.create({})) == want
