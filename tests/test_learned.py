@@ -268,6 +268,11 @@ def test_resume_continues_exactly_from_the_saved_step(tmp_path, dataset):
         assert torch.allclose(va, vb, atol=1e-6), k
     assert torch.allclose(pa["centers"], pb["centers"], atol=1e-6)
     assert list((tmp_path / "part" / "tb").iterdir())  # TensorBoard events written
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(tmp_path / "part" / "tb"))
+    ea.Reload()
+    assert [e.step for e in ea.Scalars("loss/train")] == [3, 4]  # the resumed steps, none purged
     with pytest.raises(ValueError, match="resume"):  # other explorations than the checkpoint's
         train_fold(train[:-1], tmp_path / "part", cfg, fold=0, resume=True, progress=False, tensorboard=False)
 
@@ -378,6 +383,9 @@ def test_nn_loss_matches_naive_nearest_neighbour_and_has_gradients(dataset):
         assert p.grad is not None and torch.isfinite(p.grad).all() and p.grad.abs().sum() > 0, name
     with pytest.raises(ValueError, match="match_temperature"):
         training.nn_loss(enc, centers, cb, data, ep, match_temperature=0.0)
+    for bad in (-1.0, float("nan")):  # used to be ignored silently (iclap_loss refused them)
+        with pytest.raises(ValueError, match="usage_weight: expected a number >= 0"):
+            training.nn_loss(enc, centers, cb, data, ep, usage_weight=bad)
 
 
 def test_nn_objective_and_cosine_schedule_train(tmp_path, dataset):
@@ -525,3 +533,23 @@ def test_train_features_hydra_config_runs_train_and_evaluation(tmp_path, dataset
     for f in range(3):
         assert (tmp_path / "run" / f"fold_{f}" / "encoder.pt").is_file()
         assert list((tmp_path / "run" / f"fold_{f}" / "tb").iterdir())
+
+
+def test_an_interrupted_run_resumes_with_every_scalar_and_tuple_settings(tmp_path, dataset):
+    """Resume used to purge the checkpoint step's scalars (logged at step + 1) and to refuse a config whose
+    channels were a tuple (the checkpoint stores a list)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    train, _ = fold_split(dataset.explorations, 0)
+    cfg = _tiny_config(steps=4, checkpoint_every=2, validate_every=1, channels=(4, 8))
+
+    def crash(step, state):
+        if step == 3:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        train_fold(train, tmp_path, cfg, fold=0, progress=False, tensorboard=True, callback=crash)
+    train_fold(train, tmp_path, cfg, fold=0, resume=True, progress=False, tensorboard=True)
+    ea = EventAccumulator(str(tmp_path / "tb"))
+    ea.Reload()
+    assert [e.step for e in ea.Scalars("loss/train")] == [1, 2, 3, 4]

@@ -351,6 +351,22 @@ def test_gradcheck_polar_factor(special):
     assert torch.autograd.gradcheck(lambda x: orthogonal_polar_factor(x, special), (m,))
 
 
+def test_a_second_derivative_through_the_rotation_raises():
+    """The SVD backward is not differentiable; a Hessian through batched_icp's error used to come out silently
+    wrong (R's Jacobian taken as constant: 0.16-0.30 off against finite differences, found by an audit), so
+    building the graph of a first derivative through it (create_graph=True) raises."""
+    gen = torch.Generator().manual_seed(0)
+    tgt = torch.randn(1, 8, 3, dtype=F64, generator=gen) * 3
+    src = (tgt[:, :5] + 0.3 * torch.randn(1, 5, 3, dtype=F64, generator=gen)).requires_grad_()
+    with pytest.raises(RuntimeError, match="second derivatives are not supported"):
+        torch.autograd.grad(
+            batched_icp(src, tgt, transform="se3", max_iterations=1).error.sum(), src, create_graph=True
+        )
+    # translation only has no rotation: its second derivative stays available
+    (g,) = torch.autograd.grad(batched_icp(src, tgt, transform="translation").error.sum(), src, create_graph=True)
+    assert torch.autograd.grad(g.sum(), src)[0].shape == src.shape
+
+
 def test_gradient_of_error_matches_finite_difference_direction():
     """d error / d source by autograd vs a central difference of the whole ICP."""
     gen = torch.Generator().manual_seed(34)

@@ -129,6 +129,9 @@ def test_label_lower_bound_is_a_bound_under_any_label_preserving_transform():
     v = tgt[m, : tlen[m], 3:].double()
     assert lb[b, m].item() == pytest.approx(torch.cdist(w, v).pow(2).amin(1).mean().item())
     assert label_lower_bounds(src[..., :3], tgt[..., :3], slen, tlen).abs().max() == 0  # 3-D: no labels
+    # the budget shrinks the blocks (sources and targets), never the answer; it used to be ignored (195 MB)
+    for budget in (1e-6, 0.01, 1e3):
+        assert torch.equal(label_lower_bounds(src, tgt, slen, tlen, memory_budget_mb=budget), lb)
 
 
 @pytest.mark.parametrize("transform", ["se3", "translation", "paper"])
@@ -145,6 +148,8 @@ def test_icp_error_is_monotone_over_iterations(transform):
 
 def test_bad_arguments():
     src, tgt, slen, tlen = labelled_clouds(0, batch=6)
+    with pytest.raises(ValueError, match="^memory_budget_mb: expected a finite number"):  # was a NaN-to-int error
+        batched_icp_argmin(src, tgt, slen, tlen, memory_budget_mb=float("inf"), prune=True)
     with pytest.raises(ValueError, match="^hypotheses"):
         batched_icp_argmin(src, tgt, slen, tlen, hypotheses=4, prune=True)
     with pytest.raises(ValueError, match="^margin"):

@@ -14,7 +14,9 @@ transformed point is ``R @ p + t``:
 * ``"translation"``: ``R = I``, translation on x, y, z only.
 
 Gradients through the SVD use a custom backward (:class:`_PolarFactor`) that
-stays finite when singular values repeat or vanish (degenerate clouds).
+stays finite when singular values repeat or vanish (degenerate clouds). It is
+first order only: ``create_graph=True`` through it (a Hessian, a gradient
+penalty) raises a RuntimeError rather than give a wrong second derivative.
 """
 
 from __future__ import annotations
@@ -164,6 +166,12 @@ class _PolarFactor(torch.autograd.Function):
 
     @staticmethod
     def backward(ctx, grad_r: torch.Tensor):
+        if torch.is_grad_enabled():  # create_graph=True: this backward is not differentiable (u, s, vh are
+            # constants in it), so a second derivative through it would be silently wrong; refuse instead
+            raise RuntimeError(
+                "orthogonal polar factor (the SVD rotation of procrustes / batched_icp): second derivatives are "
+                "not supported; differentiate once (create_graph=False)"
+            )
         u, s, vh, sign = ctx.saved_tensors
         v = vh.mT
         sigma = s * sign

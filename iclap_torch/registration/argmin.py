@@ -29,6 +29,7 @@ otherwise the full registration runs (same winners).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
@@ -49,7 +50,8 @@ class ArgminResult(NamedTuple):
 
     Attributes:
         best: (B,) int64 index of the target with the smallest error (ties: the lowest index), the same as
-            ``batched_icp(...).error.argmin(1)``.
+            ``batched_icp(...).error.argmin(1)`` (with ``prune=True`` and the whole C loop on, up to float32
+            rounding of near-tied models: docs/registration.md).
         error: (B, M) final error where ``bounded`` is False (as :func:`batched_icp`), else a lower bound of
             the pair's full-registration error (the label bound; it exceeds the winner's error).
         bounded: (B, M) bool, True for the pairs stopped because they cannot win.
@@ -68,6 +70,7 @@ def label_lower_bounds(
     source_lengths: torch.Tensor,
     target_lengths: torch.Tensor,
     chunk: int = 256,
+    memory_budget_mb: float = DEFAULT_MEMORY_BUDGET_MB,
 ) -> torch.Tensor:
     """(B, M) float64 ``mean_i min_j ||w_i - v_j||^2`` over the label columns 3.. of valid points.
 
@@ -75,7 +78,9 @@ def label_lower_bounds(
         source: (B, N, D) padded sources, D > 3 (x, y, z in mm, then labels).
         target: (M, P, D) padded targets.
         source_lengths: (B,) valid points; target_lengths: (M,).
-        chunk: sources per block of the (chunk, N, M, K) distance tensor.
+        chunk: sources per block of the (chunk, N, m, K) distance tensor at most.
+        memory_budget_mb: bound, in MB, on those blocks (fewer sources and targets per block as needed;
+            K: the most distinct label vectors of a target).
 
     A lower bound of the ICP error of every pair under any transform that leaves the label columns unchanged
     (``se3``, ``translation``). Zeros for D <= 3.
@@ -95,13 +100,20 @@ def label_lower_bounds(
     for j, v in enumerate(labels):
         vt[j, : len(v)] = v
     slen = source_lengths.to(source.device)
-    for b0 in range(0, B, chunk):
-        w = source[b0 : b0 + chunk, :, 3:].to(torch.float64)  # (c, N, e)
-        diff = w[:, :, None, None, :] - vt[None, None]  # (c, N, M, K, e)
-        d2 = torch.nan_to_num((diff * diff).sum(-1), nan=float("inf"), posinf=float("inf")).amin(-1)  # (c, N, M)
-        valid = torch.arange(N, device=source.device)[None, :] < slen[b0 : b0 + chunk, None]
-        d2 = torch.where(valid[..., None], d2, 0.0)
-        out[b0 : b0 + chunk] = d2.sum(1) / slen[b0 : b0 + chunk, None].to(torch.float64)
+    # the (c, N, m, K, e) differences, their squares and the (c, N, m, K) sums, float64
+    per_pair = 8 * N * K * (2 * (D - 3) + 1)
+    pairs = max(1, int(memory_budget_mb * 2**20) // per_pair)
+    m_step = max(1, min(M, pairs))
+    c_step = max(1, min(int(chunk), pairs // m_step))
+    valid_n = torch.arange(N, device=source.device)[None, :]
+    for b0 in range(0, B, c_step):
+        w = source[b0 : b0 + c_step, :, 3:].to(torch.float64)  # (c, N, e)
+        valid = valid_n < slen[b0 : b0 + c_step, None]
+        for j0 in range(0, M, m_step):
+            diff = w[:, :, None, None, :] - vt[None, None, j0 : j0 + m_step]  # (c, N, m, K, e)
+            d2 = torch.nan_to_num((diff * diff).sum(-1), nan=float("inf"), posinf=float("inf")).amin(-1)
+            d2 = torch.where(valid[..., None], d2, 0.0)  # (c, N, m)
+            out[b0 : b0 + c_step, j0 : j0 + m_step] = d2.sum(1) / slen[b0 : b0 + c_step, None].to(torch.float64)
     return out
 
 
@@ -134,7 +146,8 @@ def batched_icp_argmin(
         prune: stop losing pairs (True), run the full registration (False), or ``None`` (default): prune only
             where the iteration would otherwise not run whole in C (``icp.WHOLE_LOOP`` off), because the full
             registration in the C loop is faster than this Python-driven pruning loop (docs/benchmarks.md).
-            The winners are the same either way.
+            The winners are those of the step-by-step loop; the whole C loop's float32 errors differ from it
+            by rounding, so ``prune=True`` with it on can differ at near ties (the default never does).
 
     Returns:
         :class:`ArgminResult` with (B / K, ...) fields.
@@ -152,6 +165,8 @@ def batched_icp_argmin(
     if prob.batch % K:
         raise ValueError(f"hypotheses: {prob.batch} source rows are not a multiple of hypotheses={K}")
     memory_budget_mb = _check_number("memory_budget_mb", memory_budget_mb, strict=True)
+    if math.isinf(memory_budget_mb):  # as batched_icp (the pruned loop sizes its blocks from it)
+        raise ValueError("memory_budget_mb: expected a finite number")
     chosen = resolve_engine(engine, prob.tgt)
     dim = prob.src.shape[-1]
     prunable = transform in ("se3", "translation") and dim > 3 and chosen == "compiled" and prob.n_pairs > 0
@@ -176,7 +191,7 @@ def batched_icp_argmin(
         err = res.error.detach()
         return ArgminResult(err.argmin(1), err, torch.zeros_like(err, dtype=torch.bool), res.iterations)
     with torch.no_grad(), stage("registration (argmin fast path)"):
-        lb = label_lower_bounds(prob.src, prob.tgt, prob.slen, prob.tlen)  # (B, M)
+        lb = label_lower_bounds(prob.src, prob.tgt, prob.slen, prob.tlen, memory_budget_mb=memory_budget_mb)
         err, bounded, iters = _run_pruned(prob, rules, memory_budget_mb, lb, K, float(margin))
     B = prob.batch // K
 

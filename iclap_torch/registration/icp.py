@@ -703,7 +703,10 @@ def batched_icp(
         memory_budget_mb: bound, in MB, on the temporary memory of the
             distance blocks and the per-block iteration state (the inputs,
             the (B, M, ...) outputs and, when differentiating, the autograd
-            graph of the final alignment are not counted).
+            graph of the final alignment are not counted; nor, with
+            ``return_correspondences`` or when differentiating, the int64
+            correspondence buffers of every pair: up to ~2x the (B, M, N)
+            output).
         return_correspondences: also return the (B, M, N) final indices.
         engine: ``"auto"`` (default: the compiled CPU kernel where it applies,
             else torch; warns once if the kernel cannot be built, see

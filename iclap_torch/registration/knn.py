@@ -95,8 +95,10 @@ def nearest_neighbors(
 
     Returns:
         ``(squared_distance (Q,), index (Q,) int64)``: squared distances in the points' unit squared,
-        recomputed exactly as ``||x - q||^2`` for the chosen point (ties: the lowest index). ValueError on
-        NaN or Inf in either cloud.
+        recomputed exactly as ``||x - q||^2`` for the chosen point. The choice is the arg-min of the expanded
+        value ``||q||^2 - 2 x.q`` on centred coordinates (ties of that value: the lowest index), so two points
+        at exactly the same distance can round apart and the higher index win (integer lattices); the
+        distance returned is the minimum all the same. ValueError on NaN or Inf in either cloud.
     """
     check_float_tensor("query", query)
     check_float_tensor("target", target)

@@ -334,6 +334,8 @@ def nn_loss(
     usage = p.mean(0)
     entropy = -(usage * torch.log(torch.clamp(usage, min=1e-12))).sum()
     uw = float(usage_weight)
+    if not (math.isfinite(uw) and uw >= 0):  # as iclap_loss
+        raise ValueError(f"usage_weight: expected a number >= 0, got {usage_weight!r}")
     loss = rec + uw * (math.log(p.shape[1]) - entropy) if uw > 0 else rec
     acc = float((err.detach().argmin(1) == labels).double().mean())
     return LossOutput(loss, err, acc, labels, rec, entropy)

@@ -13,12 +13,14 @@ its last checkpoint (``resume=True``) continues exactly as if uninterrupted.
 Files under ``out_dir``: ``checkpoints/step_<n>.pt`` (+ ``.json``) at step 0
 (the untrained encoder) and every ``checkpoint_every`` steps, ``checkpoints/last.pt`` (the resume point),
 ``encoder.pt`` (the final checkpoint, for ``LearnedDescriptor``), and
-TensorBoard events in ``tb/`` (``loss/train``, ``rate/train``, ``loss/val``,
-``rate/val_soft``, ``rate/val_hard``, ``temperature``).
+TensorBoard events in ``tb/`` (``loss/train``, ``loss/recognition``, ``rate/train``, ``grad_norm``,
+``temperature``, ``codebook/usage_entropy`` and, with validation, ``val/loss``, ``val/loss_hard``,
+``val/rate_soft``, ``val/rate_hard``).
 """
 
 from __future__ import annotations
 
+import json
 import math
 import shutil
 from collections.abc import Callable, Sequence
@@ -299,8 +301,9 @@ def train_fold(
             or old.get("train_digests", meta["train_digests"]) != meta["train_digests"]
         ):
             raise ValueError(f"resume: {last} was trained on other explorations or another fold")
+        now = json.loads(json.dumps(meta["train"]))  # as the checkpoint stores it: tuples are lists there
         if {k: v for k, v in old.get("train", {}).items() if k != "steps"} != {
-            k: v for k, v in meta["train"].items() if k != "steps"
+            k: v for k, v in now.items() if k != "steps"
         }:
             raise ValueError(f"resume: {last} has other training settings than config (only steps may change)")
         encoder.train()
@@ -345,7 +348,8 @@ def train_fold(
         from torch.utils.tensorboard import SummaryWriter
 
         tb_dir = out_dir / "tb" if tensorboard is True else Path(tensorboard)
-        writer = SummaryWriter(log_dir=str(tb_dir), purge_step=start if start else None)
+        # scalars are logged at step + 1: the checkpoint's own step was logged before the interruption
+        writer = SummaryWriter(log_dir=str(tb_dir), purge_step=start + 1 if start else None)
 
     def save(step: int) -> Path:
         state = {
