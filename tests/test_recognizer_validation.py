@@ -327,3 +327,10 @@ def test_a_rewritten_good_file_still_loads(kind, saved, world, tmp_path):
     np.testing.assert_allclose(back.decision_function(world[1]), rec.decision_function(world[1]), rtol=1e-6)
     np.testing.assert_allclose(back.predict_proba(world[1]), rec.predict_proba(world[1]), rtol=1e-6, atol=1e-12)
     assert back.temperature_ == rec.temperature_
+
+
+def test_auto_descriptor_params_of_a_parameter_without_candidates_is_an_error(world):
+    train, _ = world
+    for params in ({"radius": "auto"}, {"degre": "auto"}):  # not varied by Zernike's candidates / misspelt
+        with pytest.raises(ValueError, match=r"descriptor_params: no 'auto' candidates for \['.*'\] of zernike"):
+            BoWRecognizer(descriptor="zernike", descriptor_params=params, k=3, n_init=1).fit(train)

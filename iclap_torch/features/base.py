@@ -367,8 +367,10 @@ class Descriptor(nn.Module):
         if n == 0:
             rows, cols = _as_tensor("frames", frames).shape[1:]
             return torch.zeros((0, self.output_dim(rows, cols)), dtype=self.dtype)
-        out = self.compute(images)
-        return out.to(self.dtype)
+        out = self.compute(images).to(self.dtype)
+        if out.dtype == torch.float16 and not bool(torch.isfinite(out).all()):  # moments overflow float16's 65504
+            raise ValueError(f"dtype: {self.dtype} cannot hold these descriptors (values above 65504); use float32")
+        return out
 
     def extra_repr(self) -> str:
         return f"upsample={self.upsample}, mode={self.mode!r}"
@@ -491,8 +493,11 @@ def _distinct_readings(frames: np.ndarray, base: np.ndarray) -> tuple[np.ndarray
     """(first (U,) indices of the distinct (frame, baseline) pairs in order of appearance, inverse (N,) int64
     with ``rows[first][inverse] == rows``) of frames and baselines (N, rows, cols)."""
     n = frames.shape[0]
+    common = np.result_type(frames.dtype, base.dtype)  # a baseline of 256 must not wrap to 0 in uint8 frames
     rows = np.ascontiguousarray(
-        np.concatenate([frames.reshape(n, -1), base.reshape(n, -1).astype(frames.dtype, copy=False)], axis=1)
+        np.concatenate(
+            [frames.reshape(n, -1).astype(common, copy=False), base.reshape(n, -1).astype(common, copy=False)], axis=1
+        )
     )
     keys = rows.view(np.dtype((np.void, rows.dtype.itemsize * rows.shape[1]))).ravel()
     _, first, inverse = np.unique(keys, return_index=True, return_inverse=True)

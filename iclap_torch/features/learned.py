@@ -282,7 +282,10 @@ def load_checkpoint(
     if not isinstance(payload, dict) or "encoder" not in payload:
         raise ValueError(f"checkpoint: {path} holds no 'encoder' state_dict")
     enc = TactileEncoder(**config["encoder"])
-    enc.load_state_dict(payload["encoder"])
+    try:
+        enc.load_state_dict(payload["encoder"])
+    except RuntimeError as exc:  # the JSON config and the weights disagree (edited or mixed files)
+        raise ValueError(f"checkpoint: {path}: its weights do not match its config {cfg_path} ({exc})") from None
     enc.eval()
     return enc, payload, config
 
@@ -320,13 +323,15 @@ class LearnedDescriptor(Descriptor):
 
     def compute(self, images: torch.Tensor) -> torch.Tensor:
         """(N, rows, cols) preprocessed images -> (N, E) embeddings."""
+        self.output_dim(*images.shape[1:])  # frames of another sensor: the error names the checkpoint's shape
         with torch.no_grad():
             return self.encoder(images)
 
     def output_dim(self, rows: int, cols: int) -> int:
         if (int(rows), int(cols)) != (self.encoder.rows, self.encoder.cols):
             raise ValueError(
-                f"frames: the encoder was trained on ({self.encoder.rows}, {self.encoder.cols}) frames, got ({rows}, {cols})"
+                f"frames: the encoder of {self.checkpoint} was trained on ({self.encoder.rows}, {self.encoder.cols}) "
+                f"frames, got ({rows}, {cols})"
             )
         return self.encoder.embedding_dim
 

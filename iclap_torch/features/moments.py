@@ -93,9 +93,11 @@ def hu_moments(images: torch.Tensor) -> torch.Tensor:
         nu_pq = mu_pq / m00^((p + q) / 2 + 1); all zeros for an empty image.
     """
     m00, mu = central_moments(images)
-    inv = torch.where(m00.abs() > torch.finfo(torch.float64).eps, 1.0 / m00, torch.zeros_like(m00))
+    # empty images (m00 = 0) give zeros, and zero gradients: the masked branches never see 1 / 0 or sqrt'(0)
+    ok = m00.abs() > torch.finfo(torch.float64).eps
+    inv = torch.where(ok, 1.0 / torch.where(ok, m00, torch.ones_like(m00)), torch.zeros_like(m00))
     s2 = inv * inv
-    s3 = s2 * torch.sqrt(inv.abs())
+    s3 = s2 * torch.where(ok, torch.sqrt(torch.where(ok, inv.abs(), torch.ones_like(inv))), torch.zeros_like(inv))
     n20, n11, n02 = mu[(2, 0)] * s2, mu[(1, 1)] * s2, mu[(0, 2)] * s2
     n30, n21, n12, n03 = mu[(3, 0)] * s3, mu[(2, 1)] * s3, mu[(1, 2)] * s3, mu[(0, 3)] * s3
     t0 = n30 + n12

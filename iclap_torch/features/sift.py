@@ -192,11 +192,7 @@ def tactile_sift(
         R = R[:, :, :bins] + F.pad(R[:, :, bins : bins + 1], (0, bins - 1))
         hists.append(torch.einsum("niy,nyb->nib", wy, R))  # (N, nr, bins)
     hist = torch.stack(hists, dim=2).reshape(N, nr * nc * bins)  # patch (i, j) row-major
-    norm = hist.norm(dim=1, keepdim=True)
-    v = hist / torch.clamp(norm, min=_EPS)
-    v = torch.clamp(v, max=clip)
-    norm2 = v.norm(dim=1, keepdim=True)
-    return v / torch.clamp(norm2, min=_EPS)
+    return _normalise(hist, clip)
 
 
 # Images per step of the fast path: every per-pixel tensor of a step stays
@@ -269,10 +265,18 @@ def _tactile_sift_fast(
 
 
 def _normalise(hist: torch.Tensor, clip: float) -> torch.Tensor:
-    """SIFT normalisation of (N, D) histograms: L2, clip, L2 (zeros stay zeros)."""
-    v = hist / torch.clamp(hist.norm(dim=1, keepdim=True), min=_EPS)
+    """SIFT normalisation of (N, D) histograms: L2, clip, L2 (histograms of norm <= 1e-12, e.g. of an empty
+    frame, give zeros, and zero gradients: dividing by the clamped norm gave gradients of ~1e24 there, NaN
+    after the gradient magnitude's 1e15 in float32)."""
+    v = _unit(hist)
     v = torch.clamp(v, max=clip)
-    return v / torch.clamp(v.norm(dim=1, keepdim=True), min=_EPS)
+    return _unit(v)
+
+
+def _unit(x: torch.Tensor) -> torch.Tensor:
+    n = x.norm(dim=1, keepdim=True)
+    ok = n > _EPS
+    return torch.where(ok, x / torch.where(ok, n, torch.ones_like(n)), torch.zeros_like(x))
 
 
 def tactile_sift_reference(
@@ -520,7 +524,9 @@ class TactileSIFT(Descriptor):
     fuse_chunk: int = 512
 
     def output_dim(self, rows: int, cols: int) -> int:
-        nr, nc = resolve_layout(self.layout, self.n_patches, rows, cols)
+        # the layout is resolved on the upsampled image, as in compute (a fractional factor can change it)
+        H, W = upsampled_shape(rows, cols, self.upsample_for(rows, cols))
+        nr, nc = resolve_layout(self.layout, self.n_patches, H, W)
         return nr * nc * self.bins
 
     def extra_repr(self) -> str:

@@ -102,6 +102,13 @@ class TactileWordsMixin:
         rows, cols = explorations[0].frames.shape[1:]
         cands = [dict(base, **c) for c in cls.auto_candidates(int(rows), int(cols))]
         if auto_keys:
+            varied = sorted({k for c in cands for k in c if k not in base})
+            unknown = [k for k in auto_keys if k not in varied]
+            if unknown:  # used to fall back to the defaults silently (also for a misspelt name)
+                raise ValueError(
+                    f"descriptor_params: no 'auto' candidates for {unknown} of {self.descriptor} "
+                    f"(its candidates vary {varied})"
+                )
             cands = [c for c in cands if set(auto_keys) <= set(c) - set(base)] or [dict(base)]
         with stage("descriptor_params auto"):
             self.descriptor_scores_ = _score_descriptor_params(self, explorations, cands)
