@@ -34,12 +34,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def dispatch(parser: argparse.ArgumentParser, argv: list[str] | None = None) -> int:
-    """Parse ``argv`` and run the chosen subcommand's ``func``; help and exit code 2 without one."""
+    """Parse ``argv`` and run the chosen subcommand's ``func``; help and exit code 2 without one.
+
+    What the handlers leave uncaught and is no bug of the program becomes one line on stderr instead of a
+    traceback: Ctrl-C (``iclap COMMAND: interrupted``, exit 130), an operating-system error on a path
+    (permissions, a file where a folder is expected, a full disk; exit 2) and an unreadable dataset (exit 2).
+    """
+    from .data import DatasetFormatError
+
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    name = f"iclap {args.command}"
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print(f"{name}: interrupted", file=sys.stderr)
+        return 130
+    except DatasetFormatError as exc:
+        print(f"{name}: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        where = f" {exc.filename!s}" if getattr(exc, "filename", None) else ""
+        print(f"{name}:{where}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -496,7 +496,7 @@ def test_cli_bad_arguments_name_the_flag_and_overwrite_keeps_the_old_dataset(tmp
     assert cli_main(["show", str(tmp_path / "nonexist"), "--object", "key"]) == 2
     assert "dataset.json: file is missing" in capsys.readouterr().err
     assert cli_main(["show", str(out), "--samples", "--per-object", "0", "--out", str(tmp_path / "s.png")]) == 2
-    assert "iclap show: --per-object: must be >= 1" in capsys.readouterr().err
+    assert "iclap show: --per-object: expected 1..50" in capsys.readouterr().err
     assert (
         cli_main(["show", str(out), "--samples", "--sample-objects", "nosuch", "--out", str(tmp_path / "s.png")]) == 2
     )

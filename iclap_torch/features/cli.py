@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -73,7 +74,21 @@ def torch_cat_preprocessed(desc: Descriptor, ds: TactileDataset) -> torch.Tensor
 
 
 def _run(args) -> int:
-    paths = features_figure(args.dataset_dir, args.descriptor, args.k, args.out, args.seed)
+    if args.k < 1:
+        print(f"iclap features-figure: --k: expected >= 1 words, got {args.k}", file=sys.stderr)
+        return 2
+    if Path(args.out).exists() and not Path(args.out).is_dir():  # before the whole computation
+        print(f"iclap features-figure: --out {args.out} exists and is not a directory", file=sys.stderr)
+        return 2
+    try:
+        paths = features_figure(args.dataset_dir, args.descriptor, args.k, args.out, args.seed)
+    except ValueError as exc:  # too many words for the readings, a bad seed: named by the library
+        msg = str(exc)
+        for name in ("k", "seed"):
+            if msg.startswith(f"{name}:"):
+                msg = f"--{msg}"
+        print(f"iclap features-figure: {msg}", file=sys.stderr)
+        return 2
     for p in paths:
         print(p)
     return 0

@@ -39,7 +39,11 @@ def _simulate(args: argparse.Namespace) -> int:
         print("iclap simulate: --full-scale: needs --sensor (the WTS 0614-34A is 4095 counts)", file=sys.stderr)
         return 2
     try:
-        sensor = SensorSpec.parse(args.sensor, full_scale=args.full_scale or 4095) if args.sensor else None
+        sensor = (
+            SensorSpec.parse(args.sensor, full_scale=4095 if args.full_scale is None else args.full_scale)
+            if args.sensor
+            else None
+        )
     except ValueError as exc:
         print(f"iclap simulate: --sensor: {exc}", file=sys.stderr)
         return 2
@@ -74,8 +78,17 @@ def _simulate(args: argparse.Namespace) -> int:
             if leftover.exists():
                 shutil.rmtree(leftover)
         save_dataset(ds, tmp)
-        out.rename(old)
-        tmp.rename(out)
+        from ..data import DatasetLock
+
+        try:  # under the old dataset's lock: a recording or import writing to it finishes first
+            with DatasetLock(out, purpose="overwrite"):
+                out.rename(old)
+                tmp.rename(out)
+        except BaseException:
+            if not out.exists() and old.exists():
+                old.rename(out)
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
         shutil.rmtree(old)
     else:
         save_dataset(ds, out)
@@ -95,6 +108,9 @@ def _show(args: argparse.Namespace) -> int:
         print(f"iclap show: {exc}", file=sys.stderr)
         return 2
     if args.samples:
+        if not 1 <= args.per_object <= 50:  # one column per image: a huge grid would take minutes to draw
+            print(f"iclap show: --per-object: expected 1..50 images per object, got {args.per_object}", file=sys.stderr)
+            return 2
         out = Path(args.out or Path(args.dir) / "tactile_samples.png")
         objs = args.sample_objects.split(",") if args.sample_objects else None
         try:

@@ -33,7 +33,9 @@ def _sensor_kwargs(args) -> dict:
     if sensor is not None:
         from ..dataset import SensorSpec
 
-        sensor = SensorSpec.parse(sensor, full_scale=args.full_scale or 4095, name=args.sensor_name)
+        sensor = SensorSpec.parse(
+            sensor, full_scale=4095 if args.full_scale is None else args.full_scale, name=args.sensor_name
+        )
     elif args.sensor_name and args.rows and args.cols and pitch is not None:
         from .common import sensor_from_options
 

@@ -121,7 +121,7 @@ def sensor_from_options(
     if isinstance(sensor, SensorSpec):
         return sensor
     if isinstance(sensor, str):
-        spec = SensorSpec.parse(sensor, full_scale=full_scale or 4095, name=name)
+        spec = SensorSpec.parse(sensor, full_scale=4095 if full_scale is None else full_scale, name=name)
         return spec
     if sensor is not None:
         raise ValueError(f"sensor: expected a SensorSpec, a 'ROWSxCOLS@PITCH' string or None, got {sensor!r}")
@@ -131,7 +131,9 @@ def sensor_from_options(
         raise ValueError("sensor: give rows, cols and pitch_mm together (or a 'ROWSxCOLS@PITCH' string)")
     pm: Any = pitch_mm  # a number of mm, or (dx, dy)
     p = cast("tuple[float, float]", (float(pm), float(pm)) if np.isscalar(pitch_mm) else tuple(float(v) for v in pm))
-    return SensorSpec(name or f"array {rows}x{cols}", int(rows), int(cols), p, int(full_scale or 4095))
+    return SensorSpec(
+        name or f"array {rows}x{cols}", int(rows), int(cols), p, int(4095 if full_scale is None else full_scale)
+    )
 
 
 def sensor_from_data(
