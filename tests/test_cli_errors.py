@@ -52,3 +52,29 @@ def test_bad_numbers_are_named(argv, what, capsys, tmp_path):
     if argv[0] == "simulate":  # --full-scale 0 used to become 4095 silently
         assert not (tmp_path / "s").exists()
     assert json.loads((d / "dataset.json").read_text())["format"] == "iclap-tactile"
+
+
+def test_recognize_refuses_min_touches_above_max_touches(capsys, tmp_path):
+    from iclap_torch.recognizers import ICPRecognizer
+    from iclap_torch.sim import ExplorationConfig, simulate_dataset
+
+    ds = simulate_dataset(
+        "paper20", explorations=2, num_objects=2, config=ExplorationConfig(min_readings=5, max_readings=5)
+    )
+    model = ICPRecognizer().fit(ds).save(tmp_path / "m.npz")
+    argv = ["recognize", "--model", str(model), "--sensor", "/dev/null", "--poses", "sim"]
+    assert main(argv + ["--min-touches", "6", "--max-touches", "3"]) == 2
+    assert "--min-touches: 6 is above --max-touches 3" in capsys.readouterr().err
+    assert main(argv + ["--max-gap", "nan"]) == 2
+    assert "--max-gap: expected a finite number" in capsys.readouterr().err
+
+
+def test_library_argument_names_become_the_flags(capsys):
+    from iclap_torch.sensors import cli as sensors_cli
+
+    assert sensors_cli._err("min_taxels: expected an integer >= 1, got 0", sensors_cli._RECORD_FLAGS) == 2
+    assert capsys.readouterr().err == "iclap: error: --min-taxels: expected an integer >= 1, got 0\n"
+    sensors_cli._err("max_contacts: must be >= 1 or None, got 0", sensors_cli._RECOGNIZE_FLAGS)
+    assert capsys.readouterr().err.startswith("iclap: error: --max-touches:")  # recognize's name for it
+    sensors_cli._err("something: else")
+    assert capsys.readouterr().err == "iclap: error: something: else\n"

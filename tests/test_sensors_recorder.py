@@ -516,3 +516,26 @@ def test_two_recovers_of_one_journal_at_once_append_it_once(tmp_path):
         assert outcomes == ["refused", "saved"]
         assert [(x.object_id, x.index) for x in load_dataset(out).explorations] == [(1, 0)]
         assert read_journal(copy).saved is not None
+
+
+def test_bad_settings_and_an_incompatible_dataset_are_refused_before_recording(tmp_path):
+    """They used to be found after the journal was created (junk journals) or after the whole session."""
+    e = random_exploration(T=5)
+    script = TouchScript(e, step_ms=10)
+    other = tmp_path / "ds16"
+    append_exploration(other, Exploration(0, 0, np.zeros((1, 16, 16)), np.zeros((1, 3))), "x", SensorSpec("s", 16, 16))
+    with WTSEmulator(script, SPEC) as emu, WTSSensor(emu.start_url()) as s:
+        for kw, what in (({"min_taxels": 0}, "min_taxels"), ({"threshold": float("nan")}, "threshold")):
+            with pytest.raises(ValueError, match=what):
+                acquire(s, SimulatedPoses(script), journal=tmp_path / "j" / "a.jsonl", progress=None, **kw)
+            assert not (tmp_path / "j" / "a.jsonl").exists()
+        with pytest.raises(ValueError, match=r"out: .*ds16 holds explorations of a 16x16 array"):
+            record_exploration(s, SimulatedPoses(script), object_name="cup", out=other, rate_hz=100, progress=None)
+    assert not (other / "journals").exists() and len(load_dataset(other).explorations) == 1
+
+
+def test_recover_names_its_force_flag(tmp_path):
+    _, journal = _unsaved_journal(tmp_path)
+    recover_journal(journal, tmp_path / "ds")
+    with pytest.raises(JournalError, match=r"pass force=True \(iclap recover --force\)"):
+        recover_journal(journal, tmp_path / "ds")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import signal
 import sys
 from typing import Any
@@ -134,7 +135,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     p.set_defaults(func=_cmd_recognize)
 
 
-def _err(msg: str) -> int:
+_RECORD_FLAGS = {
+    "rate_hz": "--rate",
+    "duration_s": "--duration",
+    "min_taxels": "--min-taxels",
+    "baseline_frames": "--baseline-frames",
+    "max_contacts": "--max-contacts",
+    "mode": "--mode",
+    "max_gap_s": "--max-gap",
+    "out": "--out",
+}
+_RECOGNIZE_FLAGS = {**_RECORD_FLAGS, "max_contacts": "--max-touches", "max_touches": "--max-touches"}
+_RECOGNIZE_FLAGS |= {"min_touches": "--min-touches"}
+
+
+def _err(msg: str, flags: dict[str, str] | None = None) -> int:
+    """``iclap: error: MSG`` on stderr, exit status 2; a leading ``name:`` of the library becomes its flag."""
+    name, sep, rest = msg.partition(":")
+    if flags and sep and name.strip() in flags:
+        msg = f"{flags[name.strip()]}:{rest}"
     print(f"iclap: error: {msg}", file=sys.stderr)
     return 2
 
@@ -246,6 +265,8 @@ def _open(args):
     from .driver import WTSSensor
     from .poses import parse_pose_spec
 
+    if not (math.isfinite(args.max_gap) and args.max_gap >= 0):  # before the port is opened
+        raise ValueError(f"--max-gap: expected a finite number of s >= 0, got {args.max_gap}")
     sensor = WTSSensor(args.sensor, baudrate=args.baudrate, timeout=args.timeout, retries=2)
     try:
         poses = parse_pose_spec(args.poses, sensor_port=args.sensor, max_gap_s=args.max_gap)
@@ -290,7 +311,7 @@ def _cmd_record(args) -> int:
         print(f"iclap: {exc}", file=sys.stderr)
         return exc.exit_code
     except (ValueError, WTSError) as exc:
-        return _err(str(exc))
+        return _err(str(exc), _RECORD_FLAGS)
     finally:
         sensor.close()
         poses.close()
@@ -361,6 +382,8 @@ def _cmd_recognize(args) -> int:
         model = load_recognizer(args.model)
     except (FileNotFoundError, ValueError, ImportError) as exc:
         return _err(f"--model: {exc}")
+    if args.min_touches is not None and args.max_touches is not None and args.min_touches > args.max_touches:
+        return _err(f"--min-touches: {args.min_touches} is above --max-touches {args.max_touches}")
     names = None
     if args.dataset:
         from ..data import load_dataset
@@ -407,7 +430,7 @@ def _cmd_recognize(args) -> int:
             **_acq_kwargs(args, threshold_key="contact_threshold"),
         )
     except (ValueError, WTSError) as exc:
-        return _err(str(exc))
+        return _err(str(exc), _RECOGNIZE_FLAGS)
     finally:
         sensor.close()
         poses.close()

@@ -210,8 +210,14 @@ def _finish_journal(jr: Journal, end: str, stats: dict) -> tuple[OSError | None,
     return jr.failed, rescued
 
 
-def _check_acquire_args(poses, rate_hz, duration_s, max_contacts, baseline_frames, mode) -> str:
-    """Validate :func:`acquire`'s arguments; returns the pose clock."""
+def _check_acquire_args(
+    poses, rate_hz, duration_s, max_contacts, baseline_frames, mode, threshold=50.0, min_taxels=1
+) -> str:
+    """Validate :func:`acquire`'s arguments (before a journal is created); returns the pose clock."""
+    from ..._checks import finite_number, integer
+
+    finite_number("threshold", threshold, unit="counts")
+    integer("min_taxels", min_taxels, 1)
     # the device's interval is a u16 of ms: 65,535 ms at most, i.e. 1000 / 65535 frames/s at least
     if not (isinstance(rate_hz, (int, float)) and 1000.0 / 65535 <= rate_hz <= 1000):
         raise ValueError(f"rate_hz: must be in [{1000.0 / 65535:.4f}, 1000] frames/s, got {rate_hz!r}")
@@ -307,7 +313,7 @@ def acquire(
             stopped at once, the journal is valid up to its last whole line,
             and the message says what it holds and how to recover it.
     """
-    clock = _check_acquire_args(poses, rate_hz, duration_s, max_contacts, baseline_frames, mode)
+    clock = _check_acquire_args(poses, rate_hz, duration_s, max_contacts, baseline_frames, mode, threshold, min_taxels)
     if isinstance(progress, str) and progress == "stderr":
         progress = sys.stderr
     spec = sensor.sensor_spec()
@@ -434,6 +440,7 @@ def record_exploration(
     """
     if not object_name:
         raise ValueError("object_name: must be a non-empty string")
+    _check_target(out, sensor)  # before anything is recorded: a dataset of another sensor is found at once
     journal = Path(journal) if journal is not None else default_journal_path(out, object_name)
     header = {"object": object_name, "out": str(Path(out).resolve()), **kwargs.pop("journal_header", {})}
     rec = acquire(sensor, poses, journal=journal, journal_header=header, **kwargs)
@@ -465,6 +472,30 @@ def record_exploration(
             stacklevel=2,
         )
     return rec, oid, index
+
+
+def _check_target(out, sensor) -> None:
+    """ValueError naming ``out`` when it holds a dataset that this sensor's explorations cannot join (another
+    array, pitch or full scale; an unreadable dataset.json), checked before recording rather than after."""
+    if not (Path(out) / "dataset.json").is_file():
+        return
+    from ...data.importers.common import dataset_sensor
+
+    try:
+        have = dataset_sensor(out)
+    except ValueError as exc:
+        raise ValueError(f"out: {exc}") from None
+    spec = sensor.sensor_spec() if hasattr(sensor, "sensor_spec") else None
+    if have is None or spec is None:
+        return
+    if (have.shape, have.full_scale) != (spec.shape, spec.full_scale) or any(
+        abs(a - b) > 1e-6 for a, b in zip(have.pitch_mm, spec.pitch_mm)
+    ):
+        raise ValueError(
+            f"out: {out} holds explorations of a {have.rows}x{have.cols} array at {list(have.pitch_mm)} mm, "
+            f"full scale {have.full_scale}; this sensor is {spec.rows}x{spec.cols} at {list(spec.pitch_mm)} mm, "
+            f"full scale {spec.full_scale} (record into another dataset)"
+        )
 
 
 def _mark_saved(journal: Path, out: str | os.PathLike, oid: int, index: int) -> OSError | None:

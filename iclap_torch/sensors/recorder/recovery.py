@@ -54,7 +54,7 @@ def _recover(
     if contents.saved is not None and not force:
         raise JournalError(
             f"journal: {str(path)!r} was already saved as exploration {contents.saved.get('index')} of object "
-            f"{contents.saved.get('object_id')} in {contents.saved.get('dataset')}; pass force to append again"
+            f"{contents.saved.get('object_id')} in {contents.saved.get('dataset')}; pass force=True (iclap recover --force) to append again"
         )
     name = contents.header.get("object") or Path(path).stem
     oid, index = append_exploration(target, readings.to_exploration(0, 0), str(name), contents.sensor)
