@@ -52,6 +52,7 @@ from hydra.core.hydra_config import HydraConfig
 from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
+from iclap_torch.cli import flag_message
 from iclap_torch.data import TactileDataset
 from iclap_torch.evaluation import (
     PAPER_TABLE1,
@@ -73,6 +74,7 @@ from iclap_torch.evaluation import (
     write_table1_csv,
     write_tensorboard,
 )
+from iclap_torch.evaluation.stats import check_bootstrap_settings
 from iclap_torch.profiling import profile, stage
 from iclap_torch.registration import build_kernel_in_background
 from iclap_torch.runtime import configure_threads
@@ -255,14 +257,24 @@ def comparisons(result: EvaluationResult, cfg: DictConfig):
     st = stats_settings(cfg)
     boot = bootstrap_rates(result, n_boot=st["n_boot"], level=st["level"], levels=st["levels"], seed=st["seed"])
     pairs = table1_pairs(result.methods)
-    for p in (cfg.get("stats") or {}).get("pairs") or []:  # extra pairs, e.g. [[learned/x, icp]]
-        a, b = str(p[0]), str(p[1])
-        missing = [x for x in (a, b) if x not in result.methods]
-        if missing:
-            raise ValueError(f"stats.pairs: {missing} did not run; the methods are {list(result.methods)}")
-        if (a, b) not in pairs:
-            pairs.append((a, b))
+    pairs += [p for p in extra_pairs(cfg, result.methods) if p not in pairs]
     return boot, {(a, b): boot.difference(a, b) for a, b in pairs}
+
+
+def extra_pairs(cfg: DictConfig, methods) -> list[tuple[str, str]]:
+    """The (method_a, method_b) pairs of ``stats.pairs`` (e.g. ``[[learned/x, icp]]``).
+
+    Raises:
+        ValueError: naming ``stats.pairs`` when a method is not among ``methods`` (those of the run).
+    """
+    out = []
+    for p in (cfg.get("stats") or {}).get("pairs") or []:
+        a, b = str(p[0]), str(p[1])
+        missing = [x for x in (a, b) if x not in methods]
+        if missing:
+            raise ValueError(f"stats.pairs: {missing} is not a method of this run; the methods are {list(methods)}")
+        out.append((a, b))
+    return out
 
 
 def write_outputs(
@@ -400,13 +412,14 @@ def check_settings(cfg: DictConfig) -> None:
             ``confusion.m``).
     """
     st = stats_settings(cfg)
-    bad = [x for x in st["levels"] if x not in ("world", "fold", "draw")]
-    if bad or not st["levels"]:
-        raise ValueError(f"stats.levels: expected a non-empty list of world, fold, draw; got {list(st['levels'])}")
-    if st["n_boot"] < 1:
-        raise ValueError(f"stats.n_boot: expected >= 1 replicates, got {st['n_boot']}")
-    if not 0 < st["level"] < 1:
-        raise ValueError(f"stats.level: expected a coverage in (0, 1), got {st['level']}")
+    try:  # the bootstrap's own checks, named by their config keys
+        check_bootstrap_settings(st["n_boot"], st["level"], st["levels"], st["seed"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(
+            flag_message(str(exc), {k: f"stats.{k}" for k in ("n_boot", "level", "levels", "seed")})
+        ) from None
+    if not st["levels"]:
+        raise ValueError("stats.levels: expected at least one of world, fold, draw")
     touches = [int(t) for t in cfg.eval.touches]
     m = cfg.confusion.get("m") if cfg.get("confusion") is not None else None
     if cfg.get("confusion") is not None and cfg.confusion.enabled and m is not None and int(m) not in touches:
@@ -422,10 +435,7 @@ def _run(cfg: DictConfig, out_dir: str | os.PathLike, prof=None) -> EvaluationRe
     seeds = dataset_seeds(cfg.dataset)
     recognizers = build_recognizers(cfg.methods)
     log.info("methods: %s", ", ".join(recognizers))
-    for pair in (cfg.get("stats") or {}).get("pairs") or []:  # before the evaluation, not after it
-        missing = [str(x) for x in pair if str(x) not in recognizers]
-        if missing:
-            raise ValueError(f"stats.pairs: {missing} is not a method of this run; the methods are {list(recognizers)}")
+    extra_pairs(cfg, list(recognizers))  # checked before the evaluation, not after it
     ev = cfg.eval
     summaries: list[str] = []
     n_jobs = int(ev.get("n_jobs") or 1)

@@ -55,8 +55,6 @@ def job_stats_config(result: EvaluationResult, n_boot: int | None = None, level:
         stats["n_boot"] = int(n_boot)
     if level is not None:
         stats["level"] = float(level)
-    # never empty: recognize.stats_settings fills in its defaults only for a non-empty stats config
-    stats.setdefault("pairs", [])
     return OmegaConf.create({"stats": stats})
 
 

@@ -23,6 +23,13 @@ _COMMAND_MODULES = (
 )
 
 
+def flag_message(msg: str, flags: dict[str, str]) -> str:
+    """``msg`` with a leading ``name:`` of a library argument (``"per_object: must be >= 1"``) replaced by the
+    command-line flag it came from (``"--per-object: must be >= 1"``); other messages unchanged."""
+    name, sep, rest = msg.partition(":")
+    return f"{flags[name.strip()]}:{rest}" if sep and name.strip() in flags else msg
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="iclap", description="iCLAP tactile object recognition tools.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -425,8 +425,15 @@ def test_writes_keep_the_files_readable_as_the_folder_shares_them(tmp_path):
     shared = tmp_path / "shared"
     shared.mkdir()
     os.chmod(shared, 0o775)
-    atomic_write(shared / "new", lambda fh: fh.write(b"x"))
-    assert (shared / "new").stat().st_mode & 0o777 == 0o664  # a new file: the folder's read/write bits
+    old = os.umask(0o002)  # a group-shared folder's umask
+    try:
+        atomic_write(shared / "new", lambda fh: fh.write(b"x"))
+        assert (shared / "new").stat().st_mode & 0o777 == 0o664  # a new file: as open() under the umask
+        os.umask(0o022)
+        atomic_write(shared / "other", lambda fh: fh.write(b"x"))
+        assert (shared / "other").stat().st_mode & 0o777 == 0o644
+    finally:
+        os.umask(old)
     os.chmod(shared / "new", 0o640)
     atomic_write(shared / "new", lambda fh: fh.write(b"y"))
     assert (shared / "new").stat().st_mode & 0o777 == 0o640  # a replaced file keeps its mode

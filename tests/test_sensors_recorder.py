@@ -529,7 +529,7 @@ def test_bad_settings_and_an_incompatible_dataset_are_refused_before_recording(t
             with pytest.raises(ValueError, match=what):
                 acquire(s, SimulatedPoses(script), journal=tmp_path / "j" / "a.jsonl", progress=None, **kw)
             assert not (tmp_path / "j" / "a.jsonl").exists()
-        with pytest.raises(ValueError, match=r"out: .*ds16 holds explorations of a 16x16 array"):
+        with pytest.raises(ValueError, match=r"out: .*ds16: the sensor .* has \(14, 6\) taxels, not \(16, 16\)"):
             record_exploration(s, SimulatedPoses(script), object_name="cup", out=other, rate_hz=100, progress=None)
     assert not (other / "journals").exists() and len(load_dataset(other).explorations) == 1
 

@@ -22,6 +22,7 @@ from .io import (
     orphan_files,
     save_dataset,
     save_exploration,
+    sensor_mismatch,
 )
 from .lock import DatasetLock, DatasetLockedError
 
@@ -40,6 +41,7 @@ __all__ = [
     "save_dataset",
     "load_exploration",
     "save_exploration",
+    "sensor_mismatch",
     "append_exploration",
     "segment_contacts",
     "contact_load",

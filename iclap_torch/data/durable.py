@@ -84,15 +84,28 @@ def fsync_dir(path: str | os.PathLike) -> None:
 
 def _share_like(fd: int, path: Path) -> None:
     """Give the temp file (``mkstemp`` makes it 0600) the mode of the file it replaces, or for a new file the
-    folder's read/write bits (a 0755 folder gives 0644, a group-shared 0775 one 0664), so that a write never
-    takes other users' or the group's access away (two recording stations sharing a folder)."""
+    mode a plain ``open`` would give it (0666 less the umask: 0644 under umask 022, 0664 under 002), so that a
+    write never takes other users' or the group's access away (two recording stations sharing a folder)."""
     if not hasattr(os, "fchmod"):  # Windows: no POSIX modes
         return
     try:
         mode = path.stat().st_mode & 0o777
     except FileNotFoundError:
-        mode = path.parent.stat().st_mode & 0o666
+        mode = 0o666 & ~_umask()
     os.fchmod(fd, mode)
+
+
+def _umask() -> int:
+    """The process's umask, read without changing it (``os.umask`` sets it, racing other threads): Linux's
+    /proc/self/status, else 022."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0o022
 
 
 def atomic_write(path: str | os.PathLike, write: Callable) -> None:

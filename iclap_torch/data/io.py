@@ -59,6 +59,7 @@ __all__ = [
     "save_exploration",
     "exploration_filename",
     "append_exploration",
+    "sensor_mismatch",
 ]
 
 FORMAT_NAME = "iclap-tactile"
@@ -310,6 +311,21 @@ def _append_locked(
     doc["explorations"].append({"file": fname, "object_id": oid, "index": idx})
     _write_index(root, doc)
     return oid, idx
+
+
+def sensor_mismatch(root: str | os.PathLike, sensor: SensorSpec) -> str:
+    """Why explorations of ``sensor`` cannot join the dataset at ``root`` ("" when they can, or when there is no
+    dataset yet): the check :func:`append_exploration` makes, for callers that want it before recording.
+
+    Raises:
+        DatasetFormatError: ``root/dataset.json`` exists but is unreadable.
+    """
+    root = Path(root)
+    if not (root / "dataset.json").is_file():
+        return ""
+    _, ds_sensor, _, _ = _read_index(root)
+    msg = _sensor_difference(sensor, ds_sensor)
+    return f"the sensor {sensor.name!r} {msg}; {root / 'dataset.json'} says {ds_sensor.to_json()}" if msg else ""
 
 
 def _sensor_difference(a: SensorSpec, b: SensorSpec) -> str:

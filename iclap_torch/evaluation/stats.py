@@ -71,6 +71,7 @@ __all__ = [
     "BootstrapRates",
     "PairedDifference",
     "bootstrap_rates",
+    "check_bootstrap_settings",
     "paired_difference",
     "paired_differences",
     "table1_pairs",
@@ -113,6 +114,21 @@ def _check_common(n_boot, level) -> tuple[int, float]:
     if not 0.0 < level < 1.0:
         raise ValueError(f"level: expected a confidence level in (0, 1), got {level}")
     return n_boot, level
+
+
+def check_bootstrap_settings(
+    n_boot: int, level: float, levels: str | Sequence[str], seed: int
+) -> tuple[int, float, tuple[str, ...], int]:
+    """The checks :func:`bootstrap_rates` makes on its settings, for callers that want them before evaluating.
+
+    Returns:
+        (n_boot, level, levels, seed) normalised.
+
+    Raises:
+        TypeError / ValueError: naming ``n_boot``, ``level``, ``levels`` or ``seed``.
+    """
+    n_boot, level = _check_common(n_boot, level)
+    return n_boot, level, _check_levels(levels), _check_seed(seed)
 
 
 def _check_seed(seed) -> int:

@@ -83,11 +83,9 @@ def _run(args) -> int:
     try:
         paths = features_figure(args.dataset_dir, args.descriptor, args.k, args.out, args.seed)
     except ValueError as exc:  # too many words for the readings, a bad seed: named by the library
-        msg = str(exc)
-        for name in ("k", "seed"):
-            if msg.startswith(f"{name}:"):
-                msg = f"--{msg}"
-        print(f"iclap features-figure: {msg}", file=sys.stderr)
+        from ..cli import flag_message
+
+        print(f"iclap features-figure: {flag_message(str(exc), {'k': '--k', 'seed': '--seed'})}", file=sys.stderr)
         return 2
     for p in paths:
         print(p)

@@ -145,16 +145,14 @@ _RECORD_FLAGS = {
     "max_gap_s": "--max-gap",
     "out": "--out",
 }
-_RECOGNIZE_FLAGS = {**_RECORD_FLAGS, "max_contacts": "--max-touches", "max_touches": "--max-touches"}
-_RECOGNIZE_FLAGS |= {"min_touches": "--min-touches"}
+_RECOGNIZE_FLAGS = {**_RECORD_FLAGS, "max_contacts": "--max-touches", "min_touches": "--min-touches"}
 
 
 def _err(msg: str, flags: dict[str, str] | None = None) -> int:
     """``iclap: error: MSG`` on stderr, exit status 2; a leading ``name:`` of the library becomes its flag."""
-    name, sep, rest = msg.partition(":")
-    if flags and sep and name.strip() in flags:
-        msg = f"{flags[name.strip()]}:{rest}"
-    print(f"iclap: error: {msg}", file=sys.stderr)
+    from ..cli import flag_message
+
+    print(f"iclap: error: {flag_message(msg, flags or {})}", file=sys.stderr)
     return 2
 
 

@@ -110,9 +110,9 @@ def _num_objects(objects, num_objects):
 
         size = len(PAPER20_NAMES)
     elif objects == "random1000":
-        from .meshes import SKIPPED_MESHES
+        from .meshes import USABLE_MESHES
 
-        size = 1000 - len(SKIPPED_MESHES)
+        size = USABLE_MESHES
     else:
         return num_objects
     return None if int(num_objects) == size else int(num_objects)

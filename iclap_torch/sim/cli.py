@@ -20,13 +20,11 @@ _FLAGS = {  # simulate_dataset's argument names -> the flags they come from
 }
 
 
-def _flag_error(command: str, exc: Exception) -> int:
+def _flag_error(command: str, exc: Exception, flags: dict[str, str] = _FLAGS) -> int:
     """Print ``iclap COMMAND: --flag: message`` for an argument error of the library; exit status 2."""
-    msg = str(exc)
-    name, sep, rest = msg.partition(":")
-    if sep and name.strip() in _FLAGS:
-        msg = f"{_FLAGS[name.strip()]}:{rest}"
-    print(f"iclap {command}: {msg}", file=sys.stderr)
+    from ..cli import flag_message
+
+    print(f"iclap {command}: {flag_message(str(exc), flags)}", file=sys.stderr)
     return 2
 
 
@@ -98,15 +96,10 @@ def _simulate(args: argparse.Namespace) -> int:
 
 
 def _show(args: argparse.Namespace) -> int:
-    from ..data import DatasetFormatError
     from ..data.io import load_dataset
     from ..plotting import plot_exploration, plot_tactile_samples
 
-    try:
-        ds = load_dataset(args.dir)
-    except (DatasetFormatError, OSError) as exc:
-        print(f"iclap show: {exc}", file=sys.stderr)
-        return 2
+    ds = load_dataset(args.dir)  # an unreadable dataset: one line by the iclap command (cli.dispatch)
     if args.samples:
         if not 1 <= args.per_object <= 50:  # one column per image: a huge grid would take minutes to draw
             print(f"iclap show: --per-object: expected 1..50 images per object, got {args.per_object}", file=sys.stderr)
@@ -116,12 +109,7 @@ def _show(args: argparse.Namespace) -> int:
         try:
             plot_tactile_samples(ds, objs, per_object=args.per_object, seed=args.seed, path=out)
         except ValueError as exc:
-            msg = str(exc)
-            for name, flag in (("per_object:", "--per-object:"), ("object:", "--sample-objects:")):
-                if msg.startswith(name):
-                    msg = flag + msg[len(name) :]
-            print(f"iclap show: {msg}", file=sys.stderr)
-            return 2
+            return _flag_error("show", exc, {"per_object": "--per-object", "object": "--sample-objects"})
     else:
         if args.object is None:
             print("iclap show: give --object NAME (or --samples)", file=sys.stderr)

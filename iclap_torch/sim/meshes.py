@@ -38,9 +38,11 @@ __all__ = [
     "random1000_specs",
     "LazyMeshObject",
     "SKIPPED_MESHES",
+    "USABLE_MESHES",
 ]
 
 SKIPPED_MESHES = (168,)  # NaN vertices in pybullet_data
+USABLE_MESHES = 1000 - len(SKIPPED_MESHES)  # the objects of random1000
 
 
 def random1000_dir() -> Path:
@@ -241,7 +243,7 @@ def random1000_specs(
     simulator builds one object at a time so that the voxel grids of all
     meshes never sit in memory together.
     """
-    usable = 1000 - len(SKIPPED_MESHES)
+    usable = USABLE_MESHES
     n = usable if num_objects is None else int(num_objects)
     if not 1 <= n <= usable:
         raise ValueError(f"num_objects: must be in 1..{usable} (mesh 168 is skipped), got {num_objects}")

@@ -17,7 +17,8 @@ from typing import IO, Any, Literal, cast
 
 import numpy as np
 
-from ...data import DatasetLock, DatasetLockedError, SensorSpec, append_exploration
+from ..._checks import finite_number, integer
+from ...data import DatasetLock, DatasetLockedError, SensorSpec, append_exploration, sensor_mismatch
 from ..driver import WTSDisconnected, WTSError, WTSSensor, WTSTimeout
 from ..poses import PoseSource
 from .contacts import ContactTracker, Readings, select_readings
@@ -214,8 +215,6 @@ def _check_acquire_args(
     poses, rate_hz, duration_s, max_contacts, baseline_frames, mode, threshold=50.0, min_taxels=1
 ) -> str:
     """Validate :func:`acquire`'s arguments (before a journal is created); returns the pose clock."""
-    from ..._checks import finite_number, integer
-
     finite_number("threshold", threshold, unit="counts")
     integer("min_taxels", min_taxels, 1)
     # the device's interval is a u16 of ms: 65,535 ms at most, i.e. 1000 / 65535 frames/s at least
@@ -476,26 +475,15 @@ def record_exploration(
 
 def _check_target(out, sensor) -> None:
     """ValueError naming ``out`` when it holds a dataset that this sensor's explorations cannot join (another
-    array, pitch or full scale; an unreadable dataset.json), checked before recording rather than after."""
-    if not (Path(out) / "dataset.json").is_file():
-        return
-    from ...data.importers.common import dataset_sensor
-
+    array, pitch or full scale; an unreadable dataset.json): append_exploration's check, before recording."""
+    if not hasattr(sensor, "sensor_spec") or not (Path(out) / "dataset.json").is_file():
+        return  # no dataset yet: nothing to join, and no command sent to the device
     try:
-        have = dataset_sensor(out)
-    except ValueError as exc:
+        msg = sensor_mismatch(out, sensor.sensor_spec())
+    except ValueError as exc:  # DatasetFormatError
         raise ValueError(f"out: {exc}") from None
-    spec = sensor.sensor_spec() if hasattr(sensor, "sensor_spec") else None
-    if have is None or spec is None:
-        return
-    if (have.shape, have.full_scale) != (spec.shape, spec.full_scale) or any(
-        abs(a - b) > 1e-6 for a, b in zip(have.pitch_mm, spec.pitch_mm)
-    ):
-        raise ValueError(
-            f"out: {out} holds explorations of a {have.rows}x{have.cols} array at {list(have.pitch_mm)} mm, "
-            f"full scale {have.full_scale}; this sensor is {spec.rows}x{spec.cols} at {list(spec.pitch_mm)} mm, "
-            f"full scale {spec.full_scale} (record into another dataset)"
-        )
+    if msg:
+        raise ValueError(f"out: {out}: {msg} (record into another dataset)")
 
 
 def _mark_saved(journal: Path, out: str | os.PathLike, oid: int, index: int) -> OSError | None:
